@@ -1,0 +1,241 @@
+// nanobind bindings of the core: array contracts are checked here, maths lives in ../cpp.
+// Every entry point parses its arguments, then releases the GIL for the heavy work.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <stdexcept>
+#include <string>
+
+#include "deform.h"
+#include "render.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using namespace vtex;
+
+template <class T, int... S> using Arr = nb::ndarray<const T, nb::shape<S...>, nb::c_contig, nb::device::cpu>;
+template <class T, int... S> using Out = nb::ndarray<T, nb::shape<S...>, nb::c_contig, nb::device::cpu>;
+
+namespace {
+
+Deformation make_deformation(int kind, Arr<double, -1> params) {
+    int n = param_count(Kind(kind));
+    if (n < 0) throw std::invalid_argument("unknown deformation kind " + std::to_string(kind));
+    if (int(params.shape(0)) != n)
+        throw std::invalid_argument("kind " + std::to_string(kind) + " takes " + std::to_string(n) +
+                                    " parameters, got " + std::to_string(params.shape(0)));
+    Deformation T;
+    if (!T.init(Kind(kind), params.data()))
+        throw std::invalid_argument("the placement matrix A is singular");
+    return T;
+}
+
+void check_rows(size_t a, size_t b, const char *what) {
+    if (a != b)
+        throw std::invalid_argument(std::string(what) + ": output has " + std::to_string(b) + " rows, input " +
+                                    std::to_string(a));
+}
+
+inline Vec3 row(const double *p, size_t i) { return {p[3 * i], p[3 * i + 1], p[3 * i + 2]}; }
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+    m.doc() = "vtex C++ core: deformations, inversion and the curved-ray renderer";
+    m.attr("MAX_PARAMS") = kMaxParams;
+
+    m.def("param_count", [](int kind) { return param_count(Kind(kind)); }, "kind"_a);
+
+    m.def("forward", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3> X) {
+        Deformation T = make_deformation(kind, params);
+        check_rows(U.shape(0), X.shape(0), "forward");
+        const double *u = U.data();
+        double *x = X.data();
+        size_t n = U.shape(0);
+        nb::gil_scoped_release release;
+        for (size_t i = 0; i < n; ++i) {
+            Vec3 Xi;
+            T.eval(row(u, i), &Xi, nullptr);
+            x[3 * i] = Xi.x; x[3 * i + 1] = Xi.y; x[3 * i + 2] = Xi.z;
+        }
+    }, "kind"_a, "params"_a, "U"_a, "X"_a);
+
+    m.def("jacobian", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3, 3> J) {
+        Deformation T = make_deformation(kind, params);
+        check_rows(U.shape(0), J.shape(0), "jacobian");
+        const double *u = U.data();
+        double *j = J.data();
+        size_t n = U.shape(0);
+        nb::gil_scoped_release release;
+        for (size_t i = 0; i < n; ++i) {
+            Mat3 Ji;
+            T.eval(row(u, i), nullptr, &Ji);
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) j[9 * i + 3 * r + c] = Ji.m[r][c];
+        }
+    }, "kind"_a, "params"_a, "U"_a, "J"_a);
+
+    m.def("inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Arr<double, -1, 3> U0,
+                        double tol, int max_iter, Out<double, -1, 3> U, Out<int32_t, -1> iters,
+                        Out<bool, -1> converged) {
+        Deformation T = make_deformation(kind, params);
+        size_t n = X.shape(0);
+        check_rows(n, U0.shape(0), "inverse U0");
+        check_rows(n, U.shape(0), "inverse U");
+        check_rows(n, iters.shape(0), "inverse iterations");
+        check_rows(n, converged.shape(0), "inverse converged");
+        const double *x = X.data(), *u0 = U0.data();
+        double *u = U.data();
+        int32_t *it = iters.data();
+        bool *ok = converged.data();
+        nb::gil_scoped_release release;
+        for (size_t i = 0; i < n; ++i) {
+            InverseResult r = inv_T(T, row(x, i), row(u0, i), tol, max_iter);
+            u[3 * i] = r.U.x; u[3 * i + 1] = r.U.y; u[3 * i + 2] = r.U.z;
+            it[i] = r.evals;
+            ok[i] = r.converged;
+        }
+    }, "kind"_a, "params"_a, "X"_a, "U0"_a, "tol"_a, "max_iter"_a, "U"_a, "iterations"_a, "converged"_a);
+
+    m.def("exact_inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Out<double, -1, 3> U) {
+        Deformation T = make_deformation(kind, params);
+        check_rows(X.shape(0), U.shape(0), "exact_inverse");
+        if (Kind(kind) == Kind::Trilinear || Kind(kind) == Kind::Tricubic)
+            throw std::invalid_argument("no closed-form inverse for trilinear or tricubic cells");
+        const double *x = X.data();
+        double *u = U.data();
+        size_t n = X.shape(0);
+        nb::gil_scoped_release release;
+        for (size_t i = 0; i < n; ++i) {
+            Vec3 Ui;
+            T.exact_inverse(row(x, i), Ui);
+            u[3 * i] = Ui.x; u[3 * i + 1] = Ui.y; u[3 * i + 2] = Ui.z;
+        }
+    }, "kind"_a, "params"_a, "X"_a, "U"_a);
+
+    m.def("min_det", [](int kind, Arr<double, -1> params, int n) {
+        if (n < 1 || n > 256) throw std::invalid_argument("min_det: lattice size must be in [1, 256]");
+        Deformation T = make_deformation(kind, params);
+        Vec3 where;
+        double d;
+        {
+            nb::gil_scoped_release release;
+            d = min_det(T, n, &where);
+        }
+        return nb::make_tuple(d, nb::make_tuple(where.x, where.y, where.z));
+    }, "kind"_a, "params"_a, "n"_a);
+
+    nb::class_<Scene>(m, "Scene", "A packed scene, ready for the renderer (built by vtex.render).")
+        .def("__init__", [](Scene *s, Arr<int32_t, -1> cell_kind, Arr<double, -1, kMaxParams> cell_params,
+                            Arr<int32_t, -1> cell_texel, Arr<double, -1, 3> cell_material,
+                            Arr<int32_t, -1> node_child, Arr<float, -1> node_density, Arr<float, -1, 3> node_normal,
+                            Arr<float, -1, 3> node_albedo, Arr<int32_t, -1> texel_root,
+                            Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
+                            Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode) {
+            new (s) Scene();
+            size_t nc = cell_kind.shape(0), nn = node_child.shape(0), nt = texel_root.shape(0);
+            check_rows(nc, cell_params.shape(0), "cell_params");
+            check_rows(nc, cell_texel.shape(0), "cell_texel");
+            check_rows(nc, cell_material.shape(0), "cell_material");
+            check_rows(nn, node_density.shape(0), "node_density");
+            check_rows(nn, node_normal.shape(0), "node_normal");
+            check_rows(nn, node_albedo.shape(0), "node_albedo");
+            check_rows(mesh_tris.shape(0), mesh_material.shape(0), "mesh_material");
+            if (mode != 0 && mode != 1) throw std::invalid_argument("mode must be 0 (curved) or 1 (straight)");
+            s->mode = RayMode(mode);
+            for (size_t i = 0; i < nn; ++i) {
+                int32_t c = node_child.data()[i];
+                if (c != -1 && (c <= int32_t(i) || size_t(c) + 8 > nn))
+                    throw std::invalid_argument("node_child[" + std::to_string(i) + "] is out of range");
+            }
+            for (size_t i = 0; i < nt; ++i)
+                if (texel_root.data()[i] < 0 || size_t(texel_root.data()[i]) >= nn)
+                    throw std::invalid_argument("texel_root[" + std::to_string(i) + "] is out of range");
+            for (size_t i = 0; i < nc; ++i) {
+                Cell c;
+                int kind = cell_kind.data()[i];
+                if (param_count(Kind(kind)) < 0) throw std::invalid_argument("cell_kind: unknown kind");
+                if (!c.T.init(Kind(kind), cell_params.data() + i * kMaxParams))
+                    throw std::invalid_argument("cell " + std::to_string(i) + ": singular placement");
+                c.texel = cell_texel.data()[i];
+                if (c.texel < 0 || size_t(c.texel) >= nt)
+                    throw std::invalid_argument("cell_texel[" + std::to_string(i) + "] is out of range");
+                if (s->mode == RayMode::Straight && c.T.kind != Kind::Affine)
+                    throw std::invalid_argument("straight rays need affine cells; cell " + std::to_string(i) +
+                                                " is not affine");
+                c.kappa = cell_material.data()[3 * i];
+                c.specular = cell_material.data()[3 * i + 1];
+                c.shininess = cell_material.data()[3 * i + 2];
+                s->cells.push_back(c);
+            }
+            s->node_child.assign(node_child.data(), node_child.data() + nn);
+            s->node_density.assign(node_density.data(), node_density.data() + nn);
+            s->node_normal.assign(node_normal.data(), node_normal.data() + 3 * nn);
+            s->node_albedo.assign(node_albedo.data(), node_albedo.data() + 3 * nn);
+            for (size_t i = 0; i < nt; ++i) {
+                Octree o;
+                o.root = texel_root.data()[i];
+                s->texels.push_back(o);
+            }
+            const double *mt = mesh_tris.data();
+            for (size_t i = 0; i < mesh_tris.shape(0); ++i)
+                s->mesh_tris.push_back({row(mt, 3 * i), row(mt, 3 * i + 1), row(mt, 3 * i + 2)});
+            s->mesh_material.assign(mesh_material.data(), mesh_material.data() + 5 * mesh_material.shape(0));
+            const double *l = lights.data();
+            for (size_t i = 0; i < lights.shape(0); ++i)
+                s->lights.push_back({int32_t(l[7 * i]), {l[7 * i + 1], l[7 * i + 2], l[7 * i + 3]},
+                                     {l[7 * i + 4], l[7 * i + 5], l[7 * i + 6]}});
+            const double *c = camera.data();
+            s->camera = {{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, {c[6], c[7], c[8]}, {c[9], c[10], c[11]}, c[12]};
+            s->ambient = {shading.data()[0], shading.data()[1], shading.data()[2]};
+            s->background = {shading.data()[3], shading.data()[4], shading.data()[5]};
+            nb::gil_scoped_release release;
+            s->finalize();
+        },
+        "cell_kind"_a, "cell_params"_a, "cell_texel"_a, "cell_material"_a, "node_child"_a, "node_density"_a,
+        "node_normal"_a, "node_albedo"_a, "texel_root"_a, "mesh_tris"_a, "mesh_material"_a, "lights"_a,
+        "camera"_a, "shading"_a, "mode"_a)
+        .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
+        .def_prop_ro("n_boundary_triangles", [](const Scene &s) { return s.boundary_info.size(); });
+
+    m.def("render_rows", [](const Scene &s, int y0, int y1, int threads, Out<float, -1, -1, 4> rgba,
+                            Out<float, -1, -1, 4> aov) {
+        int h = int(rgba.shape(0)), w = int(rgba.shape(1));
+        if (aov.shape(0) != rgba.shape(0) || aov.shape(1) != rgba.shape(1))
+            throw std::invalid_argument("render_rows: rgba and aov shapes differ");
+        if (y0 < 0 || y1 > h || y0 > y1) throw std::invalid_argument("render_rows: bad row range");
+        float *p = rgba.data(), *a = aov.data();
+        nb::gil_scoped_release release;
+        render_rows(s, w, h, y0, y1, threads, p, a);
+    }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a, "aov"_a);
+
+    m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction) {
+        std::vector<Crossing> rec;
+        Accum a;
+        {
+            nb::gil_scoped_release release;
+            a = trace_ray(s, row(origin.data(), 0), row(direction.data(), 0), &rec);
+        }
+        std::vector<double> t, U;
+        std::vector<int32_t> cell, axis, evals;
+        for (const Crossing &c : rec) {
+            t.push_back(c.t);
+            U.insert(U.end(), {c.U.x, c.U.y, c.U.z});
+            cell.push_back(c.cell);
+            axis.push_back(c.axis);
+            evals.push_back(c.evals);
+        }
+        nb::dict out;
+        out["t"] = t;
+        out["U"] = U;
+        out["cell"] = cell;
+        out["axis"] = axis;
+        out["evals"] = evals;
+        out["rgb"] = nb::make_tuple(a.rgb.x, a.rgb.y, a.rgb.z);
+        out["transmittance"] = a.T;
+        out["total_evals"] = a.evals;
+        return out;
+    }, "scene"_a, "origin"_a, "direction"_a);
+}

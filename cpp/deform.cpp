@@ -1,0 +1,250 @@
+#include "deform.h"
+
+#include <algorithm>
+
+namespace vtex {
+
+int param_count(Kind kind) {
+    switch (kind) {
+        case Kind::Affine: return kPlacementSize;
+        case Kind::Trilinear: return kPlacementSize + 24;
+        case Kind::Tricubic: return kPlacementSize + 192;
+        case Kind::Twist: return kPlacementSize + 3;
+        case Kind::Bend: return kPlacementSize + 5;
+        case Kind::Taper: return kPlacementSize + 3;
+    }
+    return -1;
+}
+
+bool Deformation::init(Kind k, const double *params) {
+    kind = k;
+    int n = param_count(k);
+    std::copy(params, params + n, p);
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) A.m[r][c] = p[3 * r + c];
+    b = {p[9], p[10], p[11]};
+    return inverse(A, A_inv);
+}
+
+namespace {
+
+// Cubic Bernstein basis and derivative at x.
+inline void bernstein3(double x, double B[4], double dB[4]) {
+    double y = 1 - x;
+    B[0] = y * y * y;
+    B[1] = 3 * x * y * y;
+    B[2] = 3 * x * x * y;
+    B[3] = x * x * x;
+    dB[0] = -3 * y * y;
+    dB[1] = 3 * y * y - 6 * x * y;
+    dB[2] = 6 * x * y - 3 * x * x;
+    dB[3] = 3 * x * x;
+}
+
+// sin(t)/t and (1-cos t)/t, stable near t = 0 (Barr's bend at small curvature).
+inline double sinc(double t) { return std::fabs(t) < 1e-6 ? 1 - t * t / 6 : std::sin(t) / t; }
+inline double cosc(double t) {
+    if (std::fabs(t) < 1e-6) return t / 2;
+    double s = std::sin(t / 2);
+    return 2 * s * s / t;
+}
+
+// Base maps f and their Jacobians, in the cell's own frame (before the placement).
+void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
+    const double *q = T.p + kPlacementSize;
+    switch (T.kind) {
+        case Kind::Affine: {
+            if (F) *F = U;
+            if (Jf) *Jf = Mat3{};
+            return;
+        }
+        case Kind::Trilinear: {
+            double w[3][2] = {{1 - U.x, U.x}, {1 - U.y, U.y}, {1 - U.z, U.z}};
+            const double dw[2] = {-1, 1};
+            Vec3 X, du, dv, dw3;
+            for (int c = 0; c < 2; ++c)
+                for (int b = 0; b < 2; ++b)
+                    for (int a = 0; a < 2; ++a) {
+                        const double *P = q + 3 * (a + 2 * b + 4 * c);
+                        Vec3 Pv{P[0], P[1], P[2]};
+                        X = X + (w[0][a] * w[1][b] * w[2][c]) * Pv;
+                        du = du + (dw[a] * w[1][b] * w[2][c]) * Pv;
+                        dv = dv + (w[0][a] * dw[b] * w[2][c]) * Pv;
+                        dw3 = dw3 + (w[0][a] * w[1][b] * dw[c]) * Pv;
+                    }
+            if (F) *F = X;
+            if (Jf) { Jf->set_col(0, du); Jf->set_col(1, dv); Jf->set_col(2, dw3); }
+            return;
+        }
+        case Kind::Tricubic: {
+            double Bu[4], Bv[4], Bw[4], dBu[4], dBv[4], dBw[4];
+            bernstein3(U.x, Bu, dBu);
+            bernstein3(U.y, Bv, dBv);
+            bernstein3(U.z, Bw, dBw);
+            Vec3 X, du, dv, dw;
+            for (int k = 0; k < 4; ++k)
+                for (int j = 0; j < 4; ++j) {
+                    // Sum over i first: the inner loop reuses the (j, k) weights.
+                    Vec3 s, sd;
+                    for (int i = 0; i < 4; ++i) {
+                        const double *P = q + 3 * (i + 4 * j + 16 * k);
+                        Vec3 Pv{P[0], P[1], P[2]};
+                        s = s + Bu[i] * Pv;
+                        sd = sd + dBu[i] * Pv;
+                    }
+                    X = X + (Bv[j] * Bw[k]) * s;
+                    du = du + (Bv[j] * Bw[k]) * sd;
+                    dv = dv + (dBv[j] * Bw[k]) * s;
+                    dw = dw + (Bv[j] * dBw[k]) * s;
+                }
+            if (F) *F = X;
+            if (Jf) { Jf->set_col(0, du); Jf->set_col(1, dv); Jf->set_col(2, dw); }
+            return;
+        }
+        case Kind::Twist: {
+            double cu = q[0], cv = q[1], k = q[2];
+            double th = k * U.z, C = std::cos(th), S = std::sin(th);
+            double du = U.x - cu, dv = U.y - cv;
+            if (F) *F = {cu + C * du - S * dv, cv + S * du + C * dv, U.z};
+            if (Jf) {
+                Jf->set_col(0, {C, S, 0});
+                Jf->set_col(1, {-S, C, 0});
+                Jf->set_col(2, {k * (-S * du - C * dv), k * (C * du - S * dv), 1});
+            }
+            return;
+        }
+        case Kind::Bend: {
+            double u0 = q[0], w0 = q[1], k = q[2], wmin = q[3], wmax = q[4];
+            double wh = std::clamp(U.z, wmin, wmax);
+            double in = (U.z > wmin && U.z < wmax) ? 1.0 : 0.0;
+            double phi = wh - w0, th = k * phi, C = std::cos(th), S = std::sin(th);
+            double du = U.x - u0, dw = U.z - wh;
+            if (F)
+                *F = {u0 + C * du + phi * cosc(th) + S * dw, U.y,
+                      w0 + phi * sinc(th) - S * du + C * dw};
+            if (Jf) {
+                double g = 1 - in * k * du;
+                Jf->set_col(0, {C, 0, -S});
+                Jf->set_col(1, {0, 1, 0});
+                Jf->set_col(2, {g * S, 0, g * C});
+            }
+            return;
+        }
+        case Kind::Taper: {
+            double cu = q[0], cv = q[1], k = q[2];
+            double s = 1 + k * U.z, du = U.x - cu, dv = U.y - cv;
+            if (F) *F = {cu + s * du, cv + s * dv, U.z};
+            if (Jf) {
+                Jf->set_col(0, {s, 0, 0});
+                Jf->set_col(1, {0, s, 0});
+                Jf->set_col(2, {k * du, k * dv, 1});
+            }
+            return;
+        }
+    }
+}
+
+}  // namespace
+
+void Deformation::eval(const Vec3 &U, Vec3 *X, Mat3 *J) const {
+    Vec3 F;
+    Mat3 Jf;
+    eval_base(*this, U, X ? &F : nullptr, J ? &Jf : nullptr);
+    if (X) *X = A * F + b;
+    if (J) *J = A * Jf;
+}
+
+bool Deformation::exact_inverse(const Vec3 &X, Vec3 &U) const {
+    Vec3 F = A_inv * (X - b);
+    const double *q = p + kPlacementSize;
+    switch (kind) {
+        case Kind::Affine: U = F; return true;
+        case Kind::Twist: {
+            double th = q[2] * F.z, C = std::cos(th), S = std::sin(th);
+            double a = F.x - q[0], c = F.y - q[1];
+            U = {q[0] + C * a + S * c, q[1] - S * a + C * c, F.z};
+            return true;
+        }
+        case Kind::Taper: {
+            double s = 1 + q[2] * F.z;
+            U = {q[0] + (F.x - q[0]) / s, q[1] + (F.y - q[1]) / s, F.z};
+            return true;
+        }
+        case Kind::Bend: {
+            double u0 = q[0], w0 = q[1], k = q[2], wmin = q[3], wmax = q[4];
+            if (std::fabs(k) < 1e-12) { U = F; return true; }
+            // In the bent range, F lies on a circle about (u0 + 1/k, w0) at angle k (w - w0).
+            double sg = k > 0 ? 1 : -1, cu = u0 + 1 / k;
+            double th = std::atan2(sg * (F.z - w0), -sg * (F.x - cu));
+            double rho = sg * std::hypot(F.x - cu, F.z - w0);
+            double wh = w0 + th / k;
+            if (wh > wmin && wh < wmax) { U = {u0 + 1 / k - rho, F.y, wh}; return true; }
+            // Outside the range the map is rigid: undo the rotation by the end angle.
+            double we = wh >= wmax ? wmax : wmin, phi = we - w0, t = k * phi;
+            double C = std::cos(t), S = std::sin(t);
+            double a = F.x - u0 - phi * cosc(t), c = F.z - w0 - phi * sinc(t);
+            U = {u0 + C * a - S * c, F.y, we + S * a + C * c};
+            return true;
+        }
+        default: return false;
+    }
+}
+
+InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter,
+                    double margin) {
+    auto clip = [margin](Vec3 U) {
+        for (int i = 0; i < 3; ++i) U[i] = std::clamp(U[i], -margin, 1 + margin);
+        return U;
+    };
+    InverseResult res;
+    Vec3 U = clip(U0), TU;
+    T.eval(U, &TU, &res.J);
+    res.evals = 1;
+    Vec3 r = X - TU;
+    double rn = norm(r);
+    for (int it = 0; it < max_iter; ++it) {
+        Mat3 Ji;
+        if (!inverse(res.J, Ji)) break;
+        Vec3 dU = Ji * r;
+        if (max_abs(dU) < tol) {
+            res.U = U + dU;
+            res.converged = true;
+            return res;
+        }
+        // Damped step: halve while the residual grows, so that Newton cannot run away.
+        double lambda = 1;
+        Vec3 Un, TUn;
+        Mat3 Jn;
+        double rnn = 0;
+        for (int h = 0; h < 12; ++h, lambda *= 0.5) {
+            Un = clip(U + lambda * dU);
+            T.eval(Un, &TUn, &Jn);
+            ++res.evals;
+            rnn = norm(X - TUn);
+            if (rnn < rn) break;
+        }
+        if (!(rnn < rn)) break;  // no descent left: outside the cell, or at round-off
+        U = Un;
+        r = X - TUn;
+        rn = rnn;
+        res.J = Jn;
+    }
+    res.U = U;
+    return res;
+}
+
+double min_det(const Deformation &T, int n, Vec3 *where) {
+    double best = INFINITY;
+    for (int k = 0; k <= n; ++k)
+        for (int j = 0; j <= n; ++j)
+            for (int i = 0; i <= n; ++i) {
+                Vec3 U{double(i) / n, double(j) / n, double(k) / n};
+                Mat3 J;
+                T.eval(U, nullptr, &J);
+                double d = det(J);
+                if (d < best) { best = d; if (where) *where = U; }
+            }
+    return best;
+}
+
+}  // namespace vtex

@@ -1,0 +1,59 @@
+// Deformations T: texel space [0,1]^3 -> scene space, and their inversion (the paper's invT).
+//
+// Every deformation is a base map f (identity, trilinear, tricubic or one of Barr's twist,
+// bend, taper) followed by a placement X = A f(U) + b. The parameter block layout is shared
+// with the Python layer (vtex/deform.py):
+//   p[0..8]  A, row-major     p[9..11] b     p[12..] kind-specific (see Kind)
+#pragma once
+#include <cstdint>
+#include "linalg.h"
+
+namespace vtex {
+
+enum class Kind : int32_t {
+    Affine = 0,     // no extra parameters: X = A U + b
+    Trilinear = 1,  // 8 corners, index a + 2b + 4c (a along u), 24 values
+    Tricubic = 2,   // 4x4x4 Bezier control points, index i + 4j + 16k, 192 values
+    Twist = 3,      // cu, cv, k: rotation by k*w about the w axis through (cu, cv)
+    Bend = 4,       // u0, w0, k, wmin, wmax: the w axis bent towards +u with curvature k
+    Taper = 5,      // cu, cv, k: (u, v) scaled by 1 + k*w about (cu, cv)
+};
+
+constexpr int kPlacementSize = 12;
+constexpr int kMaxParams = kPlacementSize + 192;
+int param_count(Kind kind);  // total block size for a kind, or -1 if unknown
+
+struct Deformation {
+    Kind kind = Kind::Affine;
+    double p[kMaxParams] = {};
+    Mat3 A, A_inv;
+    Vec3 b;
+
+    // Builds from a parameter block of param_count(kind) doubles; false if A is singular.
+    bool init(Kind kind, const double *params);
+
+    // One evaluation of the map at U: fills X = T(U) and/or J = dT/dU (either may be null).
+    // T and J share their basis weights, so one call is one evaluation whatever it returns.
+    void eval(const Vec3 &U, Vec3 *X, Mat3 *J) const;
+
+    // Closed-form inverse for affine and Barr kinds (test oracle); false for the others.
+    bool exact_inverse(const Vec3 &X, Vec3 &U) const;
+};
+
+struct InverseResult {
+    Vec3 U;
+    Mat3 J;          // Jacobian at the last evaluated point (reused by callers, as the paper suggests)
+    int evals = 0;   // evaluations of T/J spent
+    bool converged = false;
+};
+
+// Newton inversion (invT): U += J^-1 (X - T(U)) from the warm start U0, kept inside the cell
+// grown by `margin`, with step halving when the residual grows. Converged when the Newton
+// step is below `tol` in texel units; the final step is applied (quadratic convergence).
+InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol = 1e-10,
+                    int max_iter = 50, double margin = 0.25);
+
+// Minimum of det J over an (n+1)^3 lattice of the cell, with the lattice point where it occurs.
+double min_det(const Deformation &T, int n, Vec3 *where = nullptr);
+
+}  // namespace vtex

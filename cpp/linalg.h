@@ -1,0 +1,85 @@
+// Small fixed-size linear algebra for the core: 3-vectors and 3x3 matrices in double.
+#pragma once
+#include <cmath>
+
+namespace vtex {
+
+struct Vec3 {
+    double x = 0, y = 0, z = 0;
+    double &operator[](int i) { return (&x)[i]; }
+    double operator[](int i) const { return (&x)[i]; }
+};
+
+inline Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+inline Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+inline Vec3 operator-(Vec3 a) { return {-a.x, -a.y, -a.z}; }
+inline Vec3 operator*(double s, Vec3 a) { return {s * a.x, s * a.y, s * a.z}; }
+inline Vec3 operator*(Vec3 a, Vec3 b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
+inline double dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline Vec3 cross(Vec3 a, Vec3 b) {
+    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+inline double norm(Vec3 a) { return std::sqrt(dot(a, a)); }
+inline double max_abs(Vec3 a) { return std::fmax(std::fabs(a.x), std::fmax(std::fabs(a.y), std::fabs(a.z))); }
+inline Vec3 normalize(Vec3 a) {
+    double n = norm(a);
+    return n > 0 ? (1.0 / n) * a : a;
+}
+
+// Row-major 3x3 matrix; m[r][c]. Jacobians are stored with column c = dT/du_c.
+struct Mat3 {
+    double m[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    Vec3 col(int c) const { return {m[0][c], m[1][c], m[2][c]}; }
+    void set_col(int c, Vec3 v) { m[0][c] = v.x; m[1][c] = v.y; m[2][c] = v.z; }
+};
+
+inline Vec3 operator*(const Mat3 &A, Vec3 v) {
+    return {A.m[0][0] * v.x + A.m[0][1] * v.y + A.m[0][2] * v.z,
+            A.m[1][0] * v.x + A.m[1][1] * v.y + A.m[1][2] * v.z,
+            A.m[2][0] * v.x + A.m[2][1] * v.y + A.m[2][2] * v.z};
+}
+inline Mat3 operator*(const Mat3 &A, const Mat3 &B) {
+    Mat3 C;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c)
+            C.m[r][c] = A.m[r][0] * B.m[0][c] + A.m[r][1] * B.m[1][c] + A.m[r][2] * B.m[2][c];
+    return C;
+}
+inline Mat3 transpose(const Mat3 &A) {
+    Mat3 T;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) T.m[r][c] = A.m[c][r];
+    return T;
+}
+inline double det(const Mat3 &A) {
+    return A.m[0][0] * (A.m[1][1] * A.m[2][2] - A.m[1][2] * A.m[2][1]) -
+           A.m[0][1] * (A.m[1][0] * A.m[2][2] - A.m[1][2] * A.m[2][0]) +
+           A.m[0][2] * (A.m[1][0] * A.m[2][1] - A.m[1][1] * A.m[2][0]);
+}
+// Inverse through the adjugate; returns false (and leaves out untouched) when singular.
+inline bool inverse(const Mat3 &A, Mat3 &out) {
+    double d = det(A);
+    if (!(std::fabs(d) > 1e-300)) return false;
+    double s = 1.0 / d;
+    const auto &m = A.m;
+    out.m[0][0] = s * (m[1][1] * m[2][2] - m[1][2] * m[2][1]);
+    out.m[0][1] = s * (m[0][2] * m[2][1] - m[0][1] * m[2][2]);
+    out.m[0][2] = s * (m[0][1] * m[1][2] - m[0][2] * m[1][1]);
+    out.m[1][0] = s * (m[1][2] * m[2][0] - m[1][0] * m[2][2]);
+    out.m[1][1] = s * (m[0][0] * m[2][2] - m[0][2] * m[2][0]);
+    out.m[1][2] = s * (m[0][2] * m[1][0] - m[0][0] * m[1][2]);
+    out.m[2][0] = s * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    out.m[2][1] = s * (m[0][1] * m[2][0] - m[0][0] * m[2][1]);
+    out.m[2][2] = s * (m[0][0] * m[1][1] - m[0][1] * m[1][0]);
+    return true;
+}
+// Solves [a b c] x = r by Cramer's rule; false when the columns are (nearly) dependent.
+inline bool solve_columns(Vec3 a, Vec3 b, Vec3 c, Vec3 r, Vec3 &x) {
+    double d = dot(a, cross(b, c));
+    double scale = norm(a) * norm(b) * norm(c);
+    if (!(std::fabs(d) > 1e-14 * scale)) return false;
+    x = {dot(r, cross(b, c)) / d, dot(a, cross(r, c)) / d, dot(a, cross(b, r)) / d};
+    return true;
+}
+
+}  // namespace vtex

@@ -1,0 +1,45 @@
+// The texel octree as the core sees it: flat node arrays, children of a node stored as eight
+// consecutive nodes (index child + (x + 2y + 4z)), every node holding filtered values.
+#pragma once
+#include <algorithm>
+#include <cstdint>
+#include "linalg.h"
+
+namespace vtex {
+
+struct Octree {
+    const int32_t *child = nullptr;   // first child, or -1 for a leaf
+    const float *density = nullptr;   // per node
+    const float *normal = nullptr;    // per node, 3 floats (texel space, may be zero)
+    const float *albedo = nullptr;    // per node, 3 floats
+    int32_t root = 0;
+};
+
+struct Node {
+    int32_t index;
+    int level;
+    Vec3 lo, hi;
+};
+
+// The leaf containing U; ties on a split plane go to the side the direction Du points to,
+// so that a point exactly on a slice lands in the node the ray is entering.
+inline Node locate(const Octree &t, Vec3 U, Vec3 Du) {
+    Node n{t.root, 0, {0, 0, 0}, {1, 1, 1}};
+    double size = 1;
+    for (int a = 0; a < 3; ++a) U[a] = std::clamp(U[a], 0.0, 1.0);
+    while (t.child[n.index] >= 0) {
+        size *= 0.5;
+        int bits = 0;
+        for (int a = 0; a < 3; ++a) {
+            double mid = n.lo[a] + size;
+            bool up = U[a] > mid || (U[a] == mid && Du[a] > 0);
+            if (up) { bits |= 1 << a; n.lo[a] = mid; }
+        }
+        n.index = t.child[n.index] + bits;
+        ++n.level;
+    }
+    n.hi = n.lo + Vec3{size, size, size};
+    return n;
+}
+
+}  // namespace vtex

@@ -1,0 +1,445 @@
+#include "render.h"
+
+#include <algorithm>
+#include <atomic>
+#include <thread>
+
+namespace vtex {
+
+namespace {
+
+constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops (early termination)
+constexpr double kSliceTol = 1e-5;     // Newton step (texel units) below which a crossing is accepted
+constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
+constexpr int kMaxCrossings = 1 << 20; // per cell visit: a guard against a walk that cannot progress
+
+// Face f = 2*axis + side of the unit cube, parametrised by the other two axes (p, q).
+inline void face_axes(int f, int &a, int &a1, int &a2) {
+    a = f / 2;
+    a1 = (a + 1) % 3;
+    a2 = (a + 2) % 3;
+}
+inline Vec3 face_point(int f, double p, double q) {
+    int a, a1, a2;
+    face_axes(f, a, a1, a2);
+    Vec3 U;
+    U[a] = f % 2;
+    U[a1] = p;
+    U[a2] = q;
+    return U;
+}
+
+int tessellation(Kind k) {
+    switch (k) {
+        case Kind::Affine: return 1;
+        case Kind::Trilinear: return 6;
+        default: return 16;
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
+
+double shadow_transmittance(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 L, double dist);
+
+Vec3 phong(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
+           double shininess, bool shadows) {
+    if (dot(N, d) < 0) N = -N;  // normals are undirected: face the viewer
+    Vec3 c = albedo * s.ambient;
+    for (const Light &l : s.lights) {
+        Vec3 L;
+        double dist = INFINITY;
+        if (l.type == 0) L = l.v;
+        else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
+        double nl = dot(N, L);
+        if (nl <= 0) continue;
+        double vis = shadows ? shadow_transmittance(s, scratch, P, L, dist) : 1.0;
+        if (vis <= 0) continue;
+        Vec3 H = normalize(d + L);
+        double spec = ks > 0 ? ks * std::pow(std::max(0.0, dot(N, H)), shininess) : 0;
+        c = c + (vis * nl) * (albedo * l.color) + (vis * spec) * l.color;
+    }
+    return c;
+}
+
+// ---------------------------------------------------------------------------------------
+// Walking a cell: node to node along the ray, each step ending on an exact slice crossing.
+
+struct Segment {
+    double t0, t1;
+    Vec3 U0, U1;
+    Mat3 J_inv;  // texel-from-scene Jacobian at the segment's start
+};
+
+// The curved stepper: reach_slice with a second-order predictor from the previous crossings.
+struct CurvedStepper {
+    const Deformation &T;
+    Vec3 O, D;
+    double t;
+    Vec3 U, Du;
+    Mat3 J_inv;
+    bool have_prev = false;
+    double t_prev = 0;
+    Vec3 Du_prev;
+    int64_t evals = 0;
+
+    void set_jacobian(const Mat3 &J) {
+        if (!inverse(J, J_inv)) J_inv = Mat3{};
+        Du = J_inv * D;
+    }
+
+    // Solves T(U) = O + tD with U[i] = c by Newton on (t, U[j], U[k]); warm-started.
+    bool reach_slice(int i, double c, double &tt, Vec3 &UU, Mat3 &J) {
+        int j = (i + 1) % 3, k = (i + 2) % 3;
+        UU[i] = c;
+        for (int it = 0; it < 30; ++it) {
+            Vec3 X;
+            T.eval(UU, &X, &J);
+            ++evals;
+            Vec3 r = O + tt * D - X, x;
+            if (!solve_columns(J.col(j), J.col(k), -D, r, x)) return false;
+            UU[j] += x.x;
+            UU[k] += x.y;
+            tt += x.z;
+            UU[j] = std::clamp(UU[j], -0.25, 1.25);
+            UU[k] = std::clamp(UU[k], -0.25, 1.25);
+            // |x.z| in texel units: the t-step times the texel-space speed along the ray.
+            double step = std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * max_abs(Du));
+            if (step < kSliceTol) return true;
+        }
+        return false;
+    }
+
+    // Advances to the exit of node n; false when the walk cannot go on.
+    bool next(const Node &n, Segment &seg, int &axis) {
+        Vec3 a{};  // dDu/dt, from the last two crossings
+        if (have_prev && t > t_prev) a = (1 / (t - t_prev)) * (Du - Du_prev);
+        // Predict the exit face: smallest positive root of U_i + s Du_i + s^2 a_i / 2 = bound.
+        double s_best = INFINITY;
+        int i_best = -1;
+        double c_best = 0;
+        for (int i = 0; i < 3; ++i) {
+            double v = Du[i];
+            if (v == 0) continue;
+            double bound = v > 0 ? n.hi[i] : n.lo[i], delta = bound - U[i];
+            double disc = v * v + 2 * a[i] * delta;
+            double s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
+            if (!(s >= 0)) s = 0;
+            if (s < s_best) { s_best = s; i_best = i; c_best = bound; }
+        }
+        if (i_best < 0) return false;
+        seg.t0 = t;
+        seg.U0 = U;
+        seg.J_inv = J_inv;
+        // Solve the crossing exactly; if the ray curved out through another face first, aim there.
+        double tt = t + s_best;
+        Vec3 UU = U + s_best * Du + (0.5 * s_best * s_best) * a;
+        Mat3 J;
+        int i = i_best;
+        double c = c_best;
+        for (int attempt = 0;; ++attempt) {
+            if (!reach_slice(i, c, tt, UU, J)) return false;
+            int worst = -1;
+            double excess = kInside;
+            for (int q = 0; q < 3; ++q) {
+                if (q == i) continue;
+                double e = std::max(n.lo[q] - UU[q], UU[q] - n.hi[q]);
+                if (e > excess) { excess = e; worst = q; }
+            }
+            if (worst < 0 || attempt == 2) break;
+            i = worst;
+            c = UU[worst] < n.lo[worst] ? n.lo[worst] : n.hi[worst];
+        }
+        if (!(tt >= t)) return false;  // the ray turned back: the cell is folded along it
+        have_prev = true;
+        t_prev = t;
+        Du_prev = Du;
+        t = tt;
+        U = UU;
+        set_jacobian(J);
+        seg.t1 = t;
+        seg.U1 = U;
+        axis = i;
+        return true;
+    }
+};
+
+// The straight stepper: the reference path of an affine cell, exact by division, no Newton.
+struct StraightStepper {
+    double t;
+    Vec3 U, Du;
+    Mat3 J_inv;
+    int64_t evals = 0;
+
+    bool next(const Node &n, Segment &seg, int &axis) {
+        double s_best = INFINITY;
+        int i_best = -1;
+        double c_best = 0;
+        for (int i = 0; i < 3; ++i) {
+            double v = Du[i];
+            if (v == 0) continue;
+            double bound = v > 0 ? n.hi[i] : n.lo[i];
+            double s = std::max(0.0, (bound - U[i]) / v);
+            if (s < s_best) { s_best = s; i_best = i; c_best = bound; }
+        }
+        if (i_best < 0) return false;
+        seg.t0 = t;
+        seg.U0 = U;
+        seg.J_inv = J_inv;
+        t += s_best;
+        U = U + s_best * Du;
+        U[i_best] = c_best;
+        seg.t1 = t;
+        seg.U1 = U;
+        axis = i_best;
+        return true;
+    }
+};
+
+struct Walk {
+    const Scene &s;
+    std::vector<TriHit> &scratch;
+    Vec3 O, D;
+    bool shading;  // false for shadow rays: optical depth only
+    Accum &acc;
+    std::vector<Crossing> *record;
+};
+
+// Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
+template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double tmax) {
+    const Cell &cell = w.s.cells[ci];
+    const Octree &tree = w.s.texels[cell.texel];
+    if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
+    Segment seg;
+    for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
+        Node node = locate(tree, st.U, st.Du);
+        int axis = 0;
+        int64_t e0 = st.evals;
+        if (!st.next(node, seg, axis)) break;
+        ++w.acc.crossings;
+        if (w.record) w.record->push_back({ci, axis, int32_t(st.evals - e0), seg.t1, seg.U1});
+        double t1 = std::min(seg.t1, tmax);
+        float rho = tree.density[node.index];
+        if (rho > 0 && t1 > seg.t0) {
+            // Optical depth in texel space: deformation does not change the micro-elements crossed.
+            double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
+            double tau = cell.kappa * rho * frac * norm(seg.U1 - seg.U0);
+            double alpha = 1 - std::exp(-tau);
+            if (w.shading) {
+                const float *no = tree.normal + 3 * size_t(node.index);
+                const float *al = tree.albedo + 3 * size_t(node.index);
+                Vec3 No{no[0], no[1], no[2]}, d = -w.D;
+                Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
+                double tm = 0.5 * (seg.t0 + t1);
+                Vec3 c = phong(w.s, w.scratch, w.O + tm * w.D, Ns, d, Vec3{al[0], al[1], al[2]}, cell.specular,
+                               cell.shininess, false);
+                w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
+                if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
+            }
+            w.acc.T *= 1 - alpha;
+            if (w.acc.T < kOpaque) { w.acc.T = 0; return t1; }
+        }
+        if (seg.t1 >= tmax) return tmax;
+        // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
+        double c = st.U[axis];
+        if ((c <= 0 && st.Du[axis] < 0) || (c >= 1 && st.Du[axis] > 0)) return seg.t1;
+    }
+    return st.t;
+}
+
+// Refines a hit on a tessellated face to the true deformed face: Newton on (t, p, q).
+bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int face, double &t, double &p, double &q, Mat3 &J,
+                  int64_t &evals) {
+    int a, a1, a2;
+    face_axes(face, a, a1, a2);
+    for (int it = 0; it < 20; ++it) {
+        Vec3 X, x;
+        T.eval(face_point(face, p, q), &X, &J);
+        ++evals;
+        if (!solve_columns(J.col(a1), J.col(a2), -D, O + t * D - X, x)) return false;
+        p += x.x;
+        q += x.y;
+        t += x.z;
+        Mat3 Ji;
+        double speed = inverse(J, Ji) ? max_abs(Ji * D) : 1;
+        if (std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * speed) < 1e-10)
+            return p >= -1e-9 && p <= 1 + 1e-9 && q >= -1e-9 && q <= 1 + 1e-9;
+        if (std::fabs(p - 0.5) > 1 || std::fabs(q - 0.5) > 1) return false;  // ran off the face
+    }
+    return false;
+}
+
+// All cells along the ray in (tmin, tmax), front to back, composited into w.acc.
+void march_cells(Walk &w, double tmin, double tmax) {
+    const Scene &s = w.s;
+    if (s.mode == RayMode::Straight) {
+        // Reference path: slab test in texel space, then an exact linear walk.
+        std::vector<std::pair<double, int>> order;
+        for (size_t ci = 0; ci < s.cells.size(); ++ci) {
+            const Deformation &T = s.cells[ci].T;
+            Vec3 U0 = T.A_inv * (w.O - T.b), Du = T.A_inv * w.D;
+            double t0 = tmin, t1 = tmax;
+            for (int a = 0; a < 3 && t0 <= t1; ++a) {
+                double ta = (0 - U0[a]) / Du[a], tb = (1 - U0[a]) / Du[a];
+                if (ta > tb) std::swap(ta, tb);
+                if (Du[a] == 0) { ta = U0[a] >= 0 && U0[a] <= 1 ? -INFINITY : INFINITY; tb = -ta; }
+                t0 = std::max(t0, ta);
+                t1 = std::min(t1, tb);
+            }
+            if (t0 < t1) order.push_back({t0, int(ci)});
+        }
+        std::sort(order.begin(), order.end());
+        for (auto [t0, ci] : order) {
+            const Deformation &T = s.cells[ci].T;
+            StraightStepper st{t0, T.A_inv * (w.O + t0 * w.D - T.b), T.A_inv * w.D, T.A_inv};
+            for (int a = 0; a < 3; ++a) st.U[a] = std::clamp(st.U[a], 0.0, 1.0);
+            walk_cell(w, ci, st, tmax);
+            if (w.acc.T == 0) return;
+        }
+        return;
+    }
+    size_t base = w.scratch.size();
+    s.boundary.all(w.O, w.D, tmin, tmax, w.scratch);
+    std::sort(w.scratch.begin() + base, w.scratch.end(),
+              [](const TriHit &x, const TriHit &y) { return x.t < y.t; });
+    std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
+    for (size_t h = base; h < w.scratch.size(); ++h) {
+        TriHit hit = w.scratch[h];
+        const Scene::BoundaryTri &bt = s.boundary_info[s.boundary.original_index(hit.prim)];
+        bool skip = false;
+        for (auto &[c, t_exit] : done)
+            if (c == bt.cell && hit.t <= t_exit + 1e-9 * (1 + std::fabs(t_exit))) skip = true;
+        if (skip) continue;
+        const Cell &cell = s.cells[bt.cell];
+        double b0 = 1 - hit.b1 - hit.b2;
+        double p = b0 * bt.pq[0][0] + hit.b1 * bt.pq[1][0] + hit.b2 * bt.pq[2][0];
+        double q = b0 * bt.pq[0][1] + hit.b1 * bt.pq[1][1] + hit.b2 * bt.pq[2][1];
+        double t = hit.t;
+        Mat3 J;
+        if (!refine_entry(cell.T, w.O, w.D, bt.face, t, p, q, J, w.acc.evals)) continue;
+        if (t >= tmax || t <= tmin) continue;
+        CurvedStepper st{cell.T, w.O, w.D, t};
+        st.U = face_point(bt.face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+        st.set_jacobian(J);
+        int a = bt.face / 2;
+        bool inward = bt.face % 2 ? st.Du[a] < 0 : st.Du[a] > 0;
+        if (!inward) continue;  // an exit point of a cell entered before tmin
+        double t_exit = walk_cell(w, bt.cell, st, tmax);
+        w.acc.evals += st.evals;
+        done.push_back({bt.cell, t_exit});
+        if (w.acc.T == 0) break;
+    }
+    w.scratch.resize(base);
+}
+
+double shadow_transmittance(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 L, double dist) {
+    double eps = 1e-7 * (1 + max_abs(P));
+    if (s.meshes.any(P, L, eps, dist)) return 0;
+    Accum acc;
+    Walk w{s, scratch, P, L, false, acc, nullptr};
+    march_cells(w, eps, dist);
+    return acc.T;
+}
+
+Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<TriHit> &scratch, std::vector<Crossing> *record) {
+    Accum acc;
+    TriHit mh;
+    bool mesh = s.meshes.closest(O, D, 0, INFINITY, mh);
+    double tmax = mesh ? mh.t : INFINITY;
+    Walk w{s, scratch, O, D, true, acc, record};
+    march_cells(w, 0, tmax);
+    if (acc.T > 0 && mesh) {
+        const Triangle &tri = s.meshes.triangle(mh.prim);
+        const float *m = &s.mesh_material[5 * size_t(s.meshes.original_index(mh.prim))];
+        Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + mh.t * D;
+        if (dot(N, D) > 0) N = -N;
+        P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
+        Vec3 c = phong(s, scratch, P, N, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], true);
+        acc.rgb = acc.rgb + acc.T * c;
+        if (acc.T > 0.5) acc.depth = mh.t;
+        acc.T = 0;
+    }
+    return acc;
+}
+
+}  // namespace
+
+void Scene::finalize() {
+    for (Octree &o : texels) {
+        o.child = node_child.data();
+        o.density = node_density.data();
+        o.normal = node_normal.data();
+        o.albedo = node_albedo.data();
+    }
+    std::vector<Triangle> tris;
+    boundary_info.clear();
+    for (size_t ci = 0; ci < cells.size(); ++ci) {
+        const Deformation &T = cells[ci].T;
+        int n = tessellation(T.kind);
+        for (int f = 0; f < 6; ++f)
+            for (int j = 0; j < n; ++j)
+                for (int i = 0; i < n; ++i) {
+                    double p0 = double(i) / n, p1 = double(i + 1) / n, q0 = double(j) / n, q1 = double(j + 1) / n;
+                    double quad[4][2] = {{p0, q0}, {p1, q0}, {p1, q1}, {p0, q1}};
+                    Vec3 X[4];
+                    for (int v = 0; v < 4; ++v) T.eval(face_point(f, quad[v][0], quad[v][1]), &X[v], nullptr);
+                    for (int tri = 0; tri < 2; ++tri) {
+                        int ids[3] = {0, 1 + tri, 2 + tri};
+                        tris.push_back({X[ids[0]], X[ids[1]], X[ids[2]]});
+                        BoundaryTri bt{int32_t(ci), f, {}};
+                        for (int v = 0; v < 3; ++v) {
+                            bt.pq[v][0] = quad[ids[v]][0];
+                            bt.pq[v][1] = quad[ids[v]][1];
+                        }
+                        boundary_info.push_back(bt);
+                    }
+                }
+    }
+    boundary.build(tris);
+    meshes.build(mesh_tris);
+}
+
+Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record) {
+    std::vector<TriHit> scratch;
+    return trace(scene, O, normalize(D), scratch, record);
+}
+
+void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
+    constexpr int kTile = 16;
+    int tiles_x = (width + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
+    int n_tiles = tiles_x * tiles_y;
+    std::atomic<int> next{0};
+    const Camera &cam = s.camera;
+    double aspect = double(width) / height;
+    auto worker = [&]() {
+        std::vector<TriHit> scratch;
+        for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
+            int tx = tile % tiles_x, ty = tile / tiles_x;
+            for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
+                for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) {
+                    // Pixel centres; image row 0 is the top of the picture.
+                    double sx = (2 * (x + 0.5) / width - 1) * cam.tan_half_fov * aspect;
+                    double sy = (1 - 2 * (y + 0.5) / height) * cam.tan_half_fov;
+                    Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
+                    Accum a = trace(s, cam.eye, D, scratch, nullptr);
+                    Vec3 c = a.rgb + a.T * s.background;
+                    size_t k = size_t(y) * width + x;
+                    rgba[4 * k + 0] = float(c.x);
+                    rgba[4 * k + 1] = float(c.y);
+                    rgba[4 * k + 2] = float(c.z);
+                    rgba[4 * k + 3] = float(1 - a.T);
+                    aov[4 * k + 0] = float(a.depth);
+                    aov[4 * k + 1] = float(a.evals);
+                    aov[4 * k + 2] = float(a.crossings);
+                    aov[4 * k + 3] = float(a.first_cell);
+                }
+        }
+    };
+    threads = std::max(1, std::min(threads, n_tiles));
+    if (threads == 1) { worker(); return; }
+    std::vector<std::thread> pool;
+    for (int i = 0; i < threads; ++i) pool.emplace_back(worker);
+    for (auto &t : pool) t.join();
+}
+
+}  // namespace vtex

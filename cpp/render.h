@@ -1,0 +1,82 @@
+// The curved-ray renderer: cells (deformations holding texels), opaque triangle meshes,
+// lights and a pinhole camera, rendered tile by tile on worker threads.
+//
+// Per pixel (paper section 2): intersect the straight ray with the tessellated boundary of
+// every cell, refine the entry point on the true deformed face by Newton, then walk the
+// texel's octree node by node with reach_slice, compositing front to back; shading uses
+// N_s = normalize(J^-T N_o) (section 3). Opaque meshes are shaded with shadow rays that
+// accumulate optical depth through the cells along curved rays.
+#pragma once
+#include <cstdint>
+#include <vector>
+#include "bvh.h"
+#include "deform.h"
+#include "octree.h"
+
+namespace vtex {
+
+enum class RayMode : int32_t { Curved = 0, Straight = 1 };
+
+struct Cell {
+    Deformation T;
+    int32_t texel = 0;
+    double kappa = 1, specular = 0, shininess = 1;  // optical density scale and Phong terms
+};
+
+struct Light {
+    int32_t type = 0;  // 0: directional (v = unit direction towards the light); 1: point (v = position)
+    Vec3 v, color;
+};
+
+struct Camera {
+    Vec3 eye, forward, right, up;  // orthonormal frame
+    double tan_half_fov = 0.5;
+};
+
+// What a walk along one ray accumulates.
+struct Accum {
+    Vec3 rgb;
+    double T = 1;  // transmittance so far
+    double depth = INFINITY;
+    int64_t evals = 0, crossings = 0;
+    int32_t first_cell = -1;
+};
+
+// One slice crossing, recorded by trace_ray for debugging and for checking exactness.
+struct Crossing {
+    int32_t cell, axis, evals;
+    double t;
+    Vec3 U;
+};
+
+struct Scene {
+    std::vector<Cell> cells;
+    std::vector<int32_t> node_child;
+    std::vector<float> node_density, node_normal, node_albedo;
+    std::vector<Octree> texels;
+    std::vector<Light> lights;
+    Camera camera;
+    Vec3 ambient, background;
+    RayMode mode = RayMode::Curved;
+
+    // Built by finalize(): the tessellated cell boundaries and the opaque meshes.
+    struct BoundaryTri { int32_t cell, face; double pq[3][2]; };
+    Bvh boundary, meshes;
+    std::vector<BoundaryTri> boundary_info;
+    std::vector<Triangle> mesh_tris;
+    std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess
+
+    // Tessellates cell faces (resolution by kind) and builds both BVHs.
+    void finalize();
+};
+
+// Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*4:
+// depth, evaluations, crossings, first cell id), using `threads` workers over 16x16 tiles.
+void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba,
+                 float *aov);
+
+// Walks one ray (origin O, direction D) through the scene and returns the accumulated result;
+// crossings are appended to `record` when it is not null.
+Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record);
+
+}  // namespace vtex
