@@ -1,1 +1,17 @@
-"""vtex."""
+"""vtex: volumetric textures rendered in deformed space by curving rays.
+
+The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cells of
+:mod:`vtex.deform` deformations holding texels make a :class:`Shell`; a :class:`Scene` with a
+:class:`Camera`, lights and opaque :class:`Mesh` es is rendered by :func:`render` into an
+:class:`Image` (EXR with AOVs, or PNG).
+"""
+
+from . import deform, implicit
+from .image import Image
+from .render import render
+from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
+from .texel import Texel
+
+__version__ = "0.1.0"
+__all__ = ["deform", "implicit", "Texel", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
+           "Scene", "render", "Image"]

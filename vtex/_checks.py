@@ -1,0 +1,68 @@
+"""Argument checks shared by the Python layer: each error names the argument, what came,
+and what was expected, and is raised before any work starts."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+
+def as_points(value, name: str, dim: int = 3) -> np.ndarray:
+    """Return `value` as a C-contiguous float64 array of shape (N, dim), or raise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of numbers of shape (N, {dim}), got {type(value).__name__}") from exc
+    if arr.ndim == 1 and arr.shape[0] == dim:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise ValueError(f"{name} must be finite; row {bad} is {arr[bad].tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+def as_array(value, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+    """Return `value` as an array of the given shape (-1 matches any length), finite, or raise."""
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of numbers of shape {shape}, got {type(value).__name__}") from exc
+    if arr.ndim != len(shape) or any(s != -1 and s != a for s, a in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if s == -1 else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got shape {arr.shape}")
+    if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {np.count_nonzero(~np.isfinite(arr))} non-finite values")
+    return np.ascontiguousarray(arr)
+
+
+def as_vector(value, name: str, dim: int = 3, nonzero: bool = False) -> np.ndarray:
+    arr = as_array(value, name, (dim,))
+    if nonzero and not np.linalg.norm(arr) > 0:
+        raise ValueError(f"{name} must be a non-zero vector, got {arr.tolist()}")
+    return arr
+
+
+def as_number(value, name: str, low: float | None = None, high: float | None = None,
+              low_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v}")
+    if high is not None and v > high:
+        raise ValueError(f"{name} must be <= {high}, got {v}")
+    return v
+
+
+def as_int(value, name: str, low: int | None = None, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+    v = int(value)
+    if (low is not None and v < low) or (high is not None and v > high):
+        raise ValueError(f"{name} must be in [{low}, {high}], got {v}")
+    return v

@@ -1,0 +1,360 @@
+"""Deformations of texel space: the maps ``T`` that carry a texel's unit cube into the scene.
+
+Every deformation maps texel coordinates ``U = (u, v, w)`` in the unit cube (``w`` is the
+height above the base surface) to scene points ``X = T(U)``. The maps are evaluated in the
+C++ core, vectorised over ``(N, 3)`` arrays:
+
+- :meth:`Deformation.forward` gives ``T(U)``;
+- :meth:`Deformation.jacobian` gives ``J = dT/dU`` as ``(N, 3, 3)`` (column ``c`` is ``dT/dU_c``);
+- :meth:`Deformation.inverse` inverts ``T`` by Newton's method, the paper's ``invT``
+  (section 2): warm start, ``U`` clipped to the cell so that the iteration cannot run away,
+  step halving when the residual grows, and the number of evaluations spent per point.
+
+Kinds: :class:`Affine`, :class:`Trilinear` (8 corners), :class:`Tricubic` (4x4x4 Bezier
+control points) and Barr's :class:`Twist`, :class:`Bend` and :class:`Taper`. Barr's maps and
+the affine map also have a closed-form inverse, :meth:`Deformation.exact_inverse`, which is
+what the Newton inverse is tested against.
+
+A deformation must be bijective on its cell: :meth:`Deformation.min_det` samples ``det J`` and
+:func:`folded_cells` reports, by index, the cells where ``det J <= 0``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from . import _core
+from ._checks import as_array, as_int, as_number, as_points
+
+__all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Twist", "Bend", "Taper",
+           "InverseResult", "folded_cells"]
+
+
+class InverseResult(NamedTuple):
+    """What :meth:`Deformation.inverse` returns."""
+
+    U: np.ndarray           #: (N, 3) texel coordinates
+    iterations: np.ndarray  #: (N,) evaluations of T/J spent per point (one per Newton step, plus halvings)
+    converged: np.ndarray   #: (N,) bool: the Newton step fell below `tol`
+
+
+class Deformation:
+    """Base class: a map from the unit cube of texel space into scene space.
+
+    A deformation is a base map ``f`` followed by a placement ``X = A f(U) + b``; the
+    parameters are one flat block shared with the core. Instances are immutable.
+    """
+
+    kind: int = -1
+
+    def __init__(self, params: np.ndarray):
+        params = np.ascontiguousarray(params, dtype=np.float64)
+        if params.shape != (_core.param_count(self.kind),):
+            raise ValueError(f"{type(self).__name__} takes {_core.param_count(self.kind)} parameters, "
+                             f"got shape {params.shape}")
+        if not np.all(np.isfinite(params)):
+            raise ValueError(f"{type(self).__name__}: control points and parameters must be finite, "
+                             f"got {np.count_nonzero(~np.isfinite(params))} non-finite values")
+        if abs(np.linalg.det(params[:9].reshape(3, 3))) < 1e-300:
+            raise ValueError(f"{type(self).__name__}: the placement matrix is singular")
+        params.setflags(write=False)
+        self._params = params
+
+    # -- the parameter block ------------------------------------------------------------
+    @property
+    def params(self) -> np.ndarray:
+        """The flat parameter block passed to the core (read-only)."""
+        return self._params
+
+    @property
+    def placement(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, b)`` of the placement ``X = A f(U) + b``."""
+        return self._params[:9].reshape(3, 3).copy(), self._params[9:12].copy()
+
+    @staticmethod
+    def _block(A, b, extra) -> np.ndarray:
+        A = np.eye(3) if A is None else as_array(A, "matrix", (3, 3))
+        b = np.zeros(3) if b is None else as_array(b, "offset", (3,))
+        return np.concatenate([A.ravel(), b, np.asarray(extra, dtype=np.float64).ravel()])
+
+    # -- evaluation -----------------------------------------------------------------------
+    def forward(self, U) -> np.ndarray:
+        """Scene points ``T(U)``.
+
+        Parameters
+        ----------
+        U : array_like, shape (N, 3)
+            Texel coordinates.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 3)
+
+        Examples
+        --------
+        >>> import vtex
+        >>> vtex.deform.Twist(rate=np.pi).forward([[1.0, 0.5, 1.0]]).round(6)
+        array([[0. , 0.5, 1. ]])
+        """
+        U = as_points(U, "U")
+        X = np.empty_like(U)
+        _core.forward(self.kind, self._params, U, X)
+        return X
+
+    def jacobian(self, U) -> np.ndarray:
+        """Jacobians ``J = dT/dU`` at ``U``, shape (N, 3, 3); column ``c`` is ``dT/dU_c``."""
+        U = as_points(U, "U")
+        J = np.empty((U.shape[0], 3, 3))
+        _core.jacobian(self.kind, self._params, U, J)
+        return J
+
+    def inverse(self, X, U0=None, tol: float = 1e-10, max_iter: int = 50) -> InverseResult:
+        """Texel coordinates ``U`` with ``T(U) = X``, by the paper's Newton ``invT``.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, 3)
+            Scene points.
+        U0 : array_like, shape (N, 3), optional
+            Warm starts (the last ``U`` of the same ray, say); the cell's centre by default.
+        tol : float
+            Convergence threshold on the Newton step, in texel units.
+        max_iter : int
+            Newton steps at most.
+
+        Returns
+        -------
+        InverseResult
+            ``(U, iterations, converged)``. Points outside the cell (beyond a margin of 0.25)
+            do not converge; their ``U`` is clipped to the margin.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> T = vtex.deform.Taper(rate=0.5)
+        >>> U, iterations, converged = T.inverse(T.forward([[0.2, 0.3, 0.9]]))
+        >>> U.round(9), bool(converged[0])
+        (array([[0.2, 0.3, 0.9]]), True)
+        """
+        X = as_points(X, "X")
+        U0 = np.full_like(X, 0.5) if U0 is None else as_points(U0, "U0")
+        if U0.shape != X.shape:
+            raise ValueError(f"U0 must have the shape of X {X.shape}, got {U0.shape}")
+        tol = as_number(tol, "tol", low=0, low_open=True)
+        max_iter = as_int(max_iter, "max_iter", 1, 10_000)
+        U = np.empty_like(X)
+        iterations = np.empty(X.shape[0], dtype=np.int32)
+        converged = np.empty(X.shape[0], dtype=bool)
+        _core.inverse(self.kind, self._params, X, U0, tol, max_iter, U, iterations, converged)
+        return InverseResult(U, iterations, converged)
+
+    def exact_inverse(self, X) -> np.ndarray:
+        """Closed-form inverse (affine and Barr kinds only): the oracle for :meth:`inverse`."""
+        X = as_points(X, "X")
+        U = np.empty_like(X)
+        try:
+            _core.exact_inverse(self.kind, self._params, X, U)
+        except ValueError as exc:
+            raise NotImplementedError(f"{type(self).__name__} has no closed-form inverse; use inverse()") from exc
+        return U
+
+    # -- bijectivity --------------------------------------------------------------------------
+    def min_det(self, samples: int = 8) -> tuple[float, np.ndarray]:
+        """Smallest ``det J`` over a ``(samples + 1)^3`` lattice of the cell, and where it occurs."""
+        samples = as_int(samples, "samples", 1, 256)
+        d, where = _core.min_det(self.kind, self._params, samples)
+        return float(d), np.array(where)
+
+    def is_bijective(self, samples: int = 8) -> bool:
+        """True when ``det J > 0`` at every lattice point (no fold, no mirror)."""
+        return self.min_det(samples)[0] > 0
+
+    # -- placement ----------------------------------------------------------------------------
+    def transformed(self, matrix=None, offset=None) -> "Deformation":
+        """The same deformation followed by ``X -> matrix X + offset`` (a rigid motion, say)."""
+        M = np.eye(3) if matrix is None else as_array(matrix, "matrix", (3, 3))
+        t = np.zeros(3) if offset is None else as_array(offset, "offset", (3,))
+        A, b = self.placement
+        p = self._params.copy()
+        p[:9] = (M @ A).ravel()
+        p[9:12] = M @ b + t
+        out = object.__new__(type(self))
+        Deformation.__init__(out, p)
+        return out
+
+    def __repr__(self) -> str:
+        return f"vtex.deform.{type(self).__name__}({_core.param_count(self.kind)} parameters)"
+
+
+class Affine(Deformation):
+    """``X = matrix U + offset``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> vtex.deform.Affine.box([0, 0, 0], [2, 2, 1]).forward([[1, 1, 1]])
+    array([[2., 2., 1.]])
+    """
+
+    kind = 0
+
+    def __init__(self, matrix=None, offset=None):
+        super().__init__(self._block(matrix, offset, []))
+
+    @classmethod
+    def box(cls, origin, size) -> "Affine":
+        """The unit cube scaled to ``size`` and moved to ``origin`` (its lower corner)."""
+        size = as_array(size, "size", (3,))
+        if np.any(size <= 0):
+            raise ValueError(f"size must be positive, got {size.tolist()}")
+        return cls(np.diag(size), as_array(origin, "origin", (3,)))
+
+
+class Trilinear(Deformation):
+    """Trilinear interpolation of 8 corners.
+
+    Parameters
+    ----------
+    corners : array_like, shape (2, 2, 2, 3) indexed ``[a, b, c]`` (``a`` along ``u``), or
+        (8, 3) in the order ``a + 2 b + 4 c``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> T = vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])
+    >>> T.forward([[0.25, 0.5, 0.75]])
+    array([[0.25, 0.5 , 0.75]])
+    """
+
+    kind = 1
+
+    def __init__(self, corners):
+        c = np.asarray(corners, dtype=np.float64)
+        if c.shape == (2, 2, 2, 3):
+            c = c.transpose(2, 1, 0, 3).reshape(8, 3)
+        c = as_array(c, "corners", (8, 3))
+        super().__init__(self._block(None, None, c))
+
+    @property
+    def corners(self) -> np.ndarray:
+        """(8, 3) corners in the order ``a + 2 b + 4 c``."""
+        return self._params[12:].reshape(8, 3).copy()
+
+    @classmethod
+    def box(cls, origin, size) -> "Trilinear":
+        """An axis-aligned box as a trilinear cell (the identity map for a unit box at 0)."""
+        g = np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], dtype=np.float64)
+        return cls(as_array(origin, "origin", (3,)) + g * as_array(size, "size", (3,)))
+
+
+class Tricubic(Deformation):
+    """Tensor-product cubic map with 4x4x4 Bezier control points.
+
+    Parameters
+    ----------
+    control : array_like, shape (4, 4, 4, 3) indexed ``[i, j, k]`` (``i`` along ``u``), or
+        (64, 3) in the order ``i + 4 j + 16 k``.
+    """
+
+    kind = 2
+
+    def __init__(self, control):
+        c = np.asarray(control, dtype=np.float64)
+        if c.shape == (4, 4, 4, 3):
+            c = c.transpose(2, 1, 0, 3).reshape(64, 3)
+        c = as_array(c, "control", (64, 3))
+        super().__init__(self._block(None, None, c))
+
+    @property
+    def control(self) -> np.ndarray:
+        """(64, 3) control points in the order ``i + 4 j + 16 k``."""
+        return self._params[12:].reshape(64, 3).copy()
+
+    @classmethod
+    def from_deformation(cls, T: Deformation) -> "Tricubic":
+        """Control points ``T(i/3, j/3, k/3)``: exact for trilinear and affine ``T`` (degree
+        elevation of a multilinear map), an interpolating approximation otherwise."""
+        g = np.arange(4) / 3
+        U = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(64, 3)
+        return cls(T.forward(U))
+
+
+class Twist(Deformation):
+    """Barr's twist about the ``w`` axis: the slice at height ``w`` turns by ``rate * w``.
+
+    Parameters
+    ----------
+    rate : float
+        Radians per unit of ``w``.
+    center : (float, float)
+        The axis, in ``(u, v)``.
+    matrix, offset : placement after the twist.
+    """
+
+    kind = 3
+
+    def __init__(self, rate: float, center=(0.5, 0.5), matrix=None, offset=None):
+        rate = as_number(rate, "rate")
+        super().__init__(self._block(matrix, offset, [*as_array(center, "center", (2,)), rate]))
+
+
+class Bend(Deformation):
+    """Barr's bend: the ``w`` axis bends towards ``+u`` with curvature ``curvature`` over
+    ``[wmin, wmax]``, about the line ``u = u0, w = w0``; outside the range the cell moves rigidly.
+
+    Folds where ``curvature * (u - u0) >= 1`` (the bend radius is smaller than the cell).
+    """
+
+    kind = 4
+
+    def __init__(self, curvature: float, u0: float = 0.5, w0: float = 0.0, wmin: float = 0.0,
+                 wmax: float = 1.0, matrix=None, offset=None):
+        k = as_number(curvature, "curvature")
+        wmin, wmax = as_number(wmin, "wmin"), as_number(wmax, "wmax")
+        if not wmin < wmax:
+            raise ValueError(f"wmin must be below wmax, got wmin={wmin}, wmax={wmax}")
+        if abs(k) * (wmax - wmin) >= np.pi:
+            raise ValueError(f"curvature * (wmax - wmin) must stay below pi (a bend of half a turn), "
+                             f"got {abs(k) * (wmax - wmin):.3f}")
+        extra = [as_number(u0, "u0"), as_number(w0, "w0"), k, wmin, wmax]
+        super().__init__(self._block(matrix, offset, extra))
+
+
+class Taper(Deformation):
+    """Barr's taper along ``w``: ``(u, v)`` scaled by ``1 + rate * w`` about ``center``."""
+
+    kind = 5
+
+    def __init__(self, rate: float, center=(0.5, 0.5), matrix=None, offset=None):
+        rate = as_number(rate, "rate")
+        if rate <= -1:
+            raise ValueError(f"rate must be > -1 (the cell would shrink to a point), got {rate}")
+        super().__init__(self._block(matrix, offset, [*as_array(center, "center", (2,)), rate]))
+
+
+def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[tuple[int, float]]:
+    """Cells whose Jacobian determinant is ``<= 0`` somewhere on a sampling lattice.
+
+    Returns
+    -------
+    list of (index, min_det)
+        Empty when every cell is bijective.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> corners = vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1]).corners
+    >>> corners[7] = [-1.0, -1.0, -1.0]  # pull the top corner through the cell
+    >>> [i for i, _ in vtex.deform.folded_cells([vtex.deform.Affine(), vtex.deform.Trilinear(corners)])]
+    [1]
+    """
+    out = []
+    for i, T in enumerate(deformations):
+        if not isinstance(T, Deformation):
+            raise TypeError(f"deformations[{i}] must be a vtex.deform.Deformation, got {type(T).__name__}")
+        d, _ = T.min_det(samples)
+        if not d > 0:
+            out.append((i, d))
+    return out

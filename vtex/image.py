@@ -1,0 +1,130 @@
+"""Rendered images: linear float RGBA plus arbitrary output variables (AOVs), saved as
+OpenEXR (every AOV an extra channel) or as tone-mapped sRGB PNG. Writes are atomic."""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Image"]
+
+
+def _check_writable(path) -> Path:
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ValueError(f"cannot write {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"cannot write {path}: the folder {parent} is not writable")
+    if path.is_dir():
+        raise ValueError(f"cannot write {path}: it is a folder")
+    return path
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` on a temporary file beside `path`, then rename it into place."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _srgb(linear: np.ndarray) -> np.ndarray:
+    x = np.clip(linear, 0, 1)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def _png_bytes(rgb8: np.ndarray) -> bytes:
+    h, w, c = rgb8.shape
+    raw = b"".join(b"\x00" + rgb8[y].tobytes() for y in range(h))  # filter type 0 per row
+
+    def chunk(tag, data):
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+    colour_type = {3: 2, 4: 6}[c]
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, colour_type, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+
+
+class Image:
+    """A rendered frame.
+
+    Attributes
+    ----------
+    rgba : (H, W, 4) float32
+        Linear RGB composited over the scene background, and A the coverage of the scene's
+        content (1 where something opaque or dense was hit).
+    aovs : dict of (H, W) float32
+        ``depth`` (distance along the ray where the pixel became half covered, inf if never),
+        ``evals`` (evaluations of T/J), ``crossings`` (slice crossings), ``cell_id``
+        (first cell the ray entered, -1 for none), ``alpha``.
+
+    Examples
+    --------
+    >>> import numpy as np, vtex, tempfile, os
+    >>> img = vtex.Image(np.ones((2, 3, 4), np.float32), {"depth": np.zeros((2, 3), np.float32)})
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = img.save(os.path.join(d, "x.png")), img.save(os.path.join(d, "x.exr"))
+    ...     sorted(os.listdir(d))
+    ['x.exr', 'x.png']
+    """
+
+    def __init__(self, rgba: np.ndarray, aovs: dict | None = None, metadata: dict | None = None):
+        rgba = np.asarray(rgba, dtype=np.float32)
+        if rgba.ndim != 3 or rgba.shape[2] != 4:
+            raise ValueError(f"rgba must have shape (H, W, 4), got {rgba.shape}")
+        self.rgba = rgba
+        self.aovs = {}
+        for name, a in (aovs or {}).items():
+            a = np.asarray(a, dtype=np.float32)
+            if a.shape != rgba.shape[:2]:
+                raise ValueError(f"AOV {name!r} must have shape {rgba.shape[:2]}, got {a.shape}")
+            if name in ("R", "G", "B", "A"):
+                raise ValueError(f"AOV name {name!r} clashes with a colour channel")
+            self.aovs[name] = a
+        self.metadata = dict(metadata or {})
+
+    @property
+    def width(self) -> int:
+        return self.rgba.shape[1]
+
+    @property
+    def height(self) -> int:
+        return self.rgba.shape[0]
+
+    def to_srgb8(self) -> np.ndarray:
+        """(H, W, 3) uint8: linear RGB clipped to [0, 1] and encoded with the sRGB curve."""
+        return np.round(_srgb(self.rgba[..., :3]) * 255).astype(np.uint8)
+
+    def save(self, path) -> Path:
+        """Write ``.exr`` (float channels R, G, B, A and one per AOV) or ``.png`` (sRGB), atomically."""
+        path = _check_writable(path)
+        ext = path.suffix.lower()
+        if ext == ".exr":
+            _atomic_write(path, self._write_exr)
+        elif ext == ".png":
+            data = _png_bytes(self.to_srgb8())
+            _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        else:
+            raise ValueError(f"cannot write {path}: unknown image type {ext!r}; use .exr or .png")
+        return path
+
+    def _write_exr(self, tmp: str) -> None:
+        import OpenEXR
+
+        channels = {name: np.ascontiguousarray(self.rgba[..., i]) for i, name in enumerate("RGBA")}
+        channels.update({name: np.ascontiguousarray(a) for name, a in self.aovs.items()})
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        for k, v in self.metadata.items():
+            header[f"vtex_{k}"] = str(v)
+        with OpenEXR.File(header, channels) as f:
+            f.write(tmp)

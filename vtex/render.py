@@ -1,0 +1,127 @@
+"""``render``: pack a :class:`~vtex.Scene` for the C++ core and render it on worker threads."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from . import _core
+from ._checks import as_int
+from .image import Image
+from .scene import Scene
+
+__all__ = ["render", "pack"]
+
+MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 32 bytes a pixel
+MODES = {"curved": 0, "straight": 1}
+
+
+def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
+    """Flatten a scene into the arrays the core takes, and build its BVHs."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    kinds, params, cell_texel, material = [], [], [], []
+    child, dens, norm, alb, roots = [], [], [], [], []
+    offset = 0
+    texel_index = {}
+    for shell in scene.shells:
+        local = []
+        for tex in shell.texels:
+            key = id(tex)
+            if key not in texel_index:
+                texel_index[key] = len(roots)
+                roots.append(offset)
+                child.append(np.where(tex.child >= 0, tex.child + offset, -1))
+                dens.append(tex.density)
+                norm.append(tex.normal)
+                alb.append(tex.albedo)
+                offset += len(tex.child)
+            local.append(texel_index[key])
+        for T, tid in zip(shell.deformations, shell.texel_ids):
+            if mode == "straight" and T.kind != 0:
+                raise ValueError(f"mode='straight' follows straight rays through affine cells only; a "
+                                 f"{type(T).__name__} cell needs mode='curved'")
+            kinds.append(T.kind)
+            block = np.zeros(_core.MAX_PARAMS)
+            block[:len(T.params)] = T.params
+            params.append(block)
+            cell_texel.append(local[tid])
+            material.append([shell.kappa, shell.specular, shell.shininess])
+    tris = [m.triangles() for m in scene.meshes]
+    mats = [np.column_stack([m.face_colors(), np.full(len(m.faces), m.specular), np.full(len(m.faces), m.shininess)])
+            for m in scene.meshes]
+    fwd, right, up, tan_half = scene.camera.frame()
+    cat = lambda xs, shape, dt: np.ascontiguousarray(np.concatenate(xs) if xs else np.zeros(shape), dtype=dt)
+    return _core.Scene(
+        cell_kind=np.array(kinds, np.int32),
+        cell_params=np.array(params, np.float64).reshape(-1, _core.MAX_PARAMS),
+        cell_texel=np.array(cell_texel, np.int32),
+        cell_material=np.array(material, np.float64).reshape(-1, 3),
+        node_child=cat(child, (0,), np.int32), node_density=cat(dens, (0,), np.float32),
+        node_normal=cat(norm, (0, 3), np.float32), node_albedo=cat(alb, (0, 3), np.float32),
+        texel_root=np.array(roots, np.int32),
+        mesh_tris=cat(tris, (0, 3, 3), np.float64), mesh_material=cat(mats, (0, 5), np.float32),
+        lights=np.array([l.packed() for l in scene.lights], np.float64).reshape(-1, 7),
+        camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
+        shading=np.array([*scene.ambient, *scene.background], np.float64),
+        mode=MODES[mode])
+
+
+def render(scene: Scene, width: int, height: int, *, mode: str = "curved", threads: int | None = None,
+           progress: bool = False) -> Image:
+    """Render a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    width, height : int
+        Image size in pixels (at most 65536 a side and 64 Mpixel in all).
+    mode : {"curved", "straight"}
+        ``"curved"`` walks rays through each cell's texel space with Newton crossings (the
+        paper's method); ``"straight"`` is the reference path for affine cells only: the same
+        octree walk with exact linear crossings and no Newton.
+    threads : int, optional
+        Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
+    progress : bool
+        Show a progress bar over bands of rows.
+
+    Returns
+    -------
+    Image
+        RGBA and the AOVs ``depth``, ``alpha``, ``evals``, ``crossings``, ``cell_id``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+    >>> scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2, 0.5), target=(0.5, 0.5, 0.5)),
+    ...                    shells=[vtex.Shell.from_cells(vtex.deform.Affine(), tex)],
+    ...                    lights=[vtex.DirectionalLight()])
+    >>> img = vtex.render(scene, 32, 24)
+    >>> img.rgba.shape, float(img.aovs["alpha"][12, 16])
+    ((24, 32, 4), 1.0)
+    """
+    width = as_int(width, "width", 1, 65536)
+    height = as_int(height, "height", 1, 65536)
+    if width * height > MAX_PIXELS:
+        raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
+                         f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
+    threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
+    core = pack(scene, mode)
+    rgba = np.zeros((height, width, 4), np.float32)
+    aov = np.zeros((height, width, 4), np.float32)
+    start = time.perf_counter()
+    bands = [(y, min(height, y + 32)) for y in range(0, height, 32)] if progress else [(0, height)]
+    if progress:
+        from tqdm import tqdm
+        bands = tqdm(bands, desc="render", unit="band", leave=False)
+    for y0, y1 in bands:
+        _core.render_rows(core, y0, y1, threads, rgba, aov)
+    seconds = time.perf_counter() - start
+    aovs = {"depth": aov[..., 0], "alpha": rgba[..., 3].copy(), "evals": aov[..., 1], "crossings": aov[..., 2],
+            "cell_id": aov[..., 3]}
+    return Image(rgba, aovs, {"mode": mode, "seconds": f"{seconds:.3f}", "threads": threads})

@@ -1,0 +1,311 @@
+"""What a picture is made of: a camera, lights, opaque meshes and shells of deformed texels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ._checks import as_array, as_int, as_number, as_points, as_vector
+from .deform import Deformation, folded_cells
+from .texel import Texel
+
+__all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
+
+
+def _colour(value, name) -> np.ndarray:
+    c = as_vector(value, name)
+    if np.any(c < 0):
+        raise ValueError(f"{name} must be non-negative, got {c.tolist()}")
+    return c
+
+
+def _similarity(matrix) -> tuple[np.ndarray, float]:
+    """Check that `matrix` is a rotation times a uniform scale; return it and the scale."""
+    M = as_array(matrix, "matrix", (3, 3))
+    s = abs(np.linalg.det(M)) ** (1 / 3)
+    if not s > 0 or not np.allclose(M.T @ M, s * s * np.eye(3), atol=1e-9 * s * s) or np.linalg.det(M) < 0:
+        raise ValueError("matrix must be a rotation times a positive uniform scale (a similarity); "
+                         "a camera cannot follow shear or mirroring")
+    return M, s
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera.
+
+    Parameters
+    ----------
+    eye, target : (3,) points
+        Where the camera is and what it looks at.
+    up : (3,) vector
+        The up direction of the picture (need not be orthogonal to the view).
+    fov : float
+        Vertical field of view in degrees, in (0, 180).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> cam = vtex.Camera(eye=(0, -3, 1), target=(0, 0, 0.5))
+    >>> [v.round(3).tolist() for v in cam.frame()[:1]]
+    [[0.0, 0.986, -0.164]]
+    """
+
+    eye: tuple = (0.0, -3.0, 1.0)
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 0.0, 1.0)
+    fov: float = 40.0
+
+    def __post_init__(self):
+        eye, target = as_vector(self.eye, "eye"), as_vector(self.target, "target")
+        up = as_vector(self.up, "up", nonzero=True)
+        if not np.linalg.norm(target - eye) > 0:
+            raise ValueError(f"eye and target must differ, both are {eye.tolist()}")
+        fwd = (target - eye) / np.linalg.norm(target - eye)
+        if np.linalg.norm(np.cross(fwd, up / np.linalg.norm(up))) < 1e-6:
+            raise ValueError(f"up {up.tolist()} is parallel to the view direction {fwd.round(6).tolist()}; "
+                             "pick another up vector")
+        fov = as_number(self.fov, "fov", low=0, low_open=True)
+        if fov >= 180:
+            raise ValueError(f"fov must be below 180 degrees, got {fov}")
+        for name, v in (("eye", eye), ("target", target), ("up", up), ("fov", fov)):
+            object.__setattr__(self, name, tuple(v.tolist()) if name != "fov" else v)
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame."""
+        eye, target = np.array(self.eye), np.array(self.target)
+        fwd = (target - eye) / np.linalg.norm(target - eye)
+        right = np.cross(fwd, np.array(self.up))
+        right /= np.linalg.norm(right)
+        return fwd, right, np.cross(right, fwd), float(np.tan(np.radians(self.fov) / 2))
+
+    def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
+        return Camera(M @ np.array(self.eye) + t, M @ np.array(self.target) + t, M @ np.array(self.up), self.fov)
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """A light at infinity shining along ``direction`` (from the light into the scene)."""
+
+    direction: tuple = (-0.3, 0.5, -1.0)
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+
+    def __post_init__(self):
+        d = as_vector(self.direction, "direction", nonzero=True)
+        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
+        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+
+    def packed(self) -> np.ndarray:
+        return np.array([0, *(-np.array(self.direction)), *(self.intensity * np.array(self.color))])
+
+    def transformed(self, M, t) -> "DirectionalLight":
+        return DirectionalLight(M @ np.array(self.direction), self.color, self.intensity)
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """A point light. Its light does not fall off with distance (classic Phong lighting), so
+    that a uniformly scaled scene renders the same picture."""
+
+    position: tuple = (0.0, 0.0, 3.0)
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", tuple(as_vector(self.position, "position").tolist()))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
+        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+
+    def packed(self) -> np.ndarray:
+        return np.array([1, *self.position, *(self.intensity * np.array(self.color))])
+
+    def transformed(self, M, t) -> "PointLight":
+        return PointLight(M @ np.array(self.position) + t, self.color, self.intensity)
+
+
+class Mesh:
+    """An opaque triangle mesh shaded with Phong, receiving shadows.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array
+    faces : (F, 3) int array
+    color : (3,) or (F, 3)
+        One albedo, or one per face.
+    specular, shininess : float
+        Phong highlight strength and exponent.
+    """
+
+    def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
+        self.vertices = as_points(vertices, "vertices")
+        f = np.asarray(faces)
+        if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+            raise ValueError(f"faces must be an integer array of shape (F, 3), got {f.dtype} {f.shape}")
+        if len(f) == 0:
+            raise ValueError("faces is empty: a mesh needs at least one triangle")
+        if f.min() < 0 or f.max() >= len(self.vertices):
+            raise ValueError(f"faces index vertices 0..{len(self.vertices) - 1}, got indices in [{f.min()}, {f.max()}]")
+        self.faces = np.ascontiguousarray(f, dtype=np.int64)
+        c = np.asarray(color, dtype=np.float64)
+        self.color = _colour(c, "color") if c.shape == (3,) else as_array(c, "color", (len(f), 3))
+        if np.any(self.color < 0):
+            raise ValueError("color must be non-negative")
+        self.specular = as_number(specular, "specular", low=0)
+        self.shininess = as_number(shininess, "shininess", low=0)
+
+    @classmethod
+    def plane(cls, center=(0, 0, 0), size: float = 10.0, tiles: int = 1,
+              colors=((0.75, 0.75, 0.75), (0.45, 0.45, 0.5)), **kw) -> "Mesh":
+        """A horizontal square (normal +z) of side `size`, checkered in ``tiles x tiles``.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> floor = vtex.Mesh.plane(size=4, tiles=2)
+        >>> floor.faces.shape
+        (8, 3)
+        """
+        c = as_vector(center, "center")
+        n = as_int(tiles, "tiles", 1, 1024)
+        size = as_number(size, "size", low=0, low_open=True)
+        g = np.linspace(-size / 2, size / 2, n + 1)
+        xx, yy = np.meshgrid(g, g, indexing="ij")
+        verts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], 1) + c
+        faces, cols = [], []
+        cols_in = [_colour(col, "colors") for col in colors]
+        for i in range(n):
+            for j in range(n):
+                a, b, d, e = i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1, i * (n + 1) + j + 1
+                faces += [[a, b, d], [a, d, e]]
+                cols += [cols_in[(i + j) % len(cols_in)]] * 2
+        return cls(verts, np.array(faces), np.array(cols), **kw)
+
+    def triangles(self) -> np.ndarray:
+        return self.vertices[self.faces]
+
+    def face_colors(self) -> np.ndarray:
+        return np.broadcast_to(self.color, (len(self.faces), 3)) if self.color.ndim == 1 else self.color
+
+    def transformed(self, M, t) -> "Mesh":
+        return Mesh(self.vertices @ np.asarray(M).T + t, self.faces, self.color, self.specular, self.shininess)
+
+
+class Shell:
+    """A layer of deformed cells, each holding a texel.
+
+    Build with :meth:`from_cells`. A ray that meets a shell is curved through each cell's
+    texel space (the data are never deformed).
+    """
+
+    def __init__(self, deformations, texels, texel_ids, kappa, specular, shininess):
+        self.deformations: list[Deformation] = list(deformations)
+        self.texels: list[Texel] = list(texels)
+        self.texel_ids = texel_ids
+        self.kappa, self.specular, self.shininess = kappa, specular, shininess
+
+    @classmethod
+    def from_cells(cls, deformations: Sequence[Deformation] | Deformation, texels: Sequence[Texel] | Texel,
+                   texel_ids=None, kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0,
+                   check: bool = True, samples: int = 8) -> "Shell":
+        """A shell from explicit cells.
+
+        Parameters
+        ----------
+        deformations : Deformation or sequence of them
+            One map per cell.
+        texels : Texel or sequence of them
+            The texels the cells show.
+        texel_ids : sequence of int, optional
+            Index into `texels` per cell; by default cell ``i`` shows texel ``i`` when there are as
+            many texels as cells, else texel 0.
+        kappa : float
+            Extinction per unit of texel length at density 1 (texel space: deforming a cell
+            does not change how many micro-elements a ray crosses).
+        specular, shininess : float
+            Phong highlight strength and exponent.
+        check : bool
+            Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
+
+        Examples
+        --------
+        >>> import vtex
+        >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+        >>> shell = vtex.Shell.from_cells(vtex.deform.Twist(1.0), tex)
+        >>> len(shell.deformations)
+        1
+        """
+        deformations = [deformations] if isinstance(deformations, Deformation) else list(deformations)
+        texels = [texels] if isinstance(texels, Texel) else list(texels)
+        if not deformations:
+            raise ValueError("deformations is empty: a shell needs at least one cell")
+        if not texels:
+            raise ValueError("texels is empty: a shell needs at least one texel")
+        for i, t in enumerate(texels):
+            if not isinstance(t, Texel):
+                raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
+        if texel_ids is None:
+            texel_ids = np.arange(len(deformations)) if len(texels) == len(deformations) else np.zeros(len(deformations))
+        ids = np.asarray(texel_ids)
+        if ids.shape != (len(deformations),) or (ids.size and not np.all(ids == np.round(ids))):
+            raise ValueError(f"texel_ids must hold one integer per cell ({len(deformations)}), got shape {ids.shape}")
+        ids = ids.astype(np.int32)
+        if ids.size and (ids.min() < 0 or ids.max() >= len(texels)):
+            raise ValueError(f"texel_ids must index texels 0..{len(texels) - 1}, got [{ids.min()}, {ids.max()}]")
+        if check:
+            folds = folded_cells(deformations, samples)
+            if folds:
+                listed = ", ".join(f"cell {i} (min det J = {d:.3g})" for i, d in folds[:10])
+                raise ValueError(f"{len(folds)} cell(s) fold (det J <= 0), so the mapping is not bijective: "
+                                 f"{listed}. Reduce the distortion or the shell height of those cells.")
+        return cls(deformations, texels, ids, as_number(kappa, "kappa", low=0),
+                   as_number(specular, "specular", low=0), as_number(shininess, "shininess", low=0))
+
+    def transformed(self, M, t) -> "Shell":
+        return Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
+                     self.kappa, self.specular, self.shininess)
+
+
+@dataclass
+class Scene:
+    """Everything rendered together.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> scene = vtex.Scene(camera=vtex.Camera(), lights=[vtex.DirectionalLight()],
+    ...                    meshes=[vtex.Mesh.plane()])
+    >>> len(scene.meshes)
+    1
+    """
+
+    camera: Camera = field(default_factory=Camera)
+    shells: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)
+    lights: list = field(default_factory=list)
+    ambient: tuple = (0.15, 0.15, 0.17)
+    background: tuple = (0.05, 0.06, 0.08)
+
+    def __post_init__(self):
+        if not isinstance(self.camera, Camera):
+            raise TypeError(f"camera must be a vtex.Camera, got {type(self.camera).__name__}")
+        self.shells, self.meshes, self.lights = list(self.shells), list(self.meshes), list(self.lights)
+        for name, items, kinds in (("shells", self.shells, (Shell,)), ("meshes", self.meshes, (Mesh,)),
+                                   ("lights", self.lights, (DirectionalLight, PointLight))):
+            for i, x in enumerate(items):
+                if not isinstance(x, kinds):
+                    raise TypeError(f"{name}[{i}] must be a {' or '.join(k.__name__ for k in kinds)}, "
+                                    f"got {type(x).__name__}")
+        self.ambient = tuple(_colour(self.ambient, "ambient").tolist())
+        self.background = tuple(_colour(self.background, "background").tolist())
+
+    def transformed(self, matrix=None, offset=None) -> "Scene":
+        """The whole scene moved by a similarity ``X -> matrix X + offset`` (rigid motion and
+        uniform scale): the picture it renders is the same."""
+        M, _ = _similarity(np.eye(3) if matrix is None else matrix)
+        t = np.zeros(3) if offset is None else as_vector(offset, "offset")
+        return Scene(self.camera.transformed(M, t), [s.transformed(M, t) for s in self.shells],
+                     [m.transformed(M, t) for m in self.meshes], [l.transformed(M, t) for l in self.lights],
+                     self.ambient, self.background)

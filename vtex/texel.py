@@ -1,0 +1,230 @@
+"""Texels: sparse multiscale octrees over the unit cube of texel space.
+
+Each node of the octree holds a density (the fraction of its volume filled by matter), a
+unit normal in texel space (zero where the content has no preferred direction) and an albedo.
+Inner nodes hold the filtered values of their children: the density mean, the
+density-weighted normal and albedo means. Empty regions are pruned into one empty leaf, and
+regions whose leaves all hold the same values collapse into one leaf.
+
+Dense fields are indexed ``[i, j, k]`` with ``i`` along ``u``, ``j`` along ``v`` and ``k`` along
+``w``; voxel ``(i, j, k)`` covers ``[i, i+1] x [j, j+1] x [k, k+1] / n``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_array, as_int, as_number
+from .implicit import Implicit
+
+__all__ = ["Texel"]
+
+_MAX_RESOLUTION = 512
+
+
+def _pool(x: np.ndarray, op) -> np.ndarray:
+    """Reduce 2x2x2 blocks of a (r, r, r, ...) array with `op` (sum, min, max)."""
+    r = x.shape[0] // 2
+    y = x.reshape(r, 2, r, 2, r, 2, *x.shape[3:])
+    return op(y, axis=(1, 3, 5))
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 1e-12)
+
+
+@dataclass(frozen=True)
+class Texel:
+    """A texel: a sparse multiscale octree of density, normal and albedo.
+
+    Build one with :meth:`from_grid` or :meth:`from_implicit`. Nodes are stored flat; the
+    children of node ``n`` are the eight nodes ``child[n] + (x + 2 y + 4 z)``, and
+    ``child[n] == -1`` marks a leaf. Node 0 is the root.
+    """
+
+    child: np.ndarray    #: (M,) int32
+    density: np.ndarray  #: (M,) float32
+    normal: np.ndarray   #: (M, 3) float32, unit or zero
+    albedo: np.ndarray   #: (M, 3) float32
+    level_of: np.ndarray  #: (M,) int8, depth of each node (root 0)
+    resolution: int      #: voxels per axis at the finest level
+
+    # -- construction ---------------------------------------------------------------------
+    @classmethod
+    def from_grid(cls, density, normal=None, albedo=(0.8, 0.8, 0.8), tolerance: float = 1e-6) -> "Texel":
+        """Build a texel from dense fields.
+
+        Parameters
+        ----------
+        density : array_like, shape (n, n, n)
+            Fraction of each voxel filled, in ``[0, 1]``; ``n`` a power of two up to 512.
+        normal : array_like, shape (n, n, n, 3), optional
+            Texel-space normals; by default the normalised negative density gradient.
+        albedo : array_like, shape (n, n, n, 3) or (3,)
+            Colour per voxel, or one colour.
+        tolerance : float
+            Largest spread of values inside a node that still collapses it into a leaf.
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> d = np.zeros((8, 8, 8)); d[2:6, 2:6, 2:6] = 1
+        >>> t = vtex.Texel.from_grid(d)
+        >>> t.resolution, float(t.density[0])  # the root holds the mean density
+        (8, 0.125)
+        """
+        d = np.asarray(density, dtype=np.float64)
+        if d.ndim != 3 or len(set(d.shape)) != 1:
+            raise ValueError(f"density must be a cube (n, n, n), got shape {d.shape}")
+        n = d.shape[0]
+        if n < 1 or n > _MAX_RESOLUTION or n & (n - 1):
+            raise ValueError(f"density must have a power-of-two size between 1 and {_MAX_RESOLUTION}, got {n}; "
+                             "pad the grid with zeros to the next power of two")
+        d = as_array(d, "density", (n, n, n))
+        if d.min() < 0 or d.max() > 1:
+            raise ValueError(f"density must lie in [0, 1], got values in [{d.min():g}, {d.max():g}]")
+        if normal is None:
+            g = np.stack(np.gradient(d), axis=-1) if n > 1 else np.zeros((n, n, n, 3))
+            nrm = _normalize(-g)
+        else:
+            nrm = _normalize(as_array(normal, "normal", (n, n, n, 3)))
+        a = np.asarray(albedo, dtype=np.float64)
+        if a.shape == (3,):
+            a = np.broadcast_to(a, (n, n, n, 3))
+        a = as_array(a, "albedo", (n, n, n, 3))
+        if a.min() < 0:
+            raise ValueError(f"albedo must be non-negative, got a minimum of {a.min():g}")
+        tolerance = as_number(tolerance, "tolerance", low=0)
+        return cls._build(d, nrm, a, tolerance)
+
+    @classmethod
+    def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None) -> "Texel":
+        """Voxelize an implicit shape over the unit cube.
+
+        Density is the antialiased coverage ``clip(1/2 - f / h, 0, 1)`` of each voxel (``h`` the
+        voxel size, exact for a plane through the voxel along an axis), normals are the
+        normalised gradient of ``f``, and the albedo is the shape's own unless given.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> ball = vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3)
+        >>> t = vtex.Texel.from_implicit(ball, resolution=32)
+        >>> round(float(t.density[0]), 2)  # the sphere's volume, 4/3 pi 0.3^3
+        0.11
+        """
+        if not isinstance(shape, Implicit):
+            if callable(shape):
+                shape = Implicit(shape)
+            else:
+                raise TypeError(f"shape must be a vtex.implicit.Implicit or a callable, got {type(shape).__name__}")
+        n = as_int(resolution, "resolution", 1, _MAX_RESOLUTION)
+        if n & (n - 1):
+            raise ValueError(f"resolution must be a power of two, got {n}")
+        h = 1.0 / n
+        c = (np.arange(n) + 0.5) * h
+        P = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+        f = shape(P)
+        density = np.clip(0.5 - f / h, 0, 1)
+        near = np.abs(f) < 2 * h  # normals and colours matter only near the surface
+        normal = np.zeros_like(P)
+        normal[near] = _normalize(shape.gradient(P[near], h=0.25 * h))
+        if albedo is None:
+            col = np.full_like(P, 0.8)
+            col[near] = shape.albedo(P[near])
+        else:
+            col = np.broadcast_to(as_array(albedo, "albedo", (3,)), P.shape)
+        return cls.from_grid(density.reshape(n, n, n), normal.reshape(n, n, n, 3), col.reshape(n, n, n, 3))
+
+    @classmethod
+    def _build(cls, d, nrm, alb, tol) -> "Texel":
+        # Pyramids, finest first: sums of density, of density-weighted normal and albedo, and
+        # the spread of every field (max - min) used to collapse homogeneous nodes.
+        L = int(np.log2(d.shape[0]))
+        dsum, nsum, asum, acount = [d], [d[..., None] * nrm], [d[..., None] * alb], [alb]
+        dmax, spread = [d], [np.zeros(d.shape)]
+        fields = np.concatenate([d[..., None], nrm, alb], axis=-1)
+        fmin, fmax = [fields], [fields]
+        for _ in range(L):
+            dsum.append(_pool(dsum[-1], np.sum))
+            nsum.append(_pool(nsum[-1], np.sum))
+            asum.append(_pool(asum[-1], np.sum))
+            acount.append(_pool(acount[-1], np.sum))
+            dmax.append(_pool(dmax[-1], np.max))
+            fmin.append(_pool(fmin[-1], np.min))
+            fmax.append(_pool(fmax[-1], np.max))
+            spread.append((fmax[-1] - fmin[-1]).max(axis=-1))
+        # Level k (root 0) is pyramid entry L - k.
+        child, dens, norm, albedo, level = [], [], [], [], []
+        coords = np.zeros((1, 3), dtype=np.int64)
+        start = 0
+        offsets = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.int64)
+        for k in range(L + 1):
+            e = L - k
+            i, j, kk = coords.T
+            cells = 8 ** e
+            ds = dsum[e][i, j, kk]
+            dens.append(ds / cells)
+            norm.append(_normalize(nsum[e][i, j, kk]))
+            weighted = asum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
+            plain = acount[e][i, j, kk] / cells
+            albedo.append(np.where(ds[:, None] > 0, weighted, plain))
+            level.append(np.full(len(coords), k, dtype=np.int8))
+            leaf = (dmax[e][i, j, kk] == 0) | (spread[e][i, j, kk] <= tol) if k < L else np.ones(len(coords), bool)
+            ch = np.full(len(coords), -1, dtype=np.int64)
+            inner = np.flatnonzero(~leaf)
+            ch[inner] = start + len(coords) + 8 * np.arange(len(inner))
+            child.append(ch)
+            start += len(coords)
+            coords = (2 * coords[inner][:, None, :] + offsets[None]).reshape(-1, 3)
+            if len(coords) == 0:
+                break
+        arr = lambda xs, dt: np.ascontiguousarray(np.concatenate(xs).astype(dt))
+        return cls(arr(child, np.int32), arr(dens, np.float32), arr(norm, np.float32), arr(albedo, np.float32),
+                   arr(level, np.int8), d.shape[0])
+
+    # -- queries --------------------------------------------------------------------------
+    @property
+    def levels(self) -> int:
+        """Number of levels below the root (``log2(resolution)``)."""
+        return int(np.log2(self.resolution))
+
+    def level(self, k: int) -> dict[str, np.ndarray]:
+        """Dense fields of level ``k`` (``2^k`` voxels per axis): density, normal, albedo.
+
+        Where the octree stops above level ``k`` (a pruned or collapsed node), its value fills
+        the region it covers.
+        """
+        k = as_int(k, "k", 0, self.levels)
+        r = 2 ** k
+        out = {"density": np.zeros((r, r, r), np.float32), "normal": np.zeros((r, r, r, 3), np.float32),
+               "albedo": np.zeros((r, r, r, 3), np.float32)}
+        stack = [(0, 0, 0, 0, 0)]  # node, level, integer corner at that level
+        while stack:
+            node, lv, x, y, z = stack.pop()
+            if lv == k or self.child[node] < 0:
+                s = 2 ** (k - lv)
+                sl = (slice(x * s, (x + 1) * s), slice(y * s, (y + 1) * s), slice(z * s, (z + 1) * s))
+                out["density"][sl] = self.density[node]
+                out["normal"][sl] = self.normal[node]
+                out["albedo"][sl] = self.albedo[node]
+                continue
+            c = self.child[node]
+            for b in range(8):
+                stack.append((c + b, lv + 1, 2 * x + (b & 1), 2 * y + (b >> 1 & 1), 2 * z + (b >> 2 & 1)))
+        return out
+
+    def stats(self) -> dict:
+        """Node count, bytes used and the ratio to a dense grid at full resolution."""
+        nbytes = sum(a.nbytes for a in (self.child, self.density, self.normal, self.albedo))
+        dense = self.resolution ** 3 * (4 + 12 + 12)
+        return {"nodes": int(len(self.child)), "leaves": int(np.count_nonzero(self.child < 0)),
+                "bytes": int(nbytes), "dense_bytes": int(dense), "ratio": nbytes / dense,
+                "resolution": self.resolution}
+
+    def __repr__(self) -> str:
+        s = self.stats()
+        return f"vtex.Texel(resolution={self.resolution}, nodes={s['nodes']}, {s['ratio']:.1%} of dense)"
