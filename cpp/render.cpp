@@ -9,7 +9,7 @@ namespace vtex {
 namespace {
 
 constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops (early termination)
-constexpr double kSliceTol = 1e-5;     // Newton step (texel units) below which a crossing is accepted
+constexpr double kSliceTol = 1e-4;     // Newton step (texel units) below which a crossing is accepted
 constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
 constexpr int kMaxCrossings = 1 << 20; // per cell visit: a guard against a walk that cannot progress
 
@@ -32,7 +32,7 @@ inline Vec3 face_point(int f, double p, double q) {
 int tessellation(Kind k) {
     switch (k) {
         case Kind::Affine: return 1;
-        case Kind::Trilinear: return 6;
+        case Kind::Trilinear: return 24;
         default: return 16;
     }
 }
@@ -262,7 +262,7 @@ bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int face, double &t, dou
         t += x.z;
         Mat3 Ji;
         double speed = inverse(J, Ji) ? max_abs(Ji * D) : 1;
-        if (std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * speed) < 1e-10)
+        if (std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * speed) < kSliceTol)
             return p >= -1e-9 && p <= 1 + 1e-9 && q >= -1e-9 && q <= 1 + 1e-9;
         if (std::fabs(p - 0.5) > 1 || std::fabs(q - 0.5) > 1) return false;  // ran off the face
     }
