@@ -6,6 +6,15 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 :class:`Image` (EXR with AOVs, or PNG).
 """
 
+try:
+    from . import _core
+except ImportError as exc:  # the source folder shadows the installed package
+    import os as _os
+    raise ImportError(
+        f"vtex's compiled core is missing from {_os.path.dirname(__file__)}: this is the source folder, not the "
+        "installed package. Install with `pip install .` and run from another folder (use `pytest`, not "
+        "`python -m pytest`, in the project root).") from exc
+
 from . import deform, implicit
 from .image import Image
 from .render import render
