@@ -23,6 +23,10 @@ bool Deformation::init(Kind k, const double *params) {
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) A.m[r][c] = p[3 * r + c];
     b = {p[9], p[10], p[11]};
+    placed = false;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) placed |= A.m[r][c] != (r == c ? 1.0 : 0.0);
+    placed |= b.x != 0 || b.y != 0 || b.z != 0;
     return inverse(A, A_inv);
 }
 
@@ -147,6 +151,15 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
 }  // namespace
 
 void Deformation::eval(const Vec3 &U, Vec3 *X, Mat3 *J) const {
+    if (!placed) {
+        eval_base(*this, U, X, J);
+        return;
+    }
+    if (kind == Kind::Affine) {  // the placement is the whole map
+        if (X) *X = A * U + b;
+        if (J) *J = A;
+        return;
+    }
     Vec3 F;
     Mat3 Jf;
     eval_base(*this, U, X ? &F : nullptr, J ? &Jf : nullptr);

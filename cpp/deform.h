@@ -28,6 +28,7 @@ struct Deformation {
     double p[kMaxParams] = {};
     Mat3 A, A_inv;
     Vec3 b;
+    bool placed = false;  // false when the placement is the identity (trilinear and tricubic cells)
 
     // Builds from a parameter block of param_count(kind) doubles; false if A is singular.
     bool init(Kind kind, const double *params);

@@ -75,10 +75,12 @@ inline bool inverse(const Mat3 &A, Mat3 &out) {
 }
 // Solves [a b c] x = r by Cramer's rule; false when the columns are (nearly) dependent.
 inline bool solve_columns(Vec3 a, Vec3 b, Vec3 c, Vec3 r, Vec3 &x) {
-    double d = dot(a, cross(b, c));
-    double scale = norm(a) * norm(b) * norm(c);
-    if (!(std::fabs(d) > 1e-14 * scale)) return false;
-    x = {dot(r, cross(b, c)) / d, dot(a, cross(r, c)) / d, dot(a, cross(b, r)) / d};
+    Vec3 bc = cross(b, c);
+    double d = dot(a, bc);
+    double scale2 = dot(a, a) * dot(b, b) * dot(c, c);  // squared, to avoid three square roots
+    if (!(d * d > 1e-28 * scale2)) return false;
+    double inv = 1 / d;
+    x = {inv * dot(r, bc), inv * dot(a, cross(r, c)), inv * dot(a, cross(b, r))};
     return true;
 }
 

@@ -9,7 +9,7 @@ namespace vtex {
 namespace {
 
 constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops (early termination)
-constexpr double kSliceTol = 1e-4;     // Newton step (texel units) below which a crossing is accepted
+constexpr double kSliceTol = 3e-4;     // Newton step (texel units) below which a crossing is accepted
 constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
 constexpr int kMaxCrossings = 1 << 20; // per cell visit: a guard against a walk that cannot progress
 
@@ -33,7 +33,7 @@ int tessellation(Kind k) {
     switch (k) {
         case Kind::Affine: return 1;
         case Kind::Trilinear: return 24;
-        default: return 16;
+        default: return 32;
     }
 }
 
@@ -92,7 +92,7 @@ struct CurvedStepper {
     bool reach_slice(int i, double c, double &tt, Vec3 &UU, Mat3 &J) {
         int j = (i + 1) % 3, k = (i + 2) % 3;
         UU[i] = c;
-        for (int it = 0; it < 30; ++it) {
+        for (int it = 0; it < 16; ++it) {
             Vec3 X;
             T.eval(UU, &X, &J);
             ++evals;
@@ -114,53 +114,73 @@ struct CurvedStepper {
     bool next(const Node &n, Segment &seg, int &axis) {
         Vec3 a{};  // dDu/dt, from the last two crossings
         if (have_prev && t > t_prev) a = (1 / (t - t_prev)) * (Du - Du_prev);
-        // Predict the exit face: smallest positive root of U_i + s Du_i + s^2 a_i / 2 = bound.
-        double s_best = INFINITY;
-        int i_best = -1;
-        double c_best = 0;
+        // Predict the exit distance per face: smallest positive root of U_i + s Du_i + s^2 a_i / 2 = bound.
+        struct Face { double s, c; int i; } faces[3];
+        int nf = 0;
         for (int i = 0; i < 3; ++i) {
             double v = Du[i];
             if (v == 0) continue;
             double bound = v > 0 ? n.hi[i] : n.lo[i], delta = bound - U[i];
-            double disc = v * v + 2 * a[i] * delta;
-            double s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
-            if (!(s >= 0)) s = 0;
-            if (s < s_best) { s_best = s; i_best = i; c_best = bound; }
+            double curv = 2 * a[i] * delta, s;
+            if (std::fabs(curv) < 1e-8 * v * v) s = delta / v;  // straight enough: skip the square root
+            else {
+                double disc = v * v + curv;
+                s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
+            }
+            faces[nf++] = {s >= 0 ? s : 0, bound, i};
         }
-        if (i_best < 0) return false;
+        if (nf == 0) return false;
+        for (int x = 1; x < nf; ++x)  // three at most: insertion by hand
+            for (int y = x; y > 0 && faces[y].s < faces[y - 1].s; --y) std::swap(faces[y], faces[y - 1]);
         seg.t0 = t;
         seg.U0 = U;
         seg.J_inv = J_inv;
-        // Solve the crossing exactly; if the ray curved out through another face first, aim there.
-        double tt = t + s_best;
-        Vec3 UU = U + s_best * Du + (0.5 * s_best * s_best) * a;
+        // Solve the crossing on the predicted face. If the solution lies outside the node on
+        // another axis, the ray curved out through that face first: aim there. If Newton fails
+        // (the ray does not meet that face nearby), try the next face in predicted order.
+        bool tried[3] = {false, false, false};
+        int i = faces[0].i, next_face = 1;
+        double c = faces[0].c;
+        double tt = t + faces[0].s;
+        Vec3 UU = U + faces[0].s * Du + (0.5 * faces[0].s * faces[0].s) * a;
         Mat3 J;
-        int i = i_best;
-        double c = c_best;
-        for (int attempt = 0;; ++attempt) {
-            if (!reach_slice(i, c, tt, UU, J)) return false;
+        for (int attempt = 0; attempt < 6; ++attempt) {
+            tried[i] = true;
+            bool ok = reach_slice(i, c, tt, UU, J) && tt >= t;
             int worst = -1;
-            double excess = kInside;
-            for (int q = 0; q < 3; ++q) {
-                if (q == i) continue;
-                double e = std::max(n.lo[q] - UU[q], UU[q] - n.hi[q]);
-                if (e > excess) { excess = e; worst = q; }
+            if (ok) {
+                double excess = kInside;
+                for (int q = 0; q < 3; ++q) {
+                    double e = q == i ? 0 : std::max(n.lo[q] - UU[q], UU[q] - n.hi[q]);
+                    if (e > excess) { excess = e; worst = q; }
+                }
+                if (worst < 0) {
+                    have_prev = true;
+                    t_prev = t;
+                    Du_prev = Du;
+                    t = tt;
+                    U = UU;
+                    set_jacobian(J);
+                    seg.t1 = t;
+                    seg.U1 = U;
+                    axis = i;
+                    return true;
+                }
             }
-            if (worst < 0 || attempt == 2) break;
-            i = worst;
-            c = UU[worst] < n.lo[worst] ? n.lo[worst] : n.hi[worst];
+            if (ok && !tried[worst]) {  // retarget from the solution found
+                i = worst;
+                c = UU[worst] < n.lo[worst] ? n.lo[worst] : n.hi[worst];
+                continue;
+            }
+            while (next_face < nf && tried[faces[next_face].i]) ++next_face;
+            if (next_face >= nf) return false;
+            const Face &f = faces[next_face++];
+            i = f.i;
+            c = f.c;
+            tt = t + f.s;
+            UU = U + f.s * Du + (0.5 * f.s * f.s) * a;
         }
-        if (!(tt >= t)) return false;  // the ray turned back: the cell is folded along it
-        have_prev = true;
-        t_prev = t;
-        Du_prev = Du;
-        t = tt;
-        U = UU;
-        set_jacobian(J);
-        seg.t1 = t;
-        seg.U1 = U;
-        axis = i;
-        return true;
+        return false;
     }
 };
 
@@ -247,24 +267,39 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     return st.t;
 }
 
-// Refines a hit on a tessellated face to the true deformed face: Newton on (t, p, q).
-bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int face, double &t, double &p, double &q, Mat3 &J,
+// Refines a hit on a tessellated face to the true deformed face: Newton on (t, p, q). A ray
+// near a cell edge may meet the neighbouring face instead: then go on across the edge.
+bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int &face, double &t, double &p, double &q, Mat3 &J,
                   int64_t &evals) {
-    int a, a1, a2;
-    face_axes(face, a, a1, a2);
-    for (int it = 0; it < 20; ++it) {
-        Vec3 X, x;
-        T.eval(face_point(face, p, q), &X, &J);
-        ++evals;
-        if (!solve_columns(J.col(a1), J.col(a2), -D, O + t * D - X, x)) return false;
-        p += x.x;
-        q += x.y;
-        t += x.z;
-        Mat3 Ji;
-        double speed = inverse(J, Ji) ? max_abs(Ji * D) : 1;
-        if (std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * speed) < kSliceTol)
-            return p >= -1e-9 && p <= 1 + 1e-9 && q >= -1e-9 && q <= 1 + 1e-9;
-        if (std::fabs(p - 0.5) > 1 || std::fabs(q - 0.5) > 1) return false;  // ran off the face
+    constexpr double kEdge = 1e-9, kNear = 0.05;
+    for (int faces_tried = 0; faces_tried < 3; ++faces_tried) {
+        int a, a1, a2;
+        face_axes(face, a, a1, a2);
+        bool converged = false;
+        for (int it = 0; it < 20 && !converged; ++it) {
+            Vec3 X, x;
+            T.eval(face_point(face, p, q), &X, &J);
+            ++evals;
+            if (!solve_columns(J.col(a1), J.col(a2), -D, O + t * D - X, x)) return false;
+            p += x.x;
+            q += x.y;
+            t += x.z;
+            Mat3 Ji;
+            double speed = inverse(J, Ji) ? max_abs(Ji * D) : 1;
+            converged = std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * speed) < kSliceTol;
+            if (std::fabs(p - 0.5) > 1 || std::fabs(q - 0.5) > 1) return false;  // ran off the face
+        }
+        if (!converged) return false;
+        double out_p = std::max(-p, p - 1), out_q = std::max(-q, q - 1);
+        if (out_p <= kEdge && out_q <= kEdge) return true;
+        if (std::max(out_p, out_q) > kNear) return false;  // a different part of the boundary
+        Vec3 U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+        int na = out_p >= out_q ? a1 : a2;
+        double value = out_p >= out_q ? p : q;
+        face = 2 * na + (value > 1 ? 1 : 0);
+        face_axes(face, a, a1, a2);
+        p = U[a1];
+        q = U[a2];
     }
     return false;
 }
@@ -303,27 +338,48 @@ void march_cells(Walk &w, double tmin, double tmax) {
     std::sort(w.scratch.begin() + base, w.scratch.end(),
               [](const TriHit &x, const TriHit &y) { return x.t < y.t; });
     std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
+    std::vector<int32_t> seen;                      // cells with a boundary hit so far
     for (size_t h = base; h < w.scratch.size(); ++h) {
         TriHit hit = w.scratch[h];
         const Scene::BoundaryTri &bt = s.boundary_info[s.boundary.original_index(hit.prim)];
-        bool skip = false;
+        bool skip = false, first_hit = std::find(seen.begin(), seen.end(), bt.cell) == seen.end();
+        if (first_hit) seen.push_back(bt.cell);
         for (auto &[c, t_exit] : done)
             if (c == bt.cell && hit.t <= t_exit + 1e-9 * (1 + std::fabs(t_exit))) skip = true;
         if (skip) continue;
+        // Faces are tessellated with outward normals (det J > 0): a hit whose triangle faces
+        // along the ray is an exit, and needs no refinement unless it is the cell's first hit.
+        const Triangle &tri = s.boundary.triangle(hit.prim);
+        Vec3 n_tri = cross(tri.b - tri.a, tri.c - tri.a);
+        double facing = dot(bt.face % 2 ? n_tri : -n_tri, w.D) / (norm(n_tri) + 1e-300);
+        if (facing > 1e-3 && !first_hit) continue;
         const Cell &cell = s.cells[bt.cell];
         double b0 = 1 - hit.b1 - hit.b2;
         double p = b0 * bt.pq[0][0] + hit.b1 * bt.pq[1][0] + hit.b2 * bt.pq[2][0];
         double q = b0 * bt.pq[0][1] + hit.b1 * bt.pq[1][1] + hit.b2 * bt.pq[2][1];
         double t = hit.t;
+        int face = bt.face;
         Mat3 J;
-        if (!refine_entry(cell.T, w.O, w.D, bt.face, t, p, q, J, w.acc.evals)) continue;
+        if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
         if (t >= tmax || t <= tmin) continue;
+        Vec3 U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+        Mat3 J_inv;
+        int a = face / 2;
+        bool inward = inverse(J, J_inv) && (face % 2 ? (J_inv * w.D)[a] < 0 : (J_inv * w.D)[a] > 0);
+        if (!inward && !first_hit) continue;  // an exit of a cell whose walk ended early
+        if (!inward) {
+            // An exit with no entry before it: the ray starts inside the cell (a shadow ray
+            // from the floor under a texel, a camera inside a shell). Walk from the origin.
+            InverseResult r = inv_T(cell.T, w.O + tmin * w.D, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20);
+            w.acc.evals += r.evals;
+            if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5) continue;
+            t = tmin;
+            U = r.U;
+            J = r.J;
+        }
         CurvedStepper st{cell.T, w.O, w.D, t};
-        st.U = face_point(bt.face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+        st.U = U;
         st.set_jacobian(J);
-        int a = bt.face / 2;
-        bool inward = bt.face % 2 ? st.Du[a] < 0 : st.Du[a] > 0;
-        if (!inward) continue;  // an exit point of a cell entered before tmin
         double t_exit = walk_cell(w, bt.cell, st, tmax);
         w.acc.evals += st.evals;
         done.push_back({bt.cell, t_exit});

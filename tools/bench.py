@@ -1,0 +1,730 @@
+#!/usr/bin/env python
+"""vtex benchmarks: speed as ratios measured side by side in one run, and the walker's figures.
+
+Sections (``--only NAME`` runs one of them):
+
+demo                the paper's demo scene: primary rays per second, T/J evaluations per slice
+                    crossing over the whole image, and the exactness of every crossing of a few
+                    hundred sampled rays against an independent tight inverse.
+twist               the same figures for one Twist(rate=1.5) cell holding the 128^3 demo texel,
+                    seen from the side, opaque (kappa=600) and semi-transparent (kappa=50), with
+                    the split of the evaluations (entry refinement vs slice crossings) and a
+                    coverage check of a solid twisted cell against its closed-form inverse.
+curved_vs_straight  curved-ray time over straight-ray time for the same undistorted texels, and
+                    for the distorted demo scene against its undistorted straight twin.
+vtk                 vtex's straight path against VTK's CPU ray caster
+                    (vtkFixedPointVolumeRayCastMapper) on the same 128^3 density volume.
+threads             whole-image time of the demo scene on one thread and on all of them.
+
+Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
+median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
+BVH build and buffer allocation are excluded, as VTK's data upload is); figures are printed as
+ratios, never asserted. Run from the project root::
+
+    python tools/bench.py [--size 512] [--repeat 3] [--threads N] [--quick] [--only SECTION]
+                          [--json PATH] [--save DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import shlex
+import statistics
+import sys
+import tempfile
+import time
+
+# Off-screen OpenGL for VTK must be chosen before vtk/pyvista is imported.
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import numpy as np
+
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads")
+
+
+# ---------------------------------------------------------------------------------------------
+# Importing vtex: the editable install rebuilds the core on import and prints cmake lines to
+# stdout/stderr; keep them out of the tables (they are shown if the import fails).
+
+@contextlib.contextmanager
+def _quiet_build():
+    """Send fds 1 and 2 to a temporary file; show what was written there only on failure."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        failed = False
+        try:
+            yield
+        except BaseException:
+            failed = True
+            raise
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            if failed:
+                tmp.seek(0)
+                sys.stderr.write(tmp.read().decode(errors="replace"))
+
+
+with _quiet_build():
+    import vtex
+    import vtex.demo
+    from vtex import _core
+    from vtex.render import pack
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers
+
+def timed(fn, repeat: int) -> dict:
+    """Warm up once, then time `repeat` calls: best, median and all of them (seconds)."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"best": min(times), "median": statistics.median(times), "times": times}
+
+
+class Frame:
+    """A scene packed once, with its buffers: render() runs the core only."""
+
+    def __init__(self, scene: vtex.Scene, size: int, mode: str = "curved"):
+        self.scene, self.size, self.mode = scene, size, mode
+        t0 = time.perf_counter()
+        self.core = pack(scene, mode)
+        self.pack_seconds = time.perf_counter() - t0
+        self.rgba = np.zeros((size, size, 4), np.float32)
+        self.aov = np.zeros((size, size, 4), np.float32)
+
+    def render(self, threads: int) -> "Frame":
+        _core.render_rows(self.core, 0, self.size, threads, self.rgba, self.aov)
+        return self
+
+    def time(self, threads: int, repeat: int) -> dict:
+        return timed(lambda: self.render(threads), repeat)
+
+    @property
+    def evals(self) -> np.ndarray:
+        return self.aov[..., 1]
+
+    @property
+    def crossings(self) -> np.ndarray:
+        return self.aov[..., 2]
+
+    @property
+    def alpha(self) -> np.ndarray:
+        return self.rgba[..., 3]
+
+    def save(self, folder: str | None, name: str) -> None:
+        if folder:
+            vtex.Image(self.rgba.copy()).save(os.path.join(folder, name + ".png"))
+
+
+def pixel_directions(camera: vtex.Camera, width: int, height: int, xs, ys) -> np.ndarray:
+    """Unit primary-ray directions through pixel centres, exactly as the core's render_rows."""
+    fwd, right, up, tan_half = camera.frame()
+    aspect = width / height
+    sx = (2 * (np.asarray(xs) + 0.5) / width - 1) * tan_half * aspect
+    sy = (1 - 2 * (np.asarray(ys) + 0.5) / height) * tan_half
+    D = fwd[None] + sx[:, None] * right[None] + sy[:, None] * up[None]
+    return D / np.linalg.norm(D, axis=1, keepdims=True)
+
+
+def _trace(frame: Frame, pick: np.ndarray):
+    """trace_ray for the pixels `pick` ((N, 2) rows of (y, x)): yields (direction, record)."""
+    eye = np.array(frame.scene.camera.eye, dtype=np.float64)
+    D = pixel_directions(frame.scene.camera, frame.size, frame.size, pick[:, 1], pick[:, 0])
+    for d in D:
+        yield d, _core.trace_ray(frame.core, eye, d)
+
+
+def _aborted_visits(r) -> int:
+    """Cell visits of one traced ray that ended strictly inside the cell while the ray was still
+    transparent: a reach_slice that did not converge ends the walk of that cell (the rest of it
+    is skipped). A visit ends on the cell's boundary (U[axis] in {0, 1}) unless the ray turned
+    opaque there, and an opaque ray has no later visit and a transmittance of 0. (A ray that
+    hits an opaque mesh also ends with transmittance 0, so an aborted last visit before a mesh
+    is not seen.)"""
+    cells, axes, U = r["cell"], r["axis"], r["U"]
+    n, out = len(cells), 0
+    for j in range(n):
+        if j + 1 < n and cells[j + 1] == cells[j]:
+            continue
+        on_face = U[3 * j + axes[j]] in (0.0, 1.0)
+        if not on_face and (j + 1 < n or r["transmittance"] > 0):
+            out += 1
+    return out
+
+
+def account_evals(frame: Frame) -> dict:
+    """Where the evaluations of the whole image go: trace_ray for every pixel that spent any,
+    and split them into one per crossing, the extra Newton iterations of crossings that took
+    2+, entry refinement (total_evals - sum of the per-crossing evals) on rays whose walks went
+    through, and everything spent on rays with a failed walk (aborted inside a cell) or with
+    evaluations but no crossing at all (entry refinement that failed, or a first reach_slice
+    that ran out of iterations: its 30 evaluations never reach a crossing record)."""
+    pick = np.argwhere(frame.evals > 0)
+    acc = dict(rays=0, crossings=0, evals=0, extra=0, entry_clean=0, failed_evals=0, aborted_rays=0,
+               aborted_visits=0, dropped_rays=0, dropped_30=0, opaque_rays=0, opaque_entry=0, through_rays=0,
+               through_entry=0, ones=0, twos=0, threeplus=0)
+    for _, r in _trace(frame, pick):
+        ev = r["evals"]
+        n, walk, tot = len(ev), sum(ev), int(r["total_evals"])
+        acc["rays"] += 1
+        acc["crossings"] += n
+        acc["evals"] += tot
+        acc["extra"] += walk - n
+        for e in ev:
+            if e == 1:
+                acc["ones"] += 1
+            elif e == 2:
+                acc["twos"] += 1
+            else:
+                acc["threeplus"] += 1
+        ab = _aborted_visits(r) if n else 0
+        if n == 0:
+            acc["dropped_rays"] += 1
+            acc["dropped_30"] += tot >= 30
+            acc["failed_evals"] += tot
+        elif ab:
+            acc["aborted_rays"] += 1
+            acc["aborted_visits"] += ab
+            acc["failed_evals"] += tot - walk
+        else:
+            acc["entry_clean"] += tot - walk
+            if r["transmittance"] == 0:
+                acc["opaque_rays"] += 1
+                acc["opaque_entry"] += tot - walk
+            else:
+                acc["through_rays"] += 1
+                acc["through_entry"] += tot - walk
+    c = max(acc["crossings"], 1)
+    acc.update(evals_per_crossing=acc["evals"] / c, per_crossing_one=acc["crossings"] / c,
+               per_crossing_extra_2plus=acc["extra"] / c, per_crossing_entry=acc["entry_clean"] / c,
+               per_crossing_failed=acc["failed_evals"] / c,
+               entry_per_opaque_ray=acc["opaque_entry"] / max(acc["opaque_rays"], 1),
+               entry_per_through_ray=acc["through_entry"] / max(acc["through_rays"], 1),
+               aov_evals=int(frame.evals.astype(np.int64).sum()),
+               aov_crossings=int(frame.crossings.astype(np.int64).sum()))
+    acc["mismatch"] = max(abs(acc["evals"] - acc["aov_evals"]) / max(acc["aov_evals"], 1),
+                          abs(acc["crossings"] - acc["aov_crossings"]) / max(acc["aov_crossings"], 1))
+    return acc
+
+
+def check_crossings(frame: Frame, n_rays: int, seed: int = 0) -> dict:
+    """Trace `n_rays` pixel rays that cross a cell (picked at random among the image's pixels
+    with crossings) with trace_ray, and check every recorded crossing against an independent
+    tight inverse of its cell: U must equal inverse(eye + t D, U0=U, tol=1e-13).U (and the
+    closed-form inverse where the kind has one)."""
+    scene = frame.scene
+    cells = [T for shell in scene.shells for T in shell.deformations]
+    hit = np.argwhere(frame.crossings > 0)
+    rng = np.random.default_rng(seed)
+    pick = hit[rng.choice(len(hit), size=min(n_rays, len(hit)), replace=False)] if len(hit) else hit
+    eye = np.array(scene.camera.eye, dtype=np.float64)
+    per_cell = {}  # cell -> lists of X, U
+    crossings = 0
+    for d, r in _trace(frame, pick):
+        t = np.asarray(r["t"], dtype=np.float64)
+        U = np.asarray(r["U"], dtype=np.float64).reshape(-1, 3)
+        cell = np.asarray(r["cell"], dtype=np.int64)
+        crossings += len(t)
+        for c in np.unique(cell):
+            m = cell == c
+            bucket = per_cell.setdefault(int(c), ([], []))
+            bucket[0].append(eye + t[m, None] * d)
+            bucket[1].append(U[m])
+    err = res = 0.0
+    err_exact = None
+    not_converged = 0
+    for c, (Xs, Us) in per_cell.items():
+        X, U = np.concatenate(Xs), np.concatenate(Us)
+        T = cells[c]
+        inv = T.inverse(X, U0=U, tol=1e-13)
+        not_converged += int(np.count_nonzero(~inv.converged))
+        err = max(err, float(np.abs(inv.U - U).max()))
+        res = max(res, float(np.linalg.norm(T.forward(U) - X, axis=1).max()))
+        try:
+            e = float(np.abs(T.exact_inverse(X) - U).max())
+            err_exact = e if err_exact is None else max(err_exact, e)
+        except NotImplementedError:
+            pass
+    return {"rays": int(len(pick)), "crossings": int(crossings), "max_error": err,
+            "max_error_closed_form": err_exact, "max_residual_scene": res,
+            "tight_inverse_not_converged": not_converged}
+
+
+def image_figures(frame: Frame, t: dict) -> dict:
+    ev, cr = float(frame.evals.sum(dtype=np.float64)), float(frame.crossings.sum(dtype=np.float64))
+    px = frame.size * frame.size
+    return {"seconds": t["best"], "seconds_median": t["median"], "rays_per_second": px / t["best"],
+            "evals": ev, "crossings": cr, "evals_per_crossing": ev / cr if cr else float("nan"),
+            "pixels_with_crossings": int(np.count_nonzero(frame.crossings > 0)),
+            "pixels_with_evals_but_no_crossing": int(np.count_nonzero((frame.crossings == 0) & (frame.evals > 0))),
+            "evals_on_pixels_without_crossing": float(frame.evals[frame.crossings == 0].sum(dtype=np.float64)),
+            "crossings_per_hit_pixel": cr / max(np.count_nonzero(frame.crossings > 0), 1)}
+
+
+def mark(ok: bool | None) -> str:
+    return "" if ok is None else ("  [meets target]" if ok else "  [MISSES target]")
+
+
+def table(title: str, rows: list[tuple[str, str]]) -> None:
+    print(f"\n== {title}")
+    w = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"  {k:<{w}}  {v}")
+
+
+def fmt_s(s: float) -> str:
+    return f"{s * 1e3:8.1f} ms"
+
+
+def one_light_scene(camera, cell, texel, kappa, meshes=()) -> vtex.Scene:
+    return vtex.Scene(camera=camera, shells=[vtex.Shell.from_cells(cell, texel, kappa=kappa, specular=0.35,
+                                                                   shininess=40.0)],
+                      meshes=list(meshes), lights=[vtex.DirectionalLight((0.4, 0.8, -0.6), intensity=0.9)])
+
+
+_PROBE = """
+import numpy as np, pyvista as pv
+g = pv.ImageData(dimensions=(8, 8, 8))
+g.point_data["d"] = np.linspace(0, 1, 512)
+pl = pv.Plotter(off_screen=True, window_size=(64, 64))
+pl.add_volume(g, scalars="d", mapper="fixed_point", show_scalar_bar=False)
+pl.show(auto_close=False)
+img = pl.screenshot(None, return_img=True)
+print("window", pl.render_window.GetClassName(), "spread", int(img.max()) - int(img.min()))
+"""
+
+
+def _probe_vtk() -> str | None:
+    """Render a tiny volume off screen in a child process (a broken OpenGL context can abort the
+    process rather than raise); returns why the VTK section must be skipped, or None."""
+    import subprocess
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120,
+                           env=os.environ.copy())
+    except subprocess.TimeoutExpired:
+        return "a tiny off-screen VTK render did not finish in 120 s"
+    import re
+    lines = re.sub(r"\x1b\[[0-9;]*m", "", r.stderr).strip().splitlines()
+    tail = (lines or ["no message"])[-1][:300]
+    window = os.environ.get("VTK_DEFAULT_OPENGL_WINDOW")
+    if r.returncode != 0:
+        if "No module named" in r.stderr:
+            return f"pyvista/vtk not importable ({tail})"
+        how = f"killed by signal {-r.returncode}" if r.returncode < 0 else f"exit status {r.returncode}"
+        return f"off-screen VTK rendering failed with VTK_DEFAULT_OPENGL_WINDOW={window} ({how}): {tail}"
+    words = r.stdout.split()
+    if "spread" not in words or words[words.index("spread") + 1] == "0":
+        return (f"off-screen VTK rendering with VTK_DEFAULT_OPENGL_WINDOW={window} gave a blank picture "
+                f"({r.stdout.strip()!r})")
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Sections
+
+class Bench:
+    def __init__(self, args):
+        self.args = args
+        self.size = args.size
+        self.res = 32 if args.quick else 128  # texel resolution
+        self.n_rays = 50 if args.quick else 300
+        self._texel = None
+        self.out = {}
+
+    def reproduce(self, *sections: str) -> str:
+        a = self.args
+        cmd = ["python", "tools/bench.py", "--size", str(a.size), "--repeat", str(a.repeat),
+               "--threads", str(a.threads)]
+        if a.quick:
+            cmd.append("--quick")
+        for name in sections:
+            cmd += ["--only", name]
+        return shlex.join(cmd)
+
+    @property
+    def texel(self) -> vtex.Texel:
+        if self._texel is None:
+            t0 = time.perf_counter()
+            self._texel = vtex.demo.demo_texel(self.res)
+            self.out.setdefault("setup", {})["demo_texel_build_seconds"] = time.perf_counter() - t0
+        return self._texel
+
+    # -- 1 ------------------------------------------------------------------------------------
+    def demo(self):
+        a = self.args
+        frame = Frame(vtex.demo.demo_scene(self.res, texel=self.texel), self.size)
+        t = frame.time(a.threads, a.repeat)
+        frame.save(a.save, "demo")
+        fig = image_figures(frame, t)
+        chk = check_crossings(frame, self.n_rays)
+        acc = account_evals(frame)
+        fig.update(pack_seconds=frame.pack_seconds, check=chk, accounting=acc)
+        self.out["demo"] = fig
+        table(f"demo: vtex.demo.demo_scene({self.res}) at {self.size}x{self.size}, curved rays, "
+              f"{a.threads} thread(s)   [{self.reproduce('demo')}]", [
+            ("render (best of %d)" % a.repeat, f"{fmt_s(t['best'])}   (median {fmt_s(t['median']).strip()}; "
+                                                f"pack + BVH {frame.pack_seconds * 1e3:.1f} ms, not included)"),
+            ("primary rays / s", f"{fig['rays_per_second'] / 1e6:8.2f} M   (pixels / seconds, floor and shadow "
+                                 f"rays included)"),
+            ("T/J evals / crossing", f"{fig['evals_per_crossing']:8.3f}     (whole image: {fig['evals']:.0f} evals / "
+                                     f"{fig['crossings']:.0f} crossings, primary rays only)"),
+            ("pixels with crossings", f"{fig['pixels_with_crossings']:8d}     "
+                                      f"({fig['crossings_per_hit_pixel']:.1f} crossings each)"),
+            *self._check_rows(chk, acc, no_mesh=False),
+        ])
+
+    def _check_rows(self, chk: dict, acc: dict, no_mesh: bool) -> list[tuple[str, str]]:
+        closed = ("" if chk["max_error_closed_form"] is None
+                  else f"; vs closed-form inverse {chk['max_error_closed_form']:.2e}")
+        rows = [
+            ("exactness: sampled rays", f"{chk['rays']:8d}     ({chk['crossings']} crossings, each checked with "
+                                        f"inverse(eye + t D, U0=U, tol=1e-13); {chk['tight_inverse_not_converged']} "
+                                        f"not converged)"),
+            ("  max crossing error", f"{chk['max_error']:8.2e}     texel units{closed}; |T(U) - X| <= "
+                                     f"{chk['max_residual_scene']:.1e}" + mark(chk["max_error"] < 1e-6)),
+            ("evals, whole image", f"{acc['evals_per_crossing']:8.3f}     = 1 per crossing + "
+                                   f"{acc['per_crossing_extra_2plus']:.3f} (crossings of 2+) + "
+                                   f"{acc['per_crossing_entry']:.3f} (entry refinement) + "
+                                   f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry)"),
+            ("  crossings by evals", f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
+                                     f"2: {acc['twos'] / max(acc['crossings'], 1):.1%}   "
+                                     f"3+: {acc['threeplus'] / max(acc['crossings'], 1):.1%}   "
+                                     f"(trace_ray of all {acc['rays']} pixels that spend evals; its totals "
+                                     f"differ from the render's AOVs by {acc['mismatch']:.1e})"),
+        ]
+        if no_mesh:
+            rows.append(("  entry evals per ray", f"{acc['entry_per_opaque_ray']:8.2f}     on rays stopped opaque "
+                                                  f"inside the cell, {acc['entry_per_through_ray']:.2f} on rays that "
+                                                  f"leave it (these also refine their exit-face hit)"))
+        rows.append(("  failed walks", f"{acc['aborted_rays']:8d}     rays whose walk stopped inside a cell on a "
+                                       f"transparent ray; {acc['dropped_rays']} rays with evals but no crossing "
+                                       f"({acc['dropped_30']} of them spent >= 30: a reach_slice out of iterations)"))
+        return rows
+
+    # -- 2 ------------------------------------------------------------------------------------
+    def twist(self):
+        a = self.args
+        camera = vtex.Camera(eye=(0.5, -2.4, 0.3), target=(0.5, 0.5, 0.3), fov=32.0)  # level with the content
+        cell = vtex.deform.Twist(rate=1.5)
+        out = {}
+        for kappa in (600.0, 50.0):
+            frame = Frame(one_light_scene(camera, cell, self.texel, kappa), self.size)
+            t = frame.time(a.threads, a.repeat)
+            frame.save(a.save, f"twist_kappa{kappa:g}")
+            fig = image_figures(frame, t)
+            chk = check_crossings(frame, self.n_rays)
+            acc = account_evals(frame)
+            fig.update(check=chk, accounting=acc)
+            out[f"kappa_{kappa:g}"] = fig
+            table(f"twist: one Twist(rate=1.5) cell, demo texel {self.res}^3, side view, kappa={kappa:g}, "
+                  f"{self.size}x{self.size}, {a.threads} thread(s)   [{self.reproduce('twist')}]", [
+                ("render (best of %d)" % a.repeat, f"{fmt_s(t['best'])}   (median {fmt_s(t['median']).strip()})"),
+                ("primary rays / s", f"{fig['rays_per_second'] / 1e6:8.2f} M   ({fig['pixels_with_crossings']} of "
+                                     f"{self.size ** 2} pixels cross the cell)"),
+                ("T/J evals / crossing", f"{fig['evals_per_crossing']:8.3f}     (whole image; target <= 1.5; a plain "
+                                         f"prototype spends 2.2-2.4)" + mark(fig["evals_per_crossing"] <= 1.5)),
+                ("crossings per hit pixel", f"{fig['crossings_per_hit_pixel']:8.1f}"),
+                *self._check_rows(chk, acc, no_mesh=True),
+            ])
+        out["coverage"] = cov = self._coverage(camera, cell)
+        table(f"twist: coverage of a solid Twist(rate=1.5) cell (one-leaf texel of density 1), "
+              f"{cov['size']}x{cov['size']}", [
+            ("pixels whose ray truly enters", f"{cov['truth_hit']:8d}     (closed-form inverse sampled every "
+                                              f"{cov['step']:.1e} along each ray, >= 3 samples inside)"),
+            ("  rendered transparent (holes)", f"{cov['holes']:8d}     ({cov['holes_no_crossing']} with no crossing "
+                                               f"at all, {cov['holes'] - cov['holes_no_crossing']} with an aborted "
+                                               f"walk)" + mark(cov["holes"] == 0)),
+            ("pixels rendered opaque", f"{cov['rendered_hit']:8d}     (of which {cov['false_hits']} where no sample "
+                                       f"lies inside the cell)"),
+        ])
+        self.out["twist"] = out
+
+    def _coverage(self, camera, cell) -> dict:
+        """Render a solid twisted cell small and compare its alpha with ray/cell intersection
+        found by sampling the closed-form inverse along every pixel ray."""
+        size = 48 if self.args.quick else 128
+        solid = vtex.Texel.from_grid(np.ones((2, 2, 2)))
+        frame = Frame(one_light_scene(camera, cell, solid, 600.0), size).render(self.args.threads)
+        frame.save(self.args.save, "twist_solid")
+        ys, xs = np.mgrid[0:size, 0:size].reshape(2, -1)
+        D = pixel_directions(camera, size, size, xs, ys)
+        eye = np.array(camera.eye)
+        # The cell lies within the ball of radius sqrt(3)/2 about (0.5, 0.5, 0.5) (radius sqrt(2)/2 about
+        # the axis, half height 1/2): sample that span of every ray.
+        dist = float(np.linalg.norm(eye - 0.5))
+        t = np.arange(dist - 0.87, dist + 0.87, 1e-3)
+        step = t[1] - t[0]
+        inside_count = np.zeros(len(D), np.int64)
+        for lo in range(0, len(D), 512):
+            d = D[lo:lo + 512]
+            X = (eye[None, None] + t[None, :, None] * d[:, None]).reshape(-1, 3)
+            U = cell.exact_inverse(X).reshape(len(d), len(t), 3)
+            inside_count[lo:lo + 512] = np.all((U >= 0) & (U <= 1), axis=2).sum(1)
+        truth = inside_count >= 3
+        alpha = frame.alpha.reshape(-1)
+        rendered = alpha > 0.5
+        holes = truth & ~rendered
+        no_cross = holes & (frame.crossings.reshape(-1) == 0)
+        return {"size": size, "step": float(step), "truth_hit": int(truth.sum()), "holes": int(holes.sum()),
+                "holes_no_crossing": int(no_cross.sum()), "rendered_hit": int(rendered.sum()),
+                "false_hits": int((rendered & (inside_count == 0)).sum()),
+                "hole_pixels": [[int(i // size), int(i % size)] for i in np.flatnonzero(holes)[:20]]}
+
+    # -- 3 ------------------------------------------------------------------------------------
+    def curved_vs_straight(self):
+        a = self.args
+        demo = vtex.demo.demo_scene(self.res, texel=self.texel)
+        shell = demo.shells[0]
+        origins = ([-1.35, 0.0, 0.0], [0.25, 0.0, 0.0])  # the demo's two cells
+        lowered = vtex.Mesh.plane(center=(0.0, 0.6, -0.01), size=7.0, tiles=14,
+                                  colors=((0.78, 0.76, 0.72), (0.52, 0.52, 0.58)), specular=0.05)
+        variants = {"demo floor": demo.meshes,        # z = 0: the cells' bottom faces lie on it
+                    "floor 0.01 lower": [lowered],    # shadow rays start outside the cells
+                    "no floor": []}
+
+        def scene(cells, meshes):
+            sh = vtex.Shell.from_cells(cells, self.texel, kappa=shell.kappa, specular=shell.specular,
+                                       shininess=shell.shininess)
+            return vtex.Scene(camera=demo.camera, shells=[sh], meshes=meshes, lights=demo.lights,
+                              ambient=demo.ambient, background=demo.background)
+
+        configs = {"straight: Affine cells, mode=straight": ([vtex.deform.Affine.box(o, [1, 1, 1]) for o in origins],
+                                                             "straight"),
+                   "identity Trilinear.box, curved": ([vtex.deform.Trilinear.box(o, [1, 1, 1]) for o in origins],
+                                                      "curved"),
+                   "Affine cells, curved": ([vtex.deform.Affine.box(o, [1, 1, 1]) for o in origins], "curved"),
+                   "distorted demo cells, curved": (list(shell.deformations), "curved")}
+        out, secs, ratios = {}, {}, {}
+        for vname, meshes in variants.items():
+            frames = {k: Frame(scene(cells, meshes), self.size, mode) for k, (cells, mode) in configs.items()}
+            ts = {k: fr.time(a.threads, a.repeat) for k, fr in frames.items()}
+            slug = vname.replace(" ", "_").replace(".", "")
+            for i, fr in enumerate(frames.values()):
+                fr.save(a.save, f"cvs_{slug}_{i}")
+            keys = list(configs)
+            base = ts[keys[0]]["best"]
+            r = {"(a) identity Trilinear curved / straight": ts[keys[1]]["best"] / base,
+                 "(b) distorted curved / undistorted straight": ts[keys[3]]["best"] / base,
+                 "    Affine curved / straight": ts[keys[2]]["best"] / base}
+            diff = float(np.abs(frames[keys[1]].rgba - frames[keys[0]].rgba).max())
+            secs[vname], ratios[vname] = ts, r
+            out[slug] = {"seconds": {k: v["best"] for k, v in ts.items()},
+                         "seconds_median": {k: v["median"] for k, v in ts.items()},
+                         "ratio_a_identity_trilinear_curved_over_straight": r["(a) identity Trilinear curved / straight"],
+                         "ratio_b_distorted_curved_over_undistorted_straight":
+                             r["(b) distorted curved / undistorted straight"],
+                         "ratio_affine_curved_over_straight": r["    Affine curved / straight"],
+                         "max_rgba_diff_identity_curved_vs_straight": diff}
+        self.out["curved_vs_straight"] = out
+        cols = list(variants)
+        w = max(len(k) for k in [*configs, *next(iter(ratios.values()))]) + 2
+        print(f"\n== curved_vs_straight: the demo's camera, lights and cells (undistorted: Affine.box / identity "
+              f"Trilinear.box at the same places), {self.size}x{self.size}, {a.threads} thread(s); target "
+              f"curved/straight <= 1.5   [{self.reproduce('curved_vs_straight')}]")
+        print("  " + " " * w + "".join(f"{c:>18}" for c in cols))
+        for k in configs:
+            print(f"  {k:<{w}}" + "".join(f"{fmt_s(secs[c][k]['best']):>18}" for c in cols))
+        for k in next(iter(ratios.values())):
+            cells_ = "".join(f"{ratios[c][k]:>17.2f}x" for c in cols)
+            tgt = "" if k.startswith("    ") else "   " + " ".join(
+                "ok" if ratios[c][k] <= 1.5 else "MISS" for c in cols)
+            print(f"  {k:<{w}}" + cells_ + tgt)
+        print(f"  {'max |RGBA| diff, (a) vs straight':<{w}}" + "".join(
+            f"{out[c.replace(' ', '_').replace('.', '')]['max_rgba_diff_identity_curved_vs_straight']:>18.1e}"
+            for c in cols))
+        print("  (demo floor: the floor z = 0 is the cells' bottom face; a shadow ray from the floor under a cell "
+              "starts inside it and the curved path, which enters cells only through boundary hits after tmin, "
+              "never walks it: no contact shadow, a different image, and fewer shadow walks timed)")
+
+    # -- 4 ------------------------------------------------------------------------------------
+    def vtk(self):
+        a = self.args
+        title = (f"vtk: vtex straight vs VTK vtkFixedPointVolumeRayCastMapper (CPU), {self.res}^3, "
+                 f"{self.size}x{self.size}, {a.threads} thread(s)   [{self.reproduce('vtk')}]")
+        problem = _probe_vtk()
+        if problem:
+            table(title, [("skipped", problem)])
+            self.out["vtk"] = {"skipped": problem}
+            return
+        import pyvista as pv
+        import vtk as _vtk
+        n, kappa = self.res, 600.0
+        camera = vtex.Camera(eye=(0.5, -1.7, 1.2), target=(0.5, 0.5, 0.3), fov=38.0)
+        light = vtex.DirectionalLight((0.4, 0.8, -0.6), intensity=0.9)
+        scene = vtex.Scene(camera=camera, lights=[light],
+                           shells=[vtex.Shell.from_cells(vtex.deform.Affine.box([0, 0, 0], [1, 1, 1]), self.texel,
+                                                         kappa=kappa, specular=0.2, shininess=10.0)])
+        frame = Frame(scene, self.size, "straight")
+        t_vtex = frame.time(a.threads, a.repeat)
+        frame.save(a.save, "vtk_vtex_straight")
+
+        # Point data at voxel centres: VTK interpolates between sample points, and pyvista's
+        # add_volume turns cell data into point data anyway (averaging 8 cells per point).
+        density = self.texel.level(self.texel.levels)["density"]
+        grid = pv.ImageData(dimensions=(n, n, n), spacing=(1 / n,) * 3, origin=(0.5 / n,) * 3)
+        grid.point_data["density"] = np.asarray(density, np.float32).ravel(order="F")
+        try:
+            t0 = time.perf_counter()
+            pl = pv.Plotter(off_screen=True, window_size=(self.size, self.size), lighting="none")
+            pl.background_color = scene.background
+            pl.add_light(pv.Light(position=tuple(-np.array(light.direction)), focal_point=(0, 0, 0),
+                                  light_type="scene light", positional=False, intensity=light.intensity))
+            vol = pl.add_volume(grid, scalars="density", mapper="fixed_point", shade=True, show_scalar_bar=False,
+                                ambient=0.15, diffuse=0.85, specular=0.2, specular_power=10.0)
+            prop, mapper = vol.prop, vol.mapper
+            # Opacity per sample of length 1/n matching vtex's tau = kappa * rho * |dU|.
+            opacity = _vtk.vtkPiecewiseFunction()
+            for x in np.linspace(0, 1, 65):
+                opacity.AddPoint(float(x), float(1 - np.exp(-kappa * x / n)))
+            colour = _vtk.vtkColorTransferFunction()
+            colour.AddRGBPoint(0.0, 0.8, 0.8, 0.8)
+            colour.AddRGBPoint(1.0, 0.8, 0.8, 0.8)
+            prop.SetScalarOpacity(opacity)
+            prop.SetColor(colour)
+            prop.SetScalarOpacityUnitDistance(1 / n)
+            prop.SetInterpolationTypeToLinear()
+            prop.ShadeOn()
+            mapper.SetSampleDistance(1 / n)
+            mapper.SetImageSampleDistance(1.0)
+            mapper.AutoAdjustSampleDistancesOff()
+            mapper.SetNumberOfThreads(a.threads)
+            pl.camera.position = camera.eye
+            pl.camera.focal_point = camera.target
+            pl.camera.up = camera.up
+            pl.camera.view_angle = camera.fov  # vertical, as vtex's
+            pl.camera.clipping_range = (0.1, 10.0)
+            pl.show(auto_close=False)  # creates the window and renders once
+            first = time.perf_counter() - t0
+            win = pl.render_window
+            shot = pl.screenshot(os.path.join(a.save, "vtk_fixed_point.png") if a.save else None,
+                                 return_img=True)
+        except Exception as exc:  # no EGL / OpenGL context in this environment
+            msg = f"VTK off-screen rendering failed ({type(exc).__name__}: {exc}); " \
+                  f"VTK_DEFAULT_OPENGL_WINDOW={os.environ.get('VTK_DEFAULT_OPENGL_WINDOW')}"
+            table(title, [("skipped", msg)])
+            self.out["vtk"] = {"skipped": msg}
+            return
+        covered = float(np.mean(np.any(np.abs(shot.astype(np.float64) - np.asarray(scene.background) * 255) > 8,
+                                       axis=-1)))
+        if covered < 0.01:
+            msg = "VTK rendered an empty picture (off-screen OpenGL context unusable?); timings would be meaningless"
+            table(title, [("skipped", msg)])
+            self.out["vtk"] = {"skipped": msg}
+            pl.close()
+            return
+        def render_vtk():
+            pl.camera.Modified()  # make sure the mapper casts again
+            win.Render()
+
+        t_vtk = timed(render_vtk, a.repeat)
+        cls = mapper.GetClassName()
+        win_cls = win.GetClassName()
+        pl.close()
+        ratio = t_vtex["best"] / t_vtk["best"]
+        vtex_cov = float(np.mean(frame.alpha > 0.5))
+        self.out["vtk"] = {
+            "vtex_straight_seconds": t_vtex["best"], "vtex_straight_seconds_median": t_vtex["median"],
+            "vtk_seconds": t_vtk["best"], "vtk_seconds_median": t_vtk["median"], "vtk_first_render_seconds": first,
+            "ratio_vtex_over_vtk": ratio, "vtk_mapper": cls, "vtk_window": win_cls,
+            "vtk_sample_distance": 1 / n, "vtk_shade": True, "vtk_threads": a.threads,
+            "vtex_pixels_covered": vtex_cov, "vtk_pixels_covered": covered}
+        table(title, [
+            ("vtex straight (best of %d)" % a.repeat, f"{fmt_s(t_vtex['best'])}   one Affine cell holding the "
+                                                      f"texel, one directional light, no mesh"),
+            ("VTK Render() (best of %d)" % a.repeat, f"{fmt_s(t_vtk['best'])}   after a warm-up; window creation, "
+                                                     f"upload and gradients: first render {first:.2f} s, excluded"),
+            ("vtex / VTK time", f"{ratio:8.2f}x     (<= 1: vtex at least as fast)" + mark(ratio <= 1.0)),
+            ("pixels covered", f"vtex {vtex_cov:.1%}, VTK {covered:.1%} (same camera: eye {camera.eye}, "
+                               f"target {camera.target}, vertical fov {camera.fov:g})"),
+            ("vtex computes", "octree walk along the straight ray, exact crossings of every leaf (no sampling "
+                              "step), piecewise-constant density, tau = kappa rho |dU|, Phong with the voxels' "
+                              "stored normals, early stop at T < 1e-4"),
+            ("VTK computes", f"{cls} on {n}^3 point data at voxel centres (origin 0.5/n, spacing 1/n; the "
+                             f"texel's finest-level density), trilinear interpolation, sample distance 1/n = "
+                             f"{1 / n:.4g} (one voxel), image sample distance 1, auto-adjust off, shade on "
+                             f"(gradient normals, 1 light), opacity 1-exp(-kappa rho / n) per 1/n, early ray "
+                             f"termination; {win_cls}"),
+        ])
+
+    # -- 5 ------------------------------------------------------------------------------------
+    def threads(self):
+        a = self.args
+        frame = Frame(vtex.demo.demo_scene(self.res, texel=self.texel), self.size)
+        t1 = frame.time(1, a.repeat)
+        img1 = frame.rgba.copy()
+        tn = frame.time(a.threads, a.repeat)
+        same = bool(np.array_equal(img1, frame.rgba))
+        speedup = t1["best"] / tn["best"]
+        self.out["threads"] = {"seconds_1": t1["best"], f"seconds_{a.threads}": tn["best"], "threads": a.threads,
+                               "speedup": speedup, "efficiency": speedup / a.threads, "same_image": same,
+                               "cpu_count": os.cpu_count()}
+        table(f"threads: demo scene at {self.size}x{self.size}   [{self.reproduce('threads')}]", [
+            ("1 thread", fmt_s(t1["best"])),
+            (f"{a.threads} threads", fmt_s(tn["best"])),
+            ("speed-up", f"{speedup:8.2f}x     (efficiency {speedup / a.threads:.0%} of {a.threads} threads, "
+                         f"{os.cpu_count()} cores)"),
+            ("same image", "yes" if same else "NO: the image depends on the thread count"),
+        ])
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--size", type=int, default=None, help="square image size in pixels (default 512; 128 "
+                                                          "with --quick)")
+    p.add_argument("--repeat", type=int, default=None, help="timed repeats after one warm-up (default 3; 1 with "
+                                                            "--quick)")
+    p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="worker threads (default: all cores)")
+    p.add_argument("--quick", action="store_true", help="small sizes: a smoke test of every section")
+    p.add_argument("--only", choices=SECTIONS, action="append", help="run this section only (repeatable)")
+    p.add_argument("--json", metavar="PATH", help="write every figure to this JSON file")
+    p.add_argument("--save", metavar="DIR", help="write the rendered pictures as PNG into this folder")
+    args = p.parse_args(argv)
+    if args.size is None:
+        args.size = 128 if args.quick else 512
+    if args.repeat is None:
+        args.repeat = 1 if args.quick else 3
+    if args.size < 16 or args.repeat < 1 or args.threads < 1:
+        p.error("--size must be >= 16, --repeat and --threads >= 1")
+    if args.save:
+        os.makedirs(args.save, exist_ok=True)
+    bench = Bench(args)
+    sections = args.only or list(SECTIONS)
+    start = time.perf_counter()
+    print(f"vtex {vtex.__version__} benchmarks: {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}")
+    print(f"reproduce: {bench.reproduce(*(args.only or []))}")
+    for name in sections:
+        getattr(bench, name)()
+    bench.out["meta"] = {"argv": sys.argv, "reproduce": bench.reproduce(*(args.only or [])), "size": args.size,
+                         "repeat": args.repeat,
+                         "threads": args.threads, "quick": args.quick, "texel_resolution": bench.res,
+                         "cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version(),
+                         "vtex": vtex.__version__, "wall_seconds": time.perf_counter() - start}
+    print(f"\ntotal {time.perf_counter() - start:.1f} s")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(bench.out, fh, indent=2, default=float)
+        print(f"figures written to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
