@@ -60,7 +60,7 @@ NB_MODULE(_core, m) {
             T.eval(row(u, i), &Xi, nullptr);
             x[3 * i] = Xi.x; x[3 * i + 1] = Xi.y; x[3 * i + 2] = Xi.z;
         }
-    }, "kind"_a, "params"_a, "U"_a, "X"_a);
+    }, "kind"_a, "params"_a.noconvert(), "U"_a.noconvert(), "X"_a.noconvert());
 
     m.def("jacobian", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3, 3> J) {
         Deformation T = make_deformation(kind, params);
@@ -75,7 +75,7 @@ NB_MODULE(_core, m) {
             for (int r = 0; r < 3; ++r)
                 for (int c = 0; c < 3; ++c) j[9 * i + 3 * r + c] = Ji.m[r][c];
         }
-    }, "kind"_a, "params"_a, "U"_a, "J"_a);
+    }, "kind"_a, "params"_a.noconvert(), "U"_a.noconvert(), "J"_a.noconvert());
 
     m.def("inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Arr<double, -1, 3> U0,
                         double tol, int max_iter, Out<double, -1, 3> U, Out<int32_t, -1> iters,
@@ -97,7 +97,7 @@ NB_MODULE(_core, m) {
             it[i] = r.evals;
             ok[i] = r.converged;
         }
-    }, "kind"_a, "params"_a, "X"_a, "U0"_a, "tol"_a, "max_iter"_a, "U"_a, "iterations"_a, "converged"_a);
+    }, "kind"_a, "params"_a.noconvert(), "X"_a.noconvert(), "U0"_a.noconvert(), "tol"_a, "max_iter"_a, "U"_a.noconvert(), "iterations"_a.noconvert(), "converged"_a.noconvert());
 
     m.def("exact_inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Out<double, -1, 3> U) {
         Deformation T = make_deformation(kind, params);
@@ -113,7 +113,7 @@ NB_MODULE(_core, m) {
             T.exact_inverse(row(x, i), Ui);
             u[3 * i] = Ui.x; u[3 * i + 1] = Ui.y; u[3 * i + 2] = Ui.z;
         }
-    }, "kind"_a, "params"_a, "X"_a, "U"_a);
+    }, "kind"_a, "params"_a.noconvert(), "X"_a.noconvert(), "U"_a.noconvert());
 
     m.def("min_det", [](int kind, Arr<double, -1> params, int n) {
         if (n < 1 || n > 256) throw std::invalid_argument("min_det: lattice size must be in [1, 256]");
@@ -125,7 +125,7 @@ NB_MODULE(_core, m) {
             d = min_det(T, n, &where);
         }
         return nb::make_tuple(d, nb::make_tuple(where.x, where.y, where.z));
-    }, "kind"_a, "params"_a, "n"_a);
+    }, "kind"_a, "params"_a.noconvert(), "n"_a);
 
     nb::class_<Scene>(m, "Scene", "A packed scene, ready for the renderer (built by vtex.render).")
         .def("__init__", [](Scene *s, Arr<int32_t, -1> cell_kind, Arr<double, -1, kMaxParams> cell_params,
@@ -194,11 +194,11 @@ NB_MODULE(_core, m) {
             nb::gil_scoped_release release;
             s->finalize();
         },
-        "cell_kind"_a, "cell_params"_a, "cell_texel"_a, "cell_material"_a, "node_child"_a, "node_density"_a,
-        "node_normal"_a, "node_albedo"_a, "texel_root"_a, "mesh_tris"_a, "mesh_material"_a, "lights"_a,
-        "camera"_a, "shading"_a, "mode"_a)
+        "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
+        "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
+        "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
-        .def_prop_ro("n_boundary_triangles", [](const Scene &s) { return s.boundary_info.size(); });
+        .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
 
     m.def("render_rows", [](const Scene &s, int y0, int y1, int threads, Out<float, -1, -1, 4> rgba,
                             Out<float, -1, -1, 4> aov) {
@@ -209,7 +209,7 @@ NB_MODULE(_core, m) {
         float *p = rgba.data(), *a = aov.data();
         nb::gil_scoped_release release;
         render_rows(s, w, h, y0, y1, threads, p, a);
-    }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a, "aov"_a);
+    }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
 
     m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction) {
         std::vector<Crossing> rec;
@@ -237,5 +237,5 @@ NB_MODULE(_core, m) {
         out["transmittance"] = a.T;
         out["total_evals"] = a.evals;
         return out;
-    }, "scene"_a, "origin"_a, "direction"_a);
+    }, "scene"_a, "origin"_a.noconvert(), "direction"_a.noconvert());
 }

@@ -27,6 +27,20 @@ bool Deformation::init(Kind k, const double *params) {
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) placed |= A.m[r][c] != (r == c ? 1.0 : 0.0);
     placed |= b.x != 0 || b.y != 0 || b.z != 0;
+    if (kind == Kind::Trilinear) {
+        auto P = [this](int a, int b, int c) {
+            const double *q = p + kPlacementSize + 3 * (a + 2 * b + 4 * c);
+            return Vec3{q[0], q[1], q[2]};
+        };
+        mono[0] = P(0, 0, 0);
+        mono[1] = P(1, 0, 0) - P(0, 0, 0);
+        mono[2] = P(0, 1, 0) - P(0, 0, 0);
+        mono[3] = P(0, 0, 1) - P(0, 0, 0);
+        mono[4] = P(1, 1, 0) - P(1, 0, 0) - P(0, 1, 0) + P(0, 0, 0);
+        mono[5] = P(1, 0, 1) - P(1, 0, 0) - P(0, 0, 1) + P(0, 0, 0);
+        mono[6] = P(0, 1, 1) - P(0, 1, 0) - P(0, 0, 1) + P(0, 0, 0);
+        mono[7] = P(1, 1, 1) - P(1, 1, 0) - P(1, 0, 1) - P(0, 1, 1) + P(1, 0, 0) + P(0, 1, 0) + P(0, 0, 1) - P(0, 0, 0);
+    }
     return inverse(A, A_inv);
 }
 
@@ -63,21 +77,15 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
             return;
         }
         case Kind::Trilinear: {
-            double w[3][2] = {{1 - U.x, U.x}, {1 - U.y, U.y}, {1 - U.z, U.z}};
-            const double dw[2] = {-1, 1};
-            Vec3 X, du, dv, dw3;
-            for (int c = 0; c < 2; ++c)
-                for (int b = 0; b < 2; ++b)
-                    for (int a = 0; a < 2; ++a) {
-                        const double *P = q + 3 * (a + 2 * b + 4 * c);
-                        Vec3 Pv{P[0], P[1], P[2]};
-                        X = X + (w[0][a] * w[1][b] * w[2][c]) * Pv;
-                        du = du + (dw[a] * w[1][b] * w[2][c]) * Pv;
-                        dv = dv + (w[0][a] * dw[b] * w[2][c]) * Pv;
-                        dw3 = dw3 + (w[0][a] * w[1][b] * dw[c]) * Pv;
-                    }
-            if (F) *F = X;
-            if (Jf) { Jf->set_col(0, du); Jf->set_col(1, dv); Jf->set_col(2, dw3); }
+            const Vec3 *m = T.mono;
+            double u = U.x, v = U.y, w = U.z;
+            if (F) *F = m[0] + u * m[1] + v * m[2] + w * m[3] + (u * v) * m[4] + (u * w) * m[5] + (v * w) * m[6] +
+                        (u * v * w) * m[7];
+            if (Jf) {
+                Jf->set_col(0, m[1] + v * m[4] + w * m[5] + (v * w) * m[7]);
+                Jf->set_col(1, m[2] + u * m[4] + w * m[6] + (u * w) * m[7]);
+                Jf->set_col(2, m[3] + u * m[5] + v * m[6] + (u * v) * m[7]);
+            }
             return;
         }
         case Kind::Tricubic: {
@@ -203,8 +211,9 @@ bool Deformation::exact_inverse(const Vec3 &X, Vec3 &U) const {
     }
 }
 
-InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter,
-                    double margin) {
+namespace {
+
+InverseResult newton(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter, double margin) {
     auto clip = [margin](Vec3 U) {
         for (int i = 0; i < 3; ++i) U[i] = std::clamp(U[i], -margin, 1 + margin);
         return U;
@@ -234,9 +243,9 @@ InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double 
             T.eval(Un, &TUn, &Jn);
             ++res.evals;
             rnn = norm(X - TUn);
-            if (rnn < rn) break;
+            if (rnn < rn && det(Jn) > 0) break;  // descent, and not into a folded margin
         }
-        if (!(rnn < rn)) break;  // no descent left: outside the cell, or at round-off
+        if (!(rnn < rn && det(Jn) > 0)) break;  // no descent left: outside the cell, or at round-off
         U = Un;
         r = X - TUn;
         rn = rnn;
@@ -244,6 +253,29 @@ InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double 
     }
     res.U = U;
     return res;
+}
+
+}  // namespace
+
+InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter,
+                    double margin) {
+    InverseResult res = newton(T, X, U0, tol, max_iter, margin);
+    if (res.converged) return res;
+    // Newton stalled (near a fold of the margin, say): restart once from the lattice point of
+    // the cell whose image is nearest to X. Costs 5^3 evaluations, only on failure.
+    Vec3 best{0.5, 0.5, 0.5};
+    double best_d = INFINITY;
+    for (int k = 0; k < 5; ++k)
+        for (int j = 0; j < 5; ++j)
+            for (int i = 0; i < 5; ++i) {
+                Vec3 U{0.1 + 0.2 * i, 0.1 + 0.2 * j, 0.1 + 0.2 * k}, TU;
+                T.eval(U, &TU, nullptr);
+                double d = norm(TU - X);
+                if (d < best_d) { best_d = d; best = U; }
+            }
+    InverseResult again = newton(T, X, best, tol, max_iter, margin);
+    again.evals += res.evals + 125;
+    return again;
 }
 
 double min_det(const Deformation &T, int n, Vec3 *where) {

@@ -29,6 +29,9 @@ struct Deformation {
     Mat3 A, A_inv;
     Vec3 b;
     bool placed = false;  // false when the placement is the identity (trilinear and tricubic cells)
+    // Trilinear in monomial form, X = c0 + u c1 + v c2 + w c3 + uv c4 + uw c5 + vw c6 + uvw c7:
+    // fewer operations per evaluation than the 8 corner weights.
+    Vec3 mono[8];
 
     // Builds from a parameter block of param_count(kind) doubles; false if A is singular.
     bool init(Kind kind, const double *params);

@@ -20,7 +20,10 @@ inline Vec3 cross(Vec3 a, Vec3 b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
 inline double norm(Vec3 a) { return std::sqrt(dot(a, a)); }
-inline double max_abs(Vec3 a) { return std::fmax(std::fabs(a.x), std::fmax(std::fabs(a.y), std::fabs(a.z))); }
+inline double max_abs(Vec3 a) {
+    double x = std::fabs(a.x), y = std::fabs(a.y), z = std::fabs(a.z);
+    return x > y ? (x > z ? x : z) : (y > z ? y : z);  // not fmax: that is a library call
+}
 inline Vec3 normalize(Vec3 a) {
     double n = norm(a);
     return n > 0 ? (1.0 / n) * a : a;

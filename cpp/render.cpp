@@ -29,20 +29,64 @@ inline Vec3 face_point(int f, double p, double q) {
     return U;
 }
 
-int tessellation(Kind k) {
-    switch (k) {
-        case Kind::Affine: return 1;
-        case Kind::Trilinear: return 24;
-        default: return 32;
-    }
-}
+// Quads per side when a curved face is tessellated (tricubic and Barr cells): fine enough for
+// the first Newton guess to be close, so that entries cost about two evaluations.
+constexpr int kTessellation = 32;
+
+struct BoundaryHit {
+    double t;
+    int32_t prim;
+    double p, q;
+};
 
 // ---------------------------------------------------------------------------------------
 // Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
 
-double shadow_transmittance(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 L, double dist);
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist);
 
-Vec3 phong(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
+bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim) {
+    bool found = false;
+    s.meshes.walk(O, D, tmin, tmax, [&](int32_t i) {
+        const Triangle &T = s.mesh_tris[i];
+        double t, b1, b2;
+        if (hit_triangle(T.a, T.b, T.c, O, D, tmin, tmax, t, b1, b2)) { tmax = t; prim = i; found = true; }
+        return false;
+    });
+    return found;
+}
+
+bool mesh_any(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax) {
+    bool found = false;
+    s.meshes.walk(O, D, tmin, tmax, [&](int32_t i) {
+        const Triangle &T = s.mesh_tris[i];
+        double t, b1, b2;
+        found = hit_triangle(T.a, T.b, T.c, O, D, tmin, tmax, t, b1, b2);
+        return found;
+    });
+    return found;
+}
+
+// Every boundary hit in (tmin, tmax), appended to hits in no particular order.
+void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std::vector<BoundaryHit> &hits) {
+    s.boundary.walk(O, D, tmin, tmax, [&](int32_t i) {
+        const Scene::BoundaryPrim &b = s.boundary_prims[i];
+        if (b.bilinear) {
+            double t[2], p[2], q[2];
+            int n = hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
+            for (int k = 0; k < n; ++k) hits.push_back({t[k], i, p[k], q[k]});
+        } else {
+            double t, b1, b2;
+            if (hit_triangle(b.v[0], b.v[1], b.v[2], O, D, tmin, tmax, t, b1, b2)) {
+                double b0 = 1 - b1 - b2;
+                hits.push_back({t, i, b0 * b.pq[0][0] + b1 * b.pq[1][0] + b2 * b.pq[2][0],
+                                b0 * b.pq[0][1] + b1 * b.pq[1][1] + b2 * b.pq[2][1]});
+            }
+        }
+        return false;
+    });
+}
+
+Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
            double shininess, bool shadows) {
     if (dot(N, d) < 0) N = -N;  // normals are undirected: face the viewer
     Vec3 c = albedo * s.ambient;
@@ -218,7 +262,7 @@ struct StraightStepper {
 
 struct Walk {
     const Scene &s;
-    std::vector<TriHit> &scratch;
+    std::vector<BoundaryHit> &scratch;
     Vec3 O, D;
     bool shading;  // false for shadow rays: optical depth only
     Accum &acc;
@@ -334,14 +378,14 @@ void march_cells(Walk &w, double tmin, double tmax) {
         return;
     }
     size_t base = w.scratch.size();
-    s.boundary.all(w.O, w.D, tmin, tmax, w.scratch);
+    boundary_hits(s, w.O, w.D, tmin, tmax, w.scratch);
     std::sort(w.scratch.begin() + base, w.scratch.end(),
-              [](const TriHit &x, const TriHit &y) { return x.t < y.t; });
+              [](const BoundaryHit &x, const BoundaryHit &y) { return x.t < y.t; });
     std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
     std::vector<int32_t> seen;                      // cells with a boundary hit so far
     for (size_t h = base; h < w.scratch.size(); ++h) {
-        TriHit hit = w.scratch[h];
-        const Scene::BoundaryTri &bt = s.boundary_info[s.boundary.original_index(hit.prim)];
+        BoundaryHit hit = w.scratch[h];
+        const Scene::BoundaryPrim &bt = s.boundary_prims[hit.prim];
         bool skip = false, first_hit = std::find(seen.begin(), seen.end(), bt.cell) == seen.end();
         if (first_hit) seen.push_back(bt.cell);
         for (auto &[c, t_exit] : done)
@@ -349,15 +393,17 @@ void march_cells(Walk &w, double tmin, double tmax) {
         if (skip) continue;
         // Faces are tessellated with outward normals (det J > 0): a hit whose triangle faces
         // along the ray is an exit, and needs no refinement unless it is the cell's first hit.
-        const Triangle &tri = s.boundary.triangle(hit.prim);
-        Vec3 n_tri = cross(tri.b - tri.a, tri.c - tri.a);
+        Vec3 n_tri;
+        if (bt.bilinear) {  // the patch normal dP/dp x dP/dq at the hit
+            Vec3 E = bt.v[3] - bt.v[2] - bt.v[1] + bt.v[0];
+            n_tri = cross(bt.v[1] - bt.v[0] + hit.q * E, bt.v[2] - bt.v[0] + hit.p * E);
+        } else {
+            n_tri = cross(bt.v[1] - bt.v[0], bt.v[2] - bt.v[0]);
+        }
         double facing = dot(bt.face % 2 ? n_tri : -n_tri, w.D) / (norm(n_tri) + 1e-300);
         if (facing > 1e-3 && !first_hit) continue;
         const Cell &cell = s.cells[bt.cell];
-        double b0 = 1 - hit.b1 - hit.b2;
-        double p = b0 * bt.pq[0][0] + hit.b1 * bt.pq[1][0] + hit.b2 * bt.pq[2][0];
-        double q = b0 * bt.pq[0][1] + hit.b1 * bt.pq[1][1] + hit.b2 * bt.pq[2][1];
-        double t = hit.t;
+        double p = hit.p, q = hit.q, t = hit.t;
         int face = bt.face;
         Mat3 J;
         if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
@@ -388,31 +434,31 @@ void march_cells(Walk &w, double tmin, double tmax) {
     w.scratch.resize(base);
 }
 
-double shadow_transmittance(const Scene &s, std::vector<TriHit> &scratch, Vec3 P, Vec3 L, double dist) {
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist) {
     double eps = 1e-7 * (1 + max_abs(P));
-    if (s.meshes.any(P, L, eps, dist)) return 0;
+    if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
     Walk w{s, scratch, P, L, false, acc, nullptr};
     march_cells(w, eps, dist);
     return acc.T;
 }
 
-Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<TriHit> &scratch, std::vector<Crossing> *record) {
+Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record) {
     Accum acc;
-    TriHit mh;
-    bool mesh = s.meshes.closest(O, D, 0, INFINITY, mh);
-    double tmax = mesh ? mh.t : INFINITY;
+    int32_t prim = -1;
+    double tmax = INFINITY;
+    bool mesh = mesh_closest(s, O, D, 0, tmax, prim);
     Walk w{s, scratch, O, D, true, acc, record};
     march_cells(w, 0, tmax);
     if (acc.T > 0 && mesh) {
-        const Triangle &tri = s.meshes.triangle(mh.prim);
-        const float *m = &s.mesh_material[5 * size_t(s.meshes.original_index(mh.prim))];
-        Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + mh.t * D;
+        const Triangle &tri = s.mesh_tris[prim];
+        const float *m = &s.mesh_material[5 * size_t(prim)];
+        Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
         P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
         Vec3 c = phong(s, scratch, P, N, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], true);
         acc.rgb = acc.rgb + acc.T * c;
-        if (acc.T > 0.5) acc.depth = mh.t;
+        if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;
     }
     return acc;
@@ -427,36 +473,57 @@ void Scene::finalize() {
         o.normal = node_normal.data();
         o.albedo = node_albedo.data();
     }
-    std::vector<Triangle> tris;
-    boundary_info.clear();
+    boundary_prims.clear();
+    std::vector<Box> boxes;
     for (size_t ci = 0; ci < cells.size(); ++ci) {
         const Deformation &T = cells[ci].T;
-        int n = tessellation(T.kind);
+        bool bilinear = T.kind == Kind::Affine || T.kind == Kind::Trilinear;
+        int n = bilinear ? 1 : kTessellation;
         for (int f = 0; f < 6; ++f)
             for (int j = 0; j < n; ++j)
                 for (int i = 0; i < n; ++i) {
                     double p0 = double(i) / n, p1 = double(i + 1) / n, q0 = double(j) / n, q1 = double(j + 1) / n;
-                    double quad[4][2] = {{p0, q0}, {p1, q0}, {p1, q1}, {p0, q1}};
+                    double quad[4][2] = {{p0, q0}, {p1, q0}, {p0, q1}, {p1, q1}};
                     Vec3 X[4];
                     for (int v = 0; v < 4; ++v) T.eval(face_point(f, quad[v][0], quad[v][1]), &X[v], nullptr);
-                    for (int tri = 0; tri < 2; ++tri) {
-                        int ids[3] = {0, 1 + tri, 2 + tri};
-                        tris.push_back({X[ids[0]], X[ids[1]], X[ids[2]]});
-                        BoundaryTri bt{int32_t(ci), f, {}};
+                    if (bilinear) {
+                        // A bilinear patch lies in the convex hull of its corners: their box bounds it.
+                        BoundaryPrim b{int32_t(ci), f, true, {X[0], X[1], X[2], X[3]}, {}};
+                        Box box;
+                        for (Vec3 x : X) box.grow(x);
+                        boundary_prims.push_back(b);
+                        boxes.push_back(box);
+                        continue;
+                    }
+                    // Two triangles per quad, wound so that their normal points along +axis(f).
+                    const int tris[2][3] = {{0, 1, 3}, {0, 3, 2}};
+                    for (const auto &ids : tris) {
+                        BoundaryPrim b{int32_t(ci), f, false, {X[ids[0]], X[ids[1]], X[ids[2]], {}}, {}};
+                        Box box;
                         for (int v = 0; v < 3; ++v) {
-                            bt.pq[v][0] = quad[ids[v]][0];
-                            bt.pq[v][1] = quad[ids[v]][1];
+                            b.pq[v][0] = quad[ids[v]][0];
+                            b.pq[v][1] = quad[ids[v]][1];
+                            box.grow(b.v[v]);
                         }
-                        boundary_info.push_back(bt);
+                        boundary_prims.push_back(b);
+                        boxes.push_back(box);
                     }
                 }
     }
-    boundary.build(tris);
-    meshes.build(mesh_tris);
+    boundary.build(boxes);
+    boxes.clear();
+    for (const Triangle &t : mesh_tris) {
+        Box box;
+        box.grow(t.a);
+        box.grow(t.b);
+        box.grow(t.c);
+        boxes.push_back(box);
+    }
+    meshes.build(boxes);
 }
 
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record) {
-    std::vector<TriHit> scratch;
+    std::vector<BoundaryHit> scratch;
     return trace(scene, O, normalize(D), scratch, record);
 }
 
@@ -468,7 +535,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
     const Camera &cam = s.camera;
     double aspect = double(width) / height;
     auto worker = [&]() {
-        std::vector<TriHit> scratch;
+        std::vector<BoundaryHit> scratch;
         for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
             int tx = tile % tiles_x, ty = tile / tiles_x;
             for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)

@@ -15,6 +15,10 @@
 
 namespace vtex {
 
+struct Triangle {
+    Vec3 a, b, c;
+};
+
 enum class RayMode : int32_t { Curved = 0, Straight = 1 };
 
 struct Cell {
@@ -59,14 +63,22 @@ struct Scene {
     Vec3 ambient, background;
     RayMode mode = RayMode::Curved;
 
-    // Built by finalize(): the tessellated cell boundaries and the opaque meshes.
-    struct BoundaryTri { int32_t cell, face; double pq[3][2]; };
-    Bvh boundary, meshes;
-    std::vector<BoundaryTri> boundary_info;
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess
 
-    // Tessellates cell faces (resolution by kind) and builds both BVHs.
+    // Built by finalize(): the cell boundaries and a BVH over them, a BVH over the meshes.
+    // A boundary primitive is a whole bilinear face (affine and trilinear cells: intersected
+    // exactly) or a triangle of a tessellated curved face (p, q interpolated at its vertices).
+    struct BoundaryPrim {
+        int32_t cell, face;
+        bool bilinear;
+        Vec3 v[4];         // bilinear: corners (0,0), (1,0), (0,1), (1,1); triangle: 3 vertices
+        double pq[3][2];   // triangle: face coordinates of its vertices
+    };
+    std::vector<BoundaryPrim> boundary_prims;
+    Bvh boundary, meshes;
+
+    // Builds the boundary primitives (curved faces tessellated by kind) and both BVHs.
     void finalize();
 };
 

@@ -1,0 +1,108 @@
+"""Plain helpers shared by the tests (scene builders, random cells, the pinhole ray model).
+
+Everything here is *input* to the tests or an independent model (the pinhole camera written
+out from its documented definition); no expected value is produced by vtex itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import vtex
+from vtex import deform
+
+SPHERE_CENTER = np.array([0.5, 0.5, 0.5])
+SPHERE_RADIUS = 0.35
+
+#: every deformation kind the package has
+KINDS = ["affine", "trilinear", "tricubic", "tricubic_from_trilinear", "twist", "bend", "taper"]
+
+
+# -- random cells -------------------------------------------------------------------------
+def unit_corners() -> np.ndarray:
+    """(8, 3) corners of the unit cube in the order a + 2b + 4c (written out, not taken from vtex)."""
+    return np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], dtype=np.float64)
+
+
+def random_trilinear(rng, amplitude=0.15, origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:
+    """Unit-cube corners moved by uniform perturbations of at most `amplitude`."""
+    return deform.Trilinear(unit_corners() + rng.uniform(-amplitude, amplitude, (8, 3)) + np.asarray(origin))
+
+
+def random_tricubic(rng, amplitude=0.05) -> deform.Tricubic:
+    """The identity Bezier lattice (i/3, j/3, k/3) with its control points perturbed."""
+    g = np.arange(4) / 3
+    lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1)  # [i, j, k, :]
+    return deform.Tricubic(lattice + rng.uniform(-amplitude, amplitude, lattice.shape))
+
+
+def random_similarity(rng, scale_range=(0.5, 2.0)) -> tuple[np.ndarray, np.ndarray]:
+    """A random rotation times a uniform scale, and an offset."""
+    R = Rotation.random(random_state=np.random.RandomState(int(rng.integers(2**31)))).as_matrix()
+    return rng.uniform(*scale_range) * R, rng.uniform(-2, 2, 3)
+
+
+def make_deformation(kind: str, rng, placed: bool = False) -> deform.Deformation:
+    """A random non-folded cell of the given kind (optionally followed by a random similarity)."""
+    sign = rng.choice([-1.0, 1.0])
+    if kind == "affine":
+        A = np.eye(3) + rng.uniform(-0.3, 0.3, (3, 3))
+        T = deform.Affine(A, rng.uniform(-1, 1, 3))
+    elif kind == "trilinear":
+        T = random_trilinear(rng)
+    elif kind == "tricubic":
+        T = random_tricubic(rng)
+    elif kind == "tricubic_from_trilinear":
+        T = deform.Tricubic.from_deformation(random_trilinear(rng))
+    elif kind == "twist":
+        T = deform.Twist(sign * rng.uniform(1.0, 2.5), center=rng.uniform(0.3, 0.7, 2))
+    elif kind == "bend":
+        # |curvature| * |u - u0| <= 1.5 * 0.5 < 1: no fold
+        T = deform.Bend(sign * rng.uniform(0.5, 1.5), u0=0.5, w0=rng.uniform(0, 0.3), wmin=0.2, wmax=0.8)
+    elif kind == "taper":
+        T = deform.Taper(rng.uniform(-0.6, 1.0), center=rng.uniform(0.3, 0.7, 2))
+    else:
+        raise KeyError(kind)
+    if placed:
+        M, t = random_similarity(rng)
+        T = T.transformed(M, t)
+    return T
+
+
+# -- scenes -------------------------------------------------------------------------------
+DEFAULT_LIGHTS = (vtex.DirectionalLight((0.3, 0.5, -1.0), intensity=0.9),
+                  vtex.PointLight((2.0, -2.0, 3.0), intensity=0.3))
+
+
+def make_scene(cells, texel, *, camera=None, floor_z: float | None = -0.05, lights=DEFAULT_LIGHTS,
+               kappa: float = 400.0, check: bool = True) -> vtex.Scene:
+    """One shell of `cells` all showing `texel`, an optional checkered floor at height `floor_z`
+    (below the cells by default: see test_render for why), and a directional and a point light."""
+    camera = camera or vtex.Camera(eye=(0.5, -2.0, 1.4), target=(0.5, 0.5, 0.4), fov=38.0)
+    shell = vtex.Shell.from_cells(cells, texel, kappa=kappa, check=check)
+    meshes = [] if floor_z is None else [vtex.Mesh.plane(center=(0.5, 0.5, floor_z), size=6.0, tiles=6)]
+    return vtex.Scene(camera=camera, shells=[shell], meshes=meshes, lights=list(lights))
+
+
+def pixel_rays(camera: vtex.Camera, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Origin (3,) and unit directions (H, W, 3) of the pinhole model: rays through pixel
+    centres, row 0 at the top, `fov` the vertical field of view, square pixels."""
+    eye, target, up = np.array(camera.eye), np.array(camera.target), np.array(camera.up)
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, up)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    th = np.tan(np.radians(camera.fov) / 2)
+    x, y = np.meshgrid(np.arange(width), np.arange(height))
+    sx = (2 * (x + 0.5) / width - 1) * th * width / height
+    sy = (1 - 2 * (y + 0.5) / height) * th
+    D = fwd + sx[..., None] * right + sy[..., None] * up
+    return eye, D / np.linalg.norm(D, axis=-1, keepdims=True)
+
+
+def closest_approach(O, D, c) -> np.ndarray:
+    """Distance from point `c` to the rays O + t D (t >= 0), D unit, any leading shape."""
+    oc = np.asarray(c) - O
+    t = np.maximum(np.einsum("...k,k->...", D, oc), 0)
+    return np.linalg.norm(O + t[..., None] * D - c, axis=-1)

@@ -1,0 +1,82 @@
+"""The `vtex` command line: the demo writes a PNG and an EXR of the asked size; bad arguments
+exit with argparse's status 2 and a message."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from vtex import cli
+
+
+def png_size(path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_demo_writes_png_and_exr(tmp_path, capsys):
+    out = tmp_path / "new" / "folder"  # created on demand
+    assert cli.main(["demo", "-o", str(out), "--size", "64x32", "--resolution", "16", "--threads", "2"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["demo.exr", "demo.png"]
+    assert png_size(out / "demo.png") == (64, 32)
+    import OpenEXR
+
+    with OpenEXR.File(str(out / "demo.exr"), separate_channels=True) as f:
+        channels = {name: ch.pixels for name, ch in f.channels().items()}
+    assert {"R", "G", "B", "A", "depth", "alpha", "evals", "crossings", "cell_id"} <= set(channels)
+    assert channels["R"].shape == (32, 64)
+    # both demo cells show, over a floor that fills the rest of the lower picture
+    assert set(np.unique(channels["cell_id"])) >= {-1.0, 0.0, 1.0}
+    assert np.all(np.isfinite(channels["R"]))
+    printed = capsys.readouterr().out
+    assert str((out / "demo.png").resolve()) in printed and str((out / "demo.exr").resolve()) in printed
+
+
+@pytest.mark.parametrize("size", ["64by32", "0x32", "64x", "x", "64x32x2", "-4x4", "20000x10"])
+def test_invalid_size_exits_with_usage_error(size, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["demo", "-o", str(tmp_path), "--size", size, "--resolution", "16"])
+    assert exc.value.code == 2
+    assert "--size" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv", [["demo", "--resolution", "17"], ["demo", "--resolution", "abc"], [],
+                                  ["render"], ["demo", "--threads", "two"]])
+def test_other_bad_arguments_exit_with_usage_error(argv):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+
+
+def test_errors_from_the_library_are_reported_not_raised(tmp_path, capsys):
+    """--threads 0 passes argparse but the renderer refuses it: status 2 and one message line."""
+    code = cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16", "--threads", "0"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "vtex demo: error:" in err and "threads" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help_exits_cleanly(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["demo", "--help"])
+    assert exc.value.code == 0
+    assert "--size" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_module_entry_point(tmp_path):
+    """`python -m vtex.cli` in a fresh interpreter, run from another folder."""
+    r = subprocess.run([sys.executable, "-m", "vtex.cli", "demo", "-o", str(tmp_path), "--size", "32x16",
+                        "--resolution", "16"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert png_size(tmp_path / "demo.png") == (32, 16)
+    r = subprocess.run([sys.executable, "-m", "vtex.cli", "demo", "--size", "nope"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--size" in r.stderr

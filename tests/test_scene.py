@@ -1,0 +1,154 @@
+"""Scene parts: argument checks raised at construction, the camera frame, and how a similarity
+moves each part (checked against the transformation applied by hand)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import vtex
+
+
+# == 10. bad input ==============================================================================
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(eye=(1, 2, 3), target=(1, 2, 3)), "differ"),
+    (dict(eye=(0, 0, 0), target=(0, 0, 5), up=(0, 0, 1)), "parallel"),
+    (dict(eye=(0, 0, 0), target=(0, 0, -5), up=(0, 0, 2)), "parallel"),
+    (dict(eye=(0, 0, 0), target=(1, 1, 1), up=(3, 3, 3)), "parallel"),
+    (dict(up=(0, 0, 0)), "non-zero"),
+    (dict(fov=0.0), "fov"),
+    (dict(fov=180.0), "fov"),
+    (dict(fov=-10.0), "fov"),
+    (dict(eye=(0, np.nan, 0)), "finite"),
+    (dict(target=(0, 0)), "shape"),
+])
+def test_camera_refuses_degenerate_views(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        vtex.Camera(**kwargs)
+
+
+def test_camera_frame_is_orthonormal_and_right_handed():
+    cam = vtex.Camera(eye=(1.0, -3.0, 2.0), target=(0.2, 0.5, 0.1), up=(0.1, 0.2, 1.0), fov=50.0)
+    fwd, right, up, tan_half = cam.frame()
+    F = np.stack([right, up, -fwd])
+    np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-14)
+    assert np.linalg.det(F) == pytest.approx(1.0)
+    expected_fwd = np.array([-0.8, 3.5, -1.9]) / np.linalg.norm([-0.8, 3.5, -1.9])
+    np.testing.assert_allclose(fwd, expected_fwd, atol=1e-14)
+    assert np.dot(up, [0.1, 0.2, 1.0]) > 0  # the picture's up follows the given up
+    assert tan_half == pytest.approx(np.tan(np.radians(25.0)))
+
+
+@pytest.mark.parametrize("faces, match", [
+    (np.zeros((0, 3), dtype=np.int64), "empty"),
+    (np.array([[0, 1, 3]]), "index"),
+    (np.array([[0, 1, -1]]), "index"),
+    (np.array([[0, 1, 2.0]]), "integer"),
+    (np.array([[0, 1]]), "shape"),
+    (np.array([0, 1, 2]), "shape"),
+    ([], "shape"),
+])
+def test_mesh_refuses_bad_faces(faces, match):
+    with pytest.raises(ValueError, match=match):
+        vtex.Mesh(np.eye(3), faces)
+
+
+def test_mesh_refuses_bad_vertices_and_colours():
+    with pytest.raises(ValueError, match="finite"):
+        vtex.Mesh([[0, 0, 0], [1, 0, np.nan], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(ValueError, match="shape"):
+        vtex.Mesh(np.zeros((3, 2)), [[0, 1, 2]])
+    with pytest.raises(ValueError, match="non-negative"):
+        vtex.Mesh(np.eye(3), [[0, 1, 2]], color=(-1, 0, 0))
+    with pytest.raises(ValueError, match="shape"):
+        vtex.Mesh(np.eye(3), [[0, 1, 2]], color=np.ones((2, 3)))
+
+
+def test_plane_mesh_geometry():
+    m = vtex.Mesh.plane(center=(1, 2, 3), size=4.0, tiles=3)
+    assert m.faces.shape == (18, 3)
+    tri = m.triangles()
+    np.testing.assert_allclose(tri[..., 2], 3.0)
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    assert areas.sum() == pytest.approx(16.0)
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    assert np.all(normals[:, 2] > 0)  # documented: normal +z
+    np.testing.assert_allclose(tri[..., :2].min(axis=(0, 1)), [-1, 0])
+    np.testing.assert_allclose(tri[..., :2].max(axis=(0, 1)), [3, 4])
+
+
+def test_lights_refuse_bad_values():
+    with pytest.raises(ValueError, match="non-zero"):
+        vtex.DirectionalLight(direction=(0, 0, 0))
+    with pytest.raises(ValueError, match="non-negative"):
+        vtex.PointLight(color=(1, -1, 1))
+    with pytest.raises(ValueError):
+        vtex.PointLight(intensity=-1.0)
+    np.testing.assert_allclose(np.linalg.norm(vtex.DirectionalLight((3, 4, 0)).direction), 1.0)
+
+
+def test_shell_refuses_bad_arguments(sphere32):
+    T = vtex.deform.Affine()
+    with pytest.raises(ValueError, match="empty"):
+        vtex.Shell.from_cells([], sphere32)
+    with pytest.raises(ValueError, match="empty"):
+        vtex.Shell.from_cells(T, [])
+    with pytest.raises(TypeError):
+        vtex.Shell.from_cells(T, ["texel"])
+    with pytest.raises(ValueError, match="texel_ids"):
+        vtex.Shell.from_cells([T, T], sphere32, texel_ids=[0, 1])
+    with pytest.raises(ValueError, match="texel_ids"):
+        vtex.Shell.from_cells([T, T], sphere32, texel_ids=[0])
+    with pytest.raises(ValueError):
+        vtex.Shell.from_cells(T, sphere32, kappa=-1.0)
+
+
+def test_scene_refuses_wrong_parts(sphere32):
+    with pytest.raises(TypeError):
+        vtex.Scene(camera="camera")
+    with pytest.raises(TypeError):
+        vtex.Scene(lights=[vtex.Mesh.plane()])
+    with pytest.raises(TypeError):
+        vtex.Scene(shells=[vtex.deform.Affine()])
+    with pytest.raises(ValueError):
+        vtex.Scene(ambient=(-0.1, 0, 0))
+
+
+@pytest.mark.parametrize("M", [
+    np.diag([1.0, 1.0, 2.0]),                 # anisotropic scale
+    np.array([[1, 0.2, 0], [0, 1, 0], [0, 0, 1.0]]),  # shear
+    np.diag([1.0, 1.0, -1.0]),                # mirror
+    np.zeros((3, 3)),
+], ids=["anisotropic", "shear", "mirror", "zero"])
+def test_scene_transformed_refuses_non_similarities(M):
+    with pytest.raises(ValueError, match="similarity"):
+        vtex.Scene().transformed(M, (0, 0, 0))
+
+
+def test_scene_transformed_moves_every_part(sphere32):
+    """Checked against the similarity applied by hand to each documented quantity."""
+    R = Rotation.from_rotvec([0.2, -0.5, 0.9]).as_matrix()
+    s, t = 1.7, np.array([0.3, -2.0, 5.0])
+    M = s * R
+    T = vtex.deform.Twist(1.0)
+    floor = vtex.Mesh.plane(size=2.0)
+    scene = vtex.Scene(camera=vtex.Camera(eye=(0, -3, 1), target=(0, 0, 0.5), up=(0, 0, 1), fov=33.0),
+                       shells=[vtex.Shell.from_cells(T, sphere32, kappa=123.0)], meshes=[floor],
+                       lights=[vtex.DirectionalLight((1, 2, -3)), vtex.PointLight((1, 1, 4), intensity=0.5)])
+    moved = scene.transformed(M, t)
+    cam = moved.camera
+    np.testing.assert_allclose(cam.eye, M @ [0, -3, 1] + t, atol=1e-12)
+    np.testing.assert_allclose(cam.target, M @ [0, 0, 0.5] + t, atol=1e-12)
+    assert cam.fov == 33.0
+    np.testing.assert_allclose(moved.camera.frame()[0], R @ scene.camera.frame()[0], atol=1e-12)
+    np.testing.assert_allclose(moved.camera.frame()[2], R @ scene.camera.frame()[2], atol=1e-12)
+    U = np.random.default_rng(3).uniform(0, 1, (20, 3))
+    np.testing.assert_allclose(moved.shells[0].deformations[0].forward(U), T.forward(U) @ M.T + t, atol=1e-12)
+    assert moved.shells[0].kappa == 123.0 and moved.shells[0].texels[0] is sphere32
+    np.testing.assert_allclose(moved.meshes[0].vertices, floor.vertices @ M.T + t, atol=1e-12)
+    d = np.array([1, 2, -3]) / np.linalg.norm([1, 2, -3])
+    np.testing.assert_allclose(moved.lights[0].direction, R @ d, atol=1e-12)
+    np.testing.assert_allclose(moved.lights[1].position, M @ [1, 1, 4] + t, atol=1e-12)
+    assert moved.lights[1].intensity == 0.5
+    assert moved.ambient == scene.ambient and moved.background == scene.background
