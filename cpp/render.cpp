@@ -68,8 +68,10 @@ bool mesh_any(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax) {
 
 // Every boundary hit in (tmin, tmax), appended to hits in no particular order.
 void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std::vector<BoundaryHit> &hits) {
+    Vec3 invD{1 / D.x, 1 / D.y, 1 / D.z};
     s.boundary.walk(O, D, tmin, tmax, [&](int32_t i) {
         const Scene::BoundaryPrim &b = s.boundary_prims[i];
+        if (!hit_box(b.box, O, invD, tmin, tmax)) return false;
         if (b.bilinear) {
             double t[2], p[2], q[2];
             int n = hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
@@ -132,24 +134,31 @@ struct CurvedStepper {
         Du = J_inv * D;
     }
 
-    // Solves T(U) = O + tD with U[i] = c by Newton on (t, U[j], U[k]); warm-started.
-    bool reach_slice(int i, double c, double &tt, Vec3 &UU, Mat3 &J) {
-        int j = (i + 1) % 3, k = (i + 2) % 3;
+    // Solves T(U) = O + tD with U[i] = c by Newton on (t, U[j], U[k]), warm-started. With
+    // r = O + tD - T(U), the step J dU - D dt = r is dU = J^-1 r + Du dt, and dU_i = 0 gives
+    // dt = -(J^-1 r)_i / Du_i: one inverse per evaluation serves the step, the next Du and
+    // the shading normals.
+    bool reach_slice(int i, double c, double &tt, Vec3 &UU) {
         UU[i] = c;
         for (int it = 0; it < 16; ++it) {
             Vec3 X;
+            Mat3 J, Ji;
             T.eval(UU, &X, &J);
             ++evals;
-            Vec3 r = O + tt * D - X, x;
-            if (!solve_columns(J.col(j), J.col(k), -D, r, x)) return false;
-            UU[j] += x.x;
-            UU[k] += x.y;
-            tt += x.z;
-            UU[j] = std::clamp(UU[j], -0.25, 1.25);
-            UU[k] = std::clamp(UU[k], -0.25, 1.25);
-            // |x.z| in texel units: the t-step times the texel-space speed along the ray.
-            double step = std::max(std::max(std::fabs(x.x), std::fabs(x.y)), std::fabs(x.z) * max_abs(Du));
-            if (step < kSliceTol) return true;
+            if (!inverse(J, Ji)) return false;
+            Vec3 Dv = Ji * D;
+            if (Dv[i] == 0) return false;
+            Vec3 ru = Ji * (O + tt * D - X);
+            double dt = -ru[i] / Dv[i];
+            Vec3 dU = ru + dt * Dv;
+            dU[i] = 0;
+            UU = UU + dU;
+            tt += dt;
+            for (int a = 0; a < 3; ++a) UU[a] = std::clamp(UU[a], -0.25, 1.25);
+            J_inv = Ji;  // the Jacobian of the last evaluation, within a step of UU
+            Du = Dv;
+            // |dt| in texel units: the t-step times the texel-space speed along the ray.
+            if (std::max(max_abs(dU), std::fabs(dt) * max_abs(Dv)) < kSliceTol) return true;
         }
         return false;
     }
@@ -187,10 +196,11 @@ struct CurvedStepper {
         double c = faces[0].c;
         double tt = t + faces[0].s;
         Vec3 UU = U + faces[0].s * Du + (0.5 * faces[0].s * faces[0].s) * a;
-        Mat3 J;
+        const Vec3 Du_here = Du, U_here = U;  // reach_slice overwrites Du and J_inv
+        const Mat3 J_inv_here = J_inv;
         for (int attempt = 0; attempt < 6; ++attempt) {
             tried[i] = true;
-            bool ok = reach_slice(i, c, tt, UU, J) && tt >= t;
+            bool ok = reach_slice(i, c, tt, UU) && tt >= t;
             int worst = -1;
             if (ok) {
                 double excess = kInside;
@@ -201,10 +211,9 @@ struct CurvedStepper {
                 if (worst < 0) {
                     have_prev = true;
                     t_prev = t;
-                    Du_prev = Du;
+                    Du_prev = Du_here;
                     t = tt;
                     U = UU;
-                    set_jacobian(J);
                     seg.t1 = t;
                     seg.U1 = U;
                     axis = i;
@@ -217,13 +226,15 @@ struct CurvedStepper {
                 continue;
             }
             while (next_face < nf && tried[faces[next_face].i]) ++next_face;
-            if (next_face >= nf) return false;
+            if (next_face >= nf) break;
             const Face &f = faces[next_face++];
             i = f.i;
             c = f.c;
             tt = t + f.s;
-            UU = U + f.s * Du + (0.5 * f.s * f.s) * a;
+            UU = U_here + f.s * Du_here + (0.5 * f.s * f.s) * a;
         }
+        Du = Du_here;  // leave the stepper as it was
+        J_inv = J_inv_here;
         return false;
     }
 };
@@ -488,9 +499,9 @@ void Scene::finalize() {
                     for (int v = 0; v < 4; ++v) T.eval(face_point(f, quad[v][0], quad[v][1]), &X[v], nullptr);
                     if (bilinear) {
                         // A bilinear patch lies in the convex hull of its corners: their box bounds it.
-                        BoundaryPrim b{int32_t(ci), f, true, {X[0], X[1], X[2], X[3]}, {}};
                         Box box;
                         for (Vec3 x : X) box.grow(x);
+                        BoundaryPrim b{int32_t(ci), f, true, box, {X[0], X[1], X[2], X[3]}, {}};
                         boundary_prims.push_back(b);
                         boxes.push_back(box);
                         continue;
@@ -498,13 +509,13 @@ void Scene::finalize() {
                     // Two triangles per quad, wound so that their normal points along +axis(f).
                     const int tris[2][3] = {{0, 1, 3}, {0, 3, 2}};
                     for (const auto &ids : tris) {
-                        BoundaryPrim b{int32_t(ci), f, false, {X[ids[0]], X[ids[1]], X[ids[2]], {}}, {}};
-                        Box box;
+                        BoundaryPrim b{int32_t(ci), f, false, {}, {X[ids[0]], X[ids[1]], X[ids[2]], {}}, {}};
                         for (int v = 0; v < 3; ++v) {
                             b.pq[v][0] = quad[ids[v]][0];
                             b.pq[v][1] = quad[ids[v]][1];
-                            box.grow(b.v[v]);
+                            b.box.grow(b.v[v]);
                         }
+                        Box box = b.box;
                         boundary_prims.push_back(b);
                         boxes.push_back(box);
                     }

@@ -72,6 +72,7 @@ struct Scene {
     struct BoundaryPrim {
         int32_t cell, face;
         bool bilinear;
+        Box box;           // tested before the primitive itself (BVH leaves hold several)
         Vec3 v[4];         // bilinear: corners (0,0), (1,0), (0,1), (1,1); triangle: 3 vertices
         double pq[3][2];   // triangle: face coordinates of its vertices
     };
