@@ -73,7 +73,7 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
     switch (T.kind) {
         case Kind::Affine: {
             if (F) *F = U;
-            if (Jf) *Jf = Mat3{};
+            if (Jf) *Jf = Mat3::identity();
             return;
         }
         case Kind::Trilinear: {

@@ -29,9 +29,11 @@ inline Vec3 normalize(Vec3 a) {
     return n > 0 ? (1.0 / n) * a : a;
 }
 
-// Row-major 3x3 matrix; m[r][c]. Jacobians are stored with column c = dT/du_c.
+// Row-major 3x3 matrix; m[r][c]. Jacobians are stored with column c = dT/du_c. Left
+// uninitialised by default (hot loops declare many); Mat3::identity() when it matters.
 struct Mat3 {
-    double m[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    double m[3][3];
+    static Mat3 identity() { return {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}}; }
     Vec3 col(int c) const { return {m[0][c], m[1][c], m[2][c]}; }
     void set_col(int c, Vec3 v) { m[0][c] = v.x; m[1][c] = v.y; m[2][c] = v.z; }
 };

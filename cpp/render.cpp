@@ -130,7 +130,7 @@ struct CurvedStepper {
     int64_t evals = 0;
 
     void set_jacobian(const Mat3 &J) {
-        if (!inverse(J, J_inv)) J_inv = Mat3{};
+        if (!inverse(J, J_inv)) J_inv = Mat3::identity();
         Du = J_inv * D;
     }
 

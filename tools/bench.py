@@ -549,9 +549,8 @@ class Bench:
         print(f"  {'max |RGBA| diff, (a) vs straight':<{w}}" + "".join(
             f"{out[c.replace(' ', '_').replace('.', '')]['max_rgba_diff_identity_curved_vs_straight']:>18.1e}"
             for c in cols))
-        print("  (demo floor: the floor z = 0 is the cells' bottom face; a shadow ray from the floor under a cell "
-              "starts inside it and the curved path, which enters cells only through boundary hits after tmin, "
-              "never walks it: no contact shadow, a different image, and fewer shadow walks timed)")
+        print("  (demo floor: the floor z = 0 is the cells' bottom face, so shadow rays from the floor under a cell "
+              "start inside it; 'floor 0.01 lower' avoids that case, 'no floor' times primary rays alone)")
 
     # -- 4 ------------------------------------------------------------------------------------
     def vtk(self):
