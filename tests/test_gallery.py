@@ -1,0 +1,24 @@
+"""The gallery scripts run from a clean folder and write what they promise."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+GALLERY = Path(__file__).resolve().parent.parent / "gallery"
+SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"], "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"]}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_gallery_script_runs(script, tmp_path):
+    run = subprocess.run([sys.executable, str(GALLERY / script), str(tmp_path)], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    for name in SCRIPTS[script]:
+        assert (tmp_path / name).stat().st_size > 1000, f"{script} did not write {name}"
+
+
+def test_every_gallery_script_is_tested():
+    assert sorted(p.name for p in GALLERY.glob("*.py")) == sorted(SCRIPTS)
