@@ -138,9 +138,12 @@ struct CurvedStepper {
     // r = O + tD - T(U), the step J dU - D dt = r is dU = J^-1 r + Du dt, and dU_i = 0 gives
     // dt = -(J^-1 r)_i / Du_i: one inverse per evaluation serves the step, the next Du and
     // the shading normals.
-    bool reach_slice(int i, double c, double &tt, Vec3 &UU) {
+    // Gives up early when, after a step, the iterate has left the node `n` by more than half
+    // its size on another axis: the ray meets another face first (the caller tries it next).
+    bool reach_slice(int i, double c, double &tt, Vec3 &UU, const Node &n) {
         UU[i] = c;
-        for (int it = 0; it < 16; ++it) {
+        double slack = 0.5 * (n.hi.x - n.lo.x);
+        for (int it = 0; it < 8; ++it) {  // quadratic from a prediction: more means no nearby crossing
             Vec3 X;
             Mat3 J, Ji;
             T.eval(UU, &X, &J);
@@ -159,6 +162,8 @@ struct CurvedStepper {
             Du = Dv;
             // |dt| in texel units: the t-step times the texel-space speed along the ray.
             if (std::max(max_abs(dU), std::fabs(dt) * max_abs(Dv)) < kSliceTol) return true;
+            for (int q = 0; q < 3; ++q)
+                if (q != i && (UU[q] < n.lo[q] - slack || UU[q] > n.hi[q] + slack)) return false;
         }
         return false;
     }
@@ -200,7 +205,7 @@ struct CurvedStepper {
         const Mat3 J_inv_here = J_inv;
         for (int attempt = 0; attempt < 6; ++attempt) {
             tried[i] = true;
-            bool ok = reach_slice(i, c, tt, UU) && tt >= t;
+            bool ok = reach_slice(i, c, tt, UU, n) && tt >= t;
             int worst = -1;
             if (ok) {
                 double excess = kInside;
