@@ -5,6 +5,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -212,11 +213,16 @@ NB_MODULE(_core, m) {
     }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
 
     m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction) {
+        Vec3 O = row(origin.data(), 0), D = row(direction.data(), 0);
+        for (int i = 0; i < 3; ++i)
+            if (!std::isfinite(O[i]) || !std::isfinite(D[i]))
+                throw std::invalid_argument("trace_ray: origin and direction must be finite");
+        if (!(norm(D) > 0)) throw std::invalid_argument("trace_ray: direction must be non-zero");
         std::vector<Crossing> rec;
         Accum a;
         {
             nb::gil_scoped_release release;
-            a = trace_ray(s, row(origin.data(), 0), row(direction.data(), 0), &rec);
+            a = trace_ray(s, O, D, &rec);
         }
         std::vector<double> t, U;
         std::vector<int32_t> cell, axis, evals;

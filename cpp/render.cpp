@@ -42,7 +42,8 @@ struct BoundaryHit {
 // ---------------------------------------------------------------------------------------
 // Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
 
-double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist);
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
+                            Accum &work);
 
 bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim) {
     bool found = false;
@@ -88,8 +89,9 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
     });
 }
 
+// Shadow rays are cast when `work` is given; their evaluations and crossings are added to it.
 Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
-           double shininess, bool shadows) {
+           double shininess, Accum *work) {
     if (dot(N, d) < 0) N = -N;  // normals are undirected: face the viewer
     Vec3 c = albedo * s.ambient;
     for (const Light &l : s.lights) {
@@ -99,7 +101,7 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Ve
         else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
         double nl = dot(N, L);
         if (nl <= 0) continue;
-        double vis = shadows ? shadow_transmittance(s, scratch, P, L, dist) : 1.0;
+        double vis = work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
         if (vis <= 0) continue;
         Vec3 H = normalize(d + L);
         double spec = ks > 0 ? ks * std::pow(std::max(0.0, dot(N, H)), shininess) : 0;
@@ -128,6 +130,9 @@ struct CurvedStepper {
     double t_prev = 0;
     Vec3 Du_prev;
     int64_t evals = 0;
+    // Heights w where J jumps (Barr's bend at the ends of its range): extra slices, so that no
+    // segment straddles a kink and every chord stays in a smooth piece of the map.
+    double kinks[2] = {NAN, NAN};
 
     void set_jacobian(const Mat3 &J) {
         if (!inverse(J, J_inv)) J_inv = Mat3::identity();
@@ -168,18 +173,21 @@ struct CurvedStepper {
         return false;
     }
 
-    // Advances to the exit of node n; false when the walk cannot go on.
-    bool next(const Node &n, Segment &seg, int &axis) {
-        Vec3 a{};  // dDu/dt, from the last two crossings
-        if (have_prev && t > t_prev) a = (1 / (t - t_prev)) * (Du - Du_prev);
-        // Predict the exit distance per face: smallest positive root of U_i + s Du_i + s^2 a_i / 2 = bound.
-        struct Face { double s, c; int i; } faces[3];
+    // Predicted exit distances per face of node n, nearest first: the smallest positive root
+    // of U_i + s Du_i + s^2 a_i / 2 = bound (a = 0: the paper's straight-in-the-node estimate).
+    struct Face { double s, c; int i; };
+    int predict(const Node &n, Vec3 a, Face faces[3]) const {
         int nf = 0;
         for (int i = 0; i < 3; ++i) {
             double v = Du[i];
             if (v == 0) continue;
-            double bound = v > 0 ? n.hi[i] : n.lo[i], delta = bound - U[i];
-            double curv = 2 * a[i] * delta, s;
+            double bound = v > 0 ? n.hi[i] : n.lo[i];
+            if (i == 2)
+                for (double k : kinks) {
+                    if (v > 0 && U.z < k - 1e-12 && k < bound) bound = k;
+                    if (v < 0 && U.z > k + 1e-12 && k > bound) bound = k;
+                }
+            double delta = bound - U[i], curv = 2 * a[i] * delta, s;
             if (std::fabs(curv) < 1e-8 * v * v) s = delta / v;  // straight enough: skip the square root
             else {
                 double disc = v * v + curv;
@@ -187,60 +195,144 @@ struct CurvedStepper {
             }
             faces[nf++] = {s >= 0 ? s : 0, bound, i};
         }
-        if (nf == 0) return false;
         for (int x = 1; x < nf; ++x)  // three at most: insertion by hand
             for (int y = x; y > 0 && faces[y].s < faces[y - 1].s; --y) std::swap(faces[y], faces[y - 1]);
-        seg.t0 = t;
-        seg.U0 = U;
-        seg.J_inv = J_inv;
-        // Solve the crossing on the predicted face. If the solution lies outside the node on
-        // another axis, the ray curved out through that face first: aim there. If Newton fails
-        // (the ray does not meet that face nearby), try the next face in predicted order.
-        bool tried[3] = {false, false, false};
-        int i = faces[0].i, next_face = 1;
+        return nf;
+    }
+
+    // How far U lies outside node n on an axis other than `skip`, and on which axis (-1: inside).
+    static int outside(const Node &n, const Vec3 &U, int skip, double &excess) {
+        int worst = -1;
+        excess = kInside;
+        for (int q = 0; q < 3; ++q) {
+            double e = q == skip ? 0 : std::max(n.lo[q] - U[q], U[q] - n.hi[q]);
+            if (e > excess) { excess = e; worst = q; }
+        }
+        return worst;
+    }
+
+    // Solve the crossing on the predicted face. If the solution lies outside the node on
+    // another axis, the ray curved out through that face first: aim there, from the solution
+    // found. If Newton fails (the ray does not meet that face nearby), try the next face.
+    bool solve_predicted(const Node &n, Vec3 a, double &tt, Vec3 &UU, int &i) {
+        Face faces[3];
+        int nf = predict(n, a, faces), next_face = 1, tries[3] = {0, 0, 0};
+        if (nf == 0) return false;
+        const Vec3 U0 = U, Du0 = Du;
+        i = faces[0].i;
         double c = faces[0].c;
-        double tt = t + faces[0].s;
-        Vec3 UU = U + faces[0].s * Du + (0.5 * faces[0].s * faces[0].s) * a;
-        const Vec3 Du_here = Du, U_here = U;  // reach_slice overwrites Du and J_inv
-        const Mat3 J_inv_here = J_inv;
+        tt = t + faces[0].s;
+        UU = U0 + faces[0].s * Du0 + (0.5 * faces[0].s * faces[0].s) * a;
         for (int attempt = 0; attempt < 6; ++attempt) {
-            tried[i] = true;
+            ++tries[i];
             bool ok = reach_slice(i, c, tt, UU, n) && tt >= t;
-            int worst = -1;
-            if (ok) {
-                double excess = kInside;
-                for (int q = 0; q < 3; ++q) {
-                    double e = q == i ? 0 : std::max(n.lo[q] - UU[q], UU[q] - n.hi[q]);
-                    if (e > excess) { excess = e; worst = q; }
-                }
-                if (worst < 0) {
-                    have_prev = true;
-                    t_prev = t;
-                    Du_prev = Du_here;
-                    t = tt;
-                    U = UU;
-                    seg.t1 = t;
-                    seg.U1 = U;
-                    axis = i;
-                    return true;
-                }
-            }
-            if (ok && !tried[worst]) {  // retarget from the solution found
+            double excess;
+            int worst = ok ? outside(n, UU, i, excess) : -1;
+            if (ok && worst < 0) return true;
+            if (ok && tries[worst] < 2) {
                 i = worst;
                 c = UU[worst] < n.lo[worst] ? n.lo[worst] : n.hi[worst];
                 continue;
             }
-            while (next_face < nf && tried[faces[next_face].i]) ++next_face;
-            if (next_face >= nf) break;
+            while (next_face < nf && tries[faces[next_face].i]) ++next_face;
+            if (next_face >= nf) return false;
             const Face &f = faces[next_face++];
             i = f.i;
             c = f.c;
             tt = t + f.s;
-            UU = U_here + f.s * Du_here + (0.5 * f.s * f.s) * a;
+            UU = U0 + f.s * Du0 + (0.5 * f.s * f.s) * a;
         }
-        Du = Du_here;  // leave the stepper as it was
-        J_inv = J_inv_here;
         return false;
+    }
+
+    // Last resort, when Newton on the faces fails (a kink of the map, a path tangent to a
+    // slice): march along the ray with invT until the point leaves the node, bisect the
+    // exit, then polish it on the face it crossed. Costs tens of evaluations; rare.
+    bool bracket_exit(const Node &n, double &tt, Vec3 &UU, int &i) {
+        double size = n.hi.x - n.lo.x, speed = std::max(norm(Du), 1e-300);
+        double t_in = t, t_out = t, h = 0.25 * size / speed;
+        Vec3 U_in = U, U_out = U;
+        auto inside = [&](const Vec3 &V) {
+            double e;
+            return outside(n, V, -1, e) < 0;
+        };
+        bool found = false;
+        for (int k = 0; k < 64 && !found; ++k) {
+            t_out = t_in + h;
+            InverseResult r = inv_T(T, O + t_out * D, U_in, 1e-12, 30);
+            evals += r.evals;
+            if (!r.converged) return false;
+            U_out = r.U;
+            if (inside(U_out)) { t_in = t_out; U_in = U_out; }
+            else found = true;
+        }
+        if (!found) return false;
+        for (int k = 0; k < 40 && t_out - t_in > 1e-12 * (1 + std::fabs(t_out)); ++k) {
+            double tm = 0.5 * (t_in + t_out);
+            InverseResult r = inv_T(T, O + tm * D, U_in, 1e-12, 30);
+            evals += r.evals;
+            if (!r.converged) return false;
+            if (inside(r.U)) { t_in = tm; U_in = r.U; }
+            else { t_out = tm; U_out = r.U; }
+        }
+        double excess;
+        i = outside(n, U_out, -1, excess);
+        if (i < 0) return false;
+        double c = U_out[i] < n.lo[i] ? n.lo[i] : n.hi[i];
+        tt = t_out;
+        UU = U_out;
+        if (!reach_slice(i, c, tt, UU, n) || tt < t) {  // keep the bisected point, on the face
+            tt = t_out;
+            UU = U_out;
+            UU[i] = c;
+        }
+        for (int q = 0; q < 3; ++q) if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
+        return true;
+    }
+
+    // Advances to the exit of node n; false when the walk cannot go on.
+    bool next(const Node &n, Segment &seg, int &axis) {
+        seg.t0 = t;
+        seg.U0 = U;
+        seg.J_inv = J_inv;
+        const Vec3 Du_here = Du;  // reach_slice overwrites Du and J_inv
+        const Mat3 J_inv_here = J_inv;
+        Vec3 a{};  // dDu/dt, from the last two crossings
+        if (have_prev && t > t_prev) a = (1 / (t - t_prev)) * (Du - Du_prev);
+        double tt;
+        Vec3 UU;
+        int i;
+        bool ok = solve_predicted(n, a, tt, UU, i);
+        if (!ok && have_prev) {  // the curvature estimate may be off after a jump of Du: drop it
+            Du = Du_here;
+            J_inv = J_inv_here;
+            ok = solve_predicted(n, Vec3{}, tt, UU, i);
+        }
+        if (!ok) {
+            Du = Du_here;
+            J_inv = J_inv_here;
+            ok = bracket_exit(n, tt, UU, i);
+            if (ok) {  // reach_slice may not have run at the final point: refresh J there
+                Mat3 J;
+                T.eval(UU, nullptr, &J);
+                ++evals;
+                set_jacobian(J);
+            }
+        }
+        if (!ok) {
+            Du = Du_here;
+            J_inv = J_inv_here;
+            return false;
+        }
+        have_prev = true;
+        t_prev = t;
+        Du_prev = Du_here;
+        t = tt;
+        U = UU;
+        seg.t1 = t;
+        seg.U1 = U;
+        axis = i;
+        return true;
     }
 };
 
@@ -312,7 +404,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
                 double tm = 0.5 * (seg.t0 + t1);
                 Vec3 c = phong(w.s, w.scratch, w.O + tm * w.D, Ns, d, Vec3{al[0], al[1], al[2]}, cell.specular,
-                               cell.shininess, false);
+                               cell.shininess, nullptr);
                 w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
                 if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
             }
@@ -393,45 +485,57 @@ void march_cells(Walk &w, double tmin, double tmax) {
         }
         return;
     }
+    // Hits are collected beyond tmax too: a cell whose only hit lies past the end of the
+    // segment (a mesh or a point light inside it) still contains the ray's origin.
     size_t base = w.scratch.size();
-    boundary_hits(s, w.O, w.D, tmin, tmax, w.scratch);
+    boundary_hits(s, w.O, w.D, tmin, INFINITY, w.scratch);
     std::sort(w.scratch.begin() + base, w.scratch.end(),
               [](const BoundaryHit &x, const BoundaryHit &y) { return x.t < y.t; });
     std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
-    std::vector<int32_t> seen;                      // cells with a boundary hit so far
+    std::vector<int32_t> seen;                      // cells with a hit used (walked, or tried from inside)
     for (size_t h = base; h < w.scratch.size(); ++h) {
         BoundaryHit hit = w.scratch[h];
         const Scene::BoundaryPrim &bt = s.boundary_prims[hit.prim];
-        bool skip = false, first_hit = std::find(seen.begin(), seen.end(), bt.cell) == seen.end();
-        if (first_hit) seen.push_back(bt.cell);
+        bool first_hit = std::find(seen.begin(), seen.end(), bt.cell) == seen.end(), skip = false;
         for (auto &[c, t_exit] : done)
             if (c == bt.cell && hit.t <= t_exit + 1e-9 * (1 + std::fabs(t_exit))) skip = true;
         if (skip) continue;
-        // Faces are tessellated with outward normals (det J > 0): a hit whose triangle faces
-        // along the ray is an exit, and needs no refinement unless it is the cell's first hit.
-        Vec3 n_tri;
+        // Faces are oriented outwards (det J > 0): a hit whose face points along the ray is an
+        // exit. The first hit of a cell being an exit means the ray starts inside it.
+        Vec3 n_f;
         if (bt.bilinear) {  // the patch normal dP/dp x dP/dq at the hit
             Vec3 E = bt.v[3] - bt.v[2] - bt.v[1] + bt.v[0];
-            n_tri = cross(bt.v[1] - bt.v[0] + hit.q * E, bt.v[2] - bt.v[0] + hit.p * E);
+            n_f = cross(bt.v[1] - bt.v[0] + hit.q * E, bt.v[2] - bt.v[0] + hit.p * E);
         } else {
-            n_tri = cross(bt.v[1] - bt.v[0], bt.v[2] - bt.v[0]);
+            n_f = cross(bt.v[1] - bt.v[0], bt.v[2] - bt.v[0]);
         }
-        double facing = dot(bt.face % 2 ? n_tri : -n_tri, w.D) / (norm(n_tri) + 1e-300);
-        if (facing > 1e-3 && !first_hit) continue;
+        double facing = dot(bt.face % 2 ? n_f : -n_f, w.D) / (norm(n_f) + 1e-300);
         const Cell &cell = s.cells[bt.cell];
-        double p = hit.p, q = hit.q, t = hit.t;
-        int face = bt.face;
+        double t = tmin;
+        Vec3 U;
         Mat3 J;
-        if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
-        if (t >= tmax || t <= tmin) continue;
-        Vec3 U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
-        Mat3 J_inv;
-        int a = face / 2;
-        bool inward = inverse(J, J_inv) && (face % 2 ? (J_inv * w.D)[a] < 0 : (J_inv * w.D)[a] > 0);
-        if (!inward && !first_hit) continue;  // an exit of a cell whose walk ended early
-        if (!inward) {
-            // An exit with no entry before it: the ray starts inside the cell (a shadow ray
-            // from the floor under a texel, a camera inside a shell). Walk from the origin.
+        bool start_inside = false;
+        if (facing > 1e-3) {
+            if (!first_hit) continue;  // an exit of a cell whose walk ended early
+            start_inside = true;
+        } else {
+            if (hit.t >= tmax) continue;  // an entry beyond the end of the segment
+            double p = hit.p, q = hit.q;
+            int face = bt.face;
+            t = hit.t;
+            if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
+            if (t >= tmax || t <= tmin) continue;
+            U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+            Mat3 J_inv;
+            int a = face / 2;
+            bool inward = inverse(J, J_inv) && (face % 2 ? (J_inv * w.D)[a] < 0 : (J_inv * w.D)[a] > 0);
+            if (!inward) {  // grazing: the refined face says exit after all
+                if (!first_hit) continue;
+                start_inside = true;
+            }
+        }
+        seen.push_back(bt.cell);
+        if (start_inside) {  // walk from the origin, found by invT
             InverseResult r = inv_T(cell.T, w.O + tmin * w.D, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20);
             w.acc.evals += r.evals;
             if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5) continue;
@@ -442,6 +546,10 @@ void march_cells(Walk &w, double tmin, double tmax) {
         CurvedStepper st{cell.T, w.O, w.D, t};
         st.U = U;
         st.set_jacobian(J);
+        if (cell.T.kind == Kind::Bend) {
+            st.kinks[0] = cell.T.p[kPlacementSize + 3];
+            st.kinks[1] = cell.T.p[kPlacementSize + 4];
+        }
         double t_exit = walk_cell(w, bt.cell, st, tmax);
         w.acc.evals += st.evals;
         done.push_back({bt.cell, t_exit});
@@ -450,12 +558,15 @@ void march_cells(Walk &w, double tmin, double tmax) {
     w.scratch.resize(base);
 }
 
-double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist) {
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
+                            Accum &work) {
     double eps = 1e-7 * (1 + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
     Walk w{s, scratch, P, L, false, acc, nullptr};
     march_cells(w, eps, dist);
+    work.evals += acc.evals;  // every evaluation counts, shadow rays' too
+    work.crossings += acc.crossings;
     return acc.T;
 }
 
@@ -472,7 +583,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
         P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
-        Vec3 c = phong(s, scratch, P, N, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], true);
+        Vec3 c = phong(s, scratch, P, N, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc);
         acc.rgb = acc.rgb + acc.T * c;
         if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;

@@ -233,3 +233,57 @@ def test_ray_starting_inside_a_cell(sphere32):
     curved = trace(core_scene(deform.Trilinear.box([0, 0, 0], [1, 1, 1]), sphere32, 2000.0), O, D)[-1]
     assert straight < 1e-3  # the oracle path sees the sphere
     assert curved == pytest.approx(straight, abs=1e-6)
+
+
+# == walks through kinked and strongly curved cells end on the cell boundary ========================
+WALK_CELLS = {
+    "bend-narrow-range": deform.Bend(1.8, u0=0.5, w0=0.1, wmin=0.2, wmax=0.8),  # J jumps at w = 0.2, 0.8
+    "bend": deform.Bend(1.5),
+    "twist-3": deform.Twist(3.0),
+}
+
+
+@pytest.fixture(scope="module")
+def random_density_texel():
+    dens = np.random.default_rng(7).uniform(0.2, 1.0, (16, 16, 16))
+    return dens, vtex.Texel.from_grid(dens, tolerance=0.0)
+
+
+def _oracle_tau(T, dens, O, D, kappa, t_end=12.0, dt=1e-5):
+    """Optical depth along the ray in texel units, from the closed-form inverse sampled densely."""
+    ts = np.arange(0, t_end, dt)
+    Uo = T.exact_inverse(O + ts[:, None] * D)
+    mid = 0.5 * (Uo[1:] + Uo[:-1])
+    inside = np.all((mid > 0) & (mid < 1), axis=1)
+    i, j, k = np.floor(mid[inside] * len(dens)).astype(int).T
+    return kappa * np.sum(dens[i, j, k] * np.linalg.norm(np.diff(Uo, axis=0)[inside], axis=1))
+
+
+@pytest.mark.parametrize("name", sorted(WALK_CELLS))
+def test_semi_transparent_walks_reach_the_cell_boundary(name, random_density_texel, rng):
+    """Regression: the walker used to give up inside the cell (a kink of the bend's Jacobian,
+    a path tangent to a slice), silently dropping the rest of the cell's optical depth. Every
+    walk of a transparent ray must end on the boundary of the unit cube, and its optical depth
+    must match the closed-form path's."""
+    dens, tex = random_density_texel
+    T = WALK_CELLS[name]
+    kappa = 0.3
+    core = pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, tex, kappa=kappa)]))
+    centre = T.forward([[0.5, 0.5, 0.5]])[0]
+    stuck, rays = [], []
+    for _ in range(300):
+        target = centre + rng.uniform(-0.6, 0.6, 3)
+        O = target + 3.0 * rng.normal(size=3) / 1.0
+        D = (target - O) / np.linalg.norm(target - O)
+        r = _core.trace_ray(core, O, D)
+        if not r["t"]:
+            continue
+        U = np.reshape(r["U"], (-1, 3))
+        last = U[-1]
+        if not np.any((np.abs(last) < 1e-9) | (np.abs(last - 1) < 1e-9)):
+            stuck.append((O, D, last))
+        rays.append((O, D, r["transmittance"]))
+    assert len(rays) > 100
+    assert not stuck, f"{len(stuck)} of {len(rays)} walks ended inside the cell, e.g. {stuck[0]}"
+    for O, D, transmittance in rays[:8]:
+        assert -np.log(transmittance) == pytest.approx(_oracle_tau(T, dens, O, D, kappa), rel=2e-3, abs=1e-4)
