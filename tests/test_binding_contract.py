@@ -32,12 +32,21 @@ def U(rng):
 
 # == entry points work with the right arrays ======================================================
 def test_forward_and_jacobian_fill_their_outputs(U):
+    # Oracle: Barr's twist by rate 1.0 about (0.5, 0.5), written out here.
+    th = U[:, 2]
+    du, dv = U[:, 0] - 0.5, U[:, 1] - 0.5
+    C, S = np.cos(th), np.sin(th)
     X = np.full_like(U, np.nan)
     _core.forward(KIND, PARAMS, U, X)
-    np.testing.assert_array_equal(X, TWIST.forward(U))
+    np.testing.assert_allclose(X, np.column_stack([0.5 + C * du - S * dv, 0.5 + S * du + C * dv, U[:, 2]]),
+                               atol=1e-14)
     J = np.full((len(U), 3, 3), np.nan)
     _core.jacobian(KIND, PARAMS, U, J)
-    np.testing.assert_array_equal(J, TWIST.jacobian(U))
+    expected = np.zeros_like(J)
+    expected[:, :, 0] = np.column_stack([C, S, 0 * C])
+    expected[:, :, 1] = np.column_stack([-S, C, 0 * C])
+    expected[:, :, 2] = np.column_stack([-S * du - C * dv, C * du - S * dv, 1 + 0 * C])
+    np.testing.assert_allclose(J, expected, atol=1e-14)
 
 
 def test_inverse_fills_its_outputs(U):

@@ -80,3 +80,11 @@ def test_module_entry_point(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vtex.cli", "demo", "--size", "nope"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--size" in r.stderr
+
+
+def test_size_over_the_pixel_limit_is_a_usage_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["demo", "-o", str(tmp_path), "--size", "16384x16384"])
+    assert exc.value.code == 2
+    assert "Mpixel" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())

@@ -257,3 +257,17 @@ def test_image_refuses_bad_arrays():
         vtex.Image(np.zeros((4, 4, 4)), {"depth": np.zeros((4, 5))})
     with pytest.raises(ValueError, match="clashes"):
         vtex.Image(np.zeros((4, 4, 4)), {"R": np.zeros((4, 4))})
+
+
+def test_saved_files_get_the_usual_permissions(tmp_path):
+    """Atomic writes go through a temporary file: it must end up 0666 less the umask, like
+    any new file, not the 0600 of a mkstemp file."""
+    import os
+    umask = os.umask(0o022)
+    try:
+        img = vtex.Image(np.zeros((2, 2, 4), np.float32))
+        for name in ("p.png", "p.exr"):
+            path = img.save(tmp_path / name)
+            assert (path.stat().st_mode & 0o777) == 0o644
+    finally:
+        os.umask(umask)

@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import vtex
+from vtex import deform
 
 
 # == 10. bad input ==============================================================================
@@ -152,3 +153,32 @@ def test_scene_transformed_moves_every_part(sphere32):
     np.testing.assert_allclose(moved.lights[1].position, M @ [1, 1, 4] + t, atol=1e-12)
     assert moved.lights[1].intensity == 0.5
     assert moved.ambient == scene.ambient and moved.background == scene.background
+
+
+def test_shell_constructor_checks_like_from_cells(sphere32):
+    """The constructor is public too: it must refuse what from_cells refuses."""
+    folded = deform.Trilinear.box([0, 0, 0], [1, 1, 1]).corners
+    folded[7] = [-1.0, -1.0, -1.0]
+    with pytest.raises(ValueError, match="cell 0"):
+        vtex.Shell(deform.Trilinear(folded), sphere32)
+    with pytest.raises(ValueError, match="kappa"):
+        vtex.Shell(deform.Affine(), sphere32, kappa=-1.0)
+    with pytest.raises(ValueError, match="texel_ids"):
+        vtex.Shell(deform.Affine(), sphere32, texel_ids=[3])
+    with pytest.raises(TypeError, match=r"deformations\[0\]"):
+        vtex.Shell(["not a deformation"], sphere32)
+
+
+def test_plane_refuses_no_colours():
+    with pytest.raises(ValueError, match="colors"):
+        vtex.Mesh.plane(colors=())
+
+
+def test_trilinear_box_refuses_non_positive_size():
+    with pytest.raises(ValueError, match="size"):
+        deform.Trilinear.box([0, 0, 0], [1, 0, 1])
+
+
+def test_texel_arrays_are_read_only(sphere32):
+    with pytest.raises(ValueError):
+        sphere32.density[0] = 0.5

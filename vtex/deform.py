@@ -94,7 +94,7 @@ class Deformation:
 
         Examples
         --------
-        >>> import vtex
+        >>> import numpy as np, vtex
         >>> vtex.deform.Twist(rate=np.pi).forward([[1.0, 0.5, 1.0]]).round(6)
         array([[0. , 0.5, 1. ]])
         """
@@ -245,8 +245,11 @@ class Trilinear(Deformation):
     @classmethod
     def box(cls, origin, size) -> "Trilinear":
         """An axis-aligned box as a trilinear cell (the identity map for a unit box at 0)."""
+        size = as_array(size, "size", (3,))
+        if np.any(size <= 0):
+            raise ValueError(f"size must be positive, got {size.tolist()}")
         g = np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], dtype=np.float64)
-        return cls(as_array(origin, "origin", (3,)) + g * as_array(size, "size", (3,)))
+        return cls(as_array(origin, "origin", (3,)) + g * size)
 
 
 class Tricubic(Deformation):

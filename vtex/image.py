@@ -4,8 +4,8 @@ OpenEXR (every AOV an extra channel) or as tone-mapped sRGB PNG. Writes are atom
 from __future__ import annotations
 
 import os
+import secrets
 import struct
-import tempfile
 import zlib
 from pathlib import Path
 
@@ -28,13 +28,18 @@ def _check_writable(path) -> Path:
 
 def _atomic_write(path: Path, write) -> None:
     """Call ``write(tmp_path)`` on a temporary file beside `path`, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
+    parent = path.parent if str(path.parent) else Path(".")
+    for _ in range(100):
+        tmp = str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
+        try:  # mode 0666 less the umask, like any new file (mkstemp would make it 0600)
+            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+            break
+        except FileExistsError:
+            continue
+    else:
+        raise OSError(f"cannot create a temporary file beside {path}")
     try:
         write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

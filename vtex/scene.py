@@ -176,6 +176,8 @@ class Mesh:
         verts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], 1) + c
         faces, cols = [], []
         cols_in = [_colour(col, "colors") for col in colors]
+        if not cols_in:
+            raise ValueError("colors is empty: give at least one colour for the tiles")
         for i in range(n):
             for j in range(n):
                 a, b, d, e = i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1, i * (n + 1) + j + 1
@@ -196,38 +198,72 @@ class Mesh:
 class Shell:
     """A layer of deformed cells, each holding a texel.
 
-    Build with :meth:`from_cells`. A ray that meets a shell is curved through each cell's
-    texel space (the data are never deformed).
+    A ray that meets a shell is curved through each cell's texel space (the data are never
+    deformed). :meth:`from_cells` is the documented way to build one; the constructor takes
+    the same arguments and checks them the same way.
+
+    Parameters
+    ----------
+    deformations : Deformation or sequence of them
+        One map per cell.
+    texels : Texel or sequence of them
+        The texels the cells show.
+    texel_ids : sequence of int, optional
+        Index into `texels` per cell; by default cell ``i`` shows texel ``i`` when there are as
+        many texels as cells, else texel 0.
+    kappa : float
+        Extinction per unit of texel length at density 1 (texel space: deforming a cell
+        does not change how many micro-elements a ray crosses).
+    specular, shininess : float
+        Phong highlight strength and exponent.
+    check : bool
+        Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
+    samples : int
+        Lattice size of the fold check.
     """
 
-    def __init__(self, deformations, texels, texel_ids, kappa, specular, shininess):
-        self.deformations: list[Deformation] = list(deformations)
-        self.texels: list[Texel] = list(texels)
-        self.texel_ids = texel_ids
-        self.kappa, self.specular, self.shininess = kappa, specular, shininess
+    def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
+                 shininess: float = 32.0, check: bool = True, samples: int = 8):
+        deformations = [deformations] if isinstance(deformations, Deformation) else list(deformations)
+        texels = [texels] if isinstance(texels, Texel) else list(texels)
+        if not deformations:
+            raise ValueError("deformations is empty: a shell needs at least one cell")
+        if not texels:
+            raise ValueError("texels is empty: a shell needs at least one texel")
+        for i, d in enumerate(deformations):
+            if not isinstance(d, Deformation):
+                raise TypeError(f"deformations[{i}] must be a vtex.deform.Deformation, got {type(d).__name__}")
+        for i, t in enumerate(texels):
+            if not isinstance(t, Texel):
+                raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
+        if texel_ids is None:
+            texel_ids = np.arange(len(deformations)) if len(texels) == len(deformations) else np.zeros(len(deformations))
+        ids = np.asarray(texel_ids)
+        if ids.shape != (len(deformations),) or not np.issubdtype(ids.dtype, np.number) or \
+                not np.all(ids == np.round(ids)):
+            raise ValueError(f"texel_ids must hold one integer per cell ({len(deformations)}), got {ids.dtype} "
+                             f"of shape {ids.shape}")
+        ids = ids.astype(np.int32)
+        if ids.min() < 0 or ids.max() >= len(texels):
+            raise ValueError(f"texel_ids must index texels 0..{len(texels) - 1}, got [{ids.min()}, {ids.max()}]")
+        if check:
+            folds = folded_cells(deformations, samples)
+            if folds:
+                listed = ", ".join(f"cell {i} (min det J = {d:.3g})" for i, d in folds[:10])
+                raise ValueError(f"{len(folds)} cell(s) fold (det J <= 0), so the mapping is not bijective: "
+                                 f"{listed}. Reduce the distortion or the shell height of those cells.")
+        self.deformations: list[Deformation] = deformations
+        self.texels: list[Texel] = texels
+        self.texel_ids = ids
+        self.kappa = as_number(kappa, "kappa", low=0)
+        self.specular = as_number(specular, "specular", low=0)
+        self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod
     def from_cells(cls, deformations: Sequence[Deformation] | Deformation, texels: Sequence[Texel] | Texel,
                    texel_ids=None, kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0,
                    check: bool = True, samples: int = 8) -> "Shell":
-        """A shell from explicit cells.
-
-        Parameters
-        ----------
-        deformations : Deformation or sequence of them
-            One map per cell.
-        texels : Texel or sequence of them
-            The texels the cells show.
-        texel_ids : sequence of int, optional
-            Index into `texels` per cell; by default cell ``i`` shows texel ``i`` when there are as
-            many texels as cells, else texel 0.
-        kappa : float
-            Extinction per unit of texel length at density 1 (texel space: deforming a cell
-            does not change how many micro-elements a ray crosses).
-        specular, shininess : float
-            Phong highlight strength and exponent.
-        check : bool
-            Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
+        """A shell from explicit cells (arguments as for :class:`Shell`).
 
         Examples
         --------
@@ -237,35 +273,12 @@ class Shell:
         >>> len(shell.deformations)
         1
         """
-        deformations = [deformations] if isinstance(deformations, Deformation) else list(deformations)
-        texels = [texels] if isinstance(texels, Texel) else list(texels)
-        if not deformations:
-            raise ValueError("deformations is empty: a shell needs at least one cell")
-        if not texels:
-            raise ValueError("texels is empty: a shell needs at least one texel")
-        for i, t in enumerate(texels):
-            if not isinstance(t, Texel):
-                raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
-        if texel_ids is None:
-            texel_ids = np.arange(len(deformations)) if len(texels) == len(deformations) else np.zeros(len(deformations))
-        ids = np.asarray(texel_ids)
-        if ids.shape != (len(deformations),) or (ids.size and not np.all(ids == np.round(ids))):
-            raise ValueError(f"texel_ids must hold one integer per cell ({len(deformations)}), got shape {ids.shape}")
-        ids = ids.astype(np.int32)
-        if ids.size and (ids.min() < 0 or ids.max() >= len(texels)):
-            raise ValueError(f"texel_ids must index texels 0..{len(texels) - 1}, got [{ids.min()}, {ids.max()}]")
-        if check:
-            folds = folded_cells(deformations, samples)
-            if folds:
-                listed = ", ".join(f"cell {i} (min det J = {d:.3g})" for i, d in folds[:10])
-                raise ValueError(f"{len(folds)} cell(s) fold (det J <= 0), so the mapping is not bijective: "
-                                 f"{listed}. Reduce the distortion or the shell height of those cells.")
-        return cls(deformations, texels, ids, as_number(kappa, "kappa", low=0),
-                   as_number(specular, "specular", low=0), as_number(shininess, "shininess", low=0))
+        return cls(deformations, texels, texel_ids, kappa, specular, shininess, check, samples)
 
     def transformed(self, M, t) -> "Shell":
+        """The shell moved by a similarity (which keeps every det J positive: no new check)."""
         return Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
-                     self.kappa, self.specular, self.shininess)
+                     self.kappa, self.specular, self.shininess, check=False)
 
 
 @dataclass

@@ -182,7 +182,10 @@ class Texel:
             coords = (2 * coords[inner][:, None, :] + offsets[None]).reshape(-1, 3)
             if len(coords) == 0:
                 break
-        arr = lambda xs, dt: np.ascontiguousarray(np.concatenate(xs).astype(dt))
+        def arr(xs, dt):  # read-only: a built octree is not edited in place
+            a = np.ascontiguousarray(np.concatenate(xs).astype(dt))
+            a.setflags(write=False)
+            return a
         return cls(arr(child, np.int32), arr(dens, np.float32), arr(norm, np.float32), arr(albedo, np.float32),
                    arr(level, np.int8), d.shape[0])
 
