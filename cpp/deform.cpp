@@ -258,9 +258,9 @@ InverseResult newton(const Deformation &T, const Vec3 &X, const Vec3 &U0, double
 }  // namespace
 
 InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter,
-                    double margin) {
+                    double margin, bool restart) {
     InverseResult res = newton(T, X, U0, tol, max_iter, margin);
-    if (res.converged) return res;
+    if (res.converged || !restart) return res;
     // Newton stalled (near a fold of the margin, say): restart once from the lattice point of
     // the cell whose image is nearest to X. Costs 5^3 evaluations, only on failure.
     Vec3 best{0.5, 0.5, 0.5};

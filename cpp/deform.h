@@ -54,8 +54,10 @@ struct InverseResult {
 // Newton inversion (invT): U += J^-1 (X - T(U)) from the warm start U0, kept inside the cell
 // grown by `margin`, with step halving when the residual grows. Converged when the Newton
 // step is below `tol` in texel units; the final step is applied (quadratic convergence).
+// When Newton stalls and `restart` is set, it starts once more from the lattice point of the
+// cell whose image is nearest to X (5^3 evaluations).
 InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol = 1e-10,
-                    int max_iter = 50, double margin = 0.25);
+                    int max_iter = 50, double margin = 0.25, bool restart = true);
 
 // Minimum of det J over an (n+1)^3 lattice of the cell, with the lattice point where it occurs.
 double min_det(const Deformation &T, int n, Vec3 *where = nullptr);

@@ -519,7 +519,10 @@ void march_cells(Walk &w, double tmin, double tmax) {
             if (!first_hit) continue;  // an exit of a cell whose walk ended early
             start_inside = true;
         } else {
-            if (hit.t >= tmax) continue;  // an entry beyond the end of the segment
+            if (hit.t >= tmax) {  // an entry beyond the end of the segment: the origin is outside
+                seen.push_back(bt.cell);
+                continue;
+            }
             double p = hit.p, q = hit.q;
             int face = bt.face;
             t = hit.t;
@@ -536,7 +539,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
         }
         seen.push_back(bt.cell);
         if (start_inside) {  // walk from the origin, found by invT
-            InverseResult r = inv_T(cell.T, w.O + tmin * w.D, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20);
+            InverseResult r = inv_T(cell.T, w.O + tmin * w.D, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20, 0.25, false);
             w.acc.evals += r.evals;
             if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5) continue;
             t = tmin;

@@ -384,7 +384,7 @@ class Bench:
             ("primary rays / s", f"{fig['rays_per_second'] / 1e6:8.2f} M   (pixels / seconds, floor and shadow "
                                  f"rays included)"),
             ("T/J evals / crossing", f"{fig['evals_per_crossing']:8.3f}     (whole image: {fig['evals']:.0f} evals / "
-                                     f"{fig['crossings']:.0f} crossings, primary rays only)"),
+                                     f"{fig['crossings']:.0f} crossings, shadow rays included)"),
             ("pixels with crossings", f"{fig['pixels_with_crossings']:8d}     "
                                       f"({fig['crossings_per_hit_pixel']:.1f} crossings each)"),
             *self._check_rows(chk, acc, no_mesh=False),
@@ -401,7 +401,7 @@ class Bench:
                                      f"{chk['max_residual_scene']:.1e}" + mark(chk["max_error"] < 1e-6)),
             ("evals, whole image", f"{acc['evals_per_crossing']:8.3f}     = 1 per crossing + "
                                    f"{acc['per_crossing_extra_2plus']:.3f} (crossings of 2+) + "
-                                   f"{acc['per_crossing_entry']:.3f} (entry refinement) + "
+                                   f"{acc['per_crossing_entry']:.3f} (entry refinement{'' if no_mesh else ' and shadow rays'}) + "
                                    f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry)"),
             ("  crossings by evals", f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
                                      f"2: {acc['twos'] / max(acc['crossings'], 1):.1%}   "
@@ -415,7 +415,7 @@ class Bench:
                                                   f"leave it (these also refine their exit-face hit)"))
         rows.append(("  failed walks", f"{acc['aborted_rays']:8d}     rays whose walk stopped inside a cell on a "
                                        f"transparent ray; {acc['dropped_rays']} rays with evals but no crossing "
-                                       f"({acc['dropped_30']} of them spent >= 30: a reach_slice out of iterations)"))
+                                       f"({acc['dropped_30']} of them spent >= 30{': a reach_slice out of iterations' if no_mesh else ', shadow rays included'})"))
         return rows
 
     # -- 2 ------------------------------------------------------------------------------------
