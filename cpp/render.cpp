@@ -30,7 +30,7 @@ inline Vec3 face_point(int f, double p, double q) {
 }
 
 // Quads per side when a curved face is tessellated (tricubic and Barr cells): fine enough for
-// the first Newton guess to be close, so that entries cost about two evaluations.
+// the first Newton guess to be close: entries cost one or two evaluations.
 constexpr int kTessellation = 32;
 
 struct BoundaryHit {
