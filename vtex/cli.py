@@ -40,7 +40,7 @@ def _demo(args) -> int:
 
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
-    scene = demo_scene(args.resolution)
+    scene = demo_scene(args.resolution, progress=True)
     w, h = args.size
     print(f"rendering {w}x{h} with curved rays ...", flush=True)
     image = render(scene, w, h, threads=args.threads, progress=True)

@@ -13,7 +13,7 @@ from .texel import Texel
 __all__ = ["demo_texel", "demo_distortion", "demo_scene"]
 
 
-def demo_texel(resolution: int = 128) -> Texel:
+def demo_texel(resolution: int = 128, progress: bool = False) -> Texel:
     """A sphere beside a cube with a spherical hole (CSG), resting on the texel's floor.
 
     Examples
@@ -25,7 +25,7 @@ def demo_texel(resolution: int = 128) -> Texel:
     ball = implicit.sphere([0.28, 0.55, 0.25], 0.23, albedo=(0.95, 0.35, 0.2))
     cube = implicit.box([0.72, 0.42, 0.2], [0.18, 0.18, 0.18], albedo=(0.3, 0.55, 0.95))
     hole = implicit.sphere([0.72, 0.42, 0.2], 0.23, albedo=(0.95, 0.85, 0.3))
-    return Texel.from_implicit(ball | (cube - hole), resolution)
+    return Texel.from_implicit(ball | (cube - hole), resolution, progress=progress)
 
 
 def demo_distortion(origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:
@@ -36,9 +36,9 @@ def demo_distortion(origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:
     return deform.Trilinear(c + np.asarray(origin, dtype=np.float64))
 
 
-def demo_scene(resolution: int = 128, texel: Texel | None = None) -> Scene:
+def demo_scene(resolution: int = 128, texel: Texel | None = None, progress: bool = False) -> Scene:
     """The demo scene: the undistorted texel on the left, the distorted one on the right."""
-    tex = demo_texel(resolution) if texel is None else texel
+    tex = demo_texel(resolution, progress) if texel is None else texel
     cells = [deform.Affine.box([-1.35, 0.0, 0.0], [1, 1, 1]), demo_distortion([0.25, 0.0, 0.0])]
     shell = Shell.from_cells(cells, tex, kappa=600.0, specular=0.35, shininess=40.0)
     floor = Mesh.plane(center=(0.0, 0.6, 0.0), size=7.0, tiles=14,

@@ -101,12 +101,13 @@ class Texel:
         return cls._build(d, nrm, a, tolerance)
 
     @classmethod
-    def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None) -> "Texel":
+    def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None, progress: bool = False) -> "Texel":
         """Voxelize an implicit shape over the unit cube.
 
         Density is the antialiased coverage ``clip(1/2 - f / h, 0, 1)`` of each voxel (``h`` the
         voxel size, exact for a plane through the voxel along an axis), normals are the
-        normalised gradient of ``f``, and the albedo is the shape's own unless given.
+        normalised gradient of ``f``, and the albedo is the shape's own unless given. The
+        shape is sampled slab by slab (about 2M points at a time); ``progress`` shows a bar.
 
         Examples
         --------
@@ -124,28 +125,43 @@ class Texel:
         n = as_int(resolution, "resolution", 1, _MAX_RESOLUTION)
         if n & (n - 1):
             raise ValueError(f"resolution must be a power of two, got {n}")
+        fixed = None if albedo is None else as_array(albedo, "albedo", (3,))
         h = 1.0 / n
         c = (np.arange(n) + 0.5) * h
-        P = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
-        f = shape(P)
-        density = np.clip(0.5 - f / h, 0, 1)
-        near = np.abs(f) < 2 * h  # normals and colours matter only near the surface
-        normal = np.zeros_like(P)
-        normal[near] = _normalize(shape.gradient(P[near], h=0.25 * h))
-        if albedo is None:
-            col = np.full_like(P, 0.8)
-            col[near] = shape.albedo(P[near])
-        else:
-            col = np.broadcast_to(as_array(albedo, "albedo", (3,)), P.shape)
-        return cls.from_grid(density.reshape(n, n, n), normal.reshape(n, n, n, 3), col.reshape(n, n, n, 3))
+        density = np.empty((n, n, n))
+        normal = np.zeros((n, n, n, 3), np.float32)
+        col = np.empty((n, n, n, 3), np.float32)
+        slab = max(1, 2**21 // (n * n))  # voxels of about 2M points at a time: bounded memory
+        starts = range(0, n, slab)
+        if progress:
+            from tqdm import tqdm
+            starts = tqdm(starts, desc="voxelize", unit="slab", leave=False)
+        for i0 in starts:
+            i1 = min(n, i0 + slab)
+            P = np.stack(np.meshgrid(c[i0:i1], c, c, indexing="ij"), -1).reshape(-1, 3)
+            f = shape(P)
+            near = np.abs(f) < 2 * h  # normals and colours matter only near the surface
+            nrm = np.zeros_like(P)
+            nrm[near] = _normalize(shape.gradient(P[near], h=0.25 * h))
+            if fixed is None:
+                cl = np.full_like(P, 0.8)
+                cl[near] = shape.albedo(P[near])
+            else:
+                cl = np.broadcast_to(fixed, P.shape)
+            density[i0:i1] = np.clip(0.5 - f / h, 0, 1).reshape(i1 - i0, n, n)
+            normal[i0:i1] = nrm.reshape(i1 - i0, n, n, 3)
+            col[i0:i1] = cl.reshape(i1 - i0, n, n, 3)
+        return cls.from_grid(density, normal, col)
 
     @classmethod
     def _build(cls, d, nrm, alb, tol) -> "Texel":
         # Pyramids, finest first: sums of density, of density-weighted normal and albedo, and
         # the spread of every field (max - min) used to collapse homogeneous nodes.
+        # float32 pyramids (the stored precision), sums of 8 children at a time: half the memory.
+        d, nrm, alb = d.astype(np.float32), nrm.astype(np.float32), alb.astype(np.float32)
         L = int(np.log2(d.shape[0]))
         dsum, nsum, asum, acount = [d], [d[..., None] * nrm], [d[..., None] * alb], [alb]
-        dmax, spread = [d], [np.zeros(d.shape)]
+        dmax, spread = [d], [np.zeros(d.shape, np.float32)]
         fields = np.concatenate([d[..., None], nrm, alb], axis=-1)
         fmin, fmax = [fields], [fields]
         for _ in range(L):
