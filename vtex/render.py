@@ -9,6 +9,7 @@ import numpy as np
 
 from . import _core
 from ._checks import as_int
+from .deform import Affine
 from .image import Image
 from .scene import Scene
 
@@ -42,7 +43,7 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
                 offset += len(tex.child)
             local.append(texel_index[key])
         for T, tid in zip(shell.deformations, shell.texel_ids):
-            if mode == "straight" and T.kind != 0:
+            if mode == "straight" and not isinstance(T, Affine):
                 raise ValueError(f"mode='straight' follows straight rays through affine cells only; a "
                                  f"{type(T).__name__} cell needs mode='curved'")
             kinds.append(T.kind)
