@@ -12,7 +12,8 @@ Dense fields are indexed ``[i, j, k]`` with ``i`` along ``u``, ``j`` along ``v``
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -51,6 +52,7 @@ class Texel:
     albedo: np.ndarray   #: (M, 3) float32
     level_of: np.ndarray  #: (M,) int8, depth of each node (root 0)
     resolution: int      #: voxels per axis at the finest level
+    metadata: dict = field(default_factory=dict, compare=False, repr=False)  #: source, mode, ...
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
@@ -152,6 +154,54 @@ class Texel:
             normal[i0:i1] = nrm.reshape(i1 - i0, n, n, 3)
             col[i0:i1] = cl.reshape(i1 - i0, n, n, 3)
         return cls.from_grid(density, normal, col)
+
+    @classmethod
+    def from_mesh(cls, mesh, resolution: int = 128, mode: str = "auto", bounds=None, keep_aspect: bool = True,
+                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 2, seed: int = 0,
+                  progress: bool = False) -> "Texel":
+        """Voxelize a mesh (a `trimesh.Trimesh` or a file trimesh reads) into a texel.
+
+        Parameters
+        ----------
+        mesh : trimesh.Trimesh or path
+            OBJ, PLY, STL, OFF, GLB/glTF...; scenes are flattened into one mesh.
+        resolution : int
+            Voxels per axis, a power of two up to 512.
+        mode : {"auto", "volume", "surface"}
+            ``"volume"``: the fraction of each voxel inside the mesh (fast winding number on
+            ``subsamples^3`` samples per surface voxel), for closed meshes. ``"surface"``: the
+            surface area inside each voxel times `thickness`, for open sheets. ``"auto"``:
+            volume when the mesh is watertight. The mode used is in ``metadata["mode"]``.
+        bounds : (2, 3) array, optional
+            The box of mesh space mapped onto the texel; by default the mesh keeps its aspect,
+            centred in ``u, v`` and resting on ``w = 0``.
+        keep_aspect : bool
+            With `bounds`, scale the three axes alike.
+        thickness : float, optional
+            Sheet thickness in texel units for ``"surface"`` (default: one voxel). The sheet is
+            not spread over neighbouring voxels: a voxel whose share exceeds 1 saturates.
+        albedo : (3,) colour
+            Used where the mesh has no colours of its own.
+        subsamples, seed : int
+            Sub-samples per axis in surface voxels; seed of the surface sampling.
+        progress : bool
+            Show a progress bar.
+
+        Examples
+        --------
+        >>> import numpy as np, trimesh, vtex
+        >>> ball = trimesh.creation.icosphere(subdivisions=4)
+        >>> t = vtex.Texel.from_mesh(ball, resolution=32)
+        >>> t.metadata["mode"], bool(abs(t.density[0] - np.pi / 6) < 0.01)  # a ball of diameter 1
+        ('volume', True)
+        """
+        from .author import voxelize_mesh
+
+        f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
+        texel = cls.from_grid(f["density"], f["normal"], f["albedo"])
+        texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f["mode"],
+                              scale=f["scale"].tolist(), offset=f["offset"].tolist())
+        return texel
 
     @classmethod
     def _build(cls, d, nrm, alb, tol) -> "Texel":

@@ -1,0 +1,145 @@
+"""Texels from meshes: volume fractions against trimesh's mesh volumes, surface areas against
+closed forms, implicit against mesh voxelization of the same shape, and argument checks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+import vtex
+from vtex.author import fit_to_texel, voxelize_mesh
+
+
+def _pyvista_mesh(name: str) -> Path:
+    pv = pytest.importorskip("pyvista")
+    return Path(pv.__file__).parent / "examples" / name
+
+
+def _closed_meshes():
+    yield "icosphere", trimesh.creation.icosphere(subdivisions=5)
+    yield "torus", trimesh.creation.torus(1.0, 0.35, major_sections=128, minor_sections=64)
+    for name in ("ant.ply", "nut.ply", "sphere.ply"):
+        yield name, _pyvista_mesh(name)
+
+
+def texel_volume(texel: vtex.Texel) -> float:
+    """Sum of density times voxel volume, in mesh units (undoing the fit's uniform scale)."""
+    scale = texel.metadata["scale"][0]
+    return float(texel.density[0]) / scale ** 3  # the root holds the mean density of the unit cube
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["icosphere", "torus", "ant.ply", "nut.ply", "sphere.ply"])
+def test_volume_matches_the_mesh_volume_within_one_percent(name):
+    """Acceptance: total density x voxel volume equals trimesh's mesh volume within 1 % at 128^3."""
+    mesh = dict(_closed_meshes())[name]
+    reference = vtex.author.load_mesh(mesh)
+    assert reference.is_volume
+    texel = vtex.Texel.from_mesh(mesh, resolution=128)
+    assert texel.metadata["mode"] == "volume"
+    assert texel_volume(texel) == pytest.approx(reference.volume, rel=0.01)
+
+
+def test_small_sphere_volume_at_low_resolution():
+    """Fast version of the above: 1 % at 32^3 still holds for a sphere (fractional coverage)."""
+    ball = trimesh.creation.icosphere(subdivisions=4)
+    texel = vtex.Texel.from_mesh(ball, resolution=32)
+    assert texel_volume(texel) == pytest.approx(ball.volume, rel=0.01)
+
+
+def test_mesh_sphere_agrees_with_the_implicit_sphere():
+    """The same ball as a mesh (diameter 1, resting on w = 0) and as a signed distance: the
+    densities differ only in the boundary voxels, by less than one voxel's coverage on average."""
+    n = 64
+    mesh = vtex.Texel.from_mesh(trimesh.creation.icosphere(subdivisions=5), resolution=n)
+    implicit = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.5), resolution=n)
+    a, b = mesh.level(mesh.levels)["density"], implicit.level(implicit.levels)["density"]
+    diff = np.abs(a - b)
+    boundary = (a > 0) & (a < 1) | (b > 0) & (b < 1)
+    assert diff[~boundary].max() == 0  # inside and outside agree exactly
+    assert diff[boundary].mean() < 0.1  # stated tolerance: a tenth of a voxel on average at the surface
+    assert a.sum() == pytest.approx(b.sum(), rel=0.01)
+
+
+def test_sphere_normals_point_outward():
+    texel = vtex.Texel.from_mesh(trimesh.creation.icosphere(subdivisions=4), resolution=32)
+    level = texel.level(texel.levels)
+    n = texel.resolution
+    c = (np.arange(n) + 0.5) / n
+    P = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1)
+    radial = P - 0.5
+    radial /= np.linalg.norm(radial, axis=-1, keepdims=True)
+    has = np.linalg.norm(level["normal"], axis=-1) > 0.5
+    assert has.sum() > 1000
+    assert np.einsum("...k,...k", level["normal"], radial)[has].min() > 0.9
+
+
+def test_surface_mode_density_is_area_times_thickness():
+    """An open square sheet of side 1 in the plane w = 0.3: total density x h^3 = area x
+    thickness (closed form), normals along w."""
+    sheet = trimesh.Trimesh([[0, 0, 0.3], [1, 0, 0.3], [1, 1, 0.3], [0, 1, 0.3]], [[0, 1, 2], [0, 2, 3]])
+    n, thickness = 32, 0.5 / 32  # half a voxel: no voxel saturates
+    texel = vtex.Texel.from_mesh(sheet, resolution=n, mode="surface", thickness=thickness,
+                                 bounds=[[0, 0, 0], [1, 1, 1]])
+    level = texel.level(texel.levels)
+    assert level["density"].sum() / n ** 3 == pytest.approx(1.0 * thickness, rel=0.02)
+    filled = level["density"] > 0
+    assert np.all(np.abs(level["normal"][filled][:, 2]) > 0.999)
+    assert np.all(np.argwhere(filled)[:, 2] == int(0.3 * n))  # one layer of voxels, where the sheet is
+
+
+def test_auto_mode_chooses_by_watertightness():
+    closed = voxelize_mesh(trimesh.creation.box(), 16)
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    assert closed["mode"] == "volume"
+    assert voxelize_mesh(sheet, 16)["mode"] == "surface"
+
+
+def test_open_pyvista_airplane_voxelizes_as_a_surface():
+    texel = vtex.Texel.from_mesh(_pyvista_mesh("airplane.ply"), resolution=32)
+    assert texel.metadata["mode"] == "surface"
+    assert 0 < float(texel.density[0]) < 0.2
+
+
+def test_face_colours_become_albedo():
+    box = trimesh.creation.box()
+    box.visual.face_colors = np.tile([255, 0, 0, 255], (len(box.faces), 1))
+    texel = vtex.Texel.from_mesh(box, resolution=16)
+    level = texel.level(texel.levels)
+    surface = np.linalg.norm(level["normal"], axis=-1) > 0
+    np.testing.assert_allclose(level["albedo"][surface], np.tile([1.0, 0.0, 0.0], (surface.sum(), 1)), atol=1e-6)
+
+
+def test_fit_keeps_aspect_and_rests_on_the_floor():
+    scale, offset = fit_to_texel(np.array([-1.0, 0.0, 2.0]), np.array([1.0, 0.5, 2.5]))
+    lo = scale * np.array([-1.0, 0.0, 2.0]) + offset
+    hi = scale * np.array([1.0, 0.5, 2.5]) + offset
+    np.testing.assert_allclose(scale, 0.5)
+    np.testing.assert_allclose(lo, [0.0, 0.375, 0.0])
+    np.testing.assert_allclose(hi, [1.0, 0.625, 0.25])
+
+
+def test_bad_meshes_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        vtex.Texel.from_mesh(tmp_path / "missing.obj", resolution=16)
+    with pytest.raises(ValueError, match="no faces"):
+        vtex.Texel.from_mesh(trimesh.Trimesh(np.zeros((3, 3)), np.zeros((0, 3), int)), resolution=16)
+    bad = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]], [[0, 1, 2]], process=False)
+    with pytest.raises(ValueError, match="non-finite"):
+        vtex.Texel.from_mesh(bad, resolution=16)
+    degenerate = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]], process=False)
+    with pytest.raises(ValueError, match="degenerate"):
+        vtex.Texel.from_mesh(degenerate, resolution=16)
+    garbage = tmp_path / "garbage.ply"
+    garbage.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\n")
+    with pytest.raises(ValueError, match="garbage.ply"):
+        vtex.Texel.from_mesh(garbage, resolution=16)
+    with pytest.raises(ValueError, match="mode"):
+        vtex.Texel.from_mesh(trimesh.creation.box(), resolution=16, mode="solid")
+    with pytest.raises(ValueError, match="power of two"):
+        vtex.Texel.from_mesh(trimesh.creation.box(), resolution=24)
+    with pytest.raises(TypeError, match="trimesh"):
+        vtex.Texel.from_mesh(42, resolution=16)

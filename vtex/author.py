@@ -1,0 +1,212 @@
+"""Authoring texels from meshes: load, fit into the texel box, voxelize.
+
+Two ways to turn a mesh into density, chosen by ``mode``:
+
+- ``"volume"`` (closed meshes): density is the fraction of each voxel inside the mesh, from
+  libigl's fast winding number on sub-voxel samples. The winding number is robust to small
+  holes and self-intersections, so slightly broken meshes still voxelize sensibly.
+- ``"surface"`` (open sheets and thin parts: leaves, blades, cloth): density is the surface
+  area inside each voxel times a thickness, over the voxel volume.
+- ``"auto"`` picks ``"volume"`` for watertight meshes and ``"surface"`` otherwise.
+
+In both modes the normal of a voxel is the area-weighted mean of the face normals of the
+surface inside it, and its albedo the area-weighted mean of the mesh's colours there (face or
+vertex colours, or its texture through trimesh), else a given colour.
+
+Work is spent only near the surface: blocks of 4^3 voxels that the surface does not touch are
+decided by one winding number at their centre.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ._checks import as_array, as_int, as_number
+
+__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh"]
+
+MODES = ("auto", "volume", "surface")
+_BLOCK = 4  # voxels per side of the blocks decided by a single winding number
+
+
+def load_mesh(mesh_or_path):
+    """A `trimesh.Trimesh` from a mesh or a file (OBJ, PLY, STL, OFF, GLB/glTF; scenes are
+    flattened into one mesh), checked: faces present, vertices finite, degenerate faces dropped.
+    """
+    import trimesh
+
+    if isinstance(mesh_or_path, (str, Path)):
+        path = Path(mesh_or_path)
+        if not path.is_file():
+            raise ValueError(f"mesh file {path} does not exist")
+        try:
+            mesh = trimesh.load(str(path), force="mesh")
+        except Exception as exc:  # trimesh raises many kinds on bad files
+            raise ValueError(f"cannot read mesh file {path}: {exc}") from exc
+        name = str(path)
+    elif isinstance(mesh_or_path, trimesh.Trimesh):
+        mesh, name = mesh_or_path.copy(), "mesh"
+    else:
+        raise TypeError(f"mesh must be a trimesh.Trimesh or a file path, got {type(mesh_or_path).__name__}")
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{name} has no faces: nothing to voxelize")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{name} has non-finite vertex coordinates")
+    keep = mesh.area_faces > 1e-14 * max(mesh.area, 1e-300)
+    if not keep.all():
+        mesh.update_faces(keep)
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{name} has only degenerate (zero-area) faces")
+    return mesh
+
+
+def fit_to_texel(bounds_min, bounds_max, bounds=None, keep_aspect: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """``(scale, offset)`` with ``U = scale * X + offset`` mapping the mesh into the texel box.
+
+    By default the mesh keeps its aspect: its largest extent spans the cube, it is centred in
+    ``u, v`` and rests on ``w = 0`` (texels stand on their base surface). With ``bounds=(lo, hi)``
+    that box of scene space is mapped onto the unit cube instead (each axis on its own unless
+    ``keep_aspect``).
+    """
+    if bounds is not None:
+        b = as_array(bounds, "bounds", (2, 3))
+        lo, hi = b[0], b[1]
+        if np.any(hi <= lo):
+            raise ValueError(f"bounds must have max > min on every axis, got {b.tolist()}")
+    else:
+        lo, hi = np.asarray(bounds_min, float), np.asarray(bounds_max, float)
+    ext = hi - lo
+    if keep_aspect or bounds is None:
+        s = 1.0 / max(float(ext.max()), 1e-300)
+        scale = np.full(3, s)
+        offset = np.array([0.5 - s * (lo[0] + hi[0]) / 2, 0.5 - s * (lo[1] + hi[1]) / 2, -s * lo[2]])
+        if bounds is not None:  # centre the box in all three axes
+            offset[2] = 0.5 - s * (lo[2] + hi[2]) / 2
+    else:
+        scale = 1.0 / ext
+        offset = -lo * scale
+    return scale, offset
+
+
+def _colour_samples(mesh, faces, bary, default) -> np.ndarray:
+    """Albedo at surface samples from the mesh's visuals (linear floats in [0, 1])."""
+    visual = mesh.visual
+    try:
+        if visual.kind == "texture":
+            visual = visual.to_color()
+        if visual.kind == "face":
+            return visual.face_colors[faces, :3] / 255.0
+        if visual.kind == "vertex":
+            vc = visual.vertex_colors[:, :3] / 255.0
+            return np.einsum("nk,nkc->nc", bary, vc[mesh.faces[faces]])
+    except Exception:  # visuals that cannot be read fall back to the given colour
+        pass
+    return np.broadcast_to(default, (len(faces), 3))
+
+
+def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_aspect: bool = True,
+                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 2, seed: int = 0,
+                  progress: bool = False) -> dict:
+    """Dense fields of a mesh voxelized over the unit cube: ``density`` (n, n, n), ``normal``
+    (n, n, n, 3), ``albedo`` (n, n, n, 3), and ``mode`` (the one used), ``scale``, ``offset``.
+
+    See :meth:`vtex.Texel.from_mesh` for the parameters.
+    """
+    import igl
+
+    n = as_int(resolution, "resolution", 1, 512)
+    if n & (n - 1):
+        raise ValueError(f"resolution must be a power of two, got {n}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    subsamples = as_int(subsamples, "subsamples", 1, 8)
+    default = as_array(albedo, "albedo", (3,))
+    mesh = load_mesh(mesh)
+    if mode == "auto":
+        mode = "volume" if mesh.is_watertight else "surface"
+    h = 1.0 / n
+    thick = h if thickness is None else as_number(thickness, "thickness", low=0, low_open=True)
+    scale, offset = fit_to_texel(*mesh.bounds, bounds=bounds, keep_aspect=keep_aspect)
+    V = np.ascontiguousarray(mesh.vertices * scale + offset)
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+
+    # Surface samples, area-weighted, dense enough that every voxel the surface crosses gets
+    # several: they give the surface voxels, the normals, the colours and (surface mode) areas.
+    import trimesh
+
+    texel_mesh = trimesh.Trimesh(V, F, process=False)
+    area = float(texel_mesh.area)
+    count = int(np.clip(16 * area / (h * h), 1000, 2e7))
+    points, faces = trimesh.sample.sample_surface(texel_mesh, count, seed=seed)
+    bary = trimesh.triangles.points_to_barycentric(texel_mesh.triangles[faces], points)
+    colours = _colour_samples(mesh, faces, bary, default)
+    sample_area = area / count
+    idx = np.clip(np.floor(points * n).astype(np.int64), 0, n - 1)
+    flat = np.ravel_multi_index(idx.T, (n, n, n))
+    area_in = np.bincount(flat, minlength=n ** 3) * sample_area
+    normal = np.zeros((n ** 3, 3))
+    colour = np.zeros((n ** 3, 3))
+    fn = texel_mesh.face_normals[faces]
+    for a in range(3):
+        normal[:, a] = np.bincount(flat, weights=fn[:, a], minlength=n ** 3)
+        colour[:, a] = np.bincount(flat, weights=colours[:, a], minlength=n ** 3)
+    hits = np.bincount(flat, minlength=n ** 3)
+    colour = np.where(hits[:, None] > 0, colour / np.maximum(hits, 1)[:, None], default)
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 1e-12)
+
+    if mode == "surface":
+        density = np.clip(area_in * thick / h ** 3, 0, 1)
+    else:
+        density = _volume_fraction(V, F, n, hits.reshape(n, n, n) > 0, subsamples, progress)
+    return {"density": density.reshape(n, n, n), "normal": normal.reshape(n, n, n, 3),
+            "albedo": colour.reshape(n, n, n, 3), "mode": mode, "scale": scale, "offset": offset}
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    out = mask.copy()
+    for axis in range(3):
+        out |= np.roll(out, 1, axis) | np.roll(out, -1, axis)
+    return out
+
+
+def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np.ndarray:
+    """Fraction of each voxel inside the mesh (winding number > 1/2) on s^3 sub-samples near
+    the surface, one sample at the centre elsewhere, one per 4^3 block far from it."""
+    import igl
+
+    h = 1.0 / n
+    near = surface  # voxels holding surface samples (16 per h^2: only slivers go unsampled)
+    b = min(_BLOCK, n)
+    nb = n // b
+    block_near = near.reshape(nb, b, nb, b, nb, b).any(axis=(1, 3, 5))
+    block_near = _dilate(block_near)  # np.roll wraps around: harmless, only more work at the borders
+    # Far blocks: one query at the block centre.
+    bc = np.argwhere(~block_near)
+    inside_block = igl.fast_winding_number(V, F, (bc + 0.5) * (b * h)) > 0.5 if len(bc) else np.zeros(0, bool)
+    frac = np.zeros((n, n, n))
+    for (i, j, k), inside in zip(bc, inside_block):
+        if inside:
+            frac[i * b:(i + 1) * b, j * b:(j + 1) * b, k * b:(k + 1) * b] = 1
+    # Voxels of near blocks, not at the surface: one query at the voxel centre.
+    in_near_block = np.repeat(np.repeat(np.repeat(block_near, b, 0), b, 1), b, 2)
+    centre = np.argwhere(in_near_block & ~near)
+    if len(centre):
+        frac[tuple(centre.T)] = igl.fast_winding_number(V, F, (centre + 0.5) * h) > 0.5
+    # Voxels at the surface: s^3 stratified sub-samples, in chunks.
+    vox = np.argwhere(near)
+    g = (np.arange(s) + 0.5) / s
+    offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    chunk = max(1, 2 ** 21 // len(offs))
+    starts = range(0, len(vox), chunk)
+    if progress:
+        from tqdm import tqdm
+        starts = tqdm(starts, desc="winding numbers", unit="chunk", leave=False)
+    for c0 in starts:
+        v = vox[c0:c0 + chunk]
+        Q = ((v[:, None, :] + offs[None]) * h).reshape(-1, 3)
+        w = igl.fast_winding_number(V, F, Q).reshape(len(v), len(offs))
+        frac[tuple(v.T)] = (w > 0.5).mean(axis=1)
+    return frac
