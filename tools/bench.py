@@ -15,6 +15,9 @@ curved_vs_straight  curved-ray time over straight-ray time for the same undistor
 vtk                 vtex's straight path against VTK's CPU ray caster
                     (vtkFixedPointVolumeRayCastMapper) on the same 128^3 density volume.
 threads             whole-image time of the demo scene on one thread and on all of them.
+voxelize            Texel.from_mesh on a ~100k-triangle torus at 128^3 and 256^3 against trimesh's
+                    voxelized(pitch).fill() at the same pitch: time and peak memory, each run in a
+                    child process of its own (peak RSS from wait4).
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -34,6 +37,7 @@ import os
 import platform
 import shlex
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -43,7 +47,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -681,6 +685,58 @@ class Bench:
                          f"{os.cpu_count()} cores)"),
             ("same image", "yes" if same else "NO: the image depends on the thread count"),
         ])
+
+    # -- 6 ------------------------------------------------------------------------------------
+    def voxelize(self):
+        """Each job runs in a fresh child process: its peak RSS (wait4) is its own."""
+        resolutions = (32, 64) if self.args.quick else (128, 256)
+        mesh_code = ("import trimesh, time, json, numpy as np\n"
+                     "mesh = trimesh.creation.torus(1.0, 0.35, major_sections=320, minor_sections=160)\n")
+        jobs = {
+            "baseline": "t = time.perf_counter()\n",
+            "vtex": "import vtex\nt = time.perf_counter()\ntex = vtex.Texel.from_mesh(mesh, resolution={n})\n"
+                    "extra = dict(volume=float(tex.density[0]) / tex.metadata['scale'][0] ** 3)\n",
+            "trimesh": "t = time.perf_counter()\nv = mesh.voxelized(pitch=float(mesh.extents.max()) / {n}).fill()\n"
+                       "extra = dict(volume=float(v.filled_count) * v.pitch[0] ** 3)\n",
+        }
+        rows, out = [], {}
+        for n in resolutions:
+            res = {}
+            for name, body in jobs.items():
+                code = mesh_code + body.format(n=n) + (
+                    "print(json.dumps(dict(seconds=time.perf_counter() - t, faces=len(mesh.faces), "
+                    "true_volume=float(mesh.volume), **(extra if 'extra' in dir() else {}))))")
+                proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                stdout, stderr = proc.stdout.read(), proc.stderr.read()  # small: no deadlock
+                _, status, usage = os.wait4(proc.pid, 0)
+                proc.returncode = os.waitstatus_to_exitcode(status)
+                if proc.returncode != 0:
+                    rows.append((f"{name} {n}^3", f"FAILED: {stderr.decode()[-300:]}"))
+                    continue
+                fig = json.loads(stdout.decode().strip().splitlines()[-1])
+                fig["peak_rss_mb"] = _child_peak_mb(usage)
+                res[name] = fig
+            out[n] = res
+            if {"vtex", "trimesh", "baseline"} <= res.keys():
+                v, t, b = res["vtex"], res["trimesh"], res["baseline"]
+                rows += [
+                    (f"{n}^3 vtex from_mesh", f"{fmt_s(v['seconds'])}   peak {v['peak_rss_mb']:.0f} MB; volume error "
+                                              f"{v['volume'] / v['true_volume'] - 1:+.2%} (fractional coverage, normals, "
+                                              f"albedo)"),
+                    (f"{n}^3 trimesh fill", f"{fmt_s(t['seconds'])}   peak {t['peak_rss_mb']:.0f} MB; volume error "
+                                            f"{t['volume'] / t['true_volume'] - 1:+.2%} (binary occupancy)"),
+                    (f"{n}^3 vtex / trimesh", f"{v['seconds'] / t['seconds']:8.2f}x time   (process baseline "
+                                              f"{b['peak_rss_mb']:.0f} MB: Python, numpy, trimesh and the mesh)"),
+                ]
+        faces = next(iter(next(iter(out.values())).values()))["faces"] if out else 0
+        self.out["voxelize"] = out
+        table(f"voxelize: a torus of {faces} triangles   [{self.reproduce('voxelize')}]", rows)
+
+
+
+def _child_peak_mb(usage) -> float:
+    """Peak resident memory of a finished child from its rusage (kB on Linux)."""
+    return usage.ru_maxrss / 1024 if usage is not None else float("nan")
 
 
 def main(argv=None) -> int:

@@ -144,23 +144,26 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     colours = _colour_samples(mesh, faces, bary, default)
     sample_area = area / count
     idx = np.clip(np.floor(points * n).astype(np.int64), 0, n - 1)
-    flat = np.ravel_multi_index(idx.T, (n, n, n))
-    area_in = np.bincount(flat, minlength=n ** 3) * sample_area
-    normal = np.zeros((n ** 3, 3))
-    colour = np.zeros((n ** 3, 3))
+    # Sums per surface voxel over the occupied voxels only, then scattered into dense fields.
+    occupied, inverse, hits = np.unique(np.ravel_multi_index(idx.T, (n, n, n)), return_inverse=True,
+                                        return_counts=True)
     fn = texel_mesh.face_normals[faces]
-    for a in range(3):
-        normal[:, a] = np.bincount(flat, weights=fn[:, a], minlength=n ** 3)
-        colour[:, a] = np.bincount(flat, weights=colours[:, a], minlength=n ** 3)
-    hits = np.bincount(flat, minlength=n ** 3)
-    colour = np.where(hits[:, None] > 0, colour / np.maximum(hits, 1)[:, None], default)
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 1e-12)
+    nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1)
+    csum = np.stack([np.bincount(inverse, weights=colours[:, a], minlength=len(occupied)) for a in range(3)], 1)
+    length = np.linalg.norm(nsum, axis=1, keepdims=True)
+    normal = np.zeros((n ** 3, 3), np.float32)
+    normal[occupied] = np.divide(nsum, length, out=np.zeros_like(nsum), where=length > 1e-12)
+    colour = np.empty((n ** 3, 3), np.float32)
+    colour[:] = default
+    colour[occupied] = csum / hits[:, None]
+    surface = np.zeros(n ** 3, bool)
+    surface[occupied] = True
 
     if mode == "surface":
-        density = np.clip(area_in * thick / h ** 3, 0, 1)
+        density = np.zeros(n ** 3)
+        density[occupied] = np.clip(hits * sample_area * thick / h ** 3, 0, 1)
     else:
-        density = _volume_fraction(V, F, n, hits.reshape(n, n, n) > 0, subsamples, progress)
+        density = _volume_fraction(V, F, n, surface.reshape(n, n, n), subsamples, progress)
     return {"density": density.reshape(n, n, n), "normal": normal.reshape(n, n, n, 3),
             "albedo": colour.reshape(n, n, n, 3), "mode": mode, "scale": scale, "offset": offset}
 
@@ -181,15 +184,15 @@ def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np
     near = surface  # voxels holding surface samples (16 per h^2: only slivers go unsampled)
     b = min(_BLOCK, n)
     nb = n // b
-    block_near = near.reshape(nb, b, nb, b, nb, b).any(axis=(1, 3, 5))
-    block_near = _dilate(block_near)  # np.roll wraps around: harmless, only more work at the borders
-    # Far blocks: one query at the block centre.
+    # A block no surface crosses is all inside or all outside. The one-voxel dilation catches
+    # slivers of surface at block borders that got no sample (np.roll wraps: only more work).
+    block_near = _dilate(near).reshape(nb, b, nb, b, nb, b).any(axis=(1, 3, 5))
+    # Far blocks: one query at the block centre decides the whole block.
     bc = np.argwhere(~block_near)
-    inside_block = igl.fast_winding_number(V, F, (bc + 0.5) * (b * h)) > 0.5 if len(bc) else np.zeros(0, bool)
-    frac = np.zeros((n, n, n))
-    for (i, j, k), inside in zip(bc, inside_block):
-        if inside:
-            frac[i * b:(i + 1) * b, j * b:(j + 1) * b, k * b:(k + 1) * b] = 1
+    inside = np.zeros((nb, nb, nb))
+    if len(bc):
+        inside[tuple(bc.T)] = igl.fast_winding_number(V, F, (bc + 0.5) * (b * h)) > 0.5
+    frac = np.repeat(np.repeat(np.repeat(inside, b, 0), b, 1), b, 2)
     # Voxels of near blocks, not at the surface: one query at the voxel centre.
     in_near_block = np.repeat(np.repeat(np.repeat(block_near, b, 0), b, 1), b, 2)
     centre = np.argwhere(in_near_block & ~near)

@@ -26,14 +26,17 @@ _MAX_RESOLUTION = 512
 
 
 def _pool(x: np.ndarray, op) -> np.ndarray:
-    """Reduce 2x2x2 blocks of a (r, r, r, ...) array with `op` (sum, min, max)."""
-    r = x.shape[0] // 2
-    y = x.reshape(r, 2, r, 2, r, 2, *x.shape[3:])
-    return op(y, axis=(1, 3, 5))
+    """Reduce 2x2x2 blocks of a (r, r, r, ...) array with a pairwise ufunc (np.add, np.minimum,
+    np.maximum), one axis at a time: elementwise passes, much faster than a strided reduce."""
+    for axis in range(3):
+        even = x[(slice(None),) * axis + (slice(0, None, 2),)]
+        odd = x[(slice(None),) * axis + (slice(1, None, 2),)]
+        x = op(even, odd)
+    return x
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...k,...k->...", v, v))[..., None]  # np.linalg.norm is slow on large arrays
     return np.divide(v, n, out=np.zeros_like(v), where=n > 1e-12)
 
 
@@ -215,13 +218,13 @@ class Texel:
         fields = np.concatenate([d[..., None], nrm, alb], axis=-1)
         fmin, fmax = [fields], [fields]
         for _ in range(L):
-            dsum.append(_pool(dsum[-1], np.sum))
-            nsum.append(_pool(nsum[-1], np.sum))
-            asum.append(_pool(asum[-1], np.sum))
-            acount.append(_pool(acount[-1], np.sum))
-            dmax.append(_pool(dmax[-1], np.max))
-            fmin.append(_pool(fmin[-1], np.min))
-            fmax.append(_pool(fmax[-1], np.max))
+            dsum.append(_pool(dsum[-1], np.add))
+            nsum.append(_pool(nsum[-1], np.add))
+            asum.append(_pool(asum[-1], np.add))
+            acount.append(_pool(acount[-1], np.add))
+            dmax.append(_pool(dmax[-1], np.maximum))
+            fmin.append(_pool(fmin[-1], np.minimum))
+            fmax.append(_pool(fmax[-1], np.maximum))
             spread.append((fmax[-1] - fmin[-1]).max(axis=-1))
         # Level k (root 0) is pyramid entry L - k.
         child, dens, norm, albedo, level = [], [], [], [], []
