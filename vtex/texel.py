@@ -40,7 +40,7 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 1e-12)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Texel:
     """A texel: a sparse multiscale octree of density, normal and albedo.
 
@@ -257,6 +257,37 @@ class Texel:
             return a
         return cls(arr(child, np.int32), arr(dens, np.float32), arr(norm, np.float32), arr(albedo, np.float32),
                    arr(level, np.int8), d.shape[0])
+
+    # -- files ----------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        """Write the texel to a ``.vtex`` file, atomically (see :mod:`vtex.fileformat`).
+
+        Examples
+        --------
+        >>> import tempfile, os, vtex
+        >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16)
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     _ = t.save(os.path.join(d, "ball.vtex"))
+        ...     vtex.Texel.load(os.path.join(d, "ball.vtex")) == t
+        True
+        """
+        from .fileformat import save_texel
+        return save_texel(self, path)
+
+    @classmethod
+    def load(cls, path) -> "Texel":
+        """Read a ``.vtex`` file, validated; a bad file raises :class:`vtex.fileformat.TexelFileError`."""
+        from .fileformat import load_texel
+        return load_texel(path)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Texel):
+            return NotImplemented
+        return self.resolution == other.resolution and all(
+            np.array_equal(getattr(self, k), getattr(other, k)) for k in ("child", "density", "normal", "albedo",
+                                                                           "level_of"))
+
+    __hash__ = None
 
     # -- queries --------------------------------------------------------------------------
     @property

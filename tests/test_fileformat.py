@@ -1,0 +1,211 @@
+"""The .vtex file: exact round trips, and only clean TexelFileErrors for truncated, bit-flipped
+and hand-made malformed files."""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+import vtex
+from vtex.fileformat import MAGIC, TexelFileError
+
+
+@pytest.fixture(scope="module")
+def texel():
+    shape = vtex.implicit.sphere([0.4, 0.5, 0.4], 0.3, albedo=(0.9, 0.2, 0.1)) | \
+        vtex.implicit.box([0.75, 0.5, 0.2], [0.1, 0.1, 0.1])
+    t = vtex.Texel.from_implicit(shape, 32)
+    t.metadata.update(source="test", mode="implicit", scale=[1.0, 1.0, 1.0])
+    return t
+
+
+@pytest.fixture
+def saved(texel, tmp_path):
+    path = tmp_path / "t.vtex"
+    texel.save(path)
+    return path
+
+
+def test_round_trip_is_exact(texel, saved):
+    back = vtex.Texel.load(saved)
+    assert back == texel
+    for name in ("child", "density", "normal", "albedo", "level_of"):
+        assert getattr(back, name).dtype == getattr(texel, name).dtype
+    assert back.metadata == texel.metadata
+    assert back.resolution == texel.resolution
+
+
+def test_round_trip_of_a_mesh_texel(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    t = vtex.Texel.from_mesh(trimesh.creation.icosphere(subdivisions=3), resolution=16)
+    t.save(tmp_path / "m.vtex")
+    back = vtex.Texel.load(tmp_path / "m.vtex")
+    assert back == t and back.metadata == t.metadata
+
+
+def test_loaded_texel_renders_like_the_original(texel, saved):
+    scene = lambda tex: vtex.Scene(camera=vtex.Camera(eye=(0.5, -2, 0.6), target=(0.5, 0.5, 0.4)),
+                                   shells=[vtex.Shell.from_cells(vtex.deform.Twist(1.0), tex)],
+                                   lights=[vtex.DirectionalLight()])
+    a = vtex.render(scene(texel), 48, 32).rgba
+    b = vtex.render(scene(vtex.Texel.load(saved)), 48, 32).rgba
+    np.testing.assert_array_equal(a, b)
+
+
+def test_truncated_files_give_clean_errors(saved, tmp_path):
+    data = saved.read_bytes()
+    cut = tmp_path / "cut.vtex"
+    for k in sorted(set(np.linspace(0, len(data) - 1, 120).astype(int)) | {0, 4, 8, 11, 12, len(data) - 1}):
+        cut.write_bytes(data[:k])
+        with pytest.raises(TexelFileError, match="cut.vtex"):
+            vtex.Texel.load(cut)
+
+
+def test_bit_flips_give_clean_errors_or_the_same_texel(texel, saved, tmp_path):
+    """A flipped bit is caught by the magic, the header's checksum or an array's checksum; a
+    flip in the alignment padding changes nothing. Never a different texel."""
+    data = bytearray(saved.read_bytes())
+    rng = np.random.default_rng(3)
+    bad = tmp_path / "flip.vtex"
+    caught = 0
+    for pos in rng.integers(0, len(data), 400):
+        flipped = bytearray(data)
+        flipped[pos] ^= 1 << int(rng.integers(0, 8))
+        bad.write_bytes(bytes(flipped))
+        try:
+            back = vtex.Texel.load(bad)
+        except TexelFileError:
+            caught += 1
+            continue
+        assert back == texel and back.metadata == texel.metadata, f"flip at byte {pos} gave another texel"
+    assert caught > 350
+
+
+def _rewrite(saved, tmp_path, edit_header=None, edit_arrays=None, name="bad.vtex"):
+    """A hand-made file with valid checksums: the header and arrays after `edit_*`."""
+    data = saved.read_bytes()
+    (length,) = struct.unpack("<I", data[8:12])
+    header = json.loads(data[12:12 + length])
+    arrays = {}
+    for k, e in header["arrays"].items():
+        arrays[k] = np.frombuffer(data[e["offset"]:e["offset"] + e["nbytes"]], dtype=e["dtype"]).reshape(e["shape"]).copy()
+    if edit_arrays:
+        edit_arrays(arrays)
+    for k, a in arrays.items():
+        header["arrays"][k]["crc32"] = zlib.crc32(a.tobytes())
+    if edit_header:
+        edit_header(header)
+    blob = json.dumps(header).encode()
+    out = bytearray(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
+    table = header["arrays"] if isinstance(header["arrays"], dict) else {}
+    # Arrays whose (edited) place is sane get written there; the others are left out.
+    placed = {k: e for k, e in table.items() if isinstance(e, dict) and isinstance(e.get("offset"), int)
+              and len(blob) + 16 <= e["offset"] < 1 << 24 and k in arrays}
+    end = max([e["offset"] + arrays[k].nbytes for k, e in placed.items()], default=len(out))
+    out += b"\0" * max(0, end - len(out))
+    for k, e in placed.items():
+        out[e["offset"]:e["offset"] + arrays[k].nbytes] = arrays[k].tobytes()
+    path = tmp_path / name
+    path.write_bytes(bytes(out))
+    return path
+
+
+def _set(a, key, index, value):
+    a[key][index] = value
+
+
+MALFORMED = {
+    "density-nan": (None, lambda a: _set(a, "density", 0, np.nan), "density"),
+    "density-above-one": (None, lambda a: _set(a, "density", 3, 1.5), "density"),
+    "normal-not-unit": (None, lambda a: _set(a, "normal", 5, [0.5, 0.0, 0.0]), "normals"),
+    "albedo-negative": (None, lambda a: _set(a, "albedo", 2, [-0.1, 0.0, 0.0]), "albedo"),
+    "child-backwards": (None, lambda a: _set(a, "child", int(np.flatnonzero(a["child"] >= 0)[-1]), 0), "child"),
+    "child-shared": (None, lambda a: _set(a, "child", int(np.flatnonzero(a["child"] >= 0)[-1]),
+                                           int(a["child"][np.flatnonzero(a["child"] >= 0)[-2]])), "octree"),
+    "level-wrong": (None, lambda a: _set(a, "level_of", len(a["level_of"]) - 1, 1), "level"),
+    "version-newer": (lambda h: h.update(version=99), None, "newer"),
+    "version-string": (lambda h: h.update(version="1"), None, "version"),
+    "resolution-odd": (lambda h: h.update(resolution=24), None, "resolution"),
+    "resolution-bool": (lambda h: h.update(resolution=True), None, "resolution"),
+    "nodes-zero": (lambda h: h.update(nodes=0), None, "node count"),
+    "array-missing": (lambda h: h["arrays"].pop("albedo"), None, "albedo"),
+    "array-dtype": (lambda h: h["arrays"]["density"].update(dtype="<f8"), None, "density"),
+    "array-shape": (lambda h: h["arrays"]["normal"].update(shape=[1, 3]), None, "normal"),
+    "array-outside": (lambda h: h["arrays"]["child"].update(offset=10**9), None, "outside"),
+    "array-negative-offset": (lambda h: h["arrays"]["child"].update(offset=-8), None, "outside"),
+    "not-vtex": (lambda h: h.update(format="png"), None, "vtex"),
+    "arrays-not-table": (lambda h: h.update(arrays=[1, 2]), None, "tables"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED))
+def test_hand_made_malformed_files_are_refused(case, saved, tmp_path):
+    edit_header, edit_arrays, message = MALFORMED[case]
+    path = _rewrite(saved, tmp_path, edit_header, edit_arrays)
+    with pytest.raises(TexelFileError, match=message):
+        vtex.Texel.load(path)
+
+
+def test_not_a_vtex_file(tmp_path):
+    for name, content in (("empty.vtex", b""), ("text.vtex", b"hello world, this is text"),
+                          ("png.vtex", b"\x89PNG\r\n\x1a\n" + b"\0" * 64)):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(TexelFileError, match=name):
+            vtex.Texel.load(tmp_path / name)
+    with pytest.raises(TexelFileError, match="no such file"):
+        vtex.Texel.load(tmp_path / "missing.vtex")
+
+
+def test_header_garbage_with_a_valid_checksum(tmp_path):
+    blob = b"{not json"
+    (tmp_path / "g.vtex").write_bytes(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
+    with pytest.raises(TexelFileError, match="corrupted header"):
+        vtex.Texel.load(tmp_path / "g.vtex")
+
+
+def test_save_refuses_bad_targets_and_metadata_before_writing(texel, tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        texel.save(tmp_path / "no" / "such" / "t.vtex")
+    odd = vtex.Texel(texel.child, texel.density, texel.normal, texel.albedo, texel.level_of, texel.resolution,
+                     {"bad": object()})
+    with pytest.raises(ValueError, match="JSON"):
+        odd.save(tmp_path / "odd.vtex")
+    assert not list(tmp_path.iterdir())
+
+
+def test_failed_save_leaves_nothing_and_keeps_the_old_file(texel, saved, monkeypatch):
+    """The disk fills up halfway through the arrays: the old file stays, no temporary remains."""
+    import builtins
+    import vtex.fileformat as ff
+
+    before = saved.read_bytes()
+
+    class FullDisk:
+        def __init__(self, path, mode):
+            self.fh, self.written = builtins.open(path, mode), 0
+
+        def write(self, b):
+            self.written += len(b)
+            if self.written > 2000:
+                raise OSError("disk full")
+            return self.fh.write(b)
+
+        def tell(self):
+            return self.fh.tell()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+    monkeypatch.setattr(ff, "open", FullDisk, raising=False)
+    with pytest.raises(OSError, match="disk full"):
+        texel.save(saved)
+    monkeypatch.undo()
+    assert saved.read_bytes() == before
+    assert sorted(p.name for p in saved.parent.iterdir()) == [saved.name]

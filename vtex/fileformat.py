@@ -1,0 +1,171 @@
+"""The ``.vtex`` file: one texel, versioned, self-describing, validated on load.
+
+Layout (all little-endian)::
+
+    magic      8 bytes   b"VTEX\\x00\\r\\n\\x1a"   (the \\r\\n and \\x1a catch text-mode mangling)
+    length     4 bytes   uint32, the header's size in bytes
+    header     JSON      {"format": "vtex", "version": 1, "resolution": n, "nodes": M,
+                          "arrays": {name: {"dtype", "shape", "offset", "nbytes", "crc32"}},
+                          "metadata": {...}}
+    crc32      4 bytes   uint32, CRC-32 of the header bytes
+    arrays     raw       each at its offset (from the start of the file, 8-byte aligned)
+
+No pickle: the header is JSON and the arrays are plain numbers. Loading checks everything
+before a texel is made: the magic, the header's fields and types, that each array lies inside
+the file with the dtype and shape the format says, its CRC-32, the value ranges (density in
+[0, 1], unit or zero normals, non-negative finite albedo) and the octree's consistency (every
+node but the root is the child of exactly one node, one level below it). A truncated or
+corrupted file raises :class:`TexelFileError`, naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from ._io import atomic_write, check_writable
+
+__all__ = ["TexelFileError", "save_texel", "load_texel", "MAGIC", "VERSION"]
+
+MAGIC = b"VTEX\x00\r\n\x1a"
+VERSION = 1
+_MAX_HEADER = 1 << 20
+# name: (dtype, columns) per node; the order is the order in the file.
+_ARRAYS = {"child": ("<i4", None), "density": ("<f4", None), "normal": ("<f4", 3), "albedo": ("<f4", 3),
+           "level_of": ("i1", None)}
+
+
+class TexelFileError(ValueError):
+    """A ``.vtex`` file that cannot be read: truncated, corrupted or not a texel file."""
+
+
+def _jsonable(value):
+    """Metadata must round-trip through JSON: refuse what would not."""
+    try:
+        return json.loads(json.dumps(value, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"texel metadata must be plain JSON (str, numbers, lists, dicts): {exc}") from exc
+
+
+def save_texel(texel, path) -> Path:
+    """Write `texel` to `path` atomically (a temporary file beside it, then a rename)."""
+    path = check_writable(path)
+    arrays = {name: np.ascontiguousarray(getattr(texel, name), dtype=dt) for name, (dt, _) in _ARRAYS.items()}
+    meta = _jsonable(texel.metadata)
+    # Header size depends on the offsets it lists: fix the offsets against a generous bound.
+    entries, offset = {}, 0
+    probe = {"format": "vtex", "version": VERSION, "resolution": int(texel.resolution), "nodes": len(texel.child),
+             "arrays": {n: {"dtype": a.dtype.str, "shape": list(a.shape), "offset": 2**62, "nbytes": a.nbytes,
+                            "crc32": 2**32 - 1} for n, a in arrays.items()}, "metadata": meta}
+    start = len(MAGIC) + 4 + len(json.dumps(probe).encode()) + 4 + 64
+    offset = -(-start // 8) * 8
+    for name, a in arrays.items():
+        entries[name] = {"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset, "nbytes": a.nbytes,
+                         "crc32": zlib.crc32(a.tobytes())}
+        offset = -(-(offset + a.nbytes) // 8) * 8
+    header = dict(probe, arrays=entries)
+    blob = json.dumps(header).encode()
+    assert len(MAGIC) + 4 + len(blob) + 4 <= start
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            fh.write(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
+            for name, a in arrays.items():
+                fh.write(b"\0" * (entries[name]["offset"] - fh.tell()))
+                fh.write(a.tobytes())
+    atomic_write(path, write)
+    return path
+
+
+def _fail(path, problem: str):
+    raise TexelFileError(f"{path}: {problem}")
+
+
+def load_texel(path):
+    """Read and validate a ``.vtex`` file; returns a :class:`vtex.Texel`."""
+    from .texel import Texel
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise TexelFileError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise TexelFileError(f"{path}: cannot read it ({exc.strerror})") from None
+    if len(data) < len(MAGIC) + 4 or data[:len(MAGIC)] != MAGIC:
+        _fail(path, "not a .vtex file (wrong magic bytes)")
+    (length,) = struct.unpack("<I", data[len(MAGIC):len(MAGIC) + 4])
+    if length > _MAX_HEADER or len(MAGIC) + 8 + length > len(data):
+        _fail(path, f"truncated or corrupted header (says {length} bytes, the file has {len(data)})")
+    blob = data[len(MAGIC) + 4:len(MAGIC) + 4 + length]
+    (crc,) = struct.unpack("<I", data[len(MAGIC) + 4 + length:len(MAGIC) + 8 + length])
+    if zlib.crc32(blob) != crc:
+        _fail(path, "the header is corrupted (checksum mismatch)")
+    try:
+        header = json.loads(blob.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        _fail(path, f"corrupted header ({exc})")
+    if not isinstance(header, dict) or header.get("format") != "vtex":
+        _fail(path, "the header does not describe a vtex texel")
+    version = header.get("version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        _fail(path, f"bad format version {version!r}")
+    if version > VERSION:
+        _fail(path, f"format version {version} is newer than this vtex reads ({VERSION}); upgrade vtex")
+    n, m = header.get("resolution"), header.get("nodes")
+    if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 512 and n & (n - 1) == 0):
+        _fail(path, f"bad resolution {n!r} (a power of two in [1, 512])")
+    if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
+        _fail(path, f"bad node count {m!r}")
+    entries = header.get("arrays")
+    meta = header.get("metadata", {})
+    if not isinstance(entries, dict) or not isinstance(meta, dict):
+        _fail(path, "the header's arrays or metadata are not tables")
+    arrays = {}
+    for name, (dt, cols) in _ARRAYS.items():
+        e = entries.get(name)
+        shape = [m] if cols is None else [m, cols]
+        if not isinstance(e, dict):
+            _fail(path, f"array {name!r} is missing")
+        if e.get("dtype") != np.dtype(dt).str or e.get("shape") != shape:
+            _fail(path, f"array {name!r} has dtype {e.get('dtype')!r} and shape {e.get('shape')!r}; "
+                        f"expected {np.dtype(dt).str!r} and {shape}")
+        nbytes = int(np.prod(shape)) * np.dtype(dt).itemsize
+        off = e.get("offset")
+        if e.get("nbytes") != nbytes or not isinstance(off, int) or off < 0 or off + nbytes > len(data):
+            _fail(path, f"array {name!r} lies outside the file (truncated?)")
+        raw = data[off:off + nbytes]
+        if zlib.crc32(raw) != e.get("crc32"):
+            _fail(path, f"array {name!r} is corrupted (checksum mismatch)")
+        arrays[name] = np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+    _check_values(path, arrays, n, m)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return Texel(arrays["child"], arrays["density"], arrays["normal"], arrays["albedo"], arrays["level_of"], n,
+                 dict(meta))
+
+
+def _check_values(path, a, n, m):
+    """Ranges and octree consistency: what a checksum cannot promise for a hand-made file."""
+    d, nrm, alb, child, lev = a["density"], a["normal"], a["albedo"], a["child"], a["level_of"]
+    if not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
+        _fail(path, "density values outside [0, 1] or not finite")
+    length = np.sqrt(np.einsum("ij,ij->i", nrm.astype(np.float64), nrm))
+    if not np.all(np.isfinite(length)) or np.any((length > 1e-6) & (np.abs(length - 1) > 1e-3)):
+        _fail(path, "normals that are neither unit nor zero")
+    if not np.all(np.isfinite(alb)) or alb.min() < 0:
+        _fail(path, "albedo values negative or not finite")
+    levels = int(np.log2(n))
+    inner = np.flatnonzero(child != -1)
+    if np.any((child < -1)) or np.any(child[inner] <= inner) or np.any(child[inner] + 8 > m):
+        _fail(path, "octree child indices out of range")
+    # Every node but the root is the child of exactly one inner node, one level below it.
+    kids = (child[inner][:, None] + np.arange(8)[None]).ravel()
+    if len(kids) != m - 1 or not np.array_equal(np.sort(kids), np.arange(1, m)):
+        _fail(path, "inconsistent octree (nodes that are not exactly one node's child)")
+    if lev[0] != 0 or np.any(lev[kids] != np.repeat(lev[inner], 8) + 1) or lev.max() > levels:
+        _fail(path, f"inconsistent octree levels for resolution {n}")
