@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+import vtex
 from vtex import cli
 
 
@@ -88,3 +89,38 @@ def test_size_over_the_pixel_limit_is_a_usage_error(tmp_path, capsys):
     assert exc.value.code == 2
     assert "Mpixel" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_voxelize_then_info(tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    mesh = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(subdivisions=3).export(mesh)
+    out = tmp_path / "ball.vtex"
+    assert cli.main(["voxelize", str(mesh), "-o", str(out), "--resolution", "16"]) == 0
+    texel = vtex.Texel.load(out)
+    assert texel.resolution == 16 and texel.metadata["mode"] == "volume"
+    assert texel.metadata["source"] == [str(mesh.resolve())]
+    capsys.readouterr()
+    assert cli.main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "16^3" in text and "volume" in text and str(texel.stats()["nodes"]) in text
+
+
+def test_voxelize_refuses_a_bad_output_before_work(tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    mesh = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(subdivisions=1).export(mesh)
+    assert cli.main(["voxelize", str(mesh), "-o", str(tmp_path / "no" / "t.vtex")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert cli.main(["voxelize", str(mesh), "-o", str(tmp_path / "t.png")]) == 2
+    assert ".vtex" in capsys.readouterr().err
+    assert cli.main(["voxelize", str(tmp_path / "missing.obj"), "-o", str(tmp_path / "t.vtex")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ball.stl"]
+
+
+def test_info_on_a_broken_file_is_a_clean_error(tmp_path, capsys):
+    bad = tmp_path / "bad.vtex"
+    bad.write_bytes(b"not a texel")
+    assert cli.main(["info", str(bad)]) == 2
+    assert "bad.vtex" in capsys.readouterr().err

@@ -1,4 +1,10 @@
-"""The ``vtex`` command line: ``vtex demo [-o DIR] [--size WxH] [--threads N]``."""
+"""The ``vtex`` command line.
+
+- ``vtex demo [-o DIR] [--size WxH] [--threads N]``: the paper's figure.
+- ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
+  (voxelized together, as one) into a texel file.
+- ``vtex info FILE.vtex``: what a texel file holds.
+"""
 
 from __future__ import annotations
 
@@ -55,6 +61,56 @@ def _demo(args) -> int:
     return 0
 
 
+def _voxelize(args) -> int:
+    import trimesh
+
+    from .author import load_mesh
+    from .texel import Texel
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".vtex":
+        raise ValueError(f"the output must be a .vtex file, got {out}")
+    from ._io import check_writable
+    check_writable(out)  # before any work
+    meshes = [load_mesh(m) for m in args.meshes]
+    mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
+    t0 = time.perf_counter()
+    texel = Texel.from_mesh(mesh, resolution=args.resolution, mode=args.mode, thickness=args.thickness,
+                            progress=True)
+    texel.metadata["source"] = [str(Path(m).resolve()) for m in args.meshes]
+    texel.save(out)
+    st = texel.stats()
+    print(f"{', '.join(args.meshes)}: {len(mesh.faces)} triangles, {texel.metadata['mode']} mode, "
+          f"{args.resolution}^3 in {time.perf_counter() - t0:.1f} s; {st['nodes']} nodes "
+          f"({st['ratio']:.1%} of a dense grid)")
+    print(f"wrote {out.resolve()}")
+    return 0
+
+
+def _info(args) -> int:
+    import numpy as np
+
+    from .texel import Texel
+
+    texel = Texel.load(args.file)
+    st = texel.stats()
+    finest = texel.level(texel.levels)["density"]
+    filled = np.argwhere(finest > 0)
+    print(f"{args.file}")
+    print(f"  resolution  {texel.resolution}^3 ({texel.levels} levels below the root)")
+    print(f"  nodes       {st['nodes']} ({st['leaves']} leaves), {st['bytes'] / 2**20:.2f} MiB, "
+          f"{st['ratio']:.1%} of a dense grid")
+    print(f"  density     mean {float(texel.density[0]):.4f}")
+    if len(filled):
+        lo, hi = filled.min(0) / texel.resolution, (filled.max(0) + 1) / texel.resolution
+        print(f"  bounds      u [{lo[0]:.3f}, {hi[0]:.3f}]  v [{lo[1]:.3f}, {hi[1]:.3f}]  w [{lo[2]:.3f}, {hi[2]:.3f}]")
+    else:
+        print("  bounds      empty")
+    for key, value in sorted(texel.metadata.items()):
+        print(f"  {key:<11} {value}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -65,6 +121,19 @@ def main(argv=None) -> int:
                       help="texel resolution (default 128)")
     demo.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     demo.set_defaults(run=_demo)
+    vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
+    vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF)")
+    vox.add_argument("-o", "--output", required=True, help="the .vtex file to write")
+    vox.add_argument("--resolution", type=int, default=128, choices=[16, 32, 64, 128, 256, 512],
+                     help="voxels per axis (default 128)")
+    vox.add_argument("--mode", default="auto", choices=["auto", "volume", "surface"],
+                     help="volume (closed meshes), surface (open sheets) or auto (by watertightness)")
+    vox.add_argument("--thickness", type=float, default=None, help="sheet thickness for the surface mode, in "
+                                                                   "texel units (default: one voxel)")
+    vox.set_defaults(run=_voxelize)
+    info = sub.add_parser("info", help="what a .vtex file holds: levels, nodes, memory, bounds, source")
+    info.add_argument("file", help="a .vtex file")
+    info.set_defaults(run=_info)
     args = parser.parse_args(argv)
     try:
         return args.run(args)
