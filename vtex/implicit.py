@@ -20,7 +20,8 @@ import numpy as np
 
 from ._checks import as_array, as_number, as_points
 
-__all__ = ["Implicit", "sphere", "box", "union", "intersection", "difference"]
+__all__ = ["Implicit", "sphere", "box", "rounded_box", "cylinder", "capsule", "cone", "torus", "plane", "union",
+           "intersection", "difference", "smooth_union", "translate", "rotate", "scale"]
 
 _GREY = (0.8, 0.8, 0.8)
 
@@ -107,6 +108,139 @@ def box(center, half_size, albedo=_GREY) -> Implicit:
     def distance(p):
         q = np.abs(p - c) - h
         return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    return Implicit(distance, albedo)
+
+
+def rounded_box(center, half_size, radius: float, albedo=_GREY) -> Implicit:
+    """A box with edges and corners rounded by `radius` (within its half extents)."""
+    h = as_array(half_size, "half_size", (3,))
+    r = as_number(radius, "radius", low=0)
+    if np.any(h <= r):
+        raise ValueError(f"radius must be below every half extent {h.tolist()}, got {r}")
+    inner = box(center, h - r)
+    return Implicit(lambda p: inner(p) - r, albedo)
+
+
+def _axis_frame(axis):
+    a = as_array(axis, "axis", (3,))
+    n = np.linalg.norm(a)
+    if not n > 0:
+        raise ValueError(f"axis must be a non-zero vector, got {a.tolist()}")
+    return a / n
+
+
+def cylinder(center, axis, radius: float, half_height: float, albedo=_GREY) -> Implicit:
+    """A capped cylinder along `axis` through `center` (exact distance)."""
+    c, a = as_array(center, "center", (3,)), _axis_frame(axis)
+    r = as_number(radius, "radius", low=0, low_open=True)
+    hh = as_number(half_height, "half_height", low=0, low_open=True)
+
+    def distance(p):
+        q = p - c
+        along = q @ a
+        across = np.linalg.norm(q - along[:, None] * a, axis=1)
+        d = np.stack([across - r, np.abs(along) - hh], 1)
+        return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
+    return Implicit(distance, albedo)
+
+
+def capsule(a, b, radius: float, albedo=_GREY) -> Implicit:
+    """All points within `radius` of the segment from `a` to `b`."""
+    a, b = as_array(a, "a", (3,)), as_array(b, "b", (3,))
+    r = as_number(radius, "radius", low=0, low_open=True)
+    ab = b - a
+    L2 = float(ab @ ab)
+
+    def distance(p):
+        t = np.clip(((p - a) @ ab) / L2, 0, 1) if L2 > 0 else np.zeros(len(p))
+        return np.linalg.norm(p - a - t[:, None] * ab, axis=1) - r
+    return Implicit(distance, albedo)
+
+
+def cone(apex, axis, height: float, radius: float, albedo=_GREY) -> Implicit:
+    """A solid cone: apex at `apex`, base disc of `radius` at `height` along `axis` (exact)."""
+    c, a = as_array(apex, "apex", (3,)), _axis_frame(axis)
+    h = as_number(height, "height", low=0, low_open=True)
+    r = as_number(radius, "radius", low=0, low_open=True)
+
+    def distance(p):
+        q = p - c
+        y = q @ a                                          # along the axis, 0 at the apex
+        x = np.linalg.norm(q - y[:, None] * a, axis=1)     # distance from the axis
+        # Distance in the (x, y) half-plane to the triangle (0,0), (r,h), (0,h).
+        e = np.array([r, h]) / np.hypot(r, h)              # the slanted side's direction
+        t = np.clip(x * e[0] + y * e[1], 0, np.hypot(r, h))
+        d_side = np.hypot(x - t * e[0], y - t * e[1])
+        d_base = np.hypot(np.maximum(x - r, 0), y - h)
+        inside = (y <= h) & (y >= 0) & (x * h <= r * y)
+        d = np.minimum(d_side, d_base)
+        return np.where(inside, -d, d)
+    return Implicit(distance, albedo)
+
+
+def torus(center, axis, major: float, minor: float, albedo=_GREY) -> Implicit:
+    """A torus around `axis` through `center` (exact distance)."""
+    c, a = as_array(center, "center", (3,)), _axis_frame(axis)
+    R = as_number(major, "major", low=0, low_open=True)
+    r = as_number(minor, "minor", low=0, low_open=True)
+    if r >= R:
+        raise ValueError(f"minor must be below major ({R}), got {r}")
+
+    def distance(p):
+        q = p - c
+        y = q @ a
+        x = np.linalg.norm(q - y[:, None] * a, axis=1)
+        return np.hypot(x - R, y) - r
+    return Implicit(distance, albedo)
+
+
+def plane(point, normal, albedo=_GREY) -> Implicit:
+    """The half-space below the plane through `point` (`normal` points outside)."""
+    c, n = as_array(point, "point", (3,)), _axis_frame(normal)
+    return Implicit(lambda p: (p - c) @ n, albedo)
+
+
+def translate(shape: Implicit, offset) -> Implicit:
+    """`shape` moved by `offset`."""
+    _check((shape,))
+    t = as_array(offset, "offset", (3,))
+    return Implicit(lambda p: shape(p - t), lambda p: shape.albedo(p - t))
+
+
+def rotate(shape: Implicit, matrix, center=(0.5, 0.5, 0.5)) -> Implicit:
+    """`shape` turned by the rotation `matrix` about `center` (distances are kept)."""
+    _check((shape,))
+    R = as_array(matrix, "matrix", (3, 3))
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+        raise ValueError("matrix must be a rotation (orthogonal, det +1)")
+    c = as_array(center, "center", (3,))
+    back = lambda p: (p - c) @ R + c  # R^T (p - c) + c, row-wise
+    return Implicit(lambda p: shape(back(p)), lambda p: shape.albedo(back(p)))
+
+
+def scale(shape: Implicit, factor: float, center=(0.5, 0.5, 0.5)) -> Implicit:
+    """`shape` scaled uniformly by `factor` about `center` (a uniform scale keeps it a distance)."""
+    _check((shape,))
+    s = as_number(factor, "factor", low=0, low_open=True)
+    c = as_array(center, "center", (3,))
+    back = lambda p: (p - c) / s + c
+    return Implicit(lambda p: s * shape(back(p)), lambda p: shape.albedo(back(p)))
+
+
+def smooth_union(a: Implicit, b: Implicit, k: float) -> Implicit:
+    """A union blended over a width `k` (polynomial smooth minimum): fillets where the shapes meet."""
+    _check((a, b))
+    k = as_number(k, "k", low=0, low_open=True)
+
+    def distance(p):
+        da, db = a(p), b(p)
+        h = np.clip(0.5 + 0.5 * (db - da) / k, 0, 1)
+        return db + (da - db) * h - k * h * (1 - h)
+
+    def albedo(p):
+        da, db = a(p), b(p)
+        h = np.clip(0.5 + 0.5 * (db - da) / k, 0, 1)[:, None]
+        return a.albedo(p) * h + b.albedo(p) * (1 - h)
     return Implicit(distance, albedo)
 
 
