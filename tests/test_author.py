@@ -143,3 +143,40 @@ def test_bad_meshes_are_refused(tmp_path):
         vtex.Texel.from_mesh(trimesh.creation.box(), resolution=24)
     with pytest.raises(TypeError, match="trimesh"):
         vtex.Texel.from_mesh(42, resolution=16)
+
+
+@pytest.mark.parametrize("op", ["union", "intersection", "difference"])
+def test_mesh_booleans_agree_with_implicit_csg(op):
+    """Acceptance: CSG of implicit shapes and manifold3d's boolean of the equivalent meshes
+    voxelize to the same texel (same fit: explicit bounds). Stated tolerance: identical away
+    from the surface, within 0.15 of a voxel's coverage on average at it (the implicit coverage
+    clip(1/2 - f/h) is a one-dimensional estimate, off at the box's edges and corners, where the
+    mesh's sub-sampled coverage is not), and 1 % in volume."""
+    from vtex.author import mesh_boolean
+
+    cube_m = trimesh.creation.box(extents=[0.5, 0.5, 0.5])
+    cube_m.apply_translation([0.5, 0.5, 0.45])
+    ball_m = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
+    ball_m.apply_translation([0.62, 0.55, 0.6])
+    cube_i = vtex.implicit.box([0.5, 0.5, 0.45], [0.25, 0.25, 0.25])
+    ball_i = vtex.implicit.sphere([0.62, 0.55, 0.6], 0.3)
+    implicit = {"union": cube_i | ball_i, "intersection": cube_i & ball_i, "difference": cube_i - ball_i}[op]
+    n = 64
+    a = vtex.Texel.from_mesh(mesh_boolean(cube_m, ball_m, op), resolution=n, mode="volume",
+                             bounds=[[0, 0, 0], [1, 1, 1]])
+    b = vtex.Texel.from_implicit(implicit, n)
+    da, db = a.level(a.levels)["density"], b.level(b.levels)["density"]
+    boundary = (da > 0) & (da < 1) | (db > 0) & (db < 1)
+    assert np.abs(da - db)[~boundary].max() == 0
+    assert np.abs(da - db)[boundary].mean() < 0.15
+    assert da.sum() == pytest.approx(db.sum(), rel=0.01)
+
+
+def test_mesh_boolean_refuses_open_meshes():
+    from vtex.author import mesh_boolean
+
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(ValueError, match="closed manifold"):
+        mesh_boolean(trimesh.creation.box(), sheet, "union")
+    with pytest.raises(ValueError, match="op"):
+        mesh_boolean(trimesh.creation.box(), trimesh.creation.box(), "xor")

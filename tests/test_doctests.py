@@ -6,7 +6,8 @@ import importlib
 import numpy as np
 import pytest
 
-MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo"]
+MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
+           "vtex.author"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ._checks import as_array, as_int, as_number
 
-__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh"]
+__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean"]
 
 MODES = ("auto", "volume", "surface")
 _BLOCK = 4  # voxels per side of the blocks decided by a single winding number
@@ -60,6 +60,52 @@ def load_mesh(mesh_or_path):
     if len(mesh.faces) == 0:
         raise ValueError(f"{name} has only degenerate (zero-area) faces")
     return mesh
+
+
+_BOOLEANS = {"union": "__add__", "intersection": "__xor__", "difference": "__sub__"}
+
+
+def mesh_boolean(a, b, op: str):
+    """The union, intersection or difference of two closed meshes, through manifold3d.
+
+    Parameters
+    ----------
+    a, b : trimesh.Trimesh or path
+        Closed (manifold) meshes.
+    op : {"union", "intersection", "difference"}
+        ``difference`` is ``a - b``.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Closed, ready for ``Texel.from_mesh(..., mode="volume")``.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from vtex.author import mesh_boolean
+    >>> cube = trimesh.creation.box(extents=[1, 1, 1])
+    >>> ball = trimesh.creation.icosphere(subdivisions=3, radius=0.6)
+    >>> round(float(mesh_boolean(cube, ball, "difference").volume), 2)  # the corners the ball leaves
+    0.21
+    """
+    import manifold3d
+    import trimesh
+
+    if op not in _BOOLEANS:
+        raise ValueError(f"op must be one of {sorted(_BOOLEANS)}, got {op!r}")
+
+    def to_manifold(mesh, name):
+        m = load_mesh(mesh)
+        result = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                                     tri_verts=np.asarray(m.faces, np.uint32)))
+        if result.status() != manifold3d.Error.NoError:
+            raise ValueError(f"{name} is not a closed manifold mesh ({result.status().name}); mesh booleans need "
+                             "watertight inputs")
+        return result
+
+    out = getattr(to_manifold(a, "a"), _BOOLEANS[op])(to_manifold(b, "b")).to_mesh()
+    return trimesh.Trimesh(np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64))
 
 
 def fit_to_texel(bounds_min, bounds_max, bounds=None, keep_aspect: bool = True) -> tuple[np.ndarray, np.ndarray]:
