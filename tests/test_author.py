@@ -180,3 +180,69 @@ def test_mesh_boolean_refuses_open_meshes():
         mesh_boolean(trimesh.creation.box(), sheet, "union")
     with pytest.raises(ValueError, match="op"):
         mesh_boolean(trimesh.creation.box(), trimesh.creation.box(), "xor")
+
+
+# == reflectance ellipsoids ==========================================================================
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_plane_patch_gives_a_flat_disc_along_its_normal(seed):
+    """Oracle: a flat patch's normals are all +-n, so S = n n^T and the ellipsoid is a disc
+    whose short axis is n; under random rotations the disc turns with the patch."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(random_state=seed).as_matrix()
+    sheet = trimesh.Trimesh([[-0.3, -0.3, 0], [0.3, -0.3, 0], [0.3, 0.3, 0], [-0.3, 0.3, 0]], [[0, 1, 2], [0, 2, 3]])
+    sheet.apply_transform(np.block([[R, np.full((3, 1), 0.5)], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    texel = vtex.Texel.from_mesh(sheet, resolution=16, mode="surface", bounds=[[0, 0, 0], [1, 1, 1]])
+    e = texel.ellipsoids()
+    filled = texel.level(texel.levels)["density"] > 0
+    normal = R @ [0, 0, 1]
+    assert np.all(np.abs(e["axes"][filled][:, 0] @ normal) > 0.999)
+    np.testing.assert_allclose(e["radii"][filled], np.tile([1 / np.sqrt(1000), 1, 1], (filled.sum(), 1)), rtol=1e-3)
+
+
+def test_sphere_surface_gives_discs_that_filter_into_a_round_ellipsoid():
+    """Per voxel, a small patch of the sphere: a disc along the radial direction. Filtered over
+    the whole sphere, E[n n^T] = I/3: a round ellipsoid at the root."""
+    texel = vtex.Texel.from_mesh(trimesh.creation.icosphere(subdivisions=5), resolution=32, mode="surface")
+    root = texel.ellipsoids(0)
+    np.testing.assert_allclose(root["radii"][0, 0, 0], [1, 1, 1], rtol=0.02)
+    fine = texel.ellipsoids()
+    level = texel.level(texel.levels)
+    filled = level["density"] > 0.2
+    n = texel.resolution
+    centres = (np.argwhere(filled) + 0.5) / n - 0.5
+    radial = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+    assert np.median(np.abs(np.einsum("ij,ij->i", fine["axes"][filled][:, 0], radial))) > 0.99
+    assert np.median(fine["radii"][filled][:, 0]) < 0.2  # flat
+
+
+def test_fibre_matrix_gives_a_long_thin_ellipsoid_along_the_fibre(rng):
+    """Oracle: fibres along t have normals spread over the plane orthogonal to t, so
+    S = (I - t t^T) / 2 and the ellipsoid is a needle along t."""
+    from vtex.texel import sggx_matrix
+
+    t = rng.normal(size=3)
+    t /= np.linalg.norm(t)
+    S = (np.eye(3) - np.outer(t, t)) / 2
+    packed = np.array([S[0, 0], S[1, 1], S[2, 2], S[0, 1], S[0, 2], S[1, 2]])
+    np.testing.assert_allclose(sggx_matrix(packed), S)
+    d = np.ones((2, 2, 2))
+    texel = vtex.Texel.from_grid(d, sggx=np.broadcast_to(packed, (2, 2, 2, 6)))
+    e = texel.ellipsoids()
+    assert abs(e["axes"][0, 0, 0, 2] @ t) > 0.999  # the longest axis
+    np.testing.assert_allclose(e["radii"][0, 0, 0], [np.sqrt(1e-3 / 0.5), np.sqrt(1e-3 / 0.5), 1], rtol=1e-3)
+
+
+def test_inner_nodes_hold_the_density_weighted_mean_of_sggx(rng):
+    n = 8
+    d = rng.uniform(0, 1, (n, n, n))
+    normals = rng.normal(size=(n, n, n, 3))
+    texel = vtex.Texel.from_grid(d, normal=normals, tolerance=0.0)
+    from vtex.texel import sggx_from_normals
+
+    S = sggx_from_normals(normals / np.linalg.norm(normals, axis=-1, keepdims=True))
+    coarse = texel.level(1)["sggx"]
+    for i, j, k in [(0, 0, 0), (1, 0, 1), (1, 1, 1)]:
+        block = (slice(4 * i, 4 * i + 4), slice(4 * j, 4 * j + 4), slice(4 * k, 4 * k + 4))
+        w = d[block][..., None]
+        np.testing.assert_allclose(coarse[i, j, k], (w * S[block]).sum((0, 1, 2)) / w.sum(), rtol=1e-4, atol=1e-6)

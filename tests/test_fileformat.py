@@ -33,7 +33,7 @@ def saved(texel, tmp_path):
 def test_round_trip_is_exact(texel, saved):
     back = vtex.Texel.load(saved)
     assert back == texel
-    for name in ("child", "density", "normal", "albedo", "level_of"):
+    for name in ("child", "density", "normal", "albedo", "level_of", "sggx"):
         assert getattr(back, name).dtype == getattr(texel, name).dtype
     assert back.metadata == texel.metadata
     assert back.resolution == texel.resolution
@@ -123,6 +123,8 @@ MALFORMED = {
     "density-above-one": (None, lambda a: _set(a, "density", 3, 1.5), "density"),
     "normal-not-unit": (None, lambda a: _set(a, "normal", 5, [0.5, 0.0, 0.0]), "normals"),
     "albedo-negative": (None, lambda a: _set(a, "albedo", 2, [-0.1, 0.0, 0.0]), "albedo"),
+    "sggx-trace": (None, lambda a: _set(a, "sggx", 4, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]), "SGGX"),
+    "sggx-nan": (None, lambda a: _set(a, "sggx", 0, [np.nan] * 6), "SGGX"),
     "child-backwards": (None, lambda a: _set(a, "child", int(np.flatnonzero(a["child"] >= 0)[-1]), 0), "child"),
     "child-shared": (None, lambda a: _set(a, "child", int(np.flatnonzero(a["child"] >= 0)[-1]),
                                            int(a["child"][np.flatnonzero(a["child"] >= 0)[-2]])), "octree"),

@@ -156,7 +156,8 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
                   thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 2, seed: int = 0,
                   progress: bool = False) -> dict:
     """Dense fields of a mesh voxelized over the unit cube: ``density`` (n, n, n), ``normal``
-    (n, n, n, 3), ``albedo`` (n, n, n, 3), and ``mode`` (the one used), ``scale``, ``offset``.
+    (n, n, n, 3), ``albedo`` (n, n, n, 3), ``sggx`` (n, n, n, 6), and ``mode`` (the one used),
+    ``scale``, ``offset``.
 
     See :meth:`vtex.Texel.from_mesh` for the parameters.
     """
@@ -195,6 +196,13 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
                                         return_counts=True)
     fn = texel_mesh.face_normals[faces]
     nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1)
+    # SGGX matrices E[n n^T] of the samples' normals: the voxel's reflectance ellipsoid.
+    from .texel import sggx_from_normals, _ISOTROPIC
+    outer = sggx_from_normals(fn)
+    ssum = np.stack([np.bincount(inverse, weights=outer[:, a], minlength=len(occupied)) for a in range(6)], 1)
+    sggx = np.empty((n ** 3, 6), np.float32)
+    sggx[:] = _ISOTROPIC
+    sggx[occupied] = ssum / hits[:, None]
     csum = np.stack([np.bincount(inverse, weights=colours[:, a], minlength=len(occupied)) for a in range(3)], 1)
     length = np.linalg.norm(nsum, axis=1, keepdims=True)
     normal = np.zeros((n ** 3, 3), np.float32)
@@ -211,7 +219,8 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     else:
         density = _volume_fraction(V, F, n, surface.reshape(n, n, n), subsamples, progress)
     return {"density": density.reshape(n, n, n), "normal": normal.reshape(n, n, n, 3),
-            "albedo": colour.reshape(n, n, n, 3), "mode": mode, "scale": scale, "offset": offset}
+            "albedo": colour.reshape(n, n, n, 3), "sggx": sggx.reshape(n, n, n, 6), "mode": mode,
+            "scale": scale, "offset": offset}
 
 
 def _dilate(mask: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ Layout (all little-endian)::
 No pickle: the header is JSON and the arrays are plain numbers. Loading checks everything
 before a texel is made: the magic, the header's fields and types, that each array lies inside
 the file with the dtype and shape the format says, its CRC-32, the value ranges (density in
-[0, 1], unit or zero normals, non-negative finite albedo) and the octree's consistency (every
+[0, 1], unit or zero normals, non-negative finite albedo, SGGX matrices of trace 1) and the octree's consistency (every
 node but the root is the child of exactly one node, one level below it). A truncated or
 corrupted file raises :class:`TexelFileError`, naming the file and the problem.
 """
@@ -36,7 +36,7 @@ VERSION = 1
 _MAX_HEADER = 1 << 20
 # name: (dtype, columns) per node; the order is the order in the file.
 _ARRAYS = {"child": ("<i4", None), "density": ("<f4", None), "normal": ("<f4", 3), "albedo": ("<f4", 3),
-           "level_of": ("i1", None)}
+           "level_of": ("i1", None), "sggx": ("<f4", 6)}
 
 
 class TexelFileError(ValueError):
@@ -146,7 +146,7 @@ def load_texel(path):
     for a in arrays.values():
         a.setflags(write=False)
     return Texel(arrays["child"], arrays["density"], arrays["normal"], arrays["albedo"], arrays["level_of"], n,
-                 dict(meta))
+                 dict(meta), sggx=arrays["sggx"])
 
 
 def _check_values(path, a, n, m):
@@ -159,6 +159,9 @@ def _check_values(path, a, n, m):
         _fail(path, "normals that are neither unit nor zero")
     if not np.all(np.isfinite(alb)) or alb.min() < 0:
         _fail(path, "albedo values negative or not finite")
+    S = a["sggx"]
+    if not np.all(np.isfinite(S)) or S[:, :3].min() < -1e-6 or np.abs(S[:, :3].sum(1) - 1).max() > 1e-3:
+        _fail(path, "SGGX matrices that are not finite, with a negative diagonal, or not of trace 1")
     levels = int(np.log2(n))
     inner = np.flatnonzero(child != -1)
     if np.any((child < -1)) or np.any(child[inner] <= inner) or np.any(child[inner] + 8 > m):

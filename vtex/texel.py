@@ -40,13 +40,51 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 1e-12)
 
 
+# SGGX matrices are stored as 6 numbers: S_xx, S_yy, S_zz, S_xy, S_xz, S_yz.
+_ISOTROPIC = np.array([1 / 3, 1 / 3, 1 / 3, 0, 0, 0], np.float32)
+
+
+def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
+    """(..., 6) SGGX matrices ``n n^T`` of unit normals, ``I/3`` where the normal is zero.
+
+    ``n n^T`` is the SGGX matrix of a flat patch with normal ``n`` (projected area
+    ``sigma(w) = |w . n|``): the ellipsoid of the paper's section 4 degenerates into a disc along
+    ``n``. Every matrix has trace 1, and means of them keep it.
+    """
+    n = np.asarray(normal, np.float32)
+    out = np.stack([n[..., 0] ** 2, n[..., 1] ** 2, n[..., 2] ** 2, n[..., 0] * n[..., 1], n[..., 0] * n[..., 2],
+                    n[..., 1] * n[..., 2]], -1)
+    zero = np.einsum("...k,...k->...", n, n) < 0.5
+    out[zero] = _ISOTROPIC
+    return out
+
+
+def sggx_matrix(s: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) symmetric matrices from their (..., 6) storage."""
+    s = np.asarray(s)
+    m = np.empty(s.shape[:-1] + (3, 3), s.dtype)
+    m[..., 0, 0], m[..., 1, 1], m[..., 2, 2] = s[..., 0], s[..., 1], s[..., 2]
+    m[..., 0, 1] = m[..., 1, 0] = s[..., 3]
+    m[..., 0, 2] = m[..., 2, 0] = s[..., 4]
+    m[..., 1, 2] = m[..., 2, 1] = s[..., 5]
+    return m
+
+
 @dataclass(frozen=True, eq=False)
 class Texel:
-    """A texel: a sparse multiscale octree of density, normal and albedo.
+    """A texel: a sparse multiscale octree of density, normal, reflectance ellipsoid and albedo.
 
-    Build one with :meth:`from_grid` or :meth:`from_implicit`. Nodes are stored flat; the
-    children of node ``n`` are the eight nodes ``child[n] + (x + 2 y + 4 z)``, and
-    ``child[n] == -1`` marks a leaf. Node 0 is the root.
+    Build one with :meth:`from_grid`, :meth:`from_implicit` or :meth:`from_mesh`. Nodes are
+    stored flat; the children of node ``n`` are the eight nodes ``child[n] + (x + 2 y + 4 z)``,
+    and ``child[n] == -1`` marks a leaf. Node 0 is the root.
+
+    The reflectance ellipsoid of a node (the paper's section 4) is stored as its SGGX matrix
+    ``S`` (trace 1): the second moment ``E[n n^T]`` of the normals of the surface inside the
+    node. The ellipsoid ``x^T Q x = 1`` with ``Q`` proportional to ``S`` has the same projected
+    areas, ``sigma(w) = sqrt(w^T S w)``: a flat patch gives a flat disc along its normal, a round
+    surface a round ellipsoid, fibres a long thin one along them. ``S`` filters linearly, so an
+    inner node holds the density-weighted mean of its children's. :meth:`ellipsoids` gives
+    axes and radii.
     """
 
     child: np.ndarray    #: (M,) int32
@@ -56,10 +94,17 @@ class Texel:
     level_of: np.ndarray  #: (M,) int8, depth of each node (root 0)
     resolution: int      #: voxels per axis at the finest level
     metadata: dict = field(default_factory=dict, compare=False, repr=False)  #: source, mode, ...
+    sggx: np.ndarray | None = None  #: (M, 6) float32 SGGX matrices (trace 1); from the normals if not given
+
+    def __post_init__(self):
+        if self.sggx is None:
+            s = sggx_from_normals(self.normal)
+            s.setflags(write=False)
+            object.__setattr__(self, "sggx", s)
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
-    def from_grid(cls, density, normal=None, albedo=(0.8, 0.8, 0.8), tolerance: float = 1e-6) -> "Texel":
+    def from_grid(cls, density, normal=None, albedo=(0.8, 0.8, 0.8), tolerance: float = 1e-6, sggx=None) -> "Texel":
         """Build a texel from dense fields.
 
         Parameters
@@ -72,6 +117,9 @@ class Texel:
             Colour per voxel, or one colour.
         tolerance : float
             Largest spread of values inside a node that still collapses it into a leaf.
+        sggx : array_like, shape (n, n, n, 6), optional
+            SGGX matrices (``S_xx, S_yy, S_zz, S_xy, S_xz, S_yz``, trace 1) per voxel; by default
+            ``n n^T`` of the normals (``I/3`` where there is none).
 
         Examples
         --------
@@ -103,7 +151,14 @@ class Texel:
         if a.min() < 0:
             raise ValueError(f"albedo must be non-negative, got a minimum of {a.min():g}")
         tolerance = as_number(tolerance, "tolerance", low=0)
-        return cls._build(d, nrm, a, tolerance)
+        if sggx is None:
+            S = sggx_from_normals(nrm)
+        else:
+            S = as_array(sggx, "sggx", (n, n, n, 6)).astype(np.float32)
+            if S[..., :3].min() < -1e-6 or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
+                raise ValueError("sggx must hold matrices with a non-negative diagonal and trace 1 "
+                                 "(normalise them by their trace)")
+        return cls._build(d, nrm, a, S, tolerance)
 
     @classmethod
     def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None, progress: bool = False) -> "Texel":
@@ -201,33 +256,36 @@ class Texel:
         from .author import voxelize_mesh
 
         f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
-        texel = cls.from_grid(f["density"], f["normal"], f["albedo"])
+        texel = cls.from_grid(f["density"], f["normal"], f["albedo"], sggx=f["sggx"])
         texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f["mode"],
                               scale=f["scale"].tolist(), offset=f["offset"].tolist())
         return texel
 
     @classmethod
-    def _build(cls, d, nrm, alb, tol) -> "Texel":
+    def _build(cls, d, nrm, alb, S, tol) -> "Texel":
         # Pyramids, finest first: sums of density, of density-weighted normal and albedo, and
         # the spread of every field (max - min) used to collapse homogeneous nodes.
         # float32 pyramids (the stored precision), sums of 8 children at a time: half the memory.
         d, nrm, alb = d.astype(np.float32), nrm.astype(np.float32), alb.astype(np.float32)
         L = int(np.log2(d.shape[0]))
         dsum, nsum, asum, acount = [d], [d[..., None] * nrm], [d[..., None] * alb], [alb]
+        ssum, scount = [d[..., None] * S], [S]
         dmax, spread = [d], [np.zeros(d.shape, np.float32)]
-        fields = np.concatenate([d[..., None], nrm, alb], axis=-1)
+        fields = np.concatenate([d[..., None], nrm, alb, S], axis=-1)
         fmin, fmax = [fields], [fields]
         for _ in range(L):
             dsum.append(_pool(dsum[-1], np.add))
             nsum.append(_pool(nsum[-1], np.add))
             asum.append(_pool(asum[-1], np.add))
             acount.append(_pool(acount[-1], np.add))
+            ssum.append(_pool(ssum[-1], np.add))
+            scount.append(_pool(scount[-1], np.add))
             dmax.append(_pool(dmax[-1], np.maximum))
             fmin.append(_pool(fmin[-1], np.minimum))
             fmax.append(_pool(fmax[-1], np.maximum))
             spread.append((fmax[-1] - fmin[-1]).max(axis=-1))
         # Level k (root 0) is pyramid entry L - k.
-        child, dens, norm, albedo, level = [], [], [], [], []
+        child, dens, norm, albedo, level, sg = [], [], [], [], [], []
         coords = np.zeros((1, 3), dtype=np.int64)
         start = 0
         offsets = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.int64)
@@ -241,6 +299,8 @@ class Texel:
             weighted = asum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
             plain = acount[e][i, j, kk] / cells
             albedo.append(np.where(ds[:, None] > 0, weighted, plain))
+            s_w = ssum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
+            sg.append(np.where(ds[:, None] > 0, s_w, scount[e][i, j, kk] / cells))
             level.append(np.full(len(coords), k, dtype=np.int8))
             leaf = (dmax[e][i, j, kk] == 0) | (spread[e][i, j, kk] <= tol) if k < L else np.ones(len(coords), bool)
             ch = np.full(len(coords), -1, dtype=np.int64)
@@ -256,7 +316,7 @@ class Texel:
             a.setflags(write=False)
             return a
         return cls(arr(child, np.int32), arr(dens, np.float32), arr(norm, np.float32), arr(albedo, np.float32),
-                   arr(level, np.int8), d.shape[0])
+                   arr(level, np.int8), d.shape[0], sggx=arr(sg, np.float32))
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
@@ -285,7 +345,7 @@ class Texel:
             return NotImplemented
         return self.resolution == other.resolution and all(
             np.array_equal(getattr(self, k), getattr(other, k)) for k in ("child", "density", "normal", "albedo",
-                                                                           "level_of"))
+                                                                           "level_of", "sggx"))
 
     __hash__ = None
 
@@ -296,7 +356,7 @@ class Texel:
         return int(np.log2(self.resolution))
 
     def level(self, k: int) -> dict[str, np.ndarray]:
-        """Dense fields of level ``k`` (``2^k`` voxels per axis): density, normal, albedo.
+        """Dense fields of level ``k`` (``2^k`` voxels per axis): density, normal, albedo, sggx.
 
         Where the octree stops above level ``k`` (a pruned or collapsed node), its value fills
         the region it covers.
@@ -304,7 +364,7 @@ class Texel:
         k = as_int(k, "k", 0, self.levels)
         r = 2 ** k
         out = {"density": np.zeros((r, r, r), np.float32), "normal": np.zeros((r, r, r, 3), np.float32),
-               "albedo": np.zeros((r, r, r, 3), np.float32)}
+               "albedo": np.zeros((r, r, r, 3), np.float32), "sggx": np.zeros((r, r, r, 6), np.float32)}
         stack = [(0, 0, 0, 0, 0)]  # node, level, integer corner at that level
         while stack:
             node, lv, x, y, z = stack.pop()
@@ -314,16 +374,44 @@ class Texel:
                 out["density"][sl] = self.density[node]
                 out["normal"][sl] = self.normal[node]
                 out["albedo"][sl] = self.albedo[node]
+                out["sggx"][sl] = self.sggx[node]
                 continue
             c = self.child[node]
             for b in range(8):
                 stack.append((c + b, lv + 1, 2 * x + (b & 1), 2 * y + (b >> 1 & 1), 2 * z + (b >> 2 & 1)))
         return out
 
+    def ellipsoids(self, k: int | None = None) -> dict[str, np.ndarray]:
+        """The reflectance ellipsoids of level ``k`` (default: the finest), from the SGGX matrices.
+
+        Returns ``axes`` (r, r, r, 3, 3), each row a unit axis, and ``radii`` (r, r, r, 3),
+        scaled so that the largest is 1: the ellipsoid ``x^T Q x = 1`` with ``Q ~ S`` has radii
+        ``1 / sqrt(lambda_i)`` for the eigenvalues ``lambda_i`` of ``S`` (clamped at 1e-3 of the
+        trace, so that a flat disc has a thickness ratio of about 0.03).
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> d = np.zeros((4, 4, 4)); d[:, :, 1] = 1  # a horizontal sheet
+        >>> e = vtex.Texel.from_grid(d, normal=np.broadcast_to([0, 0, 1.0], (4, 4, 4, 3))).ellipsoids()
+        >>> np.abs(e["axes"][0, 0, 1, 0]).round(3), e["radii"][0, 0, 1].round(3)  # thin along w
+        (array([0., 0., 1.], dtype=float32), array([0.032, 1.   , 1.   ], dtype=float32))
+        """
+        k = self.levels if k is None else k
+        S = sggx_matrix(self.level(k)["sggx"]).astype(np.float64)
+        lam, vec = np.linalg.eigh(S)  # ascending eigenvalues, columns are eigenvectors
+        lam = np.maximum(lam, 1e-3 * np.maximum(np.trace(S, axis1=-2, axis2=-1), 1e-30)[..., None])
+        radii = 1 / np.sqrt(lam)
+        radii /= radii.max(axis=-1, keepdims=True)
+        order = np.argsort(radii, axis=-1)  # shortest axis first
+        radii = np.take_along_axis(radii, order, -1)
+        axes = np.take_along_axis(np.swapaxes(vec, -1, -2), order[..., None], -2)
+        return {"axes": axes.astype(np.float32), "radii": radii.astype(np.float32)}
+
     def stats(self) -> dict:
         """Node count, bytes used and the ratio to a dense grid at full resolution."""
-        nbytes = sum(a.nbytes for a in (self.child, self.density, self.normal, self.albedo))
-        dense = self.resolution ** 3 * (4 + 12 + 12)
+        nbytes = sum(a.nbytes for a in (self.child, self.density, self.normal, self.albedo, self.sggx))
+        dense = self.resolution ** 3 * (4 + 12 + 12 + 24)
         return {"nodes": int(len(self.child)), "leaves": int(np.count_nonzero(self.child < 0)),
                 "bytes": int(nbytes), "dense_bytes": int(dense), "ratio": nbytes / dense,
                 "resolution": self.resolution}
