@@ -1,4 +1,4 @@
-"""Authoring texels from meshes: load, fit into the texel box, voxelize.
+"""Authoring texels from meshes (load, fit into the texel box, voxelize) and from fibres.
 
 Two ways to turn a mesh into density, chosen by ``mode``:
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from ._checks import as_array, as_int, as_number
 
-__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean"]
+__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "strands"]
 
 MODES = ("auto", "volume", "surface")
 _BLOCK = 4  # voxels per side of the blocks decided by a single winding number
@@ -268,3 +268,128 @@ def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np
         w = igl.fast_winding_number(V, F, Q).reshape(len(v), len(offs))
         frac[tuple(v.T)] = (w > 0.5).mean(axis=1)
     return frac
+
+
+# -- fibres ---------------------------------------------------------------------------------
+
+def tuft(count: int = 150, seed: int = 0, center=(0.5, 0.5), spread: float = 0.2, height: float = 0.85,
+         lean: float = 0.25, droop: float = 0.15, curl: float = 0.0, segments: int = 24) -> list[np.ndarray]:
+    """Polylines of a tuft of hair or grass in texel space: `count` strands rooted in a disc of
+    radius `spread` about `center` on ``w = 0``, growing up to about `height`.
+
+    Each strand leans outwards by up to `lean` (radians, seeded), droops by `droop` towards its
+    tip (a quadratic sag along its lean) and, with `curl` > 0, winds around its own axis (turns
+    per strand). Returns a list of ``(segments + 1, 3)`` arrays.
+
+    Examples
+    --------
+    >>> from vtex.author import tuft
+    >>> curves = tuft(count=3, seed=1)
+    >>> len(curves), curves[0].shape, bool(curves[0][0, 2] == 0.0)
+    (3, (25, 3), True)
+    """
+    count = as_int(count, "count", 1, 1_000_000)
+    segments = as_int(segments, "segments", 1, 10_000)
+    c = as_array(center, "center", (2,))
+    spread, height = as_number(spread, "spread", low=0), as_number(height, "height", low=0, low_open=True)
+    lean, droop, curl = as_number(lean, "lean", low=0), as_number(droop, "droop"), as_number(curl, "curl", low=0)
+    rng = np.random.default_rng(seed)
+    r = spread * np.sqrt(rng.uniform(0, 1, count))
+    phi = rng.uniform(0, 2 * np.pi, count)
+    roots = np.column_stack([c[0] + r * np.cos(phi), c[1] + r * np.sin(phi), np.zeros(count)])
+    tilt = lean * np.sqrt(rng.uniform(0, 1, count))
+    away = phi + rng.normal(0, 0.3, count)  # lean roughly away from the tuft's centre
+    length = height * rng.uniform(0.8, 1.0, count)
+    s = np.linspace(0, 1, segments + 1)
+    curves = []
+    for i in range(count):
+        d = np.array([np.sin(tilt[i]) * np.cos(away[i]), np.sin(tilt[i]) * np.sin(away[i]), np.cos(tilt[i])])
+        side = np.array([np.cos(away[i]), np.sin(away[i]), 0.0])
+        p = roots[i] + length[i] * (s[:, None] * d[None] + droop * (s ** 2)[:, None] * (side - [0, 0, 1])[None])
+        if curl > 0:
+            a = 2 * np.pi * curl * s + rng.uniform(0, 2 * np.pi)
+            u = np.cross(d, [0.0, 0.0, 1.0]) if abs(d[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+            u /= np.linalg.norm(u)
+            v = np.cross(d, u)
+            p += 0.03 * length[i] * s[:, None] * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
+        curves.append(p)
+    return curves
+
+
+def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.35, 0.22, 0.12),
+            albedo_tip=(0.85, 0.7, 0.45), progress: bool = False):
+    """A texel from fibres: polylines in texel space, each a cylinder of `radius`.
+
+    Density is the fibre volume inside each voxel over the voxel's (``length * pi r^2 / h^3``,
+    from samples every quarter voxel along each curve; a voxel that would exceed 1 saturates).
+    The SGGX matrix of a voxel is the length-weighted mean of ``(I - t t^T) / 2`` over the
+    tangents ``t`` in it: a long thin ellipsoid along the fibres. Fibres have no single normal,
+    so the normal is left zero. The albedo goes from `albedo_root` to `albedo_tip` along each
+    strand. Parts of a curve outside the unit cube are dropped.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vtex.author import strands
+    >>> line = np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]])   # one vertical fibre
+    >>> t = strands([line], radius=0.01, resolution=16)
+    >>> bool(abs(float(t.density[0]) - np.pi * 0.01 ** 2) < 1e-5)  # its volume, pi r^2 x 1
+    True
+    """
+    from .texel import Texel, _ISOTROPIC
+
+    n = as_int(resolution, "resolution", 1, 512)
+    if n & (n - 1):
+        raise ValueError(f"resolution must be a power of two, got {n}")
+    radius = as_number(radius, "radius", low=0, low_open=True)
+    root, tip = as_array(albedo_root, "albedo_root", (3,)), as_array(albedo_tip, "albedo_tip", (3,))
+    curves = list(curves)
+    if not curves:
+        raise ValueError("curves is empty: give at least one polyline")
+    h = 1.0 / n
+    pts, tan, ds, frac = [], [], [], []
+    for i, c in enumerate(curves):
+        c = np.asarray(c, dtype=np.float64)
+        if c.ndim != 2 or c.shape[1] != 3 or len(c) < 2:
+            raise ValueError(f"curves[{i}] must be an (K, 3) polyline with K >= 2, got shape {c.shape}")
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"curves[{i}] has non-finite points")
+        seg = np.diff(c, axis=0)
+        L = np.linalg.norm(seg, axis=1)
+        cum = np.concatenate([[0], np.cumsum(L)])
+        if cum[-1] <= 0:
+            continue
+        k = max(1, int(np.ceil(cum[-1] / (0.25 * h))))
+        at = (np.arange(k) + 0.5) * cum[-1] / k  # midpoints of k equal pieces of arc length
+        j = np.clip(np.searchsorted(cum, at, side="right") - 1, 0, len(seg) - 1)
+        w = (at - cum[j]) / np.maximum(L[j], 1e-300)
+        pts.append(c[j] + w[:, None] * seg[j])
+        tan.append(seg[j] / np.maximum(L[j], 1e-300)[:, None])
+        ds.append(np.full(k, cum[-1] / k))
+        frac.append(at / cum[-1])
+    if not pts:
+        raise ValueError("every curve has zero length")
+    P, T, dS, F = (np.concatenate(x) for x in (pts, tan, ds, frac))
+    inside = np.all((P >= 0) & (P < 1), axis=1)
+    P, T, dS, F = P[inside], T[inside], dS[inside], F[inside]
+    flat = np.ravel_multi_index(np.floor(P * n).astype(np.int64).T, (n, n, n))
+    occupied, inverse = np.unique(flat, return_inverse=True)
+    length = np.bincount(inverse, weights=dS, minlength=len(occupied))
+    outer = (np.eye(3)[None] - T[:, :, None] * T[:, None, :]) / 2
+    packed = np.stack([outer[:, 0, 0], outer[:, 1, 1], outer[:, 2, 2], outer[:, 0, 1], outer[:, 0, 2],
+                       outer[:, 1, 2]], 1)
+    S = np.stack([np.bincount(inverse, weights=dS * packed[:, a], minlength=len(occupied)) for a in range(6)], 1)
+    colour = (1 - F)[:, None] * root + F[:, None] * tip
+    C = np.stack([np.bincount(inverse, weights=dS * colour[:, a], minlength=len(occupied)) for a in range(3)], 1)
+    density = np.zeros(n ** 3)
+    density[occupied] = np.clip(length * np.pi * radius ** 2 / h ** 3, 0, 1)
+    sggx = np.empty((n ** 3, 6), np.float32)
+    sggx[:] = _ISOTROPIC
+    sggx[occupied] = S / length[:, None]
+    alb = np.empty((n ** 3, 3), np.float32)
+    alb[:] = root
+    alb[occupied] = C / length[:, None]
+    texel = Texel.from_grid(density.reshape(n, n, n), normal=np.zeros((n, n, n, 3)), albedo=alb.reshape(n, n, n, 3),
+                            sggx=sggx.reshape(n, n, n, 6))
+    texel.metadata.update(source="strands", mode="fibres", curves=len(curves), radius=radius)
+    return texel

@@ -1,0 +1,87 @@
+"""Fibre texels: volumes against length x pi r^2, ellipsoids along the fibres, seeded tufts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import vtex
+from vtex.author import strands, tuft
+
+
+def bundle(direction, count=40, seed=0, length=0.6):
+    """Parallel straight fibres along `direction`, centred in the cube."""
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    u = np.cross(d, [1.0, 0, 0]) if abs(d[0]) < 0.9 else np.cross(d, [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    rng = np.random.default_rng(seed)
+    offs = rng.uniform(-0.15, 0.15, (count, 2))
+    return [np.array([0.5 + a * u + b * v - length / 2 * d, 0.5 + a * u + b * v + length / 2 * d])
+            for a, b in offs]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_parallel_fibres_give_needles_along_them(seed):
+    """Oracle: every tangent is t, so S = (I - t t^T)/2 exactly and the longest axis is t, under
+    random rotations of the bundle."""
+    t = Rotation.random(random_state=seed).apply([0, 0, 1.0])
+    texel = strands(bundle(t, seed=seed), radius=0.002, resolution=32)
+    e = texel.ellipsoids()
+    filled = texel.level(texel.levels)["density"] > 0
+    assert filled.sum() > 100
+    assert np.all(np.abs(e["axes"][filled][:, 2] @ t) > 0.999)
+    np.testing.assert_allclose(e["radii"][filled][:, :2], np.sqrt(1e-3 / 0.5), rtol=1e-3)
+
+
+def test_fibre_volume_is_length_times_cross_section():
+    """Total density x h^3 = sum of lengths x pi r^2 (closed form) while no voxel saturates."""
+    curves = bundle([1.0, 2.0, 0.5], count=30, seed=4)
+    r = 0.002
+    texel = strands(curves, radius=r, resolution=32)
+    assert float(texel.level(texel.levels)["density"].max()) < 1
+    expected = sum(np.linalg.norm(c[1] - c[0]) for c in curves) * np.pi * r ** 2
+    assert float(texel.density[0]) == pytest.approx(expected, rel=1e-3)
+
+
+def test_albedo_runs_from_root_to_tip():
+    line = np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]])
+    texel = strands([line], radius=0.01, resolution=8, albedo_root=(1, 0, 0), albedo_tip=(0, 0, 1))
+    column = texel.level(3)["albedo"][4, 4]
+    np.testing.assert_allclose(column[:, 0], 1 - (np.arange(8) + 0.5) / 8, atol=0.02)
+    np.testing.assert_allclose(column[:, 2], (np.arange(8) + 0.5) / 8, atol=0.02)
+
+
+def test_tufts_are_seeded():
+    a, b, c = tuft(count=20, seed=5), tuft(count=20, seed=5), tuft(count=20, seed=6)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+    roots = np.array([x[0] for x in a])
+    assert np.all(roots[:, 2] == 0)
+    assert np.all(np.linalg.norm(roots[:, :2] - 0.5, axis=1) <= 0.2 + 1e-12)
+
+
+def test_tuft_texel_renders_and_casts_a_shadow():
+    tex = strands(tuft(count=60, seed=1), resolution=32)
+    scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2.0, 1.2), target=(0.5, 0.5, 0.4)),
+                       shells=[vtex.Shell.from_cells(vtex.deform.Affine(), tex, kappa=300)],
+                       meshes=[vtex.Mesh.plane(center=(0.5, 0.5, 0), size=4)],
+                       lights=[vtex.DirectionalLight((0.0, 0.6, -1.0))])
+    img = vtex.render(scene, 64, 48)
+    assert img.aovs["crossings"].max() > 0
+    lit = vtex.render(vtex.Scene(camera=scene.camera, meshes=scene.meshes, lights=scene.lights), 64, 48)
+    assert img.rgba[..., :3].sum() < lit.rgba[..., :3].sum()  # the tuft hides and shades part of the floor
+
+
+def test_bad_curves_are_refused():
+    with pytest.raises(ValueError, match="empty"):
+        strands([], resolution=8)
+    with pytest.raises(ValueError, match=r"curves\[0\]"):
+        strands([np.zeros((1, 3))], resolution=8)
+    with pytest.raises(ValueError, match="non-finite"):
+        strands([np.array([[0, 0, 0], [np.nan, 0, 0]])], resolution=8)
+    with pytest.raises(ValueError, match="radius"):
+        strands([np.array([[0, 0, 0], [1, 1, 1.0]])], radius=0, resolution=8)
+    with pytest.raises(ValueError, match="zero length"):
+        strands([np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5]])], resolution=8)
