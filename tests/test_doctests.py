@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
-           "vtex.author"]
+           "vtex.author", "vtex.library"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -17,10 +17,11 @@ except ImportError as exc:  # the source folder shadows the installed package
 
 from . import deform, implicit
 from .image import Image
+from .library import TexelLibrary
 from .render import render
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
 __version__ = "0.1.0"
-__all__ = ["deform", "implicit", "Texel", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
+__all__ = ["deform", "implicit", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
            "Scene", "render", "Image"]

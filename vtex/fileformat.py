@@ -29,7 +29,7 @@ import numpy as np
 
 from ._io import atomic_write, check_writable
 
-__all__ = ["TexelFileError", "save_texel", "load_texel", "MAGIC", "VERSION"]
+__all__ = ["TexelFileError", "save_texel", "load_texel", "texel_to_bytes", "texel_from_bytes", "MAGIC", "VERSION"]
 
 MAGIC = b"VTEX\x00\r\n\x1a"
 VERSION = 1
@@ -54,31 +54,34 @@ def _jsonable(value):
 def save_texel(texel, path) -> Path:
     """Write `texel` to `path` atomically (a temporary file beside it, then a rename)."""
     path = check_writable(path)
+    _jsonable(texel.metadata)  # refuse before touching the disk
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            _write(texel, fh)
+    atomic_write(path, write)
+    return path
+
+
+def _write(texel, fh) -> None:
     arrays = {name: np.ascontiguousarray(getattr(texel, name), dtype=dt) for name, (dt, _) in _ARRAYS.items()}
     meta = _jsonable(texel.metadata)
-    # Header size depends on the offsets it lists: fix the offsets against a generous bound.
-    entries, offset = {}, 0
+    # The header's size depends on the offsets it lists: fix the offsets against a generous bound.
     probe = {"format": "vtex", "version": VERSION, "resolution": int(texel.resolution), "nodes": len(texel.child),
              "arrays": {n: {"dtype": a.dtype.str, "shape": list(a.shape), "offset": 2**62, "nbytes": a.nbytes,
                             "crc32": 2**32 - 1} for n, a in arrays.items()}, "metadata": meta}
     start = len(MAGIC) + 4 + len(json.dumps(probe).encode()) + 4 + 64
-    offset = -(-start // 8) * 8
+    offset, entries = -(-start // 8) * 8, {}
     for name, a in arrays.items():
         entries[name] = {"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset, "nbytes": a.nbytes,
                          "crc32": zlib.crc32(a.tobytes())}
         offset = -(-(offset + a.nbytes) // 8) * 8
-    header = dict(probe, arrays=entries)
-    blob = json.dumps(header).encode()
+    blob = json.dumps(dict(probe, arrays=entries)).encode()
     assert len(MAGIC) + 4 + len(blob) + 4 <= start
-
-    def write(tmp):
-        with open(tmp, "wb") as fh:
-            fh.write(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
-            for name, a in arrays.items():
-                fh.write(b"\0" * (entries[name]["offset"] - fh.tell()))
-                fh.write(a.tobytes())
-    atomic_write(path, write)
-    return path
+    written = fh.write(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
+    for name, a in arrays.items():
+        written += fh.write(b"\0" * (entries[name]["offset"] - written))
+        written += fh.write(a.tobytes())
 
 
 def _fail(path, problem: str):
@@ -87,8 +90,6 @@ def _fail(path, problem: str):
 
 def load_texel(path):
     """Read and validate a ``.vtex`` file; returns a :class:`vtex.Texel`."""
-    from .texel import Texel
-
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -96,6 +97,22 @@ def load_texel(path):
         raise TexelFileError(f"{path}: no such file") from None
     except OSError as exc:
         raise TexelFileError(f"{path}: cannot read it ({exc.strerror})") from None
+    return texel_from_bytes(data, path)
+
+
+def texel_to_bytes(texel) -> bytes:
+    """The ``.vtex`` encoding of a texel, in memory (what :func:`save_texel` writes)."""
+    import io
+
+    buf = io.BytesIO()
+    _write(texel, buf)
+    return buf.getvalue()
+
+
+def texel_from_bytes(data: bytes, path="<bytes>"):
+    """Decode and validate ``.vtex`` bytes; `path` names the source in errors."""
+    from .texel import Texel
+
     if len(data) < len(MAGIC) + 4 or data[:len(MAGIC)] != MAGIC:
         _fail(path, "not a .vtex file (wrong magic bytes)")
     (length,) = struct.unpack("<I", data[len(MAGIC):len(MAGIC) + 4])

@@ -408,6 +408,52 @@ class Texel:
         axes = np.take_along_axis(np.swapaxes(vec, -1, -2), order[..., None], -2)
         return {"axes": axes.astype(np.float32), "radii": radii.astype(np.float32)}
 
+    def to_pyvista(self, k: int | None = None):
+        """Level ``k`` (default: the finest) as a `pyvista.ImageData` over the unit cube, with cell
+        data ``density``, ``normal``, ``albedo`` and ``sggx`` (needs pyvista: ``pip install vtex[viz]``).
+
+        Examples
+        --------
+        >>> import vtex
+        >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 8)
+        >>> grid = t.to_pyvista()
+        >>> grid.n_cells, sorted(grid.cell_data.keys())
+        (512, ['albedo', 'density', 'normal', 'sggx'])
+        """
+        try:
+            import pyvista as pv
+        except ImportError as exc:
+            raise ImportError("exporting texels to VTK needs pyvista: pip install 'vtex[viz]'") from exc
+        k = self.levels if k is None else as_int(k, "k", 0, self.levels)
+        f = self.level(k)
+        r = 2 ** k
+        grid = pv.ImageData(dimensions=(r + 1,) * 3, spacing=(1 / r,) * 3, origin=(0, 0, 0))
+        for name, a in f.items():  # VTK cells run x fastest: Fortran order of our [i, j, k] arrays
+            grid.cell_data[name] = a.reshape(r ** 3, -1, order="F").squeeze() if a.ndim == 3 else \
+                a.reshape(r ** 3, a.shape[-1], order="F")
+        return grid
+
+    def save_vti(self, path, k: int | None = None) -> Path:
+        """Write level ``k`` as a VTK image file (``.vti``) for ParaView, atomically."""
+        from ._io import atomic_write, check_writable
+
+        path = check_writable(path)
+        if path.suffix.lower() != ".vti":
+            raise ValueError(f"the VTK image file must end in .vti, got {path}")
+        grid = self.to_pyvista(k)
+
+        def write(tmp):  # VTK picks the writer by extension: write beside, then move onto tmp
+            import os
+            staged = tmp + ".vti"
+            try:
+                grid.save(staged)
+                os.replace(staged, tmp)
+            finally:
+                if os.path.exists(staged):
+                    os.unlink(staged)
+        atomic_write(path, write)
+        return path
+
     def stats(self) -> dict:
         """Node count, bytes used and the ratio to a dense grid at full resolution."""
         nbytes = sum(a.nbytes for a in (self.child, self.density, self.normal, self.albedo, self.sggx))

@@ -1,0 +1,209 @@
+"""Texel libraries: many named texels with metadata, saved as one file or as a folder.
+
+- one file, ``NAME.vtexlib``: a zip archive (stored, not compressed) of ``<name>.vtex`` members
+  and an ``index.json`` listing them with their metadata;
+- a folder: the same members as files, and the same ``index.json``.
+
+Every member is validated by the ``.vtex`` loader when the library is read; a damaged library
+raises :class:`~vtex.fileformat.TexelFileError` naming the library and the member.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ._checks import as_int
+from ._io import atomic_write, check_writable
+from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
+from .texel import Texel, sggx_matrix
+
+__all__ = ["TexelLibrary", "rotated", "shifted"]
+
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
+_INDEX = "index.json"
+
+
+def _check_name(name) -> str:
+    if not isinstance(name, str) or not _NAME.match(name) or name.endswith(".vtex"):
+        raise ValueError(f"texel names are 1-128 characters of letters, digits, '_', '-' and '.', not starting "
+                         f"with '.' or '-' and not ending in '.vtex'; got {name!r}")
+    return name
+
+
+def _rebuild(texel: Texel, fields: dict, note: dict) -> Texel:
+    out = Texel.from_grid(fields["density"], fields["normal"], fields["albedo"], tolerance=0.0, sggx=fields["sggx"])
+    out.metadata.update(texel.metadata, **note)
+    return out
+
+
+def rotated(texel: Texel, quarter_turns: int) -> Texel:
+    """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees (exact on the grid:
+    densities move, normals and ellipsoids turn with them)."""
+    q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
+    f = texel.level(texel.levels)
+    R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
+    S = sggx_matrix(f["sggx"])
+    S = R @ S @ R.T
+    packed = np.stack([S[..., 0, 0], S[..., 1, 1], S[..., 2, 2], S[..., 0, 1], S[..., 0, 2], S[..., 1, 2]], -1)
+    turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
+    fields = {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
+              "sggx": turn(packed)}
+    return _rebuild(texel, fields, {"rotation_quarter_turns": q})
+
+
+def shifted(texel: Texel, du: int, dv: int) -> Texel:
+    """The texel moved by whole voxels in ``u`` and ``v``, wrapping around (texel space is
+    periodic across the base surface)."""
+    f = texel.level(texel.levels)
+    du, dv = as_int(du, "du"), as_int(dv, "dv")
+    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
+    return _rebuild(texel, fields, {"shift_voxels": [du, dv]})
+
+
+class TexelLibrary:
+    """Named texels with metadata.
+
+    Examples
+    --------
+    >>> import tempfile, os, vtex
+    >>> lib = vtex.TexelLibrary()
+    >>> lib.add("ball", vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.3], 0.3), 16), kind="pebble")
+    >>> names = lib.add_variants("ball", count=3, seed=1)
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = lib.save(os.path.join(d, "rocks.vtexlib"))
+    ...     back = vtex.TexelLibrary.load(os.path.join(d, "rocks.vtexlib"))
+    >>> back.names() == lib.names(), back.metadata("ball")["kind"]
+    (True, 'pebble')
+    """
+
+    def __init__(self):
+        self._texels: dict[str, Texel] = {}
+
+    # -- contents -----------------------------------------------------------------------
+    def add(self, name: str, texel: Texel, replace: bool = False, **metadata) -> None:
+        """Add `texel` under `name`; extra keywords are stored in its metadata (plain JSON)."""
+        _check_name(name)
+        if not isinstance(texel, Texel):
+            raise TypeError(f"texel must be a vtex.Texel, got {type(texel).__name__}")
+        if name in self._texels and not replace:
+            raise ValueError(f"the library already has a texel named {name!r} (pass replace=True)")
+        json.dumps(metadata)  # plain JSON, or a TypeError naming what is not
+        copy = Texel(texel.child, texel.density, texel.normal, texel.albedo, texel.level_of, texel.resolution,
+                     {**texel.metadata, **metadata}, sggx=texel.sggx)
+        self._texels[name] = copy
+
+    def add_variants(self, name: str, count: int, seed: int = 0, rotate: bool = True, jitter: int = 0) -> list[str]:
+        """Add `count` seeded variants of texel `name`: random quarter turns about ``w`` (if
+        `rotate`) and random shifts of up to `jitter` voxels in ``u, v``. Returns their names,
+        ``name.v1`` ... ``name.v<count>``."""
+        base = self[name]
+        count = as_int(count, "count", 1, 10_000)
+        jitter = as_int(jitter, "jitter", 0, base.resolution)
+        rng = np.random.default_rng(seed)
+        out = []
+        for i in range(1, count + 1):
+            t = rotated(base, int(rng.integers(0, 4))) if rotate else base
+            if jitter:
+                t = shifted(t, int(rng.integers(-jitter, jitter + 1)), int(rng.integers(-jitter, jitter + 1)))
+            vname = f"{name}.v{i}"
+            self.add(vname, t, replace=True, variant_of=name, variant_seed=seed)
+            out.append(vname)
+        return out
+
+    def __getitem__(self, name: str) -> Texel:
+        try:
+            return self._texels[name]
+        except KeyError:
+            raise KeyError(f"no texel named {name!r} in the library; it has {self.names()}") from None
+
+    def __contains__(self, name) -> bool:
+        return name in self._texels
+
+    def __len__(self) -> int:
+        return len(self._texels)
+
+    def __iter__(self):
+        return iter(self._texels)
+
+    def names(self) -> list[str]:
+        return list(self._texels)
+
+    def metadata(self, name: str) -> dict:
+        return dict(self[name].metadata)
+
+    def texels(self) -> list[Texel]:
+        """The texels in insertion order (for ``Shell.from_cells(..., texels=lib.texels())``)."""
+        return list(self._texels.values())
+
+    # -- files ----------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        """Save as one ``.vtexlib`` file, or as a folder when `path` has another suffix (or none)."""
+        if not self._texels:
+            raise ValueError("the library is empty: nothing to save")
+        path = Path(path)
+        index = {"format": "vtexlib", "version": 1,
+                 "texels": [{"name": n, "file": f"{n}.vtex", "metadata": t.metadata} for n, t in self._texels.items()]}
+        members = {f"{n}.vtex": texel_to_bytes(t) for n, t in self._texels.items()}
+        members[_INDEX] = json.dumps(index, indent=1).encode()
+        if path.suffix.lower() == ".vtexlib":
+            check_writable(path)
+
+            def write(tmp):
+                with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
+                    for name, data in members.items():
+                        z.writestr(name, data)
+            atomic_write(path, write)
+        else:
+            if path.exists() and not path.is_dir():
+                raise ValueError(f"cannot write the library folder {path}: a file is in the way")
+            path.mkdir(parents=True, exist_ok=True)
+            for name, data in members.items():  # each member atomically, the index last
+                if name != _INDEX:
+                    atomic_write(path / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
+            atomic_write(path / _INDEX, lambda tmp: Path(tmp).write_bytes(members[_INDEX]))
+        return path
+
+    @classmethod
+    def load(cls, path) -> "TexelLibrary":
+        """Read a ``.vtexlib`` file or a library folder, validating every texel."""
+        path = Path(path)
+        if path.is_dir():
+            read = lambda name: (path / name).read_bytes()
+            try:
+                index_bytes = read(_INDEX)
+            except FileNotFoundError:
+                raise TexelFileError(f"{path}: not a texel library (no {_INDEX})") from None
+        elif path.is_file():
+            try:
+                archive = zipfile.ZipFile(io.BytesIO(path.read_bytes()))
+                index_bytes = archive.read(_INDEX)
+            except (zipfile.BadZipFile, KeyError, OSError, EOFError) as exc:
+                raise TexelFileError(f"{path}: not a texel library or damaged ({exc})") from None
+            read = archive.read
+        else:
+            raise TexelFileError(f"{path}: no such file or folder")
+        try:
+            index = json.loads(index_bytes)
+            entries = index["texels"]
+            assert index.get("format") == "vtexlib" and isinstance(entries, list)
+        except (ValueError, KeyError, TypeError, AssertionError):
+            raise TexelFileError(f"{path}: damaged library index") from None
+        lib = cls()
+        for e in entries:
+            try:
+                name, member = _check_name(e["name"]), e["file"]
+                data = read(member)
+            except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile) as exc:
+                raise TexelFileError(f"{path}: damaged library entry {e!r} ({exc})") from None
+            texel = texel_from_bytes(data, f"{path}/{member}")
+            lib._texels[name] = texel
+        return lib
+
+    def __repr__(self) -> str:
+        return f"vtex.TexelLibrary({len(self)} texels: {', '.join(self.names()[:8])}{' ...' if len(self) > 8 else ''})"
