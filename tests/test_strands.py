@@ -85,3 +85,12 @@ def test_bad_curves_are_refused():
         strands([np.array([[0, 0, 0], [1, 1, 1.0]])], radius=0, resolution=8)
     with pytest.raises(ValueError, match="zero length"):
         strands([np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5]])], resolution=8)
+
+
+def test_clumps_are_seeded_tufts():
+    from vtex.author import clump
+
+    a, b = clump(tufts=4, count=10, seed=2), clump(tufts=4, count=10, seed=2)
+    assert len(a) == 40 and all(np.array_equal(x, y) for x, y in zip(a, b))
+    roots = np.array([c[0] for c in a])
+    assert np.all(np.linalg.norm(roots[:, :2] - 0.5, axis=1) <= 0.35 + 0.08 + 1e-12)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ._checks import as_array, as_int, as_number
 
-__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "strands"]
+__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
 
 MODES = ("auto", "volume", "surface")
 _BLOCK = 4  # voxels per side of the blocks decided by a single winding number
@@ -313,6 +313,28 @@ def tuft(count: int = 150, seed: int = 0, center=(0.5, 0.5), spread: float = 0.2
             v = np.cross(d, u)
             p += 0.03 * length[i] * s[:, None] * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
         curves.append(p)
+    return curves
+
+
+def clump(tufts: int = 5, count: int = 60, seed: int = 0, spread: float = 0.35, **tuft_options) -> list[np.ndarray]:
+    """Polylines of a clump: `tufts` seeded tufts of `count` strands each, their centres spread
+    over a disc of radius `spread` about the texel's centre (other keywords go to :func:`tuft`).
+
+    Examples
+    --------
+    >>> from vtex.author import clump
+    >>> len(clump(tufts=3, count=10, seed=4))
+    30
+    """
+    tufts = as_int(tufts, "tufts", 1, 10_000)
+    spread = as_number(spread, "spread", low=0)
+    rng = np.random.default_rng(seed)
+    curves = []
+    for i in range(tufts):
+        r, phi = spread * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        centre = (0.5 + r * np.cos(phi), 0.5 + r * np.sin(phi))
+        options = {"spread": 0.08, "height": 0.7 + 0.25 * rng.uniform(), **tuft_options}
+        curves += tuft(count=count, seed=int(rng.integers(2**31)), center=centre, **options)
     return curves
 
 
