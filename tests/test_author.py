@@ -246,3 +246,11 @@ def test_inner_nodes_hold_the_density_weighted_mean_of_sggx(rng):
         block = (slice(4 * i, 4 * i + 4), slice(4 * j, 4 * j + 4), slice(4 * k, 4 * k + 4))
         w = d[block][..., None]
         np.testing.assert_allclose(coarse[i, j, k], (w * S[block]).sum((0, 1, 2)) / w.sum(), rtol=1e-4, atol=1e-6)
+
+
+def test_a_mesh_wound_inside_out_still_has_an_inside():
+    ball = trimesh.creation.icosphere(subdivisions=4)
+    inverted = trimesh.Trimesh(ball.vertices, ball.faces[:, ::-1], process=False)
+    a = vtex.Texel.from_mesh(ball, resolution=32)
+    b = vtex.Texel.from_mesh(inverted, resolution=32, mode="volume")
+    assert float(b.density[0]) == pytest.approx(float(a.density[0]), rel=1e-6)

@@ -161,8 +161,6 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
 
     See :meth:`vtex.Texel.from_mesh` for the parameters.
     """
-    import igl
-
     n = as_int(resolution, "resolution", 1, 512)
     if n & (n - 1):
         raise ValueError(f"resolution must be a power of two, got {n}")
@@ -231,8 +229,9 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
 
 
 def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np.ndarray:
-    """Fraction of each voxel inside the mesh (winding number > 1/2) on s^3 sub-samples near
-    the surface, one sample at the centre elsewhere, one per 4^3 block far from it."""
+    """Fraction of each voxel inside the mesh (|winding number| > 1/2, so that a mesh wound
+    inside out still has an inside) on s^3 sub-samples near the surface, one sample at the
+    centre elsewhere, one per 4^3 block far from it."""
     import igl
 
     h = 1.0 / n
@@ -246,13 +245,13 @@ def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np
     bc = np.argwhere(~block_near)
     inside = np.zeros((nb, nb, nb))
     if len(bc):
-        inside[tuple(bc.T)] = igl.fast_winding_number(V, F, (bc + 0.5) * (b * h)) > 0.5
+        inside[tuple(bc.T)] = np.abs(igl.fast_winding_number(V, F, (bc + 0.5) * (b * h))) > 0.5
     frac = np.repeat(np.repeat(np.repeat(inside, b, 0), b, 1), b, 2)
     # Voxels of near blocks, not at the surface: one query at the voxel centre.
     in_near_block = np.repeat(np.repeat(np.repeat(block_near, b, 0), b, 1), b, 2)
     centre = np.argwhere(in_near_block & ~near)
     if len(centre):
-        frac[tuple(centre.T)] = igl.fast_winding_number(V, F, (centre + 0.5) * h) > 0.5
+        frac[tuple(centre.T)] = np.abs(igl.fast_winding_number(V, F, (centre + 0.5) * h)) > 0.5
     # Voxels at the surface: s^3 stratified sub-samples, in chunks.
     vox = np.argwhere(near)
     g = (np.arange(s) + 0.5) / s
@@ -266,7 +265,7 @@ def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np
         v = vox[c0:c0 + chunk]
         Q = ((v[:, None, :] + offs[None]) * h).reshape(-1, 3)
         w = igl.fast_winding_number(V, F, Q).reshape(len(v), len(offs))
-        frac[tuple(v.T)] = (w > 0.5).mean(axis=1)
+        frac[tuple(v.T)] = (np.abs(w) > 0.5).mean(axis=1)
     return frac
 
 
