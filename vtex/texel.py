@@ -139,22 +139,23 @@ class Texel:
         d = as_array(d, "density", (n, n, n))
         if d.min() < 0 or d.max() > 1:
             raise ValueError(f"density must lie in [0, 1], got values in [{d.min():g}, {d.max():g}]")
+        # Per-voxel fields are kept in float32, the stored precision: half the memory of float64.
         if normal is None:
             g = np.stack(np.gradient(d), axis=-1) if n > 1 else np.zeros((n, n, n, 3))
-            nrm = _normalize(-g)
+            nrm = _normalize(-g.astype(np.float32))
         else:
-            nrm = _normalize(as_array(normal, "normal", (n, n, n, 3)))
-        a = np.asarray(albedo, dtype=np.float64)
+            nrm = _normalize(as_array(normal, "normal", (n, n, n, 3), np.float32))
+        a = np.asarray(albedo, dtype=np.float32)
         if a.shape == (3,):
             a = np.broadcast_to(a, (n, n, n, 3))
-        a = as_array(a, "albedo", (n, n, n, 3))
+        a = as_array(a, "albedo", (n, n, n, 3), np.float32)
         if a.min() < 0:
             raise ValueError(f"albedo must be non-negative, got a minimum of {a.min():g}")
         tolerance = as_number(tolerance, "tolerance", low=0)
         if sggx is None:
             S = sggx_from_normals(nrm)
         else:
-            S = as_array(sggx, "sggx", (n, n, n, 6)).astype(np.float32)
+            S = as_array(sggx, "sggx", (n, n, n, 6), np.float32)
             if S[..., :3].min() < -1e-6 or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
                 raise ValueError("sggx must hold matrices with a non-negative diagonal and trace 1 "
                                  "(normalise them by their trace)")
@@ -269,20 +270,23 @@ class Texel:
         d, nrm, alb = d.astype(np.float32), nrm.astype(np.float32), alb.astype(np.float32)
         L = int(np.log2(d.shape[0]))
         dsum, nsum, asum, acount = [d], [d[..., None] * nrm], [d[..., None] * alb], [alb]
-        ssum, scount = [d[..., None] * S], [S]
+        ssum = [d[..., None] * S]
         dmax, spread = [d], [np.zeros(d.shape, np.float32)]
+        # The spread of all fields, for the collapse test; the full-resolution stack is only
+        # needed to make level 1, so it is dropped as soon as that is done.
         fields = np.concatenate([d[..., None], nrm, alb, S], axis=-1)
-        fmin, fmax = [fields], [fields]
-        for _ in range(L):
+        fmin, fmax = [None], [None]
+        for level_up in range(L):
             dsum.append(_pool(dsum[-1], np.add))
             nsum.append(_pool(nsum[-1], np.add))
             asum.append(_pool(asum[-1], np.add))
             acount.append(_pool(acount[-1], np.add))
             ssum.append(_pool(ssum[-1], np.add))
-            scount.append(_pool(scount[-1], np.add))
             dmax.append(_pool(dmax[-1], np.maximum))
-            fmin.append(_pool(fmin[-1], np.minimum))
-            fmax.append(_pool(fmax[-1], np.maximum))
+            fmin.append(_pool(fields if level_up == 0 else fmin[-1], np.minimum))
+            fmax.append(_pool(fields if level_up == 0 else fmax[-1], np.maximum))
+            if level_up == 0:
+                del fields
             spread.append((fmax[-1] - fmin[-1]).max(axis=-1))
         # Level k (root 0) is pyramid entry L - k.
         child, dens, norm, albedo, level, sg = [], [], [], [], [], []
@@ -300,7 +304,7 @@ class Texel:
             plain = acount[e][i, j, kk] / cells
             albedo.append(np.where(ds[:, None] > 0, weighted, plain))
             s_w = ssum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
-            sg.append(np.where(ds[:, None] > 0, s_w, scount[e][i, j, kk] / cells))
+            sg.append(np.where(ds[:, None] > 0, s_w, _ISOTROPIC))  # no matter: no reflectance there
             level.append(np.full(len(coords), k, dtype=np.int8))
             leaf = (dmax[e][i, j, kk] == 0) | (spread[e][i, j, kk] <= tol) if k < L else np.ones(len(coords), bool)
             ch = np.full(len(coords), -1, dtype=np.int64)
