@@ -254,3 +254,44 @@ def test_a_mesh_wound_inside_out_still_has_an_inside():
     a = vtex.Texel.from_mesh(ball, resolution=32)
     b = vtex.Texel.from_mesh(inverted, resolution=32, mode="volume")
     assert float(b.density[0]) == pytest.approx(float(a.density[0]), rel=1e-6)
+
+
+def test_surface_density_per_voxel_is_unbiased_and_tight():
+    """A sheet of thickness half a voxel: every voxel it crosses has density 0.5 exactly;
+    the jittered stratified area estimate is unbiased, with a few percent of noise."""
+    sheet = trimesh.Trimesh([[0, 0, 0.53], [1, 0, 0.53], [1, 1, 0.53], [0, 1, 0.53]], [[0, 1, 2], [0, 2, 3]])
+    n = 32
+    t = vtex.Texel.from_mesh(sheet, resolution=n, mode="surface", bounds=[[0, 0, 0], [1, 1, 1]],
+                             keep_aspect=False, thickness=0.5 / n)
+    d = t.level(t.levels)["density"]
+    f = d[d > 0]
+    assert len(f) == n * n
+    assert f.mean() == pytest.approx(0.5, rel=2e-3)
+    assert f.std() < 0.05 * 0.5
+
+
+def test_surface_outside_the_bounds_counts_nowhere():
+    """A plane larger than the bounds box: only its part inside the box is voxelized, and no
+    face voxel collects the rest."""
+    big = trimesh.Trimesh([[-5, -5, 0.5], [5, -5, 0.5], [5, 5, 0.5], [-5, 5, 0.5]], [[0, 1, 2], [0, 2, 3]])
+    n = 8
+    t = vtex.Texel.from_mesh(big, resolution=n, mode="surface", bounds=[[-0.5, -0.5, 0], [0.5, 0.5, 1]],
+                             keep_aspect=False, thickness=0.5 / n)
+    layer = t.level(t.levels)["density"][:, :, n // 2]
+    assert layer.mean() == pytest.approx(0.5, rel=0.02)
+    assert np.abs(layer - 0.5).max() < 0.2  # the border ring too (it used to saturate at 1)
+    box = trimesh.creation.box(extents=[10, 10, 10])
+    t = vtex.Texel.from_mesh(box, resolution=n, bounds=[[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]], mode="volume")
+    assert np.all(t.level(t.levels)["density"] == 1)
+    assert np.all(np.linalg.norm(t.level(t.levels)["normal"], axis=-1) == 0)  # no surface inside the box
+
+
+def test_inside_out_mesh_gets_outward_normals():
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    inverted = trimesh.Trimesh(ball.vertices, ball.faces[:, ::-1], process=False)
+    t = vtex.Texel.from_mesh(inverted, resolution=16, mode="volume")
+    level = t.level(t.levels)
+    has = np.linalg.norm(level["normal"], axis=-1) > 0.5
+    centres = (np.argwhere(has) + 0.5) / 16 - 0.5
+    radial = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+    assert np.einsum("ij,ij->i", level["normal"][has], radial).min() > 0.5

@@ -113,8 +113,9 @@ def fit_to_texel(bounds_min, bounds_max, bounds=None, keep_aspect: bool = True) 
 
     By default the mesh keeps its aspect: its largest extent spans the cube, it is centred in
     ``u, v`` and rests on ``w = 0`` (texels stand on their base surface). With ``bounds=(lo, hi)``
-    that box of scene space is mapped onto the unit cube instead (each axis on its own unless
-    ``keep_aspect``).
+    that box of mesh space is fitted instead of the mesh's own bounds: scaled by its largest
+    extent, centred in ``u, v``, resting on ``w = 0``; with ``keep_aspect=False`` each axis is
+    scaled on its own and the box maps exactly onto the cube.
     """
     if bounds is not None:
         b = as_array(bounds, "bounds", (2, 3))
@@ -128,8 +129,6 @@ def fit_to_texel(bounds_min, bounds_max, bounds=None, keep_aspect: bool = True) 
         s = 1.0 / max(float(ext.max()), 1e-300)
         scale = np.full(3, s)
         offset = np.array([0.5 - s * (lo[0] + hi[0]) / 2, 0.5 - s * (lo[1] + hi[1]) / 2, -s * lo[2]])
-        if bounds is not None:  # centre the box in all three axes
-            offset[2] = 0.5 - s * (lo[2] + hi[2]) / 2
     else:
         scale = 1.0 / ext
         offset = -lo * scale
@@ -182,17 +181,22 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     import trimesh
 
     texel_mesh = trimesh.Trimesh(V, F, process=False)
-    area = float(texel_mesh.area)
-    count = int(np.clip(16 * area / (h * h), 1000, 2e7))
-    points, faces = trimesh.sample.sample_surface(texel_mesh, count, seed=seed)
-    bary = trimesh.triangles.points_to_barycentric(texel_mesh.triangles[faces], points)
+    # Surface mode measures areas with the samples: 64 per voxel face area; 16 suffice for normals.
+    points, faces, bary, sample_area = _stratified_samples(texel_mesh, (64 if mode == "surface" else 16) / (h * h),
+                                                           seed)
+    fn = texel_mesh.face_normals[faces]
+    tri = texel_mesh.triangles
+    if np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) < 0:
+        fn = -fn  # wound inside out (negative signed volume): normals point inwards, turn them
+    inside = np.all((points >= 0) & (points < 1), axis=1)  # samples outside the texel box count nowhere
+    points, faces, bary, sample_area, fn = points[inside], faces[inside], bary[inside], sample_area[inside], fn[inside]
+    if len(points) == 0:
+        raise ValueError("the mesh's surface lies entirely outside the texel box (check bounds)")
     colours = _colour_samples(mesh, faces, bary, default)
-    sample_area = area / count
-    idx = np.clip(np.floor(points * n).astype(np.int64), 0, n - 1)
+    idx = np.floor(points * n).astype(np.int64)
     # Sums per surface voxel over the occupied voxels only, then scattered into dense fields.
     occupied, inverse, hits = np.unique(np.ravel_multi_index(idx.T, (n, n, n)), return_inverse=True,
                                         return_counts=True)
-    fn = texel_mesh.face_normals[faces]
     nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1)
     # SGGX matrices E[n n^T] of the samples' normals: the voxel's reflectance ellipsoid.
     from .texel import sggx_from_normals, _ISOTROPIC
@@ -213,12 +217,45 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
 
     if mode == "surface":
         density = np.zeros(n ** 3)
-        density[occupied] = np.clip(hits * sample_area * thick / h ** 3, 0, 1)
+        area_in = np.bincount(inverse, weights=sample_area, minlength=len(occupied))
+        density[occupied] = np.clip(area_in * thick / h ** 3, 0, 1)
     else:
         density = _volume_fraction(V, F, n, surface.reshape(n, n, n), subsamples, progress)
     return {"density": density.reshape(n, n, n), "normal": normal.reshape(n, n, n, 3),
             "albedo": colour.reshape(n, n, n, 3), "sggx": sggx.reshape(n, n, n, 6), "mode": mode,
             "scale": scale, "offset": offset}
+
+
+def _stratified_samples(mesh, per_area: float, seed: int = 0):
+    """Jittered stratified samples: every triangle is cut into m^2 equal sub-triangles
+    (m^2 >= area x per_area) and gets one uniform random point in each. Unbiased like random
+    samples, with far less noise in the area falling in a voxel, and without the aliasing of a
+    regular lattice. Returns points, face indices, barycentric weights (of vertices a, b, c)
+    and the area each sample stands for."""
+    rng = np.random.default_rng(seed)
+    areas = mesh.area_faces
+    m = np.maximum(1, np.ceil(np.sqrt(areas * per_area))).astype(np.int64)
+    pts, fcs, bcs, ars = [], [], [], []
+    tri = mesh.triangles
+    for mm in np.unique(m):
+        f = np.flatnonzero(m == mm)
+        i, j = np.meshgrid(np.arange(mm), np.arange(mm), indexing="ij")
+        up, down = i + j <= mm - 1, i + j <= mm - 2
+        # sub-triangle corners (in units of 1/m) and the sign of the legs from them
+        ci = np.concatenate([i[up], i[down] + 1]).astype(float)
+        cj = np.concatenate([j[up], j[down] + 1]).astype(float)
+        sign = np.concatenate([np.ones(up.sum()), -np.ones(down.sum())])
+        r1, r2 = rng.uniform(size=(2, len(f), len(ci)))
+        fold = r1 + r2 > 1  # uniform in the unit right triangle
+        r1, r2 = np.where(fold, 1 - r1, r1), np.where(fold, 1 - r2, r2)
+        s = (ci[None] + sign[None] * r1) / mm
+        t = (cj[None] + sign[None] * r2) / mm
+        bary = np.stack([1 - s - t, s, t], -1)  # (faces, samples, 3)
+        pts.append(np.einsum("fsk,fkd->fsd", bary, tri[f]).reshape(-1, 3))
+        fcs.append(np.repeat(f, len(ci)))
+        bcs.append(bary.reshape(-1, 3))
+        ars.append(np.repeat(areas[f] / (mm * mm), len(ci)))
+    return np.concatenate(pts), np.concatenate(fcs), np.concatenate(bcs), np.concatenate(ars)
 
 
 def _dilate(mask: np.ndarray) -> np.ndarray:
@@ -325,6 +362,9 @@ def clump(tufts: int = 5, count: int = 60, seed: int = 0, spread: float = 0.35, 
     >>> len(clump(tufts=3, count=10, seed=4))
     30
     """
+    clash = {"count", "seed", "center"} & set(tuft_options)
+    if clash:
+        raise TypeError(f"clump sets {sorted(clash)} of each tuft itself; use its own count and seed")
     tufts = as_int(tufts, "tufts", 1, 10_000)
     spread = as_number(spread, "spread", low=0)
     rng = np.random.default_rng(seed)
