@@ -273,8 +273,8 @@ def test_surface_density_per_voxel_is_unbiased_and_tight():
 def test_surface_outside_the_bounds_counts_nowhere():
     """A plane larger than the bounds box: only its part inside the box is voxelized, and no
     face voxel collects the rest."""
-    big = trimesh.Trimesh([[-5, -5, 0.5], [5, -5, 0.5], [5, 5, 0.5], [-5, 5, 0.5]], [[0, 1, 2], [0, 2, 3]])
-    n = 8
+    big = trimesh.Trimesh([[-5, -5, 0.53], [5, -5, 0.53], [5, 5, 0.53], [-5, 5, 0.53]], [[0, 1, 2], [0, 2, 3]])
+    n = 8  # the sheet at w = 0.53: inside voxel layer 4, off its faces
     t = vtex.Texel.from_mesh(big, resolution=n, mode="surface", bounds=[[-0.5, -0.5, 0], [0.5, 0.5, 1]],
                              keep_aspect=False, thickness=0.5 / n)
     layer = t.level(t.levels)["density"][:, :, n // 2]
