@@ -190,14 +190,14 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         fn = -fn  # wound inside out (negative signed volume): normals point inwards, turn them
     inside = np.all((points >= 0) & (points < 1), axis=1)  # samples outside the texel box count nowhere
     points, faces, bary, sample_area, fn = points[inside], faces[inside], bary[inside], sample_area[inside], fn[inside]
-    if len(points) == 0:
+    if len(points) == 0 and mode == "surface":
         raise ValueError("the mesh's surface lies entirely outside the texel box (check bounds)")
     colours = _colour_samples(mesh, faces, bary, default)
     idx = np.floor(points * n).astype(np.int64)
     # Sums per surface voxel over the occupied voxels only, then scattered into dense fields.
     occupied, inverse, hits = np.unique(np.ravel_multi_index(idx.T, (n, n, n)), return_inverse=True,
                                         return_counts=True)
-    nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1)
+    nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1).astype(float)
     # SGGX matrices E[n n^T] of the samples' normals: the voxel's reflectance ellipsoid.
     from .texel import sggx_from_normals, _ISOTROPIC
     outer = sggx_from_normals(fn)
