@@ -130,6 +130,12 @@ MALFORMED = {
                                            int(a["child"][np.flatnonzero(a["child"] >= 0)[-2]])), "octree"),
     "level-wrong": (None, lambda a: _set(a, "level_of", len(a["level_of"]) - 1, 1), "level"),
     "version-newer": (lambda h: h.update(version=99), None, "newer"),
+    "version-zero": (lambda h: h.update(version=0), None, "version"),
+    "arrays-overlap": (lambda h: h["arrays"]["albedo"].update(offset=h["arrays"]["normal"]["offset"]), None, "overlap"),
+    "array-unaligned": (lambda h: h["arrays"]["level_of"].update(offset=h["arrays"]["level_of"]["offset"] + 1), None,
+                        "aligned"),
+    "array-in-header": (lambda h: h["arrays"]["density"].update(offset=16), None, "outside"),
+    "sggx-not-psd": (None, lambda a: _set(a, "sggx", 1, [1 / 3, 1 / 3, 1 / 3, 0.9, 0.9, 0.9]), "SGGX"),
     "version-string": (lambda h: h.update(version="1"), None, "version"),
     "resolution-odd": (lambda h: h.update(resolution=24), None, "resolution"),
     "resolution-bool": (lambda h: h.update(resolution=True), None, "resolution"),
@@ -211,3 +217,14 @@ def test_failed_save_leaves_nothing_and_keeps_the_old_file(texel, saved, monkeyp
     monkeypatch.undo()
     assert saved.read_bytes() == before
     assert sorted(p.name for p in saved.parent.iterdir()) == [saved.name]
+
+
+def test_adversarial_headers_with_valid_checksums(tmp_path):
+    """Deep nesting, huge integers and NaN constants in the header are refused cleanly."""
+    for name, blob in (("deep", b'{"format": "vtex", "metadata": ' + b"[" * 200000 + b"]" * 200000 + b"}"),
+                       ("bigint", b'{"format": "vtex", "version": ' + b"9" * 5000 + b"}"),
+                       ("nan", b'{"format": "vtex", "version": 1, "metadata": {"x": NaN}}')):
+        path = tmp_path / f"{name}.vtex"
+        path.write_bytes(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
+        with pytest.raises(TexelFileError, match=f"{name}.vtex"):
+            vtex.Texel.load(path)

@@ -164,3 +164,39 @@ def test_vti_export_round_trips_through_vtk(lumpy, tmp_path):
     with pytest.raises(ValueError, match=".vti"):
         lumpy.save_vti(tmp_path / "lumpy.vtk")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lumpy.vti"]
+
+
+def test_index_cannot_point_outside_the_library(library, tmp_path):
+    import json
+
+    folder = library.save(tmp_path / "lib")
+    (tmp_path / "outside.vtex").write_bytes((folder / "ball.vtex").read_bytes())
+    index = json.loads((folder / "index.json").read_text())
+    index["texels"][1]["file"] = "../outside.vtex"
+    (folder / "index.json").write_text(json.dumps(index))
+    with pytest.raises(TexelFileError, match="outside.vtex"):
+        vtex.TexelLibrary.load(folder)
+
+
+def test_saving_a_folder_again_removes_stale_members(library, lumpy, tmp_path):
+    folder = library.save(tmp_path / "lib")
+    small = vtex.TexelLibrary()
+    small.add("only", lumpy)
+    small.save(folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["index.json", "only.vtex"]
+    assert vtex.TexelLibrary.load(folder).names() == ["only"]
+
+
+def test_more_name_and_metadata_checks(library, lumpy):
+    with pytest.raises(ValueError, match="names"):
+        library.add("ball\n", lumpy)
+    with pytest.raises(ValueError, match="case"):
+        library.add("Ball", lumpy)
+    with pytest.raises(ValueError):
+        library.add("scored", lumpy, score=float("nan"))
+
+
+def test_composed_turns_and_shifts_are_recorded(lumpy):
+    t = rotated(rotated(lumpy, 1), 3)
+    assert t.metadata["rotation_quarter_turns"] == 0
+    assert shifted(shifted(lumpy, 1, 2), 3, -1).metadata["shift_voxels"] == [4, 1]

@@ -94,3 +94,10 @@ def test_clumps_are_seeded_tufts():
     assert len(a) == 40 and all(np.array_equal(x, y) for x, y in zip(a, b))
     roots = np.array([c[0] for c in a])
     assert np.all(np.linalg.norm(roots[:, :2] - 0.5, axis=1) <= 0.35 + 0.08 + 1e-12)
+
+
+def test_clump_refuses_options_it_sets_itself():
+    from vtex.author import clump
+
+    with pytest.raises(TypeError, match="clump sets"):
+        clump(tufts=2, seed=1, center=(0.5, 0.5))

@@ -84,6 +84,19 @@ def _write(texel, fh) -> None:
         written += fh.write(a.tobytes())
 
 
+def _no_constants(name):
+    raise ValueError(f"{name} is not a number a texel file may hold")
+
+
+def _psd(S: np.ndarray) -> bool:
+    """Whether (N, 6) symmetric matrices are positive semi-definite (principal minors >= 0)."""
+    xx, yy, zz, xy, xz, yz = (S[:, i].astype(np.float64) for i in range(6))
+    eps = -1e-6
+    minors2 = np.minimum.reduce([xx * yy - xy * xy, xx * zz - xz * xz, yy * zz - yz * yz])
+    det = xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz)
+    return bool(S[:, :3].min() >= eps and minors2.min() >= eps and det.min() >= eps)
+
+
 def _fail(path, problem: str):
     raise TexelFileError(f"{path}: {problem}")
 
@@ -123,13 +136,13 @@ def texel_from_bytes(data: bytes, path="<bytes>"):
     if zlib.crc32(blob) != crc:
         _fail(path, "the header is corrupted (checksum mismatch)")
     try:
-        header = json.loads(blob.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        _fail(path, f"corrupted header ({exc})")
+        header = json.loads(blob.decode("utf-8"), parse_constant=_no_constants)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
+        _fail(path, f"corrupted header ({type(exc).__name__}: {str(exc)[:200]})")
     if not isinstance(header, dict) or header.get("format") != "vtex":
         _fail(path, "the header does not describe a vtex texel")
     version = header.get("version")
-    if not isinstance(version, int) or isinstance(version, bool):
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
         _fail(path, f"bad format version {version!r}")
     if version > VERSION:
         _fail(path, f"format version {version} is newer than this vtex reads ({VERSION}); upgrade vtex")
@@ -142,7 +155,8 @@ def texel_from_bytes(data: bytes, path="<bytes>"):
     meta = header.get("metadata", {})
     if not isinstance(entries, dict) or not isinstance(meta, dict):
         _fail(path, "the header's arrays or metadata are not tables")
-    arrays = {}
+    arrays, spans = {}, []
+    header_end = len(MAGIC) + 8 + length
     for name, (dt, cols) in _ARRAYS.items():
         e = entries.get(name)
         shape = [m] if cols is None else [m, cols]
@@ -153,10 +167,18 @@ def texel_from_bytes(data: bytes, path="<bytes>"):
                         f"expected {np.dtype(dt).str!r} and {shape}")
         nbytes = int(np.prod(shape)) * np.dtype(dt).itemsize
         off = e.get("offset")
-        if e.get("nbytes") != nbytes or not isinstance(off, int) or off < 0 or off + nbytes > len(data):
-            _fail(path, f"array {name!r} lies outside the file (truncated?)")
-        raw = data[off:off + nbytes]
-        if zlib.crc32(raw) != e.get("crc32"):
+        if e.get("nbytes") != nbytes or not isinstance(off, int) or off < header_end or off + nbytes > len(data):
+            _fail(path, f"array {name!r} lies outside the file's data section (truncated?)")
+        if off % 8:
+            _fail(path, f"array {name!r} is not 8-byte aligned")
+        spans.append((off, off + nbytes, name, dt, shape, e.get("crc32")))
+    spans.sort()
+    for a, b in zip(spans, spans[1:]):
+        if b[0] < a[1]:
+            _fail(path, f"arrays {a[2]!r} and {b[2]!r} overlap")
+    for off, end, name, dt, shape, crc in spans:
+        raw = data[off:end]
+        if zlib.crc32(raw) != crc:
             _fail(path, f"array {name!r} is corrupted (checksum mismatch)")
         arrays[name] = np.frombuffer(raw, dtype=dt).reshape(shape).copy()
     _check_values(path, arrays, n, m)
@@ -177,8 +199,8 @@ def _check_values(path, a, n, m):
     if not np.all(np.isfinite(alb)) or alb.min() < 0:
         _fail(path, "albedo values negative or not finite")
     S = a["sggx"]
-    if not np.all(np.isfinite(S)) or S[:, :3].min() < -1e-6 or np.abs(S[:, :3].sum(1) - 1).max() > 1e-3:
-        _fail(path, "SGGX matrices that are not finite, with a negative diagonal, or not of trace 1")
+    if not np.all(np.isfinite(S)) or not _psd(S) or np.abs(S[:, :3].sum(1) - 1).max() > 1e-3:
+        _fail(path, "SGGX matrices that are not finite, not positive semi-definite, or not of trace 1")
     levels = int(np.log2(n))
     inner = np.flatnonzero(child != -1)
     if np.any((child < -1)) or np.any(child[inner] <= inner) or np.any(child[inner] + 8 > m):

@@ -30,7 +30,7 @@ _INDEX = "index.json"
 
 
 def _check_name(name) -> str:
-    if not isinstance(name, str) or not _NAME.match(name) or name.endswith(".vtex"):
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.endswith(".vtex"):
         raise ValueError(f"texel names are 1-128 characters of letters, digits, '_', '-' and '.', not starting "
                          f"with '.' or '-' and not ending in '.vtex'; got {name!r}")
     return name
@@ -46,6 +46,7 @@ def rotated(texel: Texel, quarter_turns: int) -> Texel:
     """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees (exact on the grid:
     densities move, normals and ellipsoids turn with them)."""
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
+    total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
     f = texel.level(texel.levels)
     R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
     S = sggx_matrix(f["sggx"])
@@ -54,7 +55,7 @@ def rotated(texel: Texel, quarter_turns: int) -> Texel:
     turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
     fields = {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
               "sggx": turn(packed)}
-    return _rebuild(texel, fields, {"rotation_quarter_turns": q})
+    return _rebuild(texel, fields, {"rotation_quarter_turns": total})
 
 
 def shifted(texel: Texel, du: int, dv: int) -> Texel:
@@ -63,7 +64,8 @@ def shifted(texel: Texel, du: int, dv: int) -> Texel:
     f = texel.level(texel.levels)
     du, dv = as_int(du, "du"), as_int(dv, "dv")
     fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
-    return _rebuild(texel, fields, {"shift_voxels": [du, dv]})
+    before = texel.metadata.get("shift_voxels", [0, 0])
+    return _rebuild(texel, fields, {"shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 class TexelLibrary:
@@ -93,7 +95,10 @@ class TexelLibrary:
             raise TypeError(f"texel must be a vtex.Texel, got {type(texel).__name__}")
         if name in self._texels and not replace:
             raise ValueError(f"the library already has a texel named {name!r} (pass replace=True)")
-        json.dumps(metadata)  # plain JSON, or a TypeError naming what is not
+        twin = [n for n in self._texels if n.lower() == name.lower() and n != name]
+        if twin:  # their files would collide on a case-insensitive file system
+            raise ValueError(f"{name!r} differs from {twin[0]!r} only by case; pick another name")
+        json.dumps(metadata, allow_nan=False)  # plain JSON, or an error naming what is not
         copy = Texel(texel.child, texel.density, texel.normal, texel.albedo, texel.level_of, texel.resolution,
                      {**texel.metadata, **metadata}, sggx=texel.sggx)
         self._texels[name] = copy
@@ -167,23 +172,32 @@ class TexelLibrary:
                 if name != _INDEX:
                     atomic_write(path / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
             atomic_write(path / _INDEX, lambda tmp: Path(tmp).write_bytes(members[_INDEX]))
+            for stale in path.glob("*.vtex"):  # members of an earlier save that the index no longer lists
+                if stale.name not in members:
+                    stale.unlink()
         return path
 
     @classmethod
     def load(cls, path) -> "TexelLibrary":
         """Read a ``.vtexlib`` file or a library folder, validating every texel."""
         path = Path(path)
+        # Anything the zip module or the file system can raise on a damaged library.
+        damaged = (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError, ValueError)
         if path.is_dir():
-            read = lambda name: (path / name).read_bytes()
+            def read(name):
+                member = path / name
+                if not member.is_file() or member.is_symlink():
+                    raise OSError(f"{name} is not a regular file in the library folder")
+                return member.read_bytes()
             try:
                 index_bytes = read(_INDEX)
-            except FileNotFoundError:
+            except OSError:
                 raise TexelFileError(f"{path}: not a texel library (no {_INDEX})") from None
         elif path.is_file():
             try:
                 archive = zipfile.ZipFile(io.BytesIO(path.read_bytes()))
                 index_bytes = archive.read(_INDEX)
-            except (zipfile.BadZipFile, KeyError, OSError, EOFError) as exc:
+            except damaged as exc:
                 raise TexelFileError(f"{path}: not a texel library or damaged ({exc})") from None
             read = archive.read
         else:
@@ -192,15 +206,17 @@ class TexelLibrary:
             index = json.loads(index_bytes)
             entries = index["texels"]
             assert index.get("format") == "vtexlib" and isinstance(entries, list)
-        except (ValueError, KeyError, TypeError, AssertionError):
+        except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
             raise TexelFileError(f"{path}: damaged library index") from None
         lib = cls()
         for e in entries:
             try:
                 name, member = _check_name(e["name"]), e["file"]
+                if member != f"{name}.vtex":  # never a path of the index's choosing
+                    raise ValueError(f"member {member!r} is not {name}.vtex")
                 data = read(member)
-            except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile) as exc:
-                raise TexelFileError(f"{path}: damaged library entry {e!r} ({exc})") from None
+            except (TypeError, *damaged) as exc:
+                raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
             texel = texel_from_bytes(data, f"{path}/{member}")
             lib._texels[name] = texel
         return lib

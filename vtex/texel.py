@@ -156,8 +156,9 @@ class Texel:
             S = sggx_from_normals(nrm)
         else:
             S = as_array(sggx, "sggx", (n, n, n, 6), np.float32)
-            if S[..., :3].min() < -1e-6 or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
-                raise ValueError("sggx must hold matrices with a non-negative diagonal and trace 1 "
+            from .fileformat import _psd
+            if not _psd(S.reshape(-1, 6)) or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
+                raise ValueError("sggx must hold positive semi-definite matrices of trace 1 "
                                  "(normalise them by their trace)")
         return cls._build(d, nrm, a, S, tolerance)
 
