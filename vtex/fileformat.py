@@ -11,10 +11,11 @@ Layout (all little-endian)::
     arrays     raw       each at its offset (from the start of the file, 8-byte aligned)
 
 No pickle: the header is JSON and the arrays are plain numbers. Loading checks everything
-before a texel is made: the magic, the header's fields and types, that each array lies inside
-the file with the dtype and shape the format says, its CRC-32, the value ranges (density in
-[0, 1], unit or zero normals, non-negative finite albedo, SGGX matrices of trace 1) and the octree's consistency (every
-node but the root is the child of exactly one node, one level below it). A truncated or
+before a texel is made: the magic, the header's fields and types, that each array lies in the
+data section (past the header, 8-byte aligned, apart from the others) with the dtype and shape
+the format says, its CRC-32, the value ranges (density in [0, 1], unit or zero normals,
+non-negative finite albedo, positive semi-definite SGGX matrices of trace 1) and the octree's
+consistency (every node but the root is the child of exactly one node, one level below it). A truncated or
 corrupted file raises :class:`TexelFileError`, naming the file and the problem.
 """
 
