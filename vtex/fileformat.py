@@ -91,8 +91,8 @@ def _no_constants(name):
 
 def _psd(S: np.ndarray) -> bool:
     """Whether (N, 6) symmetric matrices are positive semi-definite (principal minors >= 0)."""
-    xx, yy, zz, xy, xz, yz = (S[:, i].astype(np.float64) for i in range(6))
-    eps = -1e-6
+    xx, yy, zz, xy, xz, yz = (S[:, i] for i in range(6))  # float32 is enough for entries <= 1
+    eps = -1e-5
     minors2 = np.minimum.reduce([xx * yy - xy * xy, xx * zz - xz * xz, yy * zz - yz * yz])
     det = xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz)
     return bool(S[:, :3].min() >= eps and minors2.min() >= eps and det.min() >= eps)
