@@ -129,6 +129,14 @@ def _axis_frame(axis):
     return a / n
 
 
+def _axial(p, c, a):
+    """Coordinates of points about the axis through `c` along unit `a`: (distance from the
+    axis, signed position along it)."""
+    q = p - c
+    along = q @ a
+    return np.linalg.norm(q - along[:, None] * a, axis=1), along
+
+
 def cylinder(center, axis, radius: float, half_height: float, albedo=_GREY) -> Implicit:
     """A capped cylinder along `axis` through `center` (exact distance)."""
     c, a = as_array(center, "center", (3,)), _axis_frame(axis)
@@ -136,9 +144,7 @@ def cylinder(center, axis, radius: float, half_height: float, albedo=_GREY) -> I
     hh = as_number(half_height, "half_height", low=0, low_open=True)
 
     def distance(p):
-        q = p - c
-        along = q @ a
-        across = np.linalg.norm(q - along[:, None] * a, axis=1)
+        across, along = _axial(p, c, a)
         d = np.stack([across - r, np.abs(along) - hh], 1)
         return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
     return Implicit(distance, albedo)
@@ -164,9 +170,7 @@ def cone(apex, axis, height: float, radius: float, albedo=_GREY) -> Implicit:
     r = as_number(radius, "radius", low=0, low_open=True)
 
     def distance(p):
-        q = p - c
-        y = q @ a                                          # along the axis, 0 at the apex
-        x = np.linalg.norm(q - y[:, None] * a, axis=1)     # distance from the axis
+        x, y = _axial(p, c, a)  # x from the axis, y along it (0 at the apex)
         # Distance in the (x, y) half-plane to the triangle (0,0), (r,h), (0,h).
         e = np.array([r, h]) / np.hypot(r, h)              # the slanted side's direction
         t = np.clip(x * e[0] + y * e[1], 0, np.hypot(r, h))
@@ -187,9 +191,7 @@ def torus(center, axis, major: float, minor: float, albedo=_GREY) -> Implicit:
         raise ValueError(f"minor must be below major ({R}), got {r}")
 
     def distance(p):
-        q = p - c
-        y = q @ a
-        x = np.linalg.norm(q - y[:, None] * a, axis=1)
+        x, y = _axial(p, c, a)
         return np.hypot(x - R, y) - r
     return Implicit(distance, albedo)
 
