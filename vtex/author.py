@@ -283,9 +283,10 @@ def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np
     inside = np.zeros((nb, nb, nb))
     if len(bc):
         inside[tuple(bc.T)] = np.abs(igl.fast_winding_number(V, F, (bc + 0.5) * (b * h))) > 0.5
-    frac = np.repeat(np.repeat(np.repeat(inside, b, 0), b, 1), b, 2)
+    expand = lambda x: np.repeat(np.repeat(np.repeat(x, b, 0), b, 1), b, 2)  # blocks -> their voxels
+    frac = expand(inside)
     # Voxels of near blocks, not at the surface: one query at the voxel centre.
-    in_near_block = np.repeat(np.repeat(np.repeat(block_near, b, 0), b, 1), b, 2)
+    in_near_block = expand(block_near)
     centre = np.argwhere(in_near_block & ~near)
     if len(centre):
         frac[tuple(centre.T)] = np.abs(igl.fast_winding_number(V, F, (centre + 0.5) * h)) > 0.5
