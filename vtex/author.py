@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_int, as_number
+from .texel import _ISOTROPIC, Texel, sggx_from_normals
 
 __all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
 
@@ -199,7 +200,6 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
                                         return_counts=True)
     nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1).astype(float)
     # SGGX matrices E[n n^T] of the samples' normals: the voxel's reflectance ellipsoid.
-    from .texel import sggx_from_normals, _ISOTROPIC
     outer = sggx_from_normals(fn)
     ssum = np.stack([np.bincount(inverse, weights=outer[:, a], minlength=len(occupied)) for a in range(6)], 1)
     sggx = np.empty((n ** 3, 6), np.float32)
@@ -398,8 +398,6 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     >>> bool(abs(float(t.density[0]) - np.pi * 0.01 ** 2) < 1e-5)  # its volume, pi r^2 x 1
     True
     """
-    from .texel import Texel, _ISOTROPIC
-
     n = as_int(resolution, "resolution", 1, 512)
     if n & (n - 1):
         raise ValueError(f"resolution must be a power of two, got {n}")

@@ -212,6 +212,15 @@ class Affine(Deformation):
         return cls(np.diag(size), as_array(origin, "origin", (3,)))
 
 
+def _lattice(points, m: int, name: str) -> np.ndarray:
+    """Control points of an m x m x m lattice as (m^3, 3) in the order ``i + m j + m^2 k``,
+    from that layout or from (m, m, m, 3) indexed ``[i, j, k]`` (``i`` along ``u``)."""
+    c = np.asarray(points, dtype=np.float64)
+    if c.shape == (m, m, m, 3):
+        c = c.transpose(2, 1, 0, 3).reshape(m ** 3, 3)
+    return as_array(c, name, (m ** 3, 3))
+
+
 class Trilinear(Deformation):
     """Trilinear interpolation of 8 corners.
 
@@ -231,11 +240,7 @@ class Trilinear(Deformation):
     kind = 1
 
     def __init__(self, corners):
-        c = np.asarray(corners, dtype=np.float64)
-        if c.shape == (2, 2, 2, 3):
-            c = c.transpose(2, 1, 0, 3).reshape(8, 3)
-        c = as_array(c, "corners", (8, 3))
-        super().__init__(self._block(None, None, c))
+        super().__init__(self._block(None, None, _lattice(corners, 2, "corners")))
 
     @property
     def corners(self) -> np.ndarray:
@@ -264,11 +269,7 @@ class Tricubic(Deformation):
     kind = 2
 
     def __init__(self, control):
-        c = np.asarray(control, dtype=np.float64)
-        if c.shape == (4, 4, 4, 3):
-            c = c.transpose(2, 1, 0, 3).reshape(64, 3)
-        c = as_array(c, "control", (64, 3))
-        super().__init__(self._block(None, None, c))
+        super().__init__(self._block(None, None, _lattice(control, 4, "control")))
 
     @property
     def control(self) -> np.ndarray:
