@@ -11,6 +11,7 @@
 
 #include "deform.h"
 #include "render.h"
+#include "voxelize.h"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -200,6 +201,23 @@ NB_MODULE(_core, m) {
         "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
         .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
+
+    m.def("column_coverage", [](Arr<double, -1, 3> V, Arr<int64_t, -1, 3> F, int n, int s, int threads,
+                                Out<float, -1, -1, -1> cov, Out<int32_t, -1, -1> open) {
+        if (n < 1 || s < 1) throw std::invalid_argument("column_coverage: n and s must be positive");
+        if (cov.shape(0) != size_t(n) || cov.shape(1) != size_t(n) || cov.shape(2) != size_t(n) ||
+            open.shape(0) != size_t(n) || open.shape(1) != size_t(n))
+            throw std::invalid_argument("column_coverage: cov must be (n, n, n) and open (n, n)");
+        const int64_t nv = int64_t(V.shape(0)), nf = int64_t(F.shape(0));
+        const int64_t *f = F.data();
+        for (int64_t i = 0; i < 3 * nf; ++i)
+            if (f[i] < 0 || f[i] >= nv) throw std::invalid_argument("column_coverage: face index out of range");
+        const double *v = V.data();
+        float *c = cov.data();
+        int32_t *o = open.data();
+        nb::gil_scoped_release release;
+        column_coverage(v, nv, f, nf, n, s, threads, c, o);
+    }, "V"_a.noconvert(), "F"_a.noconvert(), "n"_a, "s"_a, "threads"_a, "cov"_a.noconvert(), "open"_a.noconvert());
 
     m.def("render_rows", [](const Scene &s, int y0, int y1, int threads, Out<float, -1, -1, 4> rgba,
                             Out<float, -1, -1, 4> aov) {

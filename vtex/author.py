@@ -13,8 +13,9 @@ In both modes the normal of a voxel is the area-weighted mean of the face normal
 surface inside it, and its albedo the area-weighted mean of the mesh's colours there (face or
 vertex colours, or its texture through trimesh), else a given colour.
 
-Work is spent only near the surface: blocks of 4^3 voxels that the surface does not touch are
-decided by one winding number at their centre.
+The volume is exact along ``w``: the core sorts the surface crossings of ``s x s`` columns per
+voxel, and only columns that pass through a hole fall back to winding numbers. The octree is
+then built sparsely (:mod:`vtex._octree`): memory follows the surface, not the volume.
 """
 
 from __future__ import annotations
@@ -24,12 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_int, as_number
-from .texel import _ISOTROPIC, Texel, sggx_from_normals
+from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
 
 __all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
 
 MODES = ("auto", "volume", "surface")
-_BLOCK = 4  # voxels per side of the blocks decided by a single winding number
 
 
 def load_mesh(mesh_or_path):
@@ -153,11 +153,12 @@ def _colour_samples(mesh, faces, bary, default) -> np.ndarray:
 
 
 def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_aspect: bool = True,
-                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 2, seed: int = 0,
+                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 4, seed: int = 0,
                   progress: bool = False) -> dict:
-    """Dense fields of a mesh voxelized over the unit cube: ``density`` (n, n, n), ``normal``
-    (n, n, n, 3), ``albedo`` (n, n, n, 3), ``sggx`` (n, n, n, 6), and ``mode`` (the one used),
-    ``scale``, ``offset``.
+    """A mesh voxelized over the unit cube, sparsely: ``classes`` (n, n, n) uint8 (0 empty,
+    1 inside, 2 given explicitly), ``index`` (m,) the flat indices of the class-2 voxels and
+    ``fields`` (m, 13) their density, normal, albedo and SGGX matrix (the input of
+    :func:`vtex._octree.build`); and ``mode`` (the one used), ``scale``, ``offset``, ``albedo``.
 
     See :meth:`vtex.Texel.from_mesh` for the parameters.
     """
@@ -166,7 +167,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         raise ValueError(f"resolution must be a power of two, got {n}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    subsamples = as_int(subsamples, "subsamples", 1, 8)
+    subsamples = as_int(subsamples, "subsamples", 1, 16)
     default = as_array(albedo, "albedo", (3,))
     mesh = load_mesh(mesh)
     if mode == "auto":
@@ -195,35 +196,40 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         raise ValueError("the mesh's surface lies entirely outside the texel box (check bounds)")
     colours = _colour_samples(mesh, faces, bary, default)
     idx = np.floor(points * n).astype(np.int64)
-    # Sums per surface voxel over the occupied voxels only, then scattered into dense fields.
+    # Means per surface voxel: the normal, the SGGX matrix E[n n^T] of the samples' normals (the
+    # voxel's reflectance ellipsoid) and the colour.
     occupied, inverse, hits = np.unique(np.ravel_multi_index(idx.T, (n, n, n)), return_inverse=True,
                                         return_counts=True)
-    nsum = np.stack([np.bincount(inverse, weights=fn[:, a], minlength=len(occupied)) for a in range(3)], 1).astype(float)
-    # SGGX matrices E[n n^T] of the samples' normals: the voxel's reflectance ellipsoid.
-    outer = sggx_from_normals(fn)
-    ssum = np.stack([np.bincount(inverse, weights=outer[:, a], minlength=len(occupied)) for a in range(6)], 1)
-    sggx = np.empty((n ** 3, 6), np.float32)
-    sggx[:] = _ISOTROPIC
-    sggx[occupied] = ssum / hits[:, None]
-    csum = np.stack([np.bincount(inverse, weights=colours[:, a], minlength=len(occupied)) for a in range(3)], 1)
-    length = np.linalg.norm(nsum, axis=1, keepdims=True)
-    normal = np.zeros((n ** 3, 3), np.float32)
-    normal[occupied] = np.divide(nsum, length, out=np.zeros_like(nsum), where=length > 1e-12)
-    colour = np.empty((n ** 3, 3), np.float32)
-    colour[:] = default
-    colour[occupied] = csum / hits[:, None]
-    surface = np.zeros(n ** 3, bool)
-    surface[occupied] = True
+
+    def per_voxel(values):
+        return np.stack([np.bincount(inverse, weights=values[:, a], minlength=len(occupied))
+                         for a in range(values.shape[1])], 1).astype(np.float64)  # float even when empty
+
+    normal = _normalize(per_voxel(fn))
+    sggx = per_voxel(sggx_from_normals(fn)) / hits[:, None]
+    colour = per_voxel(colours) / hits[:, None]
 
     if mode == "surface":
-        density = np.zeros(n ** 3)
-        area_in = np.bincount(inverse, weights=sample_area, minlength=len(occupied))
-        density[occupied] = np.clip(area_in * thick / h ** 3, 0, 1)
+        classes = np.zeros((n, n, n), np.uint8)
+        classes.flat[occupied] = 2
+        index = occupied
+        density = np.clip(np.bincount(inverse, weights=sample_area, minlength=len(occupied)) * thick / h ** 3, 0, 1)
     else:
-        density = _volume_fraction(V, F, n, surface.reshape(n, n, n), subsamples, progress)
-    return {"density": density.reshape(n, n, n), "normal": normal.reshape(n, n, n, 3),
-            "albedo": colour.reshape(n, n, n, 3), "sggx": sggx.reshape(n, n, n, 6), "mode": mode,
-            "scale": scale, "offset": offset}
+        coverage = _volume_fraction(V, F, n, subsamples, progress)
+        classes = np.full((n, n, n), 2, np.uint8)
+        classes[coverage == 0] = 0
+        classes[coverage == 1] = 1
+        classes.flat[occupied] = 2  # surface voxels carry normals and colours
+        index = np.flatnonzero(classes == 2)
+        density = coverage.ravel()[index]
+        del coverage
+    fields = np.empty((len(index), 13))
+    fields[:, 0] = density
+    fields[:, 1:4], fields[:, 4:7], fields[:, 7:13] = 0, default.astype(np.float32), _ISOTROPIC
+    at = np.searchsorted(index, occupied)
+    fields[at, 1:4], fields[at, 4:7], fields[at, 7:13] = normal, colour, sggx
+    return {"classes": classes, "index": index, "fields": fields, "mode": mode, "scale": scale, "offset": offset,
+            "albedo": default}
 
 
 def _stratified_samples(mesh, per_area: float, seed: int = 0):
@@ -258,53 +264,40 @@ def _stratified_samples(mesh, per_area: float, seed: int = 0):
     return np.concatenate(pts), np.concatenate(fcs), np.concatenate(bcs), np.concatenate(ars)
 
 
-def _dilate(mask: np.ndarray) -> np.ndarray:
-    out = mask.copy()
-    for axis in range(3):
-        out |= np.roll(out, 1, axis) | np.roll(out, -1, axis)
-    return out
+def _volume_fraction(V, F, n, s: int, progress: bool) -> np.ndarray:
+    """(n, n, n) float32 fraction of each voxel inside the mesh (|winding number| > 1/2, so that
+    a mesh wound inside out still has an inside).
 
+    Along s x s columns per voxel the core sorts the surface crossings: exact along ``w``. A
+    column whose crossings do not balance passes through a hole of the mesh; there the voxel
+    centres are decided by libigl's fast winding number, robust to holes and self-intersections.
+    """
+    import os
 
-def _volume_fraction(V, F, n, surface: np.ndarray, s: int, progress: bool) -> np.ndarray:
-    """Fraction of each voxel inside the mesh (|winding number| > 1/2, so that a mesh wound
-    inside out still has an inside) on s^3 sub-samples near the surface, one sample at the
-    centre elsewhere, one per 4^3 block far from it."""
-    import igl
+    from . import _core
 
-    h = 1.0 / n
-    near = surface  # voxels holding surface samples (16 per h^2: only slivers go unsampled)
-    b = min(_BLOCK, n)
-    nb = n // b
-    # A block no surface crosses is all inside or all outside. The one-voxel dilation catches
-    # slivers of surface at block borders that got no sample (np.roll wraps: only more work).
-    block_near = _dilate(near).reshape(nb, b, nb, b, nb, b).any(axis=(1, 3, 5))
-    # Far blocks: one query at the block centre decides the whole block.
-    bc = np.argwhere(~block_near)
-    inside = np.zeros((nb, nb, nb))
-    if len(bc):
-        inside[tuple(bc.T)] = np.abs(igl.fast_winding_number(V, F, (bc + 0.5) * (b * h))) > 0.5
-    expand = lambda x: np.repeat(np.repeat(np.repeat(x, b, 0), b, 1), b, 2)  # blocks -> their voxels
-    frac = expand(inside)
-    # Voxels of near blocks, not at the surface: one query at the voxel centre.
-    in_near_block = expand(block_near)
-    centre = np.argwhere(in_near_block & ~near)
-    if len(centre):
-        frac[tuple(centre.T)] = np.abs(igl.fast_winding_number(V, F, (centre + 0.5) * h)) > 0.5
-    # Voxels at the surface: s^3 stratified sub-samples, in chunks.
-    vox = np.argwhere(near)
-    g = (np.arange(s) + 0.5) / s
-    offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    chunk = max(1, 2 ** 21 // len(offs))
-    starts = range(0, len(vox), chunk)
-    if progress:
-        from tqdm import tqdm
-        starts = tqdm(starts, desc="winding numbers", unit="chunk", leave=False)
-    for c0 in starts:
-        v = vox[c0:c0 + chunk]
-        Q = ((v[:, None, :] + offs[None]) * h).reshape(-1, 3)
-        w = igl.fast_winding_number(V, F, Q).reshape(len(v), len(offs))
-        frac[tuple(v.T)] = (np.abs(w) > 0.5).mean(axis=1)
-    return frac
+    cov = np.empty((n, n, n), np.float32)
+    unbalanced = np.empty((n, n), np.int32)
+    _core.column_coverage(V, F, n, s, os.cpu_count() or 1, cov, unbalanced)
+    columns = np.argwhere(unbalanced > 0)
+    if len(columns):
+        import igl
+
+        chunk = max(1, 2 ** 20 // n)
+        starts = range(0, len(columns), chunk)
+        if progress:
+            from tqdm import tqdm
+            starts = tqdm(starts, desc="winding numbers", unit="chunk", leave=False)
+        z = np.arange(n)
+        for c0 in starts:
+            ij = columns[c0:c0 + chunk]
+            Q = np.empty((len(ij), n, 3))
+            Q[..., 0], Q[..., 1], Q[..., 2] = ij[:, :1], ij[:, 1:], z[None]
+            w = igl.fast_winding_number(V, F, ((Q + 0.5) / n).reshape(-1, 3)).reshape(len(ij), n)
+            share = unbalanced[ij[:, 0], ij[:, 1]] / (s * s)
+            col = cov[ij[:, 0], ij[:, 1]] + share[:, None] * (np.abs(w) > 0.5)
+            cov[ij[:, 0], ij[:, 1]] = np.clip(col, 0, 1)
+    return cov
 
 
 # -- fibres ---------------------------------------------------------------------------------
@@ -441,15 +434,10 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     S = np.stack([np.bincount(inverse, weights=dS * packed[:, a], minlength=len(occupied)) for a in range(6)], 1)
     colour = (1 - F)[:, None] * root + F[:, None] * tip
     C = np.stack([np.bincount(inverse, weights=dS * colour[:, a], minlength=len(occupied)) for a in range(3)], 1)
-    density = np.zeros(n ** 3)
-    density[occupied] = np.clip(length * np.pi * radius ** 2 / h ** 3, 0, 1)
-    sggx = np.empty((n ** 3, 6), np.float32)
-    sggx[:] = _ISOTROPIC
-    sggx[occupied] = S / length[:, None]
-    alb = np.empty((n ** 3, 3), np.float32)
-    alb[:] = root
-    alb[occupied] = C / length[:, None]
-    texel = Texel.from_grid(density.reshape(n, n, n), normal=np.zeros((n, n, n, 3)), albedo=alb.reshape(n, n, n, 3),
-                            sggx=sggx.reshape(n, n, n, 6))
+    classes = np.zeros((n, n, n), np.uint8)
+    classes.flat[occupied] = 2  # only voxels a fibre passes through hold anything
+    fields = np.concatenate([np.clip(length * np.pi * radius ** 2 / h ** 3, 0, 1)[:, None], np.zeros((len(occupied), 3)),
+                             C / length[:, None], S / length[:, None]], axis=1)
+    texel = Texel._from_sparse(classes, occupied, fields, root)
     texel.metadata.update(source="strands", mode="fibres", curves=len(curves), radius=radius)
     return texel

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_int, as_number
+from . import _octree
 from .implicit import Implicit
 
 __all__ = ["Texel"]
@@ -25,23 +26,9 @@ __all__ = ["Texel"]
 _MAX_RESOLUTION = 512
 
 
-def _pool(x: np.ndarray, op) -> np.ndarray:
-    """Reduce 2x2x2 blocks of a (r, r, r, ...) array with a pairwise ufunc (np.add, np.minimum,
-    np.maximum), one axis at a time: elementwise passes, much faster than a strided reduce."""
-    for axis in range(3):
-        even = x[(slice(None),) * axis + (slice(0, None, 2),)]
-        odd = x[(slice(None),) * axis + (slice(1, None, 2),)]
-        x = op(even, odd)
-    return x
-
-
-def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.sqrt(np.einsum("...k,...k->...", v, v))[..., None]  # np.linalg.norm is slow on large arrays
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 1e-12)
-
-
 # SGGX matrices are stored as 6 numbers: S_xx, S_yy, S_zz, S_xy, S_xz, S_yz.
-_ISOTROPIC = np.array([1 / 3, 1 / 3, 1 / 3, 0, 0, 0], np.float32)
+_ISOTROPIC = _octree.ISOTROPIC
+_normalize = _octree.normalize
 
 
 def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
@@ -160,7 +147,16 @@ class Texel:
             if not _psd(S.reshape(-1, 6)) or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
                 raise ValueError("sggx must hold positive semi-definite matrices of trace 1 "
                                  "(normalise them by their trace)")
-        return cls._build(d, nrm, a, S, tolerance)
+        # Voxels equal to empty or full matter with the first voxel's albedo need no statistics.
+        bg = a[0, 0, 0]
+        plain = np.all(nrm == 0, axis=-1) & np.all(a == bg, axis=-1) & np.all(S == _ISOTROPIC, axis=-1)
+        cls_grid = np.full((n, n, n), 2, np.uint8)
+        cls_grid[plain & (d == 0)] = 0
+        cls_grid[plain & (d == 1)] = 1
+        index = np.flatnonzero(cls_grid == 2)
+        fields = np.concatenate([d.reshape(-1, 1)[index], nrm.reshape(-1, 3)[index], a.reshape(-1, 3)[index],
+                                 S.reshape(-1, 6)[index]], axis=1)
+        return cls._from_sparse(cls_grid, index, fields, bg, tolerance)
 
     @classmethod
     def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None, progress: bool = False) -> "Texel":
@@ -190,9 +186,11 @@ class Texel:
         fixed = None if albedo is None else as_array(albedo, "albedo", (3,))
         h = 1.0 / n
         c = (np.arange(n) + 0.5) * h
-        density = np.empty((n, n, n))
-        normal = np.zeros((n, n, n, 3), np.float32)
-        col = np.empty((n, n, n, 3), np.float32)
+        background = np.array([0.8, 0.8, 0.8]) if fixed is None else fixed  # the colour away from the surface
+        # Sparse as it goes: voxels near the surface keep their fields, the others are only
+        # empty (0) or full (1) in the class grid, so memory follows the surface.
+        classes = np.empty((n, n, n), np.uint8)
+        index, fields = [], []
         slab = max(1, 2**21 // (n * n))  # voxels of about 2M points at a time: bounded memory
         starts = range(0, n, slab)
         if progress:
@@ -202,22 +200,21 @@ class Texel:
             i1 = min(n, i0 + slab)
             P = np.stack(np.meshgrid(c[i0:i1], c, c, indexing="ij"), -1).reshape(-1, 3)
             f = shape(P)
-            near = np.abs(f) < 2 * h  # normals and colours matter only near the surface
-            nrm = np.zeros_like(P)
-            nrm[near] = _normalize(shape.gradient(P[near], h=0.25 * h))
-            if fixed is None:
-                cl = np.full_like(P, 0.8)
-                cl[near] = shape.albedo(P[near])
-            else:
-                cl = np.broadcast_to(fixed, P.shape)
-            density[i0:i1] = np.clip(0.5 - f / h, 0, 1).reshape(i1 - i0, n, n)
-            normal[i0:i1] = nrm.reshape(i1 - i0, n, n, 3)
-            col[i0:i1] = cl.reshape(i1 - i0, n, n, 3)
-        return cls.from_grid(density, normal, col)
+            d = np.clip(0.5 - f / h, 0, 1)
+            near = np.flatnonzero(np.abs(f) < 2 * h)  # normals and colours matter only near the surface
+            cls_slab = (d >= 1).astype(np.uint8)
+            cls_slab[near] = 2
+            classes[i0:i1] = cls_slab.reshape(i1 - i0, n, n)
+            q = P[near]
+            nrm = _normalize(shape.gradient(q, h=0.25 * h))
+            cl = shape.albedo(q) if fixed is None else np.broadcast_to(fixed, q.shape)
+            index.append(near + i0 * n * n)
+            fields.append(np.concatenate([d[near, None], nrm, cl, sggx_from_normals(nrm)], axis=1))
+        return cls._from_sparse(classes, np.concatenate(index), np.concatenate(fields), background)
 
     @classmethod
     def from_mesh(cls, mesh, resolution: int = 128, mode: str = "auto", bounds=None, keep_aspect: bool = True,
-                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 2, seed: int = 0,
+                  thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 4, seed: int = 0,
                   progress: bool = False) -> "Texel":
         """Voxelize a mesh (a `trimesh.Trimesh` or a file trimesh reads) into a texel.
 
@@ -228,8 +225,9 @@ class Texel:
         resolution : int
             Voxels per axis, a power of two up to 512.
         mode : {"auto", "volume", "surface"}
-            ``"volume"``: the fraction of each voxel inside the mesh (fast winding number on
-            ``subsamples^3`` samples per surface voxel), for closed meshes. ``"surface"``: the
+            ``"volume"``: the fraction of each voxel inside the mesh (exact along ``w`` on
+            ``subsamples^2`` columns per voxel; libigl's winding number where a column passes
+            through a hole), for closed meshes. ``"surface"``: the
             surface area inside each voxel times `thickness`, for open sheets. ``"auto"``:
             volume when the mesh is watertight. The mode used is in ``metadata["mode"]``.
         bounds : (2, 3) array, optional
@@ -243,7 +241,7 @@ class Texel:
         albedo : (3,) colour
             Used where the mesh has no colours of its own.
         subsamples, seed : int
-            Sub-samples per axis in surface voxels; seed of the surface sampling.
+            Columns per voxel along ``u`` and ``v`` (volume mode); seed of the surface sampling.
         progress : bool
             Show a progress bar.
 
@@ -258,70 +256,20 @@ class Texel:
         from .author import voxelize_mesh
 
         f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
-        texel = cls.from_grid(f["density"], f["normal"], f["albedo"], sggx=f["sggx"])
+        texel = cls._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
         texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f["mode"],
                               scale=f["scale"].tolist(), offset=f["offset"].tolist())
         return texel
 
     @classmethod
-    def _build(cls, d, nrm, alb, S, tol) -> "Texel":
-        # Pyramids, finest first: sums of density, of density-weighted normal and albedo, and
-        # the spread of every field (max - min) used to collapse homogeneous nodes.
-        # float32 pyramids (the stored precision), sums of 8 children at a time: half the memory.
-        d, nrm, alb = d.astype(np.float32), nrm.astype(np.float32), alb.astype(np.float32)
-        L = int(np.log2(d.shape[0]))
-        dsum, nsum, asum, acount = [d], [d[..., None] * nrm], [d[..., None] * alb], [alb]
-        ssum = [d[..., None] * S]
-        dmax, spread = [d], [np.zeros(d.shape, np.float32)]
-        # The spread of all fields, for the collapse test; the full-resolution stack is only
-        # needed to make level 1, so it is dropped as soon as that is done.
-        fields = np.concatenate([d[..., None], nrm, alb, S], axis=-1)
-        fmin, fmax = [None], [None]
-        for level_up in range(L):
-            dsum.append(_pool(dsum[-1], np.add))
-            nsum.append(_pool(nsum[-1], np.add))
-            asum.append(_pool(asum[-1], np.add))
-            acount.append(_pool(acount[-1], np.add))
-            ssum.append(_pool(ssum[-1], np.add))
-            dmax.append(_pool(dmax[-1], np.maximum))
-            fmin.append(_pool(fields if level_up == 0 else fmin[-1], np.minimum))
-            fmax.append(_pool(fields if level_up == 0 else fmax[-1], np.maximum))
-            if level_up == 0:
-                del fields
-            spread.append((fmax[-1] - fmin[-1]).max(axis=-1))
-        # Level k (root 0) is pyramid entry L - k.
-        child, dens, norm, albedo, level, sg = [], [], [], [], [], []
-        coords = np.zeros((1, 3), dtype=np.int64)
-        start = 0
-        offsets = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.int64)
-        for k in range(L + 1):
-            e = L - k
-            i, j, kk = coords.T
-            cells = 8 ** e
-            ds = dsum[e][i, j, kk]
-            dens.append(ds / cells)
-            norm.append(_normalize(nsum[e][i, j, kk]))
-            weighted = asum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
-            plain = acount[e][i, j, kk] / cells
-            albedo.append(np.where(ds[:, None] > 0, weighted, plain))
-            s_w = ssum[e][i, j, kk] / np.maximum(ds, 1e-30)[:, None]
-            sg.append(np.where(ds[:, None] > 0, s_w, _ISOTROPIC))  # no matter: no reflectance there
-            level.append(np.full(len(coords), k, dtype=np.int8))
-            leaf = (dmax[e][i, j, kk] == 0) | (spread[e][i, j, kk] <= tol) if k < L else np.ones(len(coords), bool)
-            ch = np.full(len(coords), -1, dtype=np.int64)
-            inner = np.flatnonzero(~leaf)
-            ch[inner] = start + len(coords) + 8 * np.arange(len(inner))
-            child.append(ch)
-            start += len(coords)
-            coords = (2 * coords[inner][:, None, :] + offsets[None]).reshape(-1, 3)
-            if len(coords) == 0:
-                break
-        def arr(xs, dt):  # read-only: a built octree is not edited in place
-            a = np.ascontiguousarray(np.concatenate(xs).astype(dt))
-            a.setflags(write=False)
-            return a
-        return cls(arr(child, np.int32), arr(dens, np.float32), arr(norm, np.float32), arr(albedo, np.float32),
-                   arr(level, np.int8), d.shape[0], sggx=arr(sg, np.float32))
+    def _from_sparse(cls, classes, index, fields, albedo, tolerance: float = 1e-6) -> "Texel":
+        """The octree of a class grid (0 empty, 1 full matter, both with `albedo`, no normal and
+        an isotropic SGGX matrix; 2 given explicitly by `index` and `fields`, see
+        :func:`vtex._octree.build`)."""
+        constants = np.stack([_octree.constant_fields(0, albedo), _octree.constant_fields(1, albedo)])
+        a = _octree.build(classes, index, fields, constants, tolerance)
+        return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], classes.shape[0],
+                   sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
