@@ -15,9 +15,9 @@ curved_vs_straight  curved-ray time over straight-ray time for the same undistor
 vtk                 vtex's straight path against VTK's CPU ray caster
                     (vtkFixedPointVolumeRayCastMapper) on the same 128^3 density volume.
 threads             whole-image time of the demo scene on one thread and on all of them.
-voxelize            Texel.from_mesh on a ~100k-triangle torus at 128^3 and 256^3 against trimesh's
-                    voxelized(pitch).fill() at the same pitch: time and peak memory, each run in a
-                    child process of its own (peak RSS from wait4).
+voxelize            Texel.from_mesh on a ~100k-triangle torus at 128^3, 256^3 and 512^3 against
+                    trimesh's voxelized(pitch).fill() at the same pitch: time and peak memory, each
+                    run in a child process of its own (peak RSS from wait4).
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -689,7 +689,7 @@ class Bench:
     # -- 6 ------------------------------------------------------------------------------------
     def voxelize(self):
         """Each job runs in a fresh child process: its peak RSS (wait4) is its own."""
-        resolutions = (32, 64) if self.args.quick else (128, 256)
+        resolutions = (32, 64) if self.args.quick else (128, 256, 512)
         mesh_code = ("import trimesh, time, json, numpy as np\n"
                      "mesh = trimesh.creation.torus(1.0, 0.35, major_sections=320, minor_sections=160)\n")
         jobs = {
@@ -721,13 +721,14 @@ class Bench:
                 v, t, b = res["vtex"], res["trimesh"], res["baseline"]
                 rows += [
                     (f"{n}^3 vtex from_mesh", f"{fmt_s(v['seconds'])}   peak {v['peak_rss_mb']:.0f} MB; volume error "
-                                              f"{v['volume'] / v['true_volume'] - 1:+.2%} (fractional coverage, normals, "
+                                              f"{v['volume'] / v['true_volume'] - 1:+.3%} (fractional coverage, normals, "
                                               f"albedo)"),
                     (f"{n}^3 trimesh fill", f"{fmt_s(t['seconds'])}   peak {t['peak_rss_mb']:.0f} MB; volume error "
                                             f"{t['volume'] / t['true_volume'] - 1:+.2%} (binary occupancy)"),
                     (f"{n}^3 vtex / trimesh", f"{v['seconds'] / t['seconds']:8.2f}x time   (process baseline "
                                               f"{b['peak_rss_mb']:.0f} MB: Python, numpy, trimesh and the mesh)"),
                 ]
+
         faces = next(iter(next(iter(out.values())).values()))["faces"] if out else 0
         self.out["voxelize"] = out
         table(f"voxelize: a torus of {faces} triangles   [{self.reproduce('voxelize')}]", rows)

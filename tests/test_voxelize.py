@@ -1,0 +1,167 @@
+"""The volume voxelizer's column coverage (C++ core) and the sparse octree it feeds: exact
+coverage along w against closed forms, edges and vertices on column centres counted once,
+the winding-number fallback at holes, overlapping shells against manifold3d's union, and the
+octree's levels against block means of its finest level."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import vtex
+from vtex import _core
+from vtex.author import _volume_fraction, mesh_boolean
+
+
+def coverage(mesh: trimesh.Trimesh, n: int, s: int, threads: int = 2):
+    V = np.ascontiguousarray(mesh.vertices, np.float64)
+    F = np.ascontiguousarray(mesh.faces, np.int64)
+    cov = np.empty((n, n, n), np.float32)
+    unbalanced = np.empty((n, n), np.int32)
+    _core.column_coverage(V, F, n, s, threads, cov, unbalanced)
+    return cov, unbalanced
+
+
+def overlap(a0, a1, b0, b1):
+    return np.clip(np.minimum(a1, b1) - np.maximum(a0, b0), 0, None)
+
+
+def test_coverage_along_w_is_exact_for_a_box():
+    """A box whose u, v faces lie on voxel faces and whose w extent is arbitrary: every voxel's
+    coverage is its overlap with [z0, z1] in w, a closed form."""
+    n, z0, z1 = 16, 0.3137, 0.8123
+    box = trimesh.creation.box(bounds=[[0.25, 0.125, z0], [0.75, 0.5, z1]])
+    cov, unbalanced = coverage(box, n, 3)
+    k = np.arange(n)
+    along_w = overlap(k / n, (k + 1) / n, z0, z1) * n
+    inside_uv = np.zeros((n, n))
+    inside_uv[4:12, 2:8] = 1
+    np.testing.assert_allclose(cov, inside_uv[:, :, None] * along_w[None, None], atol=2e-6)
+    assert not unbalanced.any()
+
+
+def test_edges_and_vertices_on_column_centres_are_counted_once():
+    """A box whose corners, edges and face diagonals pass exactly through column centres: the
+    top-left rule gives every column through a shared edge or vertex one crossing, so no column
+    is unbalanced, and the 8 x 8 columns of the u, v extent count as 7 x 7 half-open ones, the
+    box's true area."""
+    n, s = 8, 2
+    m = n * s
+    lo, hi = 3.5 / m, 10.5 / m  # column centres sit at (a + 1/2) / m
+    box = trimesh.creation.box(bounds=[[lo, lo, 0.2], [hi, hi, 0.7]])
+    cov, unbalanced = coverage(box, n, s)
+    assert not unbalanced.any()
+    assert cov.sum() / n ** 3 == pytest.approx(box.volume, rel=1e-6)
+    for angle in (np.pi / 4, np.pi / 2):  # diagonals, then edges swapped, through the same centres
+        turned = box.copy()
+        turned.apply_transform(trimesh.transformations.rotation_matrix(angle, [0, 0, 1], [0.5, 0.5, 0]))
+        assert not coverage(turned, n, s)[1].any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_volume_of_rotated_spheres_and_tori_matches_trimesh(seed):
+    rng = np.random.default_rng(seed)
+    R = trimesh.transformations.random_rotation_matrix(rng.uniform(size=3))
+    for mesh in (trimesh.creation.icosphere(subdivisions=4, radius=0.35),
+                 trimesh.creation.torus(0.3, 0.1, major_sections=64, minor_sections=32)):
+        mesh = mesh.copy()
+        mesh.apply_transform(R)
+        mesh.apply_translation([0.5, 0.5, 0.5])
+        cov, unbalanced = coverage(mesh, 32, 4)
+        assert not unbalanced.any()
+        assert cov.sum() / 32 ** 3 == pytest.approx(mesh.volume, rel=1e-3)  # u, v sampled by 128 columns
+
+
+def test_threads_give_identical_coverage():
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    mesh.apply_translation([0.5, 0.5, 0.5])
+    one, _ = coverage(mesh, 16, 4, threads=1)
+    three, _ = coverage(mesh, 16, 4, threads=3)
+    assert np.array_equal(one, three)
+
+
+def test_a_hole_falls_back_to_winding_numbers():
+    """A sphere missing one face: the columns through the hole do not balance, the winding
+    number decides their voxels, and the volume stays that of the closed sphere."""
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    ball.apply_translation([0.5, 0.5, 0.5])
+    top = int(np.argmax(ball.triangles_center[:, 2]))
+    holed = trimesh.Trimesh(ball.vertices, np.delete(ball.faces, top, axis=0), process=False)
+    n, s = 32, 4
+    _, unbalanced = coverage(holed, n, s)
+    assert unbalanced.any()
+    V, F = np.asarray(holed.vertices), np.asarray(holed.faces, np.int64)
+    frac = _volume_fraction(V, F, n, s, progress=False)
+    assert frac.sum() / n ** 3 == pytest.approx(ball.volume, rel=0.01)
+    texel = vtex.Texel.from_mesh(holed, resolution=n, mode="volume", bounds=[[0, 0, 0], [1, 1, 1]])
+    assert float(texel.density[0]) == pytest.approx(ball.volume, rel=0.01)
+
+
+def test_overlapping_shells_count_once():
+    """Two overlapping closed spheres in one mesh (winding number 2 where they overlap) voxelize
+    like their union, computed by manifold3d."""
+    a = trimesh.creation.icosphere(subdivisions=4, radius=0.25)
+    a.apply_translation([0.4, 0.5, 0.5])
+    b = a.copy()
+    b.apply_translation([0.2, 0, 0])
+    both = trimesh.util.concatenate([a, b])
+    cov, unbalanced = coverage(both, 32, 4)
+    assert not unbalanced.any()
+    assert cov.sum() / 32 ** 3 == pytest.approx(mesh_boolean(a, b, "union").volume, rel=1e-3)
+
+
+def test_mesh_octree_levels_are_block_means_of_the_finest():
+    """The sparse build's inner nodes against an independent reduction of its finest level."""
+    mesh = trimesh.creation.torus(1.0, 0.35, major_sections=48, minor_sections=24)
+    texel = vtex.Texel.from_mesh(mesh, resolution=32)
+    fine = texel.level(texel.levels)
+    for k in range(texel.levels):
+        b = 2 ** (texel.levels - k)
+        r = 2 ** k
+        mean = fine["density"].reshape(r, b, r, b, r, b).mean(axis=(1, 3, 5))
+        np.testing.assert_allclose(texel.level(k)["density"], mean, atol=1e-6)
+        dn = (fine["density"][..., None] * fine["normal"]).reshape(r, b, r, b, r, b, 3).sum(axis=(1, 3, 5))
+        norm = np.linalg.norm(dn, axis=-1, keepdims=True)
+        expected = np.divide(dn, norm, out=np.zeros_like(dn), where=norm > 1e-6)
+        got = texel.level(k)["normal"]
+        solid = norm[..., 0] > 1e-3
+        np.testing.assert_allclose(got[solid], expected[solid], atol=1e-4)
+
+
+def test_sparse_octree_matches_for_a_grid_and_its_mesh_path():
+    """The same fields given densely (from_grid) and sparsely (from_mesh's route) build the same
+    octree, node for node."""
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    f = vtex.author.voxelize_mesh(mesh, 16)
+    sparse = vtex.Texel._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
+    n = 16
+    d = np.where(f["classes"] == 1, 1.0, 0.0).ravel()
+    nrm, alb, S = np.zeros((n ** 3, 3)), np.tile(f["albedo"], (n ** 3, 1)), np.tile(vtex.texel._ISOTROPIC, (n ** 3, 1))
+    d[f["index"]] = f["fields"][:, 0]
+    nrm[f["index"]], alb[f["index"]], S[f["index"]] = f["fields"][:, 1:4], f["fields"][:, 4:7], f["fields"][:, 7:13]
+    dense = vtex.Texel.from_grid(d.reshape(n, n, n), nrm.reshape(n, n, n, 3), alb.reshape(n, n, n, 3),
+                                 sggx=S.reshape(n, n, n, 6))
+    assert np.array_equal(sparse.child, dense.child)
+    for name in ("density", "normal", "albedo", "sggx"):
+        np.testing.assert_allclose(getattr(sparse, name), getattr(dense, name), atol=1e-6)
+
+
+def test_column_coverage_refuses_bad_arrays():
+    V = np.zeros((3, 3))
+    cov, op = np.empty((4, 4, 4), np.float32), np.empty((4, 4), np.int32)
+    with pytest.raises(ValueError, match="out of range"):
+        _core.column_coverage(V, np.array([[0, 1, 3]], np.int64), 4, 2, 1, cov, op)
+    with pytest.raises(ValueError, match="must be"):
+        _core.column_coverage(V, np.array([[0, 1, 2]], np.int64), 8, 2, 1, cov, op)
+
+
+@pytest.mark.slow
+def test_512_cubed_voxelizes_within_memory():
+    """The largest resolution: a torus at 512^3 (about 2 GB peak, measured in tools/bench.py),
+    its volume still that of the mesh."""
+    mesh = trimesh.creation.torus(1.0, 0.35, major_sections=160, minor_sections=80)
+    texel = vtex.Texel.from_mesh(mesh, resolution=512)
+    assert texel.resolution == 512
+    assert float(texel.density[0]) / texel.metadata["scale"][0] ** 3 == pytest.approx(mesh.volume, rel=1e-3)
+    assert texel.stats()["ratio"] < 0.05
