@@ -132,6 +132,7 @@ NB_MODULE(_core, m) {
     nb::class_<Scene>(m, "Scene", "A packed scene, ready for the renderer (built by vtex.render).")
         .def("__init__", [](Scene *s, Arr<int32_t, -1> cell_kind, Arr<double, -1, kMaxParams> cell_params,
                             Arr<int32_t, -1> cell_texel, Arr<double, -1, 3> cell_material,
+                            Arr<int32_t, -1, 6> cell_neighbor,
                             Arr<int32_t, -1> node_child, Arr<float, -1> node_density, Arr<float, -1, 3> node_normal,
                             Arr<float, -1, 3> node_albedo, Arr<int32_t, -1> texel_root,
                             Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
@@ -141,6 +142,7 @@ NB_MODULE(_core, m) {
             check_rows(nc, cell_params.shape(0), "cell_params");
             check_rows(nc, cell_texel.shape(0), "cell_texel");
             check_rows(nc, cell_material.shape(0), "cell_material");
+            check_rows(nc, cell_neighbor.shape(0), "cell_neighbor");
             check_rows(nn, node_density.shape(0), "node_density");
             check_rows(nn, node_normal.shape(0), "node_normal");
             check_rows(nn, node_albedo.shape(0), "node_albedo");
@@ -170,6 +172,12 @@ NB_MODULE(_core, m) {
                 c.kappa = cell_material.data()[3 * i];
                 c.specular = cell_material.data()[3 * i + 1];
                 c.shininess = cell_material.data()[3 * i + 2];
+                for (int f = 0; f < 6; ++f) {
+                    int32_t nbr = cell_neighbor.data()[6 * i + f];
+                    if (nbr < -1 || nbr >= int32_t(nc) || nbr == int32_t(i))
+                        throw std::invalid_argument("cell_neighbor[" + std::to_string(i) + "] is out of range");
+                    c.neighbor[f] = nbr;
+                }
                 s->cells.push_back(c);
             }
             s->node_child.assign(node_child.data(), node_child.data() + nn);
@@ -196,7 +204,7 @@ NB_MODULE(_core, m) {
             nb::gil_scoped_release release;
             s->finalize();
         },
-        "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
+        "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "cell_neighbor"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
         "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
         "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })

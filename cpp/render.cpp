@@ -29,9 +29,12 @@ inline Vec3 face_point(int f, double p, double q) {
     return U;
 }
 
-// Quads per side when a curved face is tessellated (tricubic and Barr cells): fine enough for
-// the first Newton guess to be close: entries cost one or two evaluations.
-constexpr int kTessellation = 32;
+// Curved faces (tricubic and Barr cells) are cut into n x n bilinear patches, n a power of two
+// up to kMaxPieces, the smallest whose patches stay within kFlatness x the face's size of the
+// true face (sampled on a kProbe x kProbe grid): close enough that entries cost one or two
+// Newton evaluations, and few patches for the many small cells of a shell.
+constexpr int kMaxPieces = 32, kProbe = 9;
+constexpr double kFlatness = 1e-3;
 
 struct BoundaryHit {
     double t;
@@ -73,18 +76,9 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
     s.boundary.walk(O, D, tmin, tmax, [&](int32_t i) {
         const Scene::BoundaryPrim &b = s.boundary_prims[i];
         if (!hit_box(b.box, O, invD, tmin, tmax)) return false;
-        if (b.bilinear) {
-            double t[2], p[2], q[2];
-            int n = hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
-            for (int k = 0; k < n; ++k) hits.push_back({t[k], i, p[k], q[k]});
-        } else {
-            double t, b1, b2;
-            if (hit_triangle(b.v[0], b.v[1], b.v[2], O, D, tmin, tmax, t, b1, b2)) {
-                double b0 = 1 - b1 - b2;
-                hits.push_back({t, i, b0 * b.pq[0][0] + b1 * b.pq[1][0] + b2 * b.pq[2][0],
-                                b0 * b.pq[0][1] + b1 * b.pq[1][1] + b2 * b.pq[2][1]});
-            }
-        }
+        double t[2], p[2], q[2];
+        int n = hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
+        for (int k = 0; k < n; ++k) hits.push_back({t[k], i, b.p0 + p[k] * b.dp, b.q0 + q[k] * b.dq});
         return false;
     });
 }
@@ -378,7 +372,9 @@ struct Walk {
 };
 
 // Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
-template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double tmax) {
+// `exit_face` gets the face the ray left by, or -1 (stopped inside: opaque, tmax, or stuck).
+template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double tmax, int &exit_face) {
+    exit_face = -1;
     const Cell &cell = w.s.cells[ci];
     const Octree &tree = w.s.texels[cell.texel];
     if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
@@ -414,7 +410,10 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         if (seg.t1 >= tmax) return tmax;
         // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
         double c = st.U[axis];
-        if ((c <= 0 && st.Du[axis] < 0) || (c >= 1 && st.Du[axis] > 0)) return seg.t1;
+        if ((c <= 0 && st.Du[axis] < 0) || (c >= 1 && st.Du[axis] > 0)) {
+            exit_face = 2 * axis + (c >= 1 ? 1 : 0);
+            return seg.t1;
+        }
     }
     return st.t;
 }
@@ -456,6 +455,72 @@ bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int &face, double &t, do
     return false;
 }
 
+// Whether P lies in cell ci (invT converges inside the unit cube, 1e-6 of slack); its U and J.
+bool inside_cell(Walk &w, int ci, Vec3 P, Vec3 &U, Mat3 &J) {
+    const Deformation &T = w.s.cells[ci].T;
+    InverseResult r = inv_T(T, P, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20, 0.25, false);
+    w.acc.evals += r.evals;
+    if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5 + 1e-6) return false;
+    for (int a = 0; a < 3; ++a) U[a] = std::clamp(r.U[a], 0.0, 1.0);
+    J = r.J;
+    return true;
+}
+
+// The cell holding P, among those not yet used on this ray, or -1.
+int locate_cell(Walk &w, Vec3 P, const std::vector<int32_t> &used, Vec3 &U, Mat3 &J) {
+    int found = -1;
+    const Vec3 probe{1, 1, 1};  // a zero-length ray: the boxes that contain P
+    w.s.cell_bvh.walk(P, probe, 0.0, 0.0, [&](int32_t ci) {
+        const Box &b = w.s.cell_boxes[ci];
+        for (int a = 0; a < 3; ++a)
+            if (P[a] < b.lo[a] || P[a] > b.hi[a]) return false;
+        if (std::find(used.begin(), used.end(), ci) != used.end()) return false;
+        if (!inside_cell(w, ci, P, U, J)) return false;
+        found = ci;
+        return true;
+    });
+    return found;
+}
+
+// Walks cell ci from (t, U) and on through shared faces into its neighbours, until the ray
+// leaves through an outer face, stops, or reaches tmax. Each cell walked goes into `done`
+// with the t it was left at, so that its later boundary hits before that are skipped.
+void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
+                    std::vector<std::pair<int32_t, double>> &done, std::vector<int32_t> &seen) {
+    const Scene &s = w.s;
+    for (int hops = 0; ci >= 0 && hops < 1 << 20; ++hops) {
+        const Cell &cell = s.cells[ci];
+        CurvedStepper st{cell.T, w.O, w.D, t};
+        st.U = U;
+        st.set_jacobian(J);
+        if (cell.T.kind == Kind::Bend) {
+            st.kinks[0] = cell.T.p[kPlacementSize + 3];
+            st.kinks[1] = cell.T.p[kPlacementSize + 4];
+        }
+        int exit_face;
+        double t_exit = walk_cell(w, ci, st, tmax, exit_face);
+        w.acc.evals += st.evals;
+        done.push_back({ci, t_exit});
+        if (w.acc.T == 0 || exit_face < 0) return;
+        int next = cell.neighbor[exit_face];
+        if (next < 0) return;
+        // Enter the neighbour through its matching face: same surface, same (p, q).
+        int a = exit_face / 2;
+        U = st.U;
+        U[a] = exit_face % 2 ? 0.0 : 1.0;
+        Vec3 X;
+        s.cells[next].T.eval(U, &X, &J);
+        ++w.acc.evals;
+        Mat3 J_inv;
+        if (!inverse(J, J_inv)) return;
+        double into = (J_inv * w.D)[a];
+        if (exit_face % 2 ? into <= 0 : into >= 0) return;  // grazing the shared face: no way in
+        t = t_exit;
+        ci = next;
+        if (std::find(seen.begin(), seen.end(), ci) == seen.end()) seen.push_back(ci);
+    }
+}
+
 // All cells along the ray in (tmin, tmax), front to back, composited into w.acc.
 void march_cells(Walk &w, double tmin, double tmax) {
     const Scene &s = w.s;
@@ -480,7 +545,8 @@ void march_cells(Walk &w, double tmin, double tmax) {
             const Deformation &T = s.cells[ci].T;
             StraightStepper st{t0, T.A_inv * (w.O + t0 * w.D - T.b), T.A_inv * w.D, T.A_inv};
             for (int a = 0; a < 3; ++a) st.U[a] = std::clamp(st.U[a], 0.0, 1.0);
-            walk_cell(w, ci, st, tmax);
+            int exit_face;
+            walk_cell(w, ci, st, tmax, exit_face);
             if (w.acc.T == 0) return;
         }
         return;
@@ -502,13 +568,10 @@ void march_cells(Walk &w, double tmin, double tmax) {
         if (skip) continue;
         // Faces are oriented outwards (det J > 0): a hit whose face points along the ray is an
         // exit. The first hit of a cell being an exit means the ray starts inside it.
-        Vec3 n_f;
-        if (bt.bilinear) {  // the patch normal dP/dp x dP/dq at the hit
-            Vec3 E = bt.v[3] - bt.v[2] - bt.v[1] + bt.v[0];
-            n_f = cross(bt.v[1] - bt.v[0] + hit.q * E, bt.v[2] - bt.v[0] + hit.p * E);
-        } else {
-            n_f = cross(bt.v[1] - bt.v[0], bt.v[2] - bt.v[0]);
-        }
+        // the patch normal dP/dp x dP/dq at the hit
+        double hp = (hit.p - bt.p0) / bt.dp, hq = (hit.q - bt.q0) / bt.dq;
+        Vec3 E = bt.v[3] - bt.v[2] - bt.v[1] + bt.v[0];
+        Vec3 n_f = cross(bt.v[1] - bt.v[0] + hq * E, bt.v[2] - bt.v[0] + hp * E);
         double facing = dot(bt.face % 2 ? n_f : -n_f, w.D) / (norm(n_f) + 1e-300);
         const Cell &cell = s.cells[bt.cell];
         double t = tmin;
@@ -538,24 +601,18 @@ void march_cells(Walk &w, double tmin, double tmax) {
             }
         }
         seen.push_back(bt.cell);
+        int ci = bt.cell;
         if (start_inside) {  // walk from the origin, found by invT
-            InverseResult r = inv_T(cell.T, w.O + tmin * w.D, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20, 0.25, false);
-            w.acc.evals += r.evals;
-            if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5) continue;
             t = tmin;
-            U = r.U;
-            J = r.J;
+            if (!inside_cell(w, ci, w.O + tmin * w.D, U, J)) {
+                // The origin lies in another cell of the same shell (the ray left through this
+                // one's outer face after crossing shared ones): find it.
+                ci = locate_cell(w, w.O + tmin * w.D, seen, U, J);
+                if (ci < 0) continue;
+                seen.push_back(ci);
+            }
         }
-        CurvedStepper st{cell.T, w.O, w.D, t};
-        st.U = U;
-        st.set_jacobian(J);
-        if (cell.T.kind == Kind::Bend) {
-            st.kinks[0] = cell.T.p[kPlacementSize + 3];
-            st.kinks[1] = cell.T.p[kPlacementSize + 4];
-        }
-        double t_exit = walk_cell(w, bt.cell, st, tmax);
-        w.acc.evals += st.evals;
-        done.push_back({bt.cell, t_exit});
+        walk_connected(w, ci, t, U, J, tmax, done, seen);
         if (w.acc.T == 0) break;
     }
     w.scratch.resize(base);
@@ -604,42 +661,72 @@ void Scene::finalize() {
         o.albedo = node_albedo.data();
     }
     boundary_prims.clear();
+    cell_boxes.assign(cells.size(), Box{});
     std::vector<Box> boxes;
     for (size_t ci = 0; ci < cells.size(); ++ci) {
         const Deformation &T = cells[ci].T;
         bool bilinear = T.kind == Kind::Affine || T.kind == Kind::Trilinear;
-        int n = bilinear ? 1 : kTessellation;
-        for (int f = 0; f < 6; ++f)
+        Box &cell_box = cell_boxes[ci];
+        for (int f = 0; f < 6; ++f) {
+            // The face sampled on a kProbe x kProbe grid: the cell's box, and how curved it is.
+            Vec3 X[kProbe][kProbe];
+            for (int j = 0; j < kProbe; ++j)
+                for (int i = 0; i < kProbe; ++i) {
+                    T.eval(face_point(f, double(i) / (kProbe - 1), double(j) / (kProbe - 1)), &X[i][j], nullptr);
+                    cell_box.grow(X[i][j]);
+                }
+            if (cells[ci].neighbor[f] >= 0) continue;  // shared with a neighbour: not outer boundary
+            int n = 1;
+            if (!bilinear) {
+                Box fb;
+                for (auto &row : X)
+                    for (Vec3 x : row) fb.grow(x);
+                double size = norm(fb.hi - fb.lo);
+                // Largest distance of the probe points from the bilinear pieces of an m x m cut.
+                auto deviation = [&](int m) {
+                    int step = (kProbe - 1) / m;
+                    double worst = 0;
+                    for (int j = 0; j < kProbe; ++j)
+                        for (int i = 0; i < kProbe; ++i) {
+                            int i0 = std::min(i / step, m - 1) * step, j0 = std::min(j / step, m - 1) * step;
+                            double a = double(i - i0) / step, b = double(j - j0) / step;
+                            Vec3 bil = (1 - a) * (1 - b) * X[i0][j0] + a * (1 - b) * X[i0 + step][j0] +
+                                       (1 - a) * b * X[i0][j0 + step] + a * b * X[i0 + step][j0 + step];
+                            worst = std::max(worst, norm(bil - X[i][j]));
+                        }
+                    return worst;
+                };
+                const double tol = kFlatness * size;
+                double dev = deviation(2);
+                n = 2;
+                if (dev > tol) {
+                    dev = deviation(4);
+                    n = 4;
+                }
+                while (dev > tol && n < kMaxPieces) {  // beyond the probe: deviations shrink as 1/n^2
+                    n *= 2;
+                    dev /= 4;
+                }
+            }
             for (int j = 0; j < n; ++j)
                 for (int i = 0; i < n; ++i) {
-                    double p0 = double(i) / n, p1 = double(i + 1) / n, q0 = double(j) / n, q1 = double(j + 1) / n;
-                    double quad[4][2] = {{p0, q0}, {p1, q0}, {p0, q1}, {p1, q1}};
-                    Vec3 X[4];
-                    for (int v = 0; v < 4; ++v) T.eval(face_point(f, quad[v][0], quad[v][1]), &X[v], nullptr);
-                    if (bilinear) {
-                        // A bilinear patch lies in the convex hull of its corners: their box bounds it.
-                        Box box;
-                        for (Vec3 x : X) box.grow(x);
-                        BoundaryPrim b{int32_t(ci), f, true, box, {X[0], X[1], X[2], X[3]}, {}};
-                        boundary_prims.push_back(b);
-                        boxes.push_back(box);
-                        continue;
+                    double p0 = double(i) / n, q0 = double(j) / n, d = 1.0 / n;
+                    BoundaryPrim b{int32_t(ci), f, bilinear, {}, {}, p0, q0, d, d};
+                    const double pq[4][2] = {{p0, q0}, {p0 + d, q0}, {p0, q0 + d}, {p0 + d, q0 + d}};
+                    for (int v = 0; v < 4; ++v) {
+                        T.eval(face_point(f, pq[v][0], pq[v][1]), &b.v[v], nullptr);
+                        b.box.grow(b.v[v]);  // a bilinear patch lies in the convex hull of its corners
                     }
-                    // Two triangles per quad, wound so that their normal points along +axis(f).
-                    const int tris[2][3] = {{0, 1, 3}, {0, 3, 2}};
-                    for (const auto &ids : tris) {
-                        BoundaryPrim b{int32_t(ci), f, false, {}, {X[ids[0]], X[ids[1]], X[ids[2]], {}}, {}};
-                        for (int v = 0; v < 3; ++v) {
-                            b.pq[v][0] = quad[ids[v]][0];
-                            b.pq[v][1] = quad[ids[v]][1];
-                            b.box.grow(b.v[v]);
-                        }
-                        Box box = b.box;
-                        boundary_prims.push_back(b);
-                        boxes.push_back(box);
-                    }
+                    boundary_prims.push_back(b);
+                    boxes.push_back(b.box);
                 }
+        }
+        // Curved faces may bulge between probe points: a margin keeps the box around the cell.
+        Vec3 margin = (bilinear ? 1e-9 : 0.02) * (cell_box.hi - cell_box.lo);
+        cell_box.lo = cell_box.lo - margin;
+        cell_box.hi = cell_box.hi + margin;
     }
+    cell_bvh.build(cell_boxes);
     boundary.build(boxes);
     boxes.clear();
     for (const Triangle &t : mesh_tris) {

@@ -25,6 +25,10 @@ struct Cell {
     Deformation T;
     int32_t texel = 0;
     double kappa = 1, specular = 0, shininess = 1;  // optical density scale and Phong terms
+    // The cell across each face (2 axis + side), or -1. Across face 2a + s the neighbour's
+    // face 2a + (1 - s) is the same surface with the same (p, q): a ray leaving here enters
+    // there with U_a = 1 - s and the other coordinates unchanged, without a new intersection.
+    int32_t neighbor[6] = {-1, -1, -1, -1, -1, -1};
 };
 
 struct Light {
@@ -66,20 +70,23 @@ struct Scene {
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess
 
-    // Built by finalize(): the cell boundaries and a BVH over them, a BVH over the meshes.
-    // A boundary primitive is a whole bilinear face (affine and trilinear cells: intersected
-    // exactly) or a triangle of a tessellated curved face (p, q interpolated at its vertices).
+    // Built by finalize(): the outer boundary of the cells (faces without a neighbour) and a
+    // BVH over it, a BVH over the cells' boxes (which cell holds a point), one over the meshes.
+    // A boundary primitive is a bilinear patch over [p0, p0 + dp] x [q0, q0 + dq] of a face:
+    // the whole face of an affine or trilinear cell (then intersected exactly), or one of the
+    // n x n pieces of a curved face, n chosen per face from how far it is from bilinear.
     struct BoundaryPrim {
         int32_t cell, face;
-        bool bilinear;
-        Box box;           // tested before the primitive itself (BVH leaves hold several)
-        Vec3 v[4];         // bilinear: corners (0,0), (1,0), (0,1), (1,1); triangle: 3 vertices
-        double pq[3][2];   // triangle: face coordinates of its vertices
+        bool exact;        // the patch is the face itself
+        Box box;           // tested before the patch itself (BVH leaves hold several)
+        Vec3 v[4];         // corners at (p0, q0), (p0 + dp, q0), (p0, q0 + dq), (p0 + dp, q0 + dq)
+        double p0, q0, dp, dq;
     };
     std::vector<BoundaryPrim> boundary_prims;
-    Bvh boundary, meshes;
+    std::vector<Box> cell_boxes;
+    Bvh boundary, cell_bvh, meshes;
 
-    // Builds the boundary primitives (curved faces tessellated by kind) and both BVHs.
+    // Builds the boundary primitives (curved faces tessellated adaptively) and the BVHs.
     void finalize();
 };
 

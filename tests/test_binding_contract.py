@@ -182,7 +182,7 @@ def scene_arrays() -> dict:
     params[0, :12] = deform.Affine().params
     child = np.array([1] + [-1] * 8, np.int32)
     return dict(cell_kind=np.array([0], np.int32), cell_params=params, cell_texel=np.array([0], np.int32),
-                cell_material=np.array([[100.0, 0.3, 32.0]]), node_child=child,
+                cell_material=np.array([[100.0, 0.3, 32.0]]), cell_neighbor=np.full((1, 6), -1, np.int32), node_child=child,
                 node_density=np.full(9, 0.5, np.float32), node_normal=np.zeros((9, 3), np.float32),
                 node_albedo=np.full((9, 3), 0.8, np.float32), texel_root=np.array([0], np.int32),
                 mesh_tris=np.zeros((0, 3, 3)), mesh_material=np.zeros((0, 5), np.float32),

@@ -25,7 +25,7 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
         raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
-    kinds, params, cell_texel, material = [], [], [], []
+    kinds, params, cell_texel, material, neighbor = [], [], [], [], []
     child, dens, norm, alb, roots = [], [], [], [], []
     offset = 0
     texel_index = {}
@@ -52,6 +52,9 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
             params.append(block)
             cell_texel.append(local[tid])
             material.append([shell.kappa, shell.specular, shell.shininess])
+        first = len(kinds) - len(shell.deformations)  # neighbours index the shell's cells: shift them
+        nb = np.full((len(shell.deformations), 6), -1, np.int64) if shell.neighbors is None else shell.neighbors
+        neighbor.append(np.where(nb >= 0, nb + first, -1))
     tris = [m.triangles() for m in scene.meshes]
     mats = [np.column_stack([m.face_colors(), np.full(len(m.faces), m.specular), np.full(len(m.faces), m.shininess)])
             for m in scene.meshes]
@@ -62,6 +65,7 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
         cell_params=np.array(params, np.float64).reshape(-1, _core.MAX_PARAMS),
         cell_texel=np.array(cell_texel, np.int32),
         cell_material=np.array(material, np.float64).reshape(-1, 3),
+        cell_neighbor=cat(neighbor, (0, 6), np.int32),
         node_child=cat(child, (0,), np.int32), node_density=cat(dens, (0,), np.float32),
         node_normal=cat(norm, (0, 3), np.float32), node_albedo=cat(alb, (0, 3), np.float32),
         texel_root=np.array(roots, np.int32),

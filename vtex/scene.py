@@ -220,10 +220,15 @@ class Shell:
         Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
     samples : int
         Lattice size of the fold check.
+    neighbors : (C, 6) int array, optional
+        The cell across each face ``2 axis + side`` (``-1``: none), for cells that share faces:
+        across face ``2a + s`` the neighbour's face ``2a + 1 - s`` must be the same surface with
+        the same face coordinates. A ray then passes from cell to cell without a new
+        intersection, and only the outer boundary is intersected. :meth:`from_surface` fills it.
     """
 
     def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
-                 shininess: float = 32.0, check: bool = True, samples: int = 8):
+                 shininess: float = 32.0, check: bool = True, samples: int = 8, neighbors=None):
         deformations = [deformations] if isinstance(deformations, Deformation) else list(deformations)
         texels = [texels] if isinstance(texels, Texel) else list(texels)
         if not deformations:
@@ -252,6 +257,15 @@ class Shell:
                 listed = ", ".join(f"cell {i} (min det J = {d:.3g})" for i, d in folds[:10])
                 raise ValueError(f"{len(folds)} cell(s) fold (det J <= 0), so the mapping is not bijective: "
                                  f"{listed}. Reduce the distortion or the shell height of those cells.")
+        if neighbors is not None:
+            nb = np.asarray(neighbors)
+            if nb.shape != (len(deformations), 6) or not np.issubdtype(nb.dtype, np.integer):
+                raise ValueError(f"neighbors must be an integer array of shape ({len(deformations)}, 6), got "
+                                 f"{nb.dtype} of shape {nb.shape}")
+            if nb.min() < -1 or nb.max() >= len(deformations) or np.any(nb == np.arange(len(nb))[:, None]):
+                raise ValueError("neighbors must hold cell indices of this shell (not the cell itself) or -1")
+            neighbors = np.ascontiguousarray(nb, np.int64)
+        self.neighbors = neighbors
         self.deformations: list[Deformation] = deformations
         self.texels: list[Texel] = texels
         self.texel_ids = ids
@@ -278,7 +292,7 @@ class Shell:
     def transformed(self, M, t) -> "Shell":
         """The shell moved by a similarity (which keeps every det J positive: no new check)."""
         return Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
-                     self.kappa, self.specular, self.shininess, check=False)
+                     self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors)
 
 
 @dataclass
