@@ -52,6 +52,9 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
             params.append(block)
             cell_texel.append(local[tid])
             material.append([shell.kappa, shell.specular, shell.shininess])
+        if shell.density_scale is not None:
+            for k, f in enumerate(shell.density_scale):
+                material[len(material) - len(shell.deformations) + k][0] *= f
         first = len(kinds) - len(shell.deformations)  # neighbours index the shell's cells: shift them
         nb = np.full((len(shell.deformations), 6), -1, np.int64) if shell.neighbors is None else shell.neighbors
         neighbor.append(np.where(nb >= 0, nb + first, -1))

@@ -220,6 +220,8 @@ class Shell:
         Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
     samples : int
         Lattice size of the fold check.
+    density_scale : (C,) array, optional
+        Per-cell factor on `kappa` (thinner or denser fur in places).
     neighbors : (C, 6) int array, optional
         The cell across each face ``2 axis + side`` (``-1``: none), for cells that share faces:
         across face ``2a + s`` the neighbour's face ``2a + 1 - s`` must be the same surface with
@@ -228,7 +230,8 @@ class Shell:
     """
 
     def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
-                 shininess: float = 32.0, check: bool = True, samples: int = 8, neighbors=None):
+                 shininess: float = 32.0, check: bool = True, samples: int = 8, neighbors=None,
+                 density_scale=None):
         deformations = [deformations] if isinstance(deformations, Deformation) else list(deformations)
         texels = [texels] if isinstance(texels, Texel) else list(texels)
         if not deformations:
@@ -266,6 +269,12 @@ class Shell:
                 raise ValueError("neighbors must hold cell indices of this shell (not the cell itself) or -1")
             neighbors = np.ascontiguousarray(nb, np.int64)
         self.neighbors = neighbors
+        if density_scale is not None:
+            density_scale = as_array(density_scale, "density_scale", (len(deformations),))
+            if np.any(density_scale < 0):
+                raise ValueError("density_scale must be non-negative")
+        self.density_scale = density_scale
+        self.surface, self.heights = None, None  # the base grid and heights, for shells from_surface
         self.deformations: list[Deformation] = deformations
         self.texels: list[Texel] = texels
         self.texel_ids = ids
@@ -292,7 +301,81 @@ class Shell:
     def transformed(self, M, t) -> "Shell":
         """The shell moved by a similarity (which keeps every det J positive: no new check)."""
         return Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
-                     self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors)
+                     self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors,
+                     density_scale=self.density_scale)
+
+    @classmethod
+    def from_surface(cls, surface, height, texels, *, kind: str = "trilinear", tiling=(1, 1), comb=None,
+                     seed: int = 0, rotations: bool = True, density_scale=None, folds: str = "raise",
+                     kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0) -> "Shell":
+        """A shell of texels laid over a base surface (see :mod:`vtex.mapping`).
+
+        Parameters
+        ----------
+        surface : vtex.surfaces.QuadGrid
+            The base surface; every quad (after `tiling`) becomes one cell.
+        height : float, array or callable
+            Shell thickness: one value, one per vertex of the tiled grid, or ``f(points)``.
+        texels : Texel, list of Texel, or TexelLibrary
+            Each cell shows one, chosen at random (seeded).
+        kind : {"trilinear", "tricubic"}
+            Trilinear cells through the offset corners, or tricubic cells from the B-spline of
+            the grid (neighbours join smoothly).
+        tiling : (a, b)
+            Cells per quad of `surface` along ``u`` and ``v``.
+        comb : (3,) vector, array or callable, optional
+            Direction the strands lean towards (its tangential part tilts them).
+        seed, rotations : int, bool
+            Seed of the texel choice, and whether each cell also turns its texel by a random
+            quarter turn about ``w``.
+        density_scale : float, array or callable, optional
+            Per-vertex factor on `kappa`; a cell takes the mean of its four.
+        folds : {"raise", "clamp"}
+            What to do when a height folds a cell: raise :class:`vtex.mapping.FoldError`
+            (which cells, and how far their height may go), or lower the height there.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+        >>> shell = vtex.Shell.from_surface(vtex.surfaces.torus(1, 0.3, cells=(12, 6)), 0.1, tex)
+        >>> len(shell.deformations), shell.neighbors[0].tolist()  # every side face is shared
+        (72, [66, 6, 5, 1, -1, -1])
+        """
+        from . import mapping
+        from .surfaces import QuadGrid
+
+        if not isinstance(surface, QuadGrid):
+            raise TypeError(f"surface must be a vtex.surfaces.QuadGrid, got {type(surface).__name__}")
+        t = np.atleast_1d(np.asarray(tiling))
+        t = np.repeat(t, 2) if t.shape == (1,) else t
+        if t.shape != (2,):
+            raise ValueError(f"tiling must be one count or (a, b), got {np.asarray(tiling).tolist()}")
+        grid = surface.refined(int(t[0]), int(t[1]))
+        at_points = lambda v: v(grid.points) if callable(v) else v
+        cells, nb, top, h = mapping.build(grid, at_points(height), kind, at_points(comb), folds)
+        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
+        scale = None
+        if density_scale is not None:
+            ds = mapping._per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
+            scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
+        shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
+        shell.surface, shell.heights = grid, h
+        return shell
+
+    def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> "Mesh":
+        """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
+        quads each) as an opaque :class:`Mesh`: the surface the strands grow from, exactly."""
+        r = as_int(resolution, "resolution", 1, 64)
+        g = np.linspace(0, 1, r + 1)
+        uu, vv = np.meshgrid(g, g, indexing="ij")
+        U = np.stack([uu.ravel(), vv.ravel(), np.zeros(uu.size)], 1)
+        idx = np.arange((r + 1) ** 2).reshape(r + 1, r + 1)
+        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+        quad = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+        verts = np.concatenate([T.forward(U) for T in self.deformations])
+        faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
+        return Mesh(verts, faces, color, **kw)
 
 
 @dataclass

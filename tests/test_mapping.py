@@ -1,0 +1,175 @@
+"""Shells over base surfaces: surface normals against closed forms, offsets, the face contract
+between neighbouring cells (same surface, and matching tangents for tricubic cells), B-spline
+reproduction of planes, the fold report and clamp, and the adjacency walk against independent
+per-cell intersections."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vtex
+from vtex import _core, surfaces
+from vtex.mapping import FoldError, offset
+from vtex.render import pack
+
+
+@pytest.fixture(scope="module")
+def ball():
+    return vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+
+
+@pytest.mark.parametrize("make, radial", [
+    (lambda: surfaces.sphere(1.5, cells=(16, 8)), lambda X: X / np.linalg.norm(X, axis=-1, keepdims=True)),
+    (lambda: surfaces.cylinder(0.5, 2.0, cells=(16, 4)),
+     lambda X: np.concatenate([X[..., :2], 0 * X[..., 2:]], -1) / np.linalg.norm(X[..., :2], axis=-1, keepdims=True)),
+])
+def test_parametric_normals_are_the_closed_form_radial_ones(make, radial):
+    g = make()
+    np.testing.assert_allclose(g.normals, radial(g.points), atol=1e-12)
+
+
+def test_torus_normals_point_away_from_the_tube_axis_and_agree_with_differences():
+    g = surfaces.torus(1.0, 0.3, cells=(32, 16))
+    ring = g.points.copy()
+    ring[..., 2] = 0
+    ring = ring / np.linalg.norm(ring, axis=-1, keepdims=True)  # nearest point of the tube's axis circle
+    np.testing.assert_allclose(g.normals, (g.points - ring) / 0.3, atol=1e-12)
+    numeric = surfaces.QuadGrid(g.points, wrap_u=True, wrap_v=True).normals  # central differences
+    assert np.min(np.einsum("ijk,ijk->ij", numeric, g.normals)) > 0.99
+
+
+def test_heightfield_normals_are_upward_and_match_the_gradient():
+    h = lambda x, y: 0.2 * np.sin(2 * x) * np.cos(y)
+    g = surfaces.heightfield(h, size=2.0)
+    x, y = g.points[..., 0], g.points[..., 1]
+    grad = np.stack([-0.4 * np.cos(2 * x) * np.cos(y), 0.2 * np.sin(2 * x) * np.sin(y), np.ones_like(x)], -1)
+    grad /= np.linalg.norm(grad, axis=-1, keepdims=True)
+    inner = (slice(1, -1), slice(1, -1))
+    assert np.min(np.einsum("ijk,ijk->ij", g.normals[inner], grad[inner])) > 0.9995
+
+
+def test_wrapping_needs_a_repeated_row():
+    X = surfaces.plane(cells=4).points
+    with pytest.raises(ValueError, match="wrap_u=True needs"):
+        surfaces.QuadGrid(X, wrap_u=True)
+
+
+def test_refined_parametric_grids_evaluate_the_formula():
+    g = surfaces.sphere(2.0, cells=(8, 4)).refined(3, 2)
+    assert g.cells == (24, 8)
+    np.testing.assert_allclose(np.linalg.norm(g.points, axis=-1), 2.0, atol=1e-12)
+
+
+def test_offset_keeps_the_strand_length_and_leans_with_the_comb():
+    g = surfaces.plane(size=2, cells=4)
+    top, d = offset(g, 0.3, comb=[1.0, 0.0, 5.0])  # only the tangential part (x) tilts
+    np.testing.assert_allclose(np.linalg.norm(top - g.points, axis=-1), 0.3, atol=1e-12)
+    np.testing.assert_allclose(d[0, 0], np.array([1.0, 0, 1.0]) / np.sqrt(2), atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["trilinear", "tricubic"])
+@pytest.mark.parametrize("make", [lambda: surfaces.torus(1.0, 0.35, cells=(12, 6)),
+                                  lambda: surfaces.heightfield(0.1 * np.sin(np.arange(81.0).reshape(9, 9)), size=2)])
+def test_neighbours_share_their_faces(kind, make, ball, rng):
+    """The adjacency contract: across face 2a + 1 of a cell, face 2a of its neighbour is the same
+    surface at the same (p, q); tricubic cells also match their tangents across it."""
+    grid = make()
+    shell = vtex.Shell.from_surface(grid, 0.05, ball, kind=kind)
+    pq = rng.uniform(size=(20, 2))
+    for c, nb in enumerate(shell.neighbors):
+        for a in (0, 1):  # u and v faces
+            n = nb[2 * a + 1]
+            if n < 0:
+                continue
+            here = np.insert(pq, a, 1.0, axis=1)
+            there = np.insert(pq, a, 0.0, axis=1)
+            np.testing.assert_allclose(shell.deformations[c].forward(here), shell.deformations[n].forward(there),
+                                       atol=1e-12)
+            if kind == "tricubic":
+                J1, J2 = shell.deformations[c].jacobian(here), shell.deformations[n].jacobian(there)
+                np.testing.assert_allclose(J1, J2, atol=1e-9)
+            assert shell.neighbors[n][2 * a] == c
+
+
+def test_tricubic_cells_of_a_flat_regular_grid_are_affine(ball, rng):
+    """Uniform B-splines reproduce linear functions: over a flat regular grid the tricubic
+    shell is the same map as the trilinear one."""
+    g = surfaces.plane(size=2, cells=6)
+    cubic = vtex.Shell.from_surface(g, 0.2, ball, kind="tricubic")
+    linear = vtex.Shell.from_surface(g, 0.2, ball, kind="trilinear")
+    U = rng.uniform(size=(50, 3))
+    for Tc, Tl in zip(cubic.deformations, linear.deformations):
+        np.testing.assert_allclose(Tc.forward(U), Tl.forward(U), atol=1e-12)
+
+
+def test_a_height_that_folds_is_reported_with_how_far_it_may_go(ball):
+    """On a torus of radii 1 and 0.35 the inner equator is concave with radius of curvature
+    0.65 along the ring: a height of 0.9 folds the cells there, not those outside."""
+    grid = surfaces.torus(1.0, 0.35, cells=(24, 12))
+    with pytest.raises(FoldError) as err:
+        vtex.Shell.from_surface(grid, 0.9, ball)
+    cells = err.value.cells
+    assert cells and "folds above" in str(err.value)
+    nv = grid.cells[1]
+    theta = 2 * np.pi * (np.array([c for c, _, _ in cells]) % nv + 0.5) / nv
+    assert np.all(np.cos(theta) < 0)  # all on the inner half of the tube
+    for _, d, f in cells:
+        assert d <= 0 and 0.3 < f < 1
+
+
+def test_folds_clamp_lowers_only_the_heights_that_fold(ball):
+    grid = surfaces.torus(1.0, 0.35, cells=(24, 12))
+    shell = vtex.Shell.from_surface(grid, 0.9, ball, folds="clamp")
+    assert all(T.min_det(6)[0] > 0 for T in shell.deformations)
+    outer = np.cos(2 * np.pi * np.linspace(0, 1, 13)) > 0.5
+    assert np.all(shell.heights[:, outer] == 0.9)
+    assert shell.heights[:, ~outer].min() < 0.9
+
+
+def test_adjacency_walk_matches_independent_cells(ball):
+    """The same cells rendered with face adjacency (only the outer boundary intersected) and as
+    independent cells (every face intersected): the same picture, fewer boundary primitives."""
+    fur = vtex.author.strands(vtex.author.tuft(count=60, seed=3, spread=0.45, height=0.95), radius=0.012,
+                              resolution=16)
+    joined = vtex.Shell.from_surface(surfaces.torus(1.0, 0.35, cells=(16, 8)), 0.15, fur, kappa=60)
+    apart = vtex.Shell(joined.deformations, joined.texels, joined.texel_ids, joined.kappa, check=False)
+    images, prims = [], []
+    for shell in (joined, apart):
+        scene = vtex.Scene(camera=vtex.Camera(eye=(0, -3.2, 2.2), target=(0, 0, 0)), shells=[shell],
+                           lights=[vtex.DirectionalLight()])
+        images.append(vtex.render(scene, 96, 96, threads=2))
+        prims.append(pack(scene).n_boundary_prims)
+    assert prims[0] == 2 * len(joined.deformations) and prims[1] == 6 * len(joined.deformations)
+    np.testing.assert_allclose(images[0].rgba, images[1].rgba, atol=1e-5)
+
+
+def test_a_ray_leaves_and_reenters_a_concave_shell():
+    """A radial ray through both sides of a torus shell (no base mesh) crosses the shell four
+    times: four runs of cells, each leaving where the offset torus ends (closed form: the ray
+    runs along grid vertices), and Beer-Lambert over four unit crossings of w."""
+    R, r, h, kappa = 1.0, 0.3, 0.1, 0.1
+    shell = vtex.Shell.from_surface(surfaces.torus(R, r, cells=(64, 32)), h, vtex.Texel.from_grid(np.ones((2, 2, 2))),
+                                    kappa=kappa, rotations=False)
+    out = _core.trace_ray(pack(vtex.Scene(shells=[shell])), np.array([-3.0, 1e-9, 1e-9]), np.array([1.0, 0, 0]))
+    t = np.array(out["t"])
+    breaks = np.flatnonzero(np.diff(t) > 0.05)
+    ends = np.append(t[breaks], t[-1])
+    np.testing.assert_allclose(ends, [3 - (R + r), 3 - (R - r - h), 3 + (R - r), 3 + (R + r + h)], atol=1e-6)
+    assert out["transmittance"] == pytest.approx(np.exp(-4 * kappa), rel=1e-6)
+
+
+def test_bad_surface_arguments_are_refused(ball):
+    g = surfaces.plane(cells=2)
+    with pytest.raises(TypeError, match="surface must be"):
+        vtex.Shell.from_surface("plane", 0.1, ball)
+    with pytest.raises(ValueError, match="height must be positive"):
+        vtex.Shell.from_surface(g, -0.1, ball)
+    with pytest.raises(ValueError, match="height"):
+        vtex.Shell.from_surface(g, np.ones((2, 2)), ball)  # the grid has 3 x 3 vertices
+    with pytest.raises(ValueError, match="kind must be one of"):
+        vtex.Shell.from_surface(g, 0.1, ball, kind="prism-ish")
+    with pytest.raises(ValueError, match="texels is empty"):
+        vtex.Shell.from_surface(g, 0.1, [])
+    with pytest.raises(ValueError, match="minor"):
+        surfaces.torus(1.0, 1.5)

@@ -1,0 +1,222 @@
+"""Mapping texels onto base surfaces: shells of deformed cells over a quad grid.
+
+The shell over a :class:`~vtex.surfaces.QuadGrid` offsets every grid point along its normal
+(tilted where the fur is combed) by a height, constant or per vertex. Quad ``(i, j)`` and its
+offset become one cell:
+
+- ``kind="trilinear"``: the 8 corners, base and top;
+- ``kind="tricubic"``: base and top grids read as uniform bicubic B-spline control nets,
+  converted cell by cell into Bezier patches, and joined linearly in ``w``: neighbouring cells
+  meet with matching tangents (C^2 across the surface), so strands do not kink at cell borders.
+
+Cells share their side faces with their neighbours (across seams too, on wrapping grids), so
+a ray passes from cell to cell without new intersections. Heights that fold a cell (``det J
+<= 0``) are reported with how far they may go, or clamped, never rendered silently.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import as_array, as_int
+from .deform import Tricubic, Trilinear
+from .surfaces import QuadGrid
+from .texel import Texel
+
+__all__ = ["offset", "shell_cells", "FoldError"]
+
+KINDS = ("trilinear", "tricubic")
+FOLDS = ("raise", "clamp")
+
+
+class FoldError(ValueError):
+    """Heights that fold cells; ``cells`` lists ``(cell, min det J, safe height fraction)``."""
+
+    def __init__(self, message: str, cells: list):
+        super().__init__(message)
+        self.cells = cells
+
+
+def _per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(shape, float(a))
+    a = as_array(a, name, shape)
+    if positive and np.any(a <= 0):
+        raise ValueError(f"{name} must be positive, got a minimum of {a.min():g}")
+    if not positive and np.any(a < 0):
+        raise ValueError(f"{name} must be non-negative, got a minimum of {a.min():g}")
+    return a
+
+
+def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
+    """The top grid of a shell: every point moved by `height` along its normal, tilted by the
+    tangential part of `comb` (a (3,) vector or one per vertex; ``None``: straight up).
+
+    The strand length stays `height`: the direction ``normalize(N + comb_t)`` is unit.
+    Returns ``(top, direction)``, both ``(nu + 1, nv + 1, 3)``.
+    """
+    shape = grid.points.shape[:2]
+    h = _per_vertex(height, shape, "height", positive=True)
+    N = grid.normals
+    if comb is None:
+        d = N
+    else:
+        c = np.asarray(comb, np.float64)
+        c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
+        tangential = c - np.einsum("ijk,ijk->ij", c, N)[..., None] * N
+        d = N + tangential
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return grid.points + h[..., None] * d, d
+
+
+def _phantom(P: np.ndarray, axis: int, wrap: bool) -> np.ndarray:
+    """The control net padded by one point at each end along `axis`: the wrapped neighbours,
+    or reflections ``2 P_0 - P_1`` that make the B-spline interpolate the border."""
+    if wrap:  # the last row repeats the first: drop it, then wrap around
+        core = np.take(P, range(P.shape[axis] - 1), axis=axis)
+        return np.concatenate([np.take(core, [-1], axis=axis), core, np.take(core, [0, 1], axis=axis)], axis=axis)
+    first = 2 * np.take(P, [0], axis=axis) - np.take(P, [1], axis=axis)
+    last = 2 * np.take(P, [-1], axis=axis) - np.take(P, [-2], axis=axis)
+    return np.concatenate([first, P, last], axis=axis)
+
+
+# Uniform cubic B-spline segment (control points p0..p3) as a Bezier segment: b = M p.
+_BSPLINE_TO_BEZIER = np.array([[1, 4, 1, 0], [0, 4, 2, 0], [0, 2, 4, 0], [0, 1, 4, 1]], np.float64) / 6
+
+
+def _bezier_patches(P: np.ndarray, wrap_u: bool, wrap_v: bool) -> np.ndarray:
+    """(nu, nv, 4, 4, 3) Bezier control points of the bicubic B-spline surface of the net P."""
+    Q = _phantom(_phantom(P, 0, wrap_u), 1, wrap_v)
+    nu, nv = P.shape[0] - 1, P.shape[1] - 1
+    # windows of 4 x 4 control points, one per cell: Q[i:i+4, j:j+4]
+    idx_u = np.arange(nu)[:, None] + np.arange(4)[None]
+    idx_v = np.arange(nv)[:, None] + np.arange(4)[None]
+    W = Q[idx_u[:, None, :, None], idx_v[None, :, None, :]]  # (nu, nv, 4, 4, 3)
+    return np.einsum("ak,bl,ijklc->ijabc", _BSPLINE_TO_BEZIER, _BSPLINE_TO_BEZIER, W)
+
+
+def _control(grid: QuadGrid, top: np.ndarray, kind: str) -> np.ndarray:
+    """Per-cell lattices: (nu, nv, 2, 2, 2, 3) trilinear corners or (nu, nv, 4, 4, 4, 3) Bezier
+    control points, indexed ``[i, j, a, b, c]`` (``a`` along ``u``, ``c`` along ``w``)."""
+    nu, nv = grid.cells
+    X = grid.points
+    if kind == "trilinear":
+        C = np.empty((nu, nv, 2, 2, 2, 3))
+        for a in (0, 1):
+            for b in (0, 1):
+                C[:, :, a, b, 0] = X[a:nu + a, b:nv + b]
+                C[:, :, a, b, 1] = top[a:nu + a, b:nv + b]
+        return C
+    if kind == "tricubic":
+        base = _bezier_patches(X, grid.wrap_u, grid.wrap_v)
+        up = _bezier_patches(top, grid.wrap_u, grid.wrap_v)
+        k = (np.arange(4) / 3)[:, None]  # w linear: degree elevated to cubic
+        return (1 - k) * base[:, :, :, :, None] + k * up[:, :, :, :, None]
+    raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+
+
+def shell_cells(grid: QuadGrid, top: np.ndarray, kind: str):
+    """The cells of the shell between `grid` and `top` (cell ``i nv + j`` over quad ``(i, j)``),
+    and their face neighbours (C, 6)."""
+    nu, nv = grid.cells
+    C = _control(grid, top, kind)
+    make = Trilinear if kind == "trilinear" else Tricubic
+    cells = [make(C[i, j]) for i in range(nu) for j in range(nv)]
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    nb = np.full((nu, nv, 6), -1, np.int64)
+
+    def index(ii, jj, ok):
+        return np.where(ok, (ii % nu) * nv + (jj % nv), -1)
+    nb[..., 0] = index(i - 1, j, (i > 0) | grid.wrap_u)
+    nb[..., 1] = index(i + 1, j, (i < nu - 1) | grid.wrap_u)
+    nb[..., 2] = index(i, j - 1, (j > 0) | grid.wrap_v)
+    nb[..., 3] = index(i, j + 1, (j < nv - 1) | grid.wrap_v)
+    nb = nb.reshape(-1, 6)
+    if nu == 1:  # a single cell wrapped onto itself would be its own neighbour
+        nb[:, 0:2] = -1
+    if nv == 1:
+        nb[:, 2:4] = -1
+    return cells, nb
+
+
+def _min_dets(cells, samples: int) -> np.ndarray:
+    return np.array([T.min_det(samples)[0] for T in cells])
+
+
+def _safe_fraction(grid, top, kind, cell: int, samples: int) -> float:
+    """The largest fraction of all heights at which `cell` does not fold (bisection)."""
+    i, j = divmod(cell, grid.cells[1])
+    make = Trilinear if kind == "trilinear" else Tricubic
+    lo, hi = 0.0, 1.0
+    for _ in range(12):
+        f = 0.5 * (lo + hi)
+        C = _control(grid, grid.points + f * (top - grid.points), kind)[i, j]
+        lo, hi = (f, hi) if make(C).min_det(samples)[0] > 0 else (lo, f)
+    return lo
+
+
+def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str = "raise", samples: int = 6):
+    """Cells, neighbours and the top grid of a shell over `grid`, after the fold check.
+
+    ``folds="raise"`` raises :class:`FoldError` naming the folded cells, their smallest
+    ``det J`` and the fraction of the height at which each stops folding; ``"clamp"`` lowers
+    the heights of the vertices of folded cells to that fraction (times 0.95) and checks again.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if folds not in FOLDS:
+        raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
+    samples = as_int(samples, "samples", 1, 64)
+    h = _per_vertex(height, grid.points.shape[:2], "height", positive=True)
+    nu, nv = grid.cells
+    for attempt in range(6):
+        top, _ = offset(grid, h, comb)
+        cells, nb = shell_cells(grid, top, kind)
+        dets = _min_dets(cells, samples)
+        folded = np.flatnonzero(~(dets > 0))
+        if len(folded) == 0:
+            return cells, nb, top, h
+        report = [(int(c), float(dets[c]), _safe_fraction(grid, top, kind, int(c), samples)) for c in folded[:50]]
+        if folds == "raise" or attempt == 5:
+            listed = ", ".join(f"cell {c} (i={c // nv}, j={c % nv}): min det J {d:.3g}, folds above {f:.0%} of "
+                               f"its height" for c, d, f in report[:8])
+            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}. Lower the height "
+                            "there, smooth the surface, or pass folds='clamp' to lower it automatically.", report)
+        scale = np.ones_like(h)
+        for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
+            i, j = divmod(c, nv)
+            for a in (0, 1):
+                for b in (0, 1):
+                    ii, jj = (i + a) % (nu + 1), (j + b) % (nv + 1)
+                    scale[ii, jj] = min(scale[ii, jj], 0.95 * max(f, 0.05))
+        if grid.wrap_u:
+            scale[0] = scale[-1] = np.minimum(scale[0], scale[-1])
+        if grid.wrap_v:
+            scale[:, 0] = scale[:, -1] = np.minimum(scale[:, 0], scale[:, -1])
+        h = h * scale
+    raise AssertionError("unreachable")
+
+
+def choose_texels(texels, count: int, seed: int, rotations: bool):
+    """Per-cell texel choice: ``(texels, ids)`` with `texels` the distinct texels used."""
+    from .library import TexelLibrary, rotated
+
+    if isinstance(texels, TexelLibrary):
+        pool = texels.texels()
+    elif isinstance(texels, Texel):
+        pool = [texels]
+    else:
+        pool = list(texels)
+    if not pool:
+        raise ValueError("texels is empty: give a Texel, a list of them or a TexelLibrary")
+    for i, t in enumerate(pool):
+        if not isinstance(t, Texel):
+            raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
+    rng = np.random.default_rng(seed)
+    pick = rng.integers(len(pool), size=count)
+    turns = rng.integers(4, size=count) if rotations else np.zeros(count, np.int64)
+    key = pick * 4 + turns
+    used, ids = np.unique(key, return_inverse=True)
+    out = [pool[k // 4] if k % 4 == 0 else rotated(pool[k // 4], int(k % 4)) for k in used]
+    return out, ids.astype(np.int32)

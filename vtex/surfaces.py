@@ -1,0 +1,256 @@
+"""Base surfaces that shells are laid on: grids of quads with a normal per vertex.
+
+A :class:`QuadGrid` holds ``(nu + 1) x (nv + 1)`` points ``X[i, j]``; quad ``(i, j)`` spans
+``X[i:i+2, j:j+2]`` and becomes one cell of a shell, with ``u`` along ``i``, ``v`` along ``j``
+and ``w`` along the normal. Normals are oriented so that ``(dX/du, dX/dv, N)`` is right-handed
+(cells with positive ``det J``). A grid may wrap around in ``u`` or ``v`` (cylinders, tori):
+its last row then repeats its first, and the cells on either side of the seam are neighbours.
+
+Parametric grids keep their formula, so that :meth:`QuadGrid.refined` evaluates it again
+rather than interpolating.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ._checks import as_array, as_int, as_number, as_vector
+
+__all__ = ["QuadGrid", "plane", "heightfield", "sphere", "cylinder", "torus"]
+
+
+def _cells(cells, name="cells") -> tuple[int, int]:
+    c = np.atleast_1d(np.asarray(cells))
+    if c.shape == (1,):
+        c = np.repeat(c, 2)
+    if c.shape != (2,):
+        raise ValueError(f"{name} must be one count or (nu, nv), got {np.asarray(cells).tolist()}")
+    return as_int(c[0], f"{name}[0]", 1, 1 << 14), as_int(c[1], f"{name}[1]", 1, 1 << 14)
+
+
+def _grid_normals(X: np.ndarray, wrap_u: bool, wrap_v: bool) -> np.ndarray:
+    """Unit normals ``dX/du x dX/dv`` by central differences (one-sided at open borders)."""
+    def diff(axis, wrap):
+        if wrap:  # the last row repeats the first: differences across the seam
+            core = np.take(X, range(X.shape[axis] - 1), axis=axis)
+            d = (np.roll(core, -1, axis) - np.roll(core, 1, axis)) / 2
+            return np.concatenate([d, np.take(d, [0], axis=axis)], axis=axis)
+        return np.gradient(X, axis=axis)
+    N = np.cross(diff(0, wrap_u), diff(1, wrap_v))
+    length = np.linalg.norm(N, axis=-1, keepdims=True)
+    if np.any(length <= 1e-300):
+        raise ValueError("the grid has degenerate points (zero normal): check for collapsed rows or columns")
+    return N / length
+
+
+class QuadGrid:
+    """A base surface as a grid of quads.
+
+    Parameters
+    ----------
+    points : (nu + 1, nv + 1, 3) array
+        The grid's vertices.
+    normals : (nu + 1, nv + 1, 3) array, optional
+        Unit normals; by default ``dX/du x dX/dv`` by central differences.
+    wrap_u, wrap_v : bool
+        The grid closes on itself along ``u`` (``points[-1] == points[0]``) or ``v``.
+    fn : callable, optional
+        ``fn(s, t) -> (points, normals)`` for parameters in ``[0, 1]``: the exact surface,
+        used by :meth:`refined`.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> g = vtex.surfaces.plane(size=2, cells=4)
+    >>> g.cells, g.points.shape, g.normals[0, 0].tolist()
+    ((4, 4), (5, 5, 3), [0.0, 0.0, 1.0])
+    """
+
+    def __init__(self, points, normals=None, wrap_u: bool = False, wrap_v: bool = False,
+                 fn: Callable | None = None):
+        X = np.asarray(points, dtype=np.float64)
+        if X.ndim != 3 or X.shape[2] != 3 or X.shape[0] < 2 or X.shape[1] < 2:
+            raise ValueError(f"points must have shape (nu + 1, nv + 1, 3) with nu, nv >= 1, got {X.shape}")
+        X = as_array(X, "points", X.shape)
+        self.wrap_u, self.wrap_v = bool(wrap_u), bool(wrap_v)
+        for wrap, axis, name in ((self.wrap_u, 0, "u"), (self.wrap_v, 1, "v")):
+            if wrap:
+                first, last = np.take(X, 0, axis=axis), np.take(X, -1, axis=axis)
+                if not np.allclose(first, last, atol=1e-9 * (1 + np.abs(X).max())):
+                    raise ValueError(f"wrap_{name}=True needs the last row along {name} to repeat the first")
+        if normals is None:
+            N = _grid_normals(X, self.wrap_u, self.wrap_v)
+        else:
+            N = as_array(normals, "normals", X.shape)
+            length = np.linalg.norm(N, axis=-1, keepdims=True)
+            if np.any(length < 1e-12):
+                raise ValueError("normals must be non-zero")
+            N = N / length
+        self.points, self.normals, self.fn = X, N, fn
+
+    @property
+    def cells(self) -> tuple[int, int]:
+        """``(nu, nv)``: quads along ``u`` and ``v``."""
+        return self.points.shape[0] - 1, self.points.shape[1] - 1
+
+    def refined(self, a: int, b: int) -> "QuadGrid":
+        """Each quad cut into ``a x b``: the formula evaluated again for parametric grids,
+        bilinear interpolation of points and normals otherwise."""
+        a, b = as_int(a, "tiling[0]", 1, 1 << 10), as_int(b, "tiling[1]", 1, 1 << 10)
+        if a == b == 1:
+            return self
+        nu, nv = self.cells
+        s, t = np.linspace(0, 1, nu * a + 1), np.linspace(0, 1, nv * b + 1)
+        if self.fn is not None:
+            X, N = self.fn(*np.meshgrid(s, t, indexing="ij"))
+        else:
+            X, N = (_bilinear_resample(F, nu * a + 1, nv * b + 1) for F in (self.points, self.normals))
+        return QuadGrid(X, N, self.wrap_u, self.wrap_v, self.fn)
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices, faces)``: the grid as a triangle mesh (two triangles per quad)."""
+        nu, nv = self.cells
+        idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1)
+        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+        faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+        return self.points.reshape(-1, 3), faces
+
+    def __repr__(self) -> str:
+        wrap = "".join(w for w, on in (("u", self.wrap_u), ("v", self.wrap_v)) if on) or "none"
+        return f"vtex.surfaces.QuadGrid(cells={self.cells}, wrap={wrap})"
+
+
+def _bilinear_resample(F: np.ndarray, m: int, n: int) -> np.ndarray:
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((np.linspace(0, 1, F.shape[0]), np.linspace(0, 1, F.shape[1])), F)
+    s, t = np.meshgrid(np.linspace(0, 1, m), np.linspace(0, 1, n), indexing="ij")
+    return f(np.stack([s, t], -1))
+
+
+def _parametric(fn, cells, wrap_u=False, wrap_v=False) -> QuadGrid:
+    nu, nv = _cells(cells)
+    s, t = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
+    X, N = fn(s, t)
+    return QuadGrid(X, N, wrap_u, wrap_v, fn)
+
+
+def plane(size=1.0, cells=8, center=(0.0, 0.0, 0.0)) -> QuadGrid:
+    """A horizontal square (or ``(sx, sy)`` rectangle) about `center`, normal ``+z``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> vtex.surfaces.plane(size=(2, 1), cells=(4, 2)).points[-1, -1].tolist()
+    [1.0, 0.5, 0.0]
+    """
+    sx, sy = np.broadcast_to(np.asarray(size, np.float64), (2,))
+    as_number(sx, "size", low=0, low_open=True), as_number(sy, "size", low=0, low_open=True)
+    c = as_vector(center, "center")
+
+    def fn(s, t):
+        X = np.stack([c[0] + (s - 0.5) * sx, c[1] + (t - 0.5) * sy, np.full_like(s, c[2])], -1)
+        return X, np.broadcast_to([0.0, 0.0, 1.0], X.shape).copy()
+    return _parametric(fn, cells)
+
+
+def heightfield(heights, size=1.0, center=(0.0, 0.0, 0.0)) -> QuadGrid:
+    """A terrain ``z = center_z + h(x, y)`` over a ``size`` square about `center`.
+
+    Parameters
+    ----------
+    heights : (nu + 1, nv + 1) array, or callable ``h(x, y)``
+        Heights at the grid points; a callable is sampled on a 64 x 64 grid of quads and
+        evaluated again by :meth:`QuadGrid.refined`.
+
+    Examples
+    --------
+    >>> import numpy as np, vtex
+    >>> g = vtex.surfaces.heightfield(lambda x, y: 0.1 * np.sin(3 * x), size=2)
+    >>> g.cells
+    (64, 64)
+    """
+    sx, sy = np.broadcast_to(np.asarray(size, np.float64), (2,))
+    as_number(sx, "size", low=0, low_open=True), as_number(sy, "size", low=0, low_open=True)
+    c = as_vector(center, "center")
+    if callable(heights):
+        h = heights
+
+        def fn(s, t):
+            x, y = c[0] + (s - 0.5) * sx, c[1] + (t - 0.5) * sy
+            z = np.asarray(h(x, y), np.float64) * np.ones_like(x)
+            if not np.all(np.isfinite(z)):
+                raise ValueError("heights returned non-finite values")
+            X = np.stack([x, y, c[2] + z], -1)
+            return X, _grid_normals(X, False, False)
+        return _parametric(fn, 64)
+    H = np.asarray(heights, np.float64)
+    if H.ndim != 2 or H.shape[0] < 2 or H.shape[1] < 2:
+        raise ValueError(f"heights must be an (nu + 1, nv + 1) array with nu, nv >= 1, got shape {H.shape}")
+    H = as_array(H, "heights", H.shape)
+    s, t = np.meshgrid(np.linspace(0, 1, H.shape[0]), np.linspace(0, 1, H.shape[1]), indexing="ij")
+    return QuadGrid(np.stack([c[0] + (s - 0.5) * sx, c[1] + (t - 0.5) * sy, c[2] + H], -1))
+
+
+def sphere(radius: float = 1.0, cells=(32, 16), center=(0.0, 0.0, 0.0), cap: float = 10.0) -> QuadGrid:
+    """A sphere in longitude (``u``, wrapping) and latitude (``v``), leaving out the polar caps
+    above ``90 - cap`` degrees, where quads would collapse into triangles (and cells fold).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> g = vtex.surfaces.sphere(2.0, cells=(8, 4))
+    >>> g.wrap_u, round(float(abs(g.points).max()), 6)
+    (True, 2.0)
+    """
+    r = as_number(radius, "radius", low=0, low_open=True)
+    cap = as_number(cap, "cap", low=0, low_open=True)
+    if cap >= 90:
+        raise ValueError(f"cap must be below 90 degrees, got {cap}")
+    c = as_vector(center, "center")
+    top = np.radians(90 - cap)
+
+    def fn(s, t):
+        phi, theta = 2 * np.pi * s, (2 * t - 1) * top
+        N = np.stack([np.cos(theta) * np.cos(phi), np.cos(theta) * np.sin(phi), np.sin(theta)], -1)
+        return c + r * N, N
+    return _parametric(fn, cells, wrap_u=True)
+
+
+def cylinder(radius: float = 1.0, height: float = 1.0, cells=(32, 8), center=(0.0, 0.0, 0.0)) -> QuadGrid:
+    """The side of a cylinder about ``z`` (``u`` around, wrapping; ``v`` up), from
+    ``center_z - height / 2`` to ``center_z + height / 2``."""
+    r = as_number(radius, "radius", low=0, low_open=True)
+    h = as_number(height, "height", low=0, low_open=True)
+    c = as_vector(center, "center")
+
+    def fn(s, t):
+        phi = 2 * np.pi * s
+        N = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], -1)
+        return c + r * N + np.stack([0 * s, 0 * s, (t - 0.5) * h], -1), N
+    return _parametric(fn, cells, wrap_u=True)
+
+
+def torus(major: float = 1.0, minor: float = 0.35, cells=(48, 16), center=(0.0, 0.0, 0.0)) -> QuadGrid:
+    """A torus about ``z``: ``u`` around the ring, ``v`` around the tube (both wrap).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> vtex.surfaces.torus(1.0, 0.25, cells=(16, 8)).cells
+    (16, 8)
+    """
+    R = as_number(major, "major", low=0, low_open=True)
+    r = as_number(minor, "minor", low=0, low_open=True)
+    if r >= R:
+        raise ValueError(f"minor ({r}) must be below major ({R}): a self-intersecting torus has no outside")
+    c = as_vector(center, "center")
+
+    def fn(s, t):
+        phi, theta = 2 * np.pi * s, 2 * np.pi * t
+        N = np.stack([np.cos(theta) * np.cos(phi), np.cos(theta) * np.sin(phi), np.sin(theta)], -1)
+        ring = np.stack([R * np.cos(phi), R * np.sin(phi), np.zeros_like(phi)], -1)
+        return c + ring + r * N, N
+    return _parametric(fn, cells, wrap_u=True, wrap_v=True)
