@@ -9,7 +9,8 @@ import pytest
 GALLERY = Path(__file__).resolve().parent.parent / "gallery"
 SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"], "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"],
            "02_texel_from_mesh.py": ["ant.png"], "03_fur_tuft.py": ["tuft.png"],
-           "04_texel_library.py": ["library.png", "garden.vtexlib"]}
+           "04_texel_library.py": ["library.png", "garden.vtexlib"],
+           "05_fur_and_grass.py": ["fur_torus.png", "grass_terrain.png"]}
 
 
 @pytest.mark.slow

@@ -4,6 +4,8 @@
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
+- ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH]``: a scene file (see
+  :mod:`vtex.scenefile`), checked whole before rendering starts.
 """
 
 from __future__ import annotations
@@ -111,6 +113,27 @@ def _info(args) -> int:
     return 0
 
 
+def _render(args) -> int:
+    from .render import render
+    from .scenefile import load_scene
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".exr"):
+        raise ValueError(f"-o must end in .png or .exr, got {out}")
+    if not out.parent.exists():
+        raise ValueError(f"the folder of {out} does not exist")
+    t0 = time.perf_counter()
+    scene, options = load_scene(args.scene)
+    w, h = args.size or options.get("size", (512, 512))
+    cells = sum(len(s.deformations) for s in scene.shells)
+    print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
+          f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s", flush=True)
+    image = render(scene, w, h, threads=args.threads, progress=True)
+    path = image.save(out)
+    print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -134,6 +157,12 @@ def main(argv=None) -> int:
     info = sub.add_parser("info", help="what a .vtex file holds: levels, nodes, memory, bounds, source")
     info.add_argument("file", help="a .vtex file")
     info.set_defaults(run=_info)
+    ren = sub.add_parser("render", help="render a scene file (TOML: camera, lights, texels, shells, meshes)")
+    ren.add_argument("scene", help="a .toml scene file")
+    ren.add_argument("-o", "--output", required=True, help="the image to write (.png, or .exr with AOVs)")
+    ren.add_argument("--size", type=_size, default=None, help="image size WxH (default: the scene's, else 512x512)")
+    ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    ren.set_defaults(run=_render)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

@@ -1,0 +1,344 @@
+"""Scenes as TOML files: camera, lights, texels, shells over base surfaces, meshes.
+
+A scene file is data only: it names files (relative to the scene file) and parameters, and
+never executes code. Every key is checked before anything is built; an error names the
+file, the key and its line, and says what was expected::
+
+    [camera]
+    eye = [0, -3.2, 2.2]
+    target = [0, 0, 0]
+    fov = 40
+
+    [[lights]]
+    type = "directional"          # or "point" (with position)
+    direction = [-0.3, 0.5, -1]
+    intensity = 1.0
+
+    [texels.fur]
+    file = "fur.vtex"             # or library = "x.vtexlib", or tuft = { ... } (strands, built here)
+
+    [[shells]]
+    surface = { type = "torus", major = 1.0, minor = 0.35, cells = [48, 16] }
+    height = 0.12
+    texels = ["fur"]
+    kind = "tricubic"             # or "trilinear"
+    base_color = [0.35, 0.25, 0.18]
+
+    [[meshes]]
+    type = "plane"                # or file = "bunny.ply"
+    center = [0, 0, -0.5]
+    size = 8
+
+The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["load_scene", "SceneFileError"]
+
+
+class SceneFileError(ValueError):
+    """A scene file that cannot be read or does not describe a valid scene."""
+
+
+# Allowed keys of each table, with what a value must be: a checker returning the value or
+# raising ValueError with what was expected.
+def _num(v, low=None, positive=False):
+    what = "a positive number" if positive else f"a number >= {low}" if low is not None else "a finite number"
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or \
+            (positive and v <= 0) or (low is not None and v < low):
+        raise ValueError(what)
+    return float(v)
+
+
+def _vec(v, n=3):
+    if not isinstance(v, list) or len(v) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                           for x in v):
+        raise ValueError(f"a list of {n} numbers")
+    a = np.array(v, np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"a list of {n} finite numbers")
+    return a
+
+
+def _int(v, low=0, high=1 << 20):
+    if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+        raise ValueError(f"an integer in [{low}, {high}]")
+    return v
+
+
+def _str(v, choices=None):
+    if not isinstance(v, str) or (choices and v not in choices):
+        raise ValueError(f"one of {sorted(choices)}" if choices else "a string")
+    return v
+
+
+def _cells(v):
+    if isinstance(v, int) and not isinstance(v, bool):
+        return (_int(v, 1, 1 << 14),) * 2
+    if isinstance(v, list) and len(v) == 2:
+        return tuple(_int(x, 1, 1 << 14) for x in v)
+    raise ValueError("a count or [nu, nv]")
+
+
+SURFACES = {
+    "plane": {"size": _num, "cells": _cells, "center": _vec},
+    "heightfield": {"size": _num, "cells": _cells, "center": _vec, "amplitude": _num, "frequency": lambda v: _vec(v, 2),
+                    "file": _str},
+    "sphere": {"radius": lambda v: _num(v, positive=True), "cells": _cells, "center": _vec, "cap": _num},
+    "cylinder": {"radius": lambda v: _num(v, positive=True), "height": lambda v: _num(v, positive=True),
+                 "cells": _cells, "center": _vec},
+    "torus": {"major": lambda v: _num(v, positive=True), "minor": lambda v: _num(v, positive=True),
+              "cells": _cells, "center": _vec},
+}
+TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "height": _num, "lean": _num,
+        "droop": _num, "curl": _num, "radius": lambda v: _num(v, positive=True),
+        "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
+TABLES = {
+    "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
+    "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
+               "ambient": _vec, "background": _vec},
+    "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
+               "color": _vec, "intensity": lambda v: _num(v, low=0)},
+    "texels": {"file": _str, "library": _str, "tuft": dict},
+    "shells": {"surface": dict, "height": lambda v: _num(v, positive=True), "texels": list,
+               "kind": lambda v: _str(v, {"trilinear", "tricubic"}), "tiling": _cells, "comb": _vec,
+               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
+               "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp"}),
+               "base_color": _vec},
+    "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
+               "tiles": lambda v: _int(v, 1, 1024), "color": _vec, "specular": lambda v: _num(v, low=0),
+               "scale": lambda v: _num(v, positive=True), "offset": _vec},
+}
+
+
+class _Source:
+    """The scene file's text, to find the line of a key for error messages."""
+
+    def __init__(self, path: Path, text: str):
+        self.path, self.lines = path, text.splitlines()
+
+    def line(self, table: str, index, key: str | None) -> int | None:
+        """1-based line of `key` in the `index`-th `[[table]]` (or in `[table]` / `[table.name]`)."""
+        start = 0
+        if table:
+            if isinstance(index, int):
+                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\[\s*{table}\s*\]\]", l)]
+                if index >= len(headers):
+                    return None
+                start = headers[index]
+            else:
+                name = f"{table}.{index}" if index is not None else table
+                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\s*{re.escape(name)}\s*\]", l)]
+                if not headers:
+                    return None
+                start = headers[0]
+        if key is None:
+            return start + 1
+        for k in range(start, len(self.lines)):
+            if k > start and re.match(r"\s*\[", self.lines[k]):
+                break
+            if re.match(rf"\s*{re.escape(key)}\s*=", self.lines[k]) or re.search(rf"[{{,]\s*{re.escape(key)}\s*=",
+                                                                                 self.lines[k]):
+                return k + 1
+        return start + 1
+
+    def error(self, where: str, message: str, table="", index=None, key=None) -> SceneFileError:
+        line = self.line(table, index, key)
+        at = f", line {line}" if line else ""
+        return SceneFileError(f"{self.path}{at}: {where}: {message}")
+
+
+def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, index) -> dict:
+    out = {}
+    for key, value in table.items():
+        if key not in schema:
+            raise src.error(f"{where}.{key}", f"unknown key; expected one of {sorted(schema)}", tname, index, key)
+        kind = schema[key]
+        try:
+            if kind in (dict, list, bool):
+                if not isinstance(value, kind):
+                    raise ValueError({dict: "a table", list: "a list", bool: "true or false"}[kind])
+                out[key] = value
+            else:
+                out[key] = kind(value)
+        except ValueError as exc:
+            raise src.error(f"{where}.{key}", f"must be {exc}, got {value!r}", tname, index, key) from None
+    return out
+
+
+def load_scene(path):
+    """Read a scene file; returns ``(scene, options)`` with ``options["size"]`` if given.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, vtex
+    >>> from vtex.scenefile import load_scene
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "s.toml"
+    >>> _ = f.write_text('[camera]\\neye = [0, -3, 1]\\n[[meshes]]\\ntype = "plane"\\n')
+    >>> scene, options = load_scene(f)
+    >>> len(scene.meshes), options
+    (1, {})
+    """
+    import vtex
+    from vtex.author import clump, strands, tuft
+
+    path = Path(path)
+    if not path.is_file():
+        raise SceneFileError(f"scene file {path} does not exist")
+    text = path.read_text(encoding="utf-8", errors="replace")
+    src = _Source(path, text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneFileError(f"{path}: not valid TOML: {exc}") from None
+    known = {"camera", "render", "lights", "texels", "shells", "meshes"}
+    for key in data:
+        if key not in known:
+            raise src.error(key, f"unknown table; expected some of {sorted(known)}", "", None, key)
+    base = path.parent
+
+    def file_at(name, where, tname, index, key):
+        f = (base / name).resolve()
+        if not f.is_file():
+            raise src.error(where, f"file {f} does not exist (paths are relative to the scene file)", tname, index, key)
+        return f
+
+    # -- check everything first --------------------------------------------------------------
+    camera = _check(src, data.get("camera", {}), TABLES["camera"], "camera", "camera", None)
+    render_opts = _check(src, data.get("render", {}), TABLES["render"], "render", "render", None)
+    lights = data.get("lights", [])
+    if not isinstance(lights, list):
+        raise src.error("lights", "must be an array of tables [[lights]]", "", None, "lights")
+    lights = [_check(src, l, TABLES["lights"], f"lights[{i}]", "lights", i) for i, l in enumerate(lights)]
+    texel_specs = data.get("texels", {})
+    if not isinstance(texel_specs, dict):
+        raise src.error("texels", "must be tables [texels.NAME]", "", None, "texels")
+    texel_specs = {n: _check(src, t, TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
+    for n, t in texel_specs.items():
+        given = [k for k in ("file", "library", "tuft") if k in t]
+        if len(given) != 1:
+            raise src.error(f"texels.{n}", "give exactly one of file, library or tuft", "texels", n, None)
+        if "tuft" in t:
+            t["tuft"] = _check(src, t["tuft"], TUFT, f"texels.{n}.tuft", "texels", n)
+        else:
+            k = given[0]
+            t[k] = file_at(t[k], f"texels.{n}.{k}", "texels", n, k)
+    shells = data.get("shells", [])
+    shells = [_check(src, s, TABLES["shells"], f"shells[{i}]", "shells", i) for i, s in enumerate(shells)]
+    for i, s in enumerate(shells):
+        for key in ("surface", "height", "texels"):
+            if key not in s:
+                raise src.error(f"shells[{i}]", f"needs {key}", "shells", i, None)
+        surf = dict(s["surface"])
+        stype = surf.pop("type", None)
+        if stype not in SURFACES:
+            raise src.error(f"shells[{i}].surface.type", f"must be one of {sorted(SURFACES)}, got {stype!r}", "shells",
+                            i, "surface")
+        s["surface"] = (stype, _check(src, surf, SURFACES[stype], f"shells[{i}].surface", "shells", i))
+        if "file" in s["surface"][1]:
+            s["surface"][1]["file"] = file_at(s["surface"][1]["file"], f"shells[{i}].surface.file", "shells", i,
+                                              "surface")
+        for name in s["texels"]:
+            if name not in texel_specs:
+                raise src.error(f"shells[{i}].texels", f"names texel {name!r}, which no [texels.{name}] defines "
+                                f"(defined: {sorted(texel_specs)})", "shells", i, "texels")
+    meshes = data.get("meshes", [])
+    meshes = [_check(src, m, TABLES["meshes"], f"meshes[{i}]", "meshes", i) for i, m in enumerate(meshes)]
+    for i, m in enumerate(meshes):
+        if ("type" in m) == ("file" in m):
+            raise src.error(f"meshes[{i}]", "give exactly one of type = \"plane\" or file", "meshes", i, None)
+        if "file" in m:
+            m["file"] = file_at(m["file"], f"meshes[{i}].file", "meshes", i, "file")
+
+    # -- build -----------------------------------------------------------------------------------
+    def build(where, tname, index, key, make):
+        try:
+            return make()
+        except (ValueError, TypeError) as exc:
+            raise src.error(where, str(exc), tname, index, key) from None
+
+    cam = build("camera", "camera", None, None, lambda: vtex.Camera(**{k: tuple(v) if k != "fov" else v
+                                                                        for k, v in camera.items()}))
+    light_objs = []
+    for i, l in enumerate(lights):
+        kind = l.pop("type", "directional")
+        cls = vtex.DirectionalLight if kind == "directional" else vtex.PointLight
+        if kind == "directional" and "position" in l or kind == "point" and "direction" in l:
+            raise src.error(f"lights[{i}]", "a directional light has a direction, a point light a position",
+                            "lights", i, None)
+        light_objs.append(build(f"lights[{i}]", "lights", i, None, lambda: cls(**{k: tuple(v) if isinstance(
+            v, np.ndarray) else v for k, v in l.items()})))
+    texels = {}
+    for n, t in texel_specs.items():
+        if "file" in t:
+            texels[n] = [build(f"texels.{n}.file", "texels", n, "file", lambda: vtex.Texel.load(t["file"]))]
+        elif "library" in t:
+            texels[n] = build(f"texels.{n}.library", "texels", n, "library",
+                              lambda: vtex.TexelLibrary.load(t["library"]).texels())
+        else:
+            o = dict(t["tuft"])
+            opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
+            curves = build(f"texels.{n}.tuft", "texels", n, "tuft",
+                           lambda: clump(**o) if "tufts" in o else tuft(**o))
+            texels[n] = [build(f"texels.{n}.tuft", "texels", n, "tuft", lambda: strands(curves, **opts))]
+    shell_objs, mesh_objs = [], []
+    for i, s in enumerate(shells):
+        stype, sopts = s.pop("surface")
+        surface = build(f"shells[{i}].surface", "shells", i, "surface", lambda: _surface(stype, sopts))
+        names = s.pop("texels")
+        base_color = s.pop("base_color", None)
+        if "comb" in s:
+            s["comb"] = s["comb"]
+        chosen = [t for name in names for t in texels[name]]
+        shell = build(f"shells[{i}]", "shells", i, None,
+                      lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
+        shell_objs.append(shell)
+        if base_color is not None:
+            mesh_objs.append(build(f"shells[{i}].base_color", "shells", i, "base_color",
+                                   lambda: shell.base_mesh(color=base_color)))
+    for i, m in enumerate(meshes):
+        mesh_objs.append(build(f"meshes[{i}]", "meshes", i, None, lambda: _mesh(m)))
+    scene = build("scene", "", None, None, lambda: vtex.Scene(
+        camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
+        **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
+    return scene, ({"size": render_opts["size"]} if "size" in render_opts else {})
+
+
+def _surface(kind: str, o: dict):
+    from . import surfaces
+
+    o = dict(o)
+    if kind == "heightfield":
+        size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
+        if "file" in o:
+            heights = np.load(o.pop("file"), allow_pickle=False)  # data only: never unpickle
+        else:
+            nu, nv = o.pop("cells", (64, 64))
+            amp, freq = o.pop("amplitude", 0.1), o.pop("frequency", np.array([1.0, 1.0]))
+            s, t = np.meshgrid(np.linspace(-0.5, 0.5, nu + 1), np.linspace(-0.5, 0.5, nv + 1), indexing="ij")
+            heights = amp * np.sin(2 * np.pi * freq[0] * s) * np.cos(2 * np.pi * freq[1] * t)
+        if o:
+            raise ValueError(f"heightfield does not take {sorted(o)} here")
+        return surfaces.heightfield(heights, size=size, center=center)
+    make = {"plane": surfaces.plane, "sphere": surfaces.sphere, "cylinder": surfaces.cylinder,
+            "torus": surfaces.torus}[kind]
+    return make(**o)
+
+
+def _mesh(m: dict):
+    import vtex
+
+    kw = {k: m[k] for k in ("specular",) if k in m}
+    if m.get("type") == "plane":
+        return vtex.Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
+                               tiles=m.get("tiles", 1), **({"colors": [m["color"]]} if "color" in m else {}), **kw)
+    mesh = vtex.author.load_mesh(m["file"])
+    V = np.asarray(mesh.vertices) * m.get("scale", 1.0) + m.get("offset", np.zeros(3))
+    return vtex.Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)
