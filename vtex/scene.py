@@ -363,6 +363,29 @@ class Shell:
         shell.surface, shell.heights = grid, h
         return shell
 
+    def extract_mesh(self, iso: float = 0.5, level: int | None = None):
+        """The explicit route: the iso-surface ``density = iso`` of each texel (marching cubes
+        through pyvista, once per texel) carried into scene space by every cell's ``T``, as one
+        `trimesh.Trimesh` (export with ``.export("fur.ply")``). Memory grows with cells x the
+        triangles of a texel, which is what the curved-ray route avoids."""
+        import trimesh
+
+        from ._checks import as_number
+
+        iso = as_number(iso, "iso", low=0, low_open=True)
+        surfaces = [_iso_surface(t, iso, level) for t in self.texels]
+        verts, faces, start = [], [], 0
+        for T, tid in zip(self.deformations, self.texel_ids):
+            P, F = surfaces[tid]
+            if len(F) == 0:
+                continue
+            verts.append(T.forward(P))
+            faces.append(F + start)
+            start += len(P)
+        if not faces:
+            raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
+        return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> "Mesh":
         """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
         quads each) as an opaque :class:`Mesh`: the surface the strands grow from, exactly."""
@@ -376,6 +399,24 @@ class Shell:
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)
+
+
+def _iso_surface(texel: Texel, iso: float, level: int | None):
+    """(points in texel space, triangles) of ``density = iso`` at a texel level, values taken at
+    voxel centres and padded by empty voxels so that the surface closes at the cube's faces."""
+    try:
+        import pyvista as pv
+    except ImportError as exc:
+        raise ImportError("the explicit route needs pyvista: pip install 'vtex[viz]'") from exc
+    k = texel.levels if level is None else level
+    d = np.pad(texel.level(k)["density"], 1)
+    r = 2 ** k
+    grid = pv.ImageData(dimensions=d.shape, spacing=(1 / r,) * 3, origin=(-0.5 / r,) * 3)
+    grid.point_data["density"] = d.ravel(order="F")  # VTK runs x fastest
+    surf = grid.contour([iso], scalars="density").triangulate()
+    if surf.n_cells == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    return np.asarray(surf.points, np.float64), surf.regular_faces.astype(np.int64)
 
 
 @dataclass
