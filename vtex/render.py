@@ -42,7 +42,8 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
                 alb.append(tex.albedo)
                 offset += len(tex.child)
             local.append(texel_index[key])
-        for T, tid in zip(shell.deformations, shell.texel_ids):
+        scale = np.ones(len(shell.deformations)) if shell.density_scale is None else shell.density_scale
+        for T, tid, k in zip(shell.deformations, shell.texel_ids, scale):
             if mode == "straight" and not isinstance(T, Affine):
                 raise ValueError(f"mode='straight' follows straight rays through affine cells only; a "
                                  f"{type(T).__name__} cell needs mode='curved'")
@@ -51,10 +52,7 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
             block[:len(T.params)] = T.params
             params.append(block)
             cell_texel.append(local[tid])
-            material.append([shell.kappa, shell.specular, shell.shininess])
-        if shell.density_scale is not None:
-            for k, f in enumerate(shell.density_scale):
-                material[len(material) - len(shell.deformations) + k][0] *= f
+            material.append([shell.kappa * k, shell.specular, shell.shininess])
         first = len(kinds) - len(shell.deformations)  # neighbours index the shell's cells: shift them
         nb = np.full((len(shell.deformations), 6), -1, np.int64) if shell.neighbors is None else shell.neighbors
         neighbor.append(np.where(nb >= 0, nb + first, -1))

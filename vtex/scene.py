@@ -343,15 +343,11 @@ class Shell:
         (72, [66, 6, 5, 1, -1, -1])
         """
         from . import mapping
-        from .surfaces import QuadGrid
+        from .surfaces import QuadGrid, _cells
 
         if not isinstance(surface, QuadGrid):
             raise TypeError(f"surface must be a vtex.surfaces.QuadGrid, got {type(surface).__name__}")
-        t = np.atleast_1d(np.asarray(tiling))
-        t = np.repeat(t, 2) if t.shape == (1,) else t
-        if t.shape != (2,):
-            raise ValueError(f"tiling must be one count or (a, b), got {np.asarray(tiling).tolist()}")
-        grid = surface.refined(int(t[0]), int(t[1]))
+        grid = surface.refined(*_cells(tiling, "tiling"))
         at_points = lambda v: v(grid.points) if callable(v) else v
         cells, nb, top, h = mapping.build(grid, at_points(height), kind, at_points(comb), folds)
         chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)

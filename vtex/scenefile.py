@@ -294,8 +294,6 @@ def load_scene(path):
         surface = build(f"shells[{i}].surface", "shells", i, "surface", lambda: _surface(stype, sopts))
         names = s.pop("texels")
         base_color = s.pop("base_color", None)
-        if "comb" in s:
-            s["comb"] = s["comb"]
         chosen = [t for name in names for t in texels[name]]
         shell = build(f"shells[{i}]", "shells", i, None,
                       lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
