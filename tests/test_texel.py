@@ -186,3 +186,12 @@ def test_from_implicit_refuses_bad_arguments():
         vtex.implicit.sphere(SPHERE_CENTER, 0.0)
     with pytest.raises(ValueError):
         vtex.Texel.from_implicit(s, 16).level(5)
+
+
+def test_from_implicit_refuses_non_finite_distances_and_negative_albedo():
+    with pytest.raises(ValueError, match="non-finite"):
+        vtex.Texel.from_implicit(lambda p: np.full(len(p), np.nan), 8)
+    with pytest.raises(ValueError, match="returned shape"):
+        vtex.Texel.from_implicit(lambda p: np.zeros((len(p), 2)), 8)
+    with pytest.raises(ValueError, match="albedo must be non-negative"):
+        vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 8, albedo=(-1, 0, 0))

@@ -184,6 +184,8 @@ class Texel:
         if n & (n - 1):
             raise ValueError(f"resolution must be a power of two, got {n}")
         fixed = None if albedo is None else as_array(albedo, "albedo", (3,))
+        if fixed is not None and np.any(fixed < 0):
+            raise ValueError(f"albedo must be non-negative, got {fixed.tolist()}")
         h = 1.0 / n
         c = (np.arange(n) + 0.5) * h
         background = np.array([0.8, 0.8, 0.8]) if fixed is None else fixed  # the colour away from the surface
@@ -199,7 +201,10 @@ class Texel:
         for i0 in starts:
             i1 = min(n, i0 + slab)
             P = np.stack(np.meshgrid(c[i0:i1], c, c, indexing="ij"), -1).reshape(-1, 3)
-            f = shape(P)
+            f = shape(P)  # one distance per point (checked by Implicit)
+            if not np.all(np.isfinite(f)):
+                raise ValueError(f"the shape returned non-finite distances at {np.count_nonzero(~np.isfinite(f))} "
+                                 "points; distances must be finite")
             d = np.clip(0.5 - f / h, 0, 1)
             near = np.flatnonzero(np.abs(f) < 2 * h)  # normals and colours matter only near the surface
             cls_slab = (d >= 1).astype(np.uint8)
