@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
-           "vtex.author", "vtex.library"]
+           "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -55,6 +55,14 @@ def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
 
     The strand length stays `height`: the direction ``normalize(N + comb_t)`` is unit.
     Returns ``(top, direction)``, both ``(nu + 1, nv + 1, 3)``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> grid = vtex.surfaces.plane(cells=2)
+    >>> top, d = vtex.mapping.offset(grid, 0.5, comb=[1, 0, 0])  # lean 45 degrees towards +x
+    >>> d[0, 0].round(3).tolist(), round(float(np.linalg.norm(top[0, 0] - grid.points[0, 0])), 6)
+    ([0.707, 0.0, 0.707], 0.5)
     """
     shape = grid.points.shape[:2]
     h = _per_vertex(height, shape, "height", positive=True)
