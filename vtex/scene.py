@@ -366,8 +366,6 @@ class Shell:
         triangles of a texel, which is what the curved-ray route avoids."""
         import trimesh
 
-        from ._checks import as_number
-
         iso = as_number(iso, "iso", low=0, low_open=True)
         surfaces = [_iso_surface(t, iso, level) for t in self.texels]
         verts, faces, start = [], [], 0
@@ -385,13 +383,13 @@ class Shell:
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> "Mesh":
         """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
         quads each) as an opaque :class:`Mesh`: the surface the strands grow from, exactly."""
+        from .surfaces import grid_faces
+
         r = as_int(resolution, "resolution", 1, 64)
         g = np.linspace(0, 1, r + 1)
         uu, vv = np.meshgrid(g, g, indexing="ij")
         U = np.stack([uu.ravel(), vv.ravel(), np.zeros(uu.size)], 1)
-        idx = np.arange((r + 1) ** 2).reshape(r + 1, r + 1)
-        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-        quad = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+        quad = grid_faces(r, r)
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)

@@ -111,15 +111,19 @@ class QuadGrid:
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(vertices, faces)``: the grid as a triangle mesh (two triangles per quad)."""
-        nu, nv = self.cells
-        idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1)
-        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-        faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-        return self.points.reshape(-1, 3), faces
+        return self.points.reshape(-1, 3), grid_faces(*self.cells)
 
     def __repr__(self) -> str:
         wrap = "".join(w for w, on in (("u", self.wrap_u), ("v", self.wrap_v)) if on) or "none"
         return f"vtex.surfaces.QuadGrid(cells={self.cells}, wrap={wrap})"
+
+
+def grid_faces(nu: int, nv: int) -> np.ndarray:
+    """(2 nu nv, 3) triangles of an (nu + 1) x (nv + 1) grid of points numbered row by row,
+    two per quad, wound like the grid (normal along ``dX/du x dX/dv``)."""
+    idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
 
 
 def _bilinear_resample(F: np.ndarray, m: int, n: int) -> np.ndarray:
