@@ -30,7 +30,8 @@ Deformation make_deformation(int kind, Arr<double, -1> params) {
                                     " parameters, got " + std::to_string(params.shape(0)));
     Deformation T;
     if (!T.init(Kind(kind), params.data()))
-        throw std::invalid_argument("the placement matrix A is singular");
+        throw std::invalid_argument(Kind(kind) == Kind::Prism ? "the prism's UV triangle is flat or mirrored"
+                                                              : "the placement matrix A is singular");
     return T;
 }
 
@@ -104,8 +105,8 @@ NB_MODULE(_core, m) {
     m.def("exact_inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Out<double, -1, 3> U) {
         Deformation T = make_deformation(kind, params);
         check_rows(X.shape(0), U.shape(0), "exact_inverse");
-        if (Kind(kind) == Kind::Trilinear || Kind(kind) == Kind::Tricubic)
-            throw std::invalid_argument("no closed-form inverse for trilinear or tricubic cells");
+        if (Kind(kind) == Kind::Trilinear || Kind(kind) == Kind::Tricubic || Kind(kind) == Kind::Prism)
+            throw std::invalid_argument("no closed-form inverse for trilinear, tricubic or prism cells");
         const double *x = X.data();
         double *u = U.data();
         size_t n = X.shape(0);
@@ -162,7 +163,8 @@ NB_MODULE(_core, m) {
                 int kind = cell_kind.data()[i];
                 if (param_count(Kind(kind)) < 0) throw std::invalid_argument("cell_kind: unknown kind");
                 if (!c.T.init(Kind(kind), cell_params.data() + i * kMaxParams))
-                    throw std::invalid_argument("cell " + std::to_string(i) + ": singular placement");
+                    throw std::invalid_argument("cell " + std::to_string(i) + (Kind(kind) == Kind::Prism
+                                                ? ": flat or mirrored UV triangle" : ": singular placement"));
                 c.texel = cell_texel.data()[i];
                 if (c.texel < 0 || size_t(c.texel) >= nt)
                     throw std::invalid_argument("cell_texel[" + std::to_string(i) + "] is out of range");

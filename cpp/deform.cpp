@@ -12,6 +12,7 @@ int param_count(Kind kind) {
         case Kind::Twist: return kPlacementSize + 3;
         case Kind::Bend: return kPlacementSize + 5;
         case Kind::Taper: return kPlacementSize + 3;
+        case Kind::Prism: return kPlacementSize + 24;
     }
     return -1;
 }
@@ -41,7 +42,91 @@ bool Deformation::init(Kind k, const double *params) {
         mono[6] = P(0, 1, 1) - P(0, 1, 0) - P(0, 0, 1) + P(0, 0, 0);
         mono[7] = P(1, 1, 1) - P(1, 1, 0) - P(1, 0, 1) - P(0, 1, 1) + P(1, 0, 0) + P(0, 1, 0) + P(0, 0, 1) - P(0, 0, 0);
     }
+    if (kind == Kind::Prism && !init_prism()) return false;
     return inverse(A, A_inv);
+}
+
+bool Deformation::init_prism() {
+    const double *q = p + kPlacementSize;
+    Vec3 P[3], H[3];
+    for (int k = 0; k < 3; ++k) {
+        P[k] = {q[3 * k], q[3 * k + 1], q[3 * k + 2]};
+        H[k] = {q[9 + 3 * k], q[9 + 3 * k + 1], q[9 + 3 * k + 2]};
+        uv[k][0] = q[18 + 2 * k];
+        uv[k][1] = q[18 + 2 * k + 1];
+    }
+    // Barycentric weights of vertices 1 and 2 as affine functions of (u, v):
+    // a = a0 + au u + av v, b = b0 + bu u + bv v, from the inverse of the UV edge matrix.
+    double e1u = uv[1][0] - uv[0][0], e1v = uv[1][1] - uv[0][1];
+    double e2u = uv[2][0] - uv[0][0], e2v = uv[2][1] - uv[0][1];
+    double d = e1u * e2v - e2u * e1v;
+    if (!(d > 1e-14 * (e1u * e1u + e1v * e1v + e2u * e2u + e2v * e2v))) return false;  // flat or mirrored UVs
+    double au = e2v / d, av = -e2u / d, bu = -e1v / d, bv = e1u / d;
+    double a0 = -(au * uv[0][0] + av * uv[0][1]), b0 = -(bu * uv[0][0] + bv * uv[0][1]);
+    Vec3 dP1 = P[1] - P[0], dP2 = P[2] - P[0], dH1 = H[1] - H[0], dH2 = H[2] - H[0];
+    mono[0] = P[0] + a0 * dP1 + b0 * dP2;
+    mono[1] = au * dP1 + bu * dP2;
+    mono[2] = av * dP1 + bv * dP2;
+    mono[3] = H[0] + a0 * dH1 + b0 * dH2;
+    mono[4] = Vec3{};
+    mono[5] = au * dH1 + bu * dH2;
+    mono[6] = av * dH1 + bv * dH2;
+    mono[7] = Vec3{};
+    lo = {std::min({uv[0][0], uv[1][0], uv[2][0]}), std::min({uv[0][1], uv[1][1], uv[2][1]}), 0};
+    hi = {std::max({uv[0][0], uv[1][0], uv[2][0]}), std::max({uv[0][1], uv[1][1], uv[2][1]}), 1};
+    // Side k lies on the edge k -> k+1, where the weight of vertex k+2 vanishes; outward is
+    // where that weight turns negative.
+    const double grad[3][3] = {{-au - bu, -av - bv, 1 - a0 - b0}, {au, av, a0}, {bu, bv, b0}};  // (d/du, d/dv, const)
+    for (int k = 0; k < 3; ++k) {
+        const double *gl = grad[(k + 2) % 3];
+        double n = std::hypot(gl[0], gl[1]);
+        side_g[k] = {-gl[0] / n, -gl[1] / n, 0};
+        side_c[k] = gl[2] / n;
+    }
+    return true;
+}
+
+bool Deformation::contains(const Vec3 &U, double slack) const {
+    if (U.z < -slack || U.z > 1 + slack) return false;
+    if (!is_prism()) return max_abs(U - Vec3{0.5, 0.5, 0.5}) <= 0.5 + slack;
+    for (int k = 0; k < 3; ++k)
+        if (dot(side_g[k], U) > side_c[k] + slack) return false;
+    return true;
+}
+
+Vec3 Deformation::centre() const {
+    if (!is_prism()) return {0.5, 0.5, 0.5};
+    return {(uv[0][0] + uv[1][0] + uv[2][0]) / 3, (uv[0][1] + uv[1][1] + uv[2][1]) / 3, 0.5};
+}
+
+Vec3 Deformation::face_point(int f, double p, double q) const {
+    if (is_prism()) {
+        if (f < 3) {
+            int k1 = (f + 1) % 3;
+            return {uv[f][0] + p * (uv[k1][0] - uv[f][0]), uv[f][1] + p * (uv[k1][1] - uv[f][1]), q};
+        }
+        double l0 = 1 - p - q;
+        return {l0 * uv[0][0] + p * uv[1][0] + q * uv[2][0], l0 * uv[0][1] + p * uv[1][1] + q * uv[2][1],
+                double(f == 5)};
+    }
+    int a = f / 2;
+    Vec3 U;
+    U[a] = f % 2;
+    U[(a + 1) % 3] = p;
+    U[(a + 2) % 3] = q;
+    return U;
+}
+
+void Deformation::face_plane(int f, Vec3 &g, double &c) const {
+    if (is_prism() && f < 3) {
+        g = side_g[f];
+        c = side_c[f];
+        return;
+    }
+    int a = f / 2, s = f % 2;
+    g = Vec3{};
+    g[a] = s ? 1 : -1;
+    c = s ? 1 : 0;
 }
 
 namespace {
@@ -76,7 +161,8 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
             if (Jf) *Jf = Mat3::identity();
             return;
         }
-        case Kind::Trilinear: {
+        case Kind::Trilinear:
+        case Kind::Prism: {  // a prism is the monomial form with m[4] = m[7] = 0
             const Vec3 *m = T.mono;
             double u = U.x, v = U.y, w = U.z;
             if (F) *F = m[0] + u * m[1] + v * m[2] + w * m[3] + (u * v) * m[4] + (u * w) * m[5] + (v * w) * m[6] +
@@ -214,8 +300,11 @@ bool Deformation::exact_inverse(const Vec3 &X, Vec3 &U) const {
 namespace {
 
 InverseResult newton(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter, double margin) {
-    auto clip = [margin](Vec3 U) {
-        for (int i = 0; i < 3; ++i) U[i] = std::clamp(U[i], -margin, 1 + margin);
+    auto clip = [&T, margin](Vec3 U) {
+        for (int i = 0; i < 3; ++i) {
+            double m = margin * (T.hi[i] - T.lo[i]);
+            U[i] = std::clamp(U[i], T.lo[i] - m, T.hi[i] + m);
+        }
         return U;
     };
     InverseResult res;
@@ -263,12 +352,13 @@ InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double 
     if (res.converged || !restart) return res;
     // Newton stalled (near a fold of the margin, say): restart once from the lattice point of
     // the cell whose image is nearest to X. Costs 5^3 evaluations, only on failure.
-    Vec3 best{0.5, 0.5, 0.5};
+    Vec3 best = T.centre(), size = T.hi - T.lo;
     double best_d = INFINITY;
     for (int k = 0; k < 5; ++k)
         for (int j = 0; j < 5; ++j)
             for (int i = 0; i < 5; ++i) {
-                Vec3 U{0.1 + 0.2 * i, 0.1 + 0.2 * j, 0.1 + 0.2 * k}, TU;
+                Vec3 U = T.lo + Vec3{0.1 + 0.2 * i, 0.1 + 0.2 * j, 0.1 + 0.2 * k} * size, TU;
+                if (!T.contains(U, 0)) continue;
                 T.eval(U, &TU, nullptr);
                 double d = norm(TU - X);
                 if (d < best_d) { best_d = d; best = U; }
@@ -284,6 +374,11 @@ double min_det(const Deformation &T, int n, Vec3 *where) {
         for (int j = 0; j <= n; ++j)
             for (int i = 0; i <= n; ++i) {
                 Vec3 U{double(i) / n, double(j) / n, double(k) / n};
+                if (T.is_prism()) {  // barycentric lattice of the triangle
+                    if (i + j > n) continue;
+                    U = T.face_point(4, double(i) / n, double(j) / n);
+                    U.z = double(k) / n;
+                }
                 Mat3 J;
                 T.eval(U, nullptr, &J);
                 double d = det(J);

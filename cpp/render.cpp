@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <stdexcept>
+#include <string>
 #include <thread>
 
 namespace vtex {
@@ -19,14 +21,29 @@ inline void face_axes(int f, int &a, int &a1, int &a2) {
     a1 = (a + 1) % 3;
     a2 = (a + 2) % 3;
 }
-inline Vec3 face_point(int f, double p, double q) {
-    int a, a1, a2;
-    face_axes(f, a, a1, a2);
-    Vec3 U;
-    U[a] = f % 2;
-    U[a1] = p;
-    U[a2] = q;
-    return U;
+
+// Face coordinates (p, q) clamped to the face: the unit square, or a prism's end triangle.
+inline void clamp_to_face(const Deformation &T, int f, double &p, double &q) {
+    p = std::clamp(p, 0.0, 1.0);
+    q = std::clamp(q, 0.0, 1.0);
+    if (T.is_prism() && f >= 3 && p + q > 1) {
+        double s = 1 / (p + q);
+        p *= s;
+        q *= s;
+    }
+}
+
+// The octree leaf holding U. Prisms read the texel periodically in (u, v): the leaf of
+// U - floor(U) in its tile, ties on a tile border going the way Du points, as in locate.
+inline Node locate_in(const Deformation &T, const Octree &tree, Vec3 U, Vec3 Du) {
+    if (!T.is_prism()) return locate(tree, U, Du);
+    Vec3 o{std::floor(U.x), std::floor(U.y), 0};
+    if (U.x == o.x && Du.x < 0) o.x -= 1;
+    if (U.y == o.y && Du.y < 0) o.y -= 1;
+    Node n = locate(tree, U - o, Du);
+    n.lo = n.lo + o;
+    n.hi = n.hi + o;
+    return n;
 }
 
 // Curved faces (tricubic and Barr cells) are cut into n x n bilinear patches, n a power of two
@@ -77,7 +94,8 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
         const Scene::BoundaryPrim &b = s.boundary_prims[i];
         if (!hit_box(b.box, O, invD, tmin, tmax)) return false;
         double t[2], p[2], q[2];
-        int n = hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
+        int n = b.triangle ? hit_triangle(b.v[0], b.v[1], b.v[2], O, D, tmin, tmax, t[0], p[0], q[0])
+                           : hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
         for (int k = 0; k < n; ++k) hits.push_back({t[k], i, b.p0 + p[k] * b.dp, b.q0 + q[k] * b.dq});
         return false;
     });
@@ -133,14 +151,27 @@ struct CurvedStepper {
         Du = J_inv * D;
     }
 
-    // Solves T(U) = O + tD with U[i] = c by Newton on (t, U[j], U[k]), warm-started. With
-    // r = O + tD - T(U), the step J dU - D dt = r is dU = J^-1 r + Du dt, and dU_i = 0 gives
-    // dt = -(J^-1 r)_i / Du_i: one inverse per evaluation serves the step, the next Du and
-    // the shading normals.
+    // A slice is a plane dot(g, U) = c of texel space, g a unit vector: a face of the node
+    // (plane ids 0..2: g the axis), or one of a prism's sides (ids 3..5: side_g, side_c).
+    void plane(int id, const Node &n, const Vec3 &U, Vec3 &g, double &c) const {
+        if (id >= 3) {
+            g = T.side_g[id - 3];
+            c = T.side_c[id - 3];
+            return;
+        }
+        g = Vec3{};
+        g[id] = 1;
+        c = U[id] < n.lo[id] || (U[id] <= n.hi[id] && Du[id] < 0) ? n.lo[id] : n.hi[id];
+    }
+
+    // Solves T(U) = O + tD with dot(g, U) = c by Newton on (t, U in the plane), warm-started.
+    // With r = O + tD - T(U), the step J dU - D dt = r is dU = J^-1 r + Du dt, and
+    // dot(g, dU) = 0 gives dt = -dot(g, J^-1 r) / dot(g, Du): one inverse per evaluation
+    // serves the step, the next Du and the shading normals.
     // Gives up early when, after a step, the iterate has left the node `n` by more than half
-    // its size on another axis: the ray meets another face first (the caller tries it next).
-    bool reach_slice(int i, double c, double &tt, Vec3 &UU, const Node &n) {
-        UU[i] = c;
+    // its size: the ray meets another face first (the caller tries it next).
+    bool reach_slice(const Vec3 &g, double c, double &tt, Vec3 &UU, const Node &n) {
+        UU = UU + (c - dot(g, UU)) * g;
         double slack = 0.5 * (n.hi.x - n.lo.x);
         for (int it = 0; it < 8; ++it) {  // quadratic from a prediction: more means no nearby crossing
             Vec3 X;
@@ -149,29 +180,44 @@ struct CurvedStepper {
             ++evals;
             if (!inverse(J, Ji)) return false;
             Vec3 Dv = Ji * D;
-            if (Dv[i] == 0) return false;
+            double gv = dot(g, Dv);
+            if (gv == 0) return false;
             Vec3 ru = Ji * (O + tt * D - X);
-            double dt = -ru[i] / Dv[i];
+            double dt = -dot(g, ru) / gv;
             Vec3 dU = ru + dt * Dv;
-            dU[i] = 0;
+            dU = dU - dot(g, dU) * g;  // in the plane, to round-off
             UU = UU + dU;
             tt += dt;
-            for (int a = 0; a < 3; ++a) UU[a] = std::clamp(UU[a], -0.25, 1.25);
+            for (int a = 0; a < 3; ++a) {
+                double m = 0.25 * (T.hi[a] - T.lo[a]);
+                UU[a] = std::clamp(UU[a], T.lo[a] - m, T.hi[a] + m);
+            }
             J_inv = Ji;  // the Jacobian of the last evaluation, within a step of UU
             Du = Dv;
             // |dt| in texel units: the t-step times the texel-space speed along the ray.
             if (std::max(max_abs(dU), std::fabs(dt) * max_abs(Dv)) < kSliceTol) return true;
             for (int q = 0; q < 3; ++q)
-                if (q != i && (UU[q] < n.lo[q] - slack || UU[q] > n.hi[q] + slack)) return false;
+                if (UU[q] < n.lo[q] - slack || UU[q] > n.hi[q] + slack) return false;
         }
         return false;
     }
 
-    // Predicted exit distances per face of node n, nearest first: the smallest positive root
-    // of U_i + s Du_i + s^2 a_i / 2 = bound (a = 0: the paper's straight-in-the-node estimate).
+    // Predicted exit distances per slice ahead (the node's faces, a prism's sides), nearest
+    // first: the smallest positive root of dot(g, U + s Du + s^2 a / 2) = c (a = 0: the
+    // paper's straight-in-the-node estimate).
     struct Face { double s, c; int i; };
-    int predict(const Node &n, Vec3 a, Face faces[3]) const {
+    static constexpr int kMaxFaces = 5;  // three node faces, and at most two sides of a triangle ahead
+    int predict(const Node &n, Vec3 a, Face faces[kMaxFaces]) const {
         int nf = 0;
+        auto add = [&](double delta, double v, double acc, double bound, int id) {
+            double curv = 2 * acc * delta, s;
+            if (std::fabs(curv) < 1e-8 * v * v) s = delta / v;  // straight enough: skip the square root
+            else {
+                double disc = v * v + curv;
+                s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
+            }
+            faces[nf++] = {s >= 0 ? s : 0, bound, id};
+        };
         for (int i = 0; i < 3; ++i) {
             double v = Du[i];
             if (v == 0) continue;
@@ -181,27 +227,32 @@ struct CurvedStepper {
                     if (v > 0 && U.z < k - 1e-12 && k < bound) bound = k;
                     if (v < 0 && U.z > k + 1e-12 && k > bound) bound = k;
                 }
-            double delta = bound - U[i], curv = 2 * a[i] * delta, s;
-            if (std::fabs(curv) < 1e-8 * v * v) s = delta / v;  // straight enough: skip the square root
-            else {
-                double disc = v * v + curv;
-                s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
-            }
-            faces[nf++] = {s >= 0 ? s : 0, bound, i};
+            add(bound - U[i], v, a[i], bound, i);
         }
-        for (int x = 1; x < nf; ++x)  // three at most: insertion by hand
+        if (T.is_prism())
+            for (int k = 0; k < 3; ++k) {
+                double v = dot(T.side_g[k], Du);
+                if (v > 0 && nf < kMaxFaces) add(T.side_c[k] - dot(T.side_g[k], U), v, dot(T.side_g[k], a), T.side_c[k], 3 + k);
+            }
+        for (int x = 1; x < nf; ++x)  // five at most: insertion by hand
             for (int y = x; y > 0 && faces[y].s < faces[y - 1].s; --y) std::swap(faces[y], faces[y - 1]);
         return nf;
     }
 
-    // How far U lies outside node n on an axis other than `skip`, and on which axis (-1: inside).
-    static int outside(const Node &n, const Vec3 &U, int skip, double &excess) {
+    // How far U lies outside node n (and, in a prism, outside its sides) on a slice other
+    // than `skip`, and on which (plane id, or -1: inside).
+    int outside(const Node &n, const Vec3 &U, int skip, double &excess) const {
         int worst = -1;
         excess = kInside;
         for (int q = 0; q < 3; ++q) {
             double e = q == skip ? 0 : std::max(n.lo[q] - U[q], U[q] - n.hi[q]);
             if (e > excess) { excess = e; worst = q; }
         }
+        if (T.is_prism())
+            for (int k = 0; k < 3; ++k) {
+                double e = 3 + k == skip ? 0 : dot(T.side_g[k], U) - T.side_c[k];
+                if (e > excess) { excess = e; worst = 3 + k; }
+            }
         return worst;
     }
 
@@ -209,8 +260,8 @@ struct CurvedStepper {
     // another axis, the ray curved out through that face first: aim there, from the solution
     // found. If Newton fails (the ray does not meet that face nearby), try the next face.
     bool solve_predicted(const Node &n, Vec3 a, double &tt, Vec3 &UU, int &i) {
-        Face faces[3];
-        int nf = predict(n, a, faces), next_face = 1, tries[3] = {0, 0, 0};
+        Face faces[kMaxFaces];
+        int nf = predict(n, a, faces), next_face = 1, tries[6] = {0, 0, 0, 0, 0, 0};
         if (nf == 0) return false;
         const Vec3 U0 = U, Du0 = Du;
         i = faces[0].i;
@@ -219,13 +270,16 @@ struct CurvedStepper {
         UU = U0 + faces[0].s * Du0 + (0.5 * faces[0].s * faces[0].s) * a;
         for (int attempt = 0; attempt < 6; ++attempt) {
             ++tries[i];
-            bool ok = reach_slice(i, c, tt, UU, n) && tt >= t;
+            Vec3 g;
+            double unused;
+            plane(i, n, UU, g, unused);
+            bool ok = reach_slice(g, c, tt, UU, n) && tt >= t;
             double excess;
             int worst = ok ? outside(n, UU, i, excess) : -1;
             if (ok && worst < 0) return true;
             if (ok && tries[worst] < 2) {
                 i = worst;
-                c = UU[worst] < n.lo[worst] ? n.lo[worst] : n.hi[worst];
+                plane(i, n, UU, g, c);
                 continue;
             }
             while (next_face < nf && tries[faces[next_face].i]) ++next_face;
@@ -269,16 +323,16 @@ struct CurvedStepper {
             if (inside(r.U)) { t_in = tm; U_in = r.U; }
             else { t_out = tm; U_out = r.U; }
         }
-        double excess;
+        double excess, c;
         i = outside(n, U_out, -1, excess);
         if (i < 0) return false;
-        double c = U_out[i] < n.lo[i] ? n.lo[i] : n.hi[i];
+        Vec3 g;
+        plane(i, n, U_out, g, c);
         tt = t_out;
         UU = U_out;
-        if (!reach_slice(i, c, tt, UU, n) || tt < t) {  // keep the bisected point, on the face
+        if (!reach_slice(g, c, tt, UU, n) || tt < t) {  // keep the bisected point, on the face
             tt = t_out;
-            UU = U_out;
-            UU[i] = c;
+            UU = U_out + (c - dot(g, U_out)) * g;
         }
         for (int q = 0; q < 3; ++q) if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
         return true;
@@ -380,7 +434,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
     Segment seg;
     for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
-        Node node = locate(tree, st.U, st.Du);
+        Node node = locate_in(cell.T, tree, st.U, st.Du);
         int axis = 0;
         int64_t e0 = st.evals;
         if (!st.next(node, seg, axis)) break;
@@ -409,8 +463,13 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         }
         if (seg.t1 >= tmax) return tmax;
         // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
+        if (axis >= 3) {  // a prism's side (the predictor only offers sides the ray heads out of)
+            exit_face = axis - 3;
+            return seg.t1;
+        }
         double c = st.U[axis];
-        if ((c <= 0 && st.Du[axis] < 0) || (c >= 1 && st.Du[axis] > 0)) {
+        bool boundary = !cell.T.is_prism() || axis == 2;  // a prism's texel repeats in u, v
+        if (boundary && ((c <= 0 && st.Du[axis] < 0) || (c >= 1 && st.Du[axis] > 0))) {
             exit_face = 2 * axis + (c >= 1 ? 1 : 0);
             return seg.t1;
         }
@@ -429,7 +488,7 @@ bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int &face, double &t, do
         bool converged = false;
         for (int it = 0; it < 20 && !converged; ++it) {
             Vec3 X, x;
-            T.eval(face_point(face, p, q), &X, &J);
+            T.eval(T.face_point(face, p, q), &X, &J);
             ++evals;
             if (!solve_columns(J.col(a1), J.col(a2), -D, O + t * D - X, x)) return false;
             p += x.x;
@@ -444,7 +503,7 @@ bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int &face, double &t, do
         double out_p = std::max(-p, p - 1), out_q = std::max(-q, q - 1);
         if (out_p <= kEdge && out_q <= kEdge) return true;
         if (std::max(out_p, out_q) > kNear) return false;  // a different part of the boundary
-        Vec3 U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+        Vec3 U = T.face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
         int na = out_p >= out_q ? a1 : a2;
         double value = out_p >= out_q ? p : q;
         face = 2 * na + (value > 1 ? 1 : 0);
@@ -455,13 +514,14 @@ bool refine_entry(const Deformation &T, Vec3 O, Vec3 D, int &face, double &t, do
     return false;
 }
 
-// Whether P lies in cell ci (invT converges inside the unit cube, 1e-6 of slack); its U and J.
+// Whether P lies in cell ci (invT converges inside the cell, 1e-6 of slack); its U and J.
 bool inside_cell(Walk &w, int ci, Vec3 P, Vec3 &U, Mat3 &J) {
     const Deformation &T = w.s.cells[ci].T;
-    InverseResult r = inv_T(T, P, Vec3{0.5, 0.5, 0.5}, kSliceTol, 20, 0.25, false);
+    InverseResult r = inv_T(T, P, T.centre(), kSliceTol, 20, 0.25, false);
     w.acc.evals += r.evals;
-    if (!r.converged || max_abs(r.U - Vec3{0.5, 0.5, 0.5}) > 0.5 + 1e-6) return false;
-    for (int a = 0; a < 3; ++a) U[a] = std::clamp(r.U[a], 0.0, 1.0);
+    if (!r.converged || !T.contains(r.U, 1e-6)) return false;
+    U = r.U;
+    for (int a = T.is_prism() ? 2 : 0; a < 3; ++a) U[a] = std::clamp(U[a], 0.0, 1.0);
     J = r.J;
     return true;
 }
@@ -504,17 +564,27 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
         if (w.acc.T == 0 || exit_face < 0) return;
         int next = cell.neighbor[exit_face];
         if (next < 0) return;
-        // Enter the neighbour through its matching face: same surface, same (p, q).
-        int a = exit_face / 2;
-        U = st.U;
-        U[a] = exit_face % 2 ? 0.0 : 1.0;
-        Vec3 X;
-        s.cells[next].T.eval(U, &X, &J);
+        // Enter the neighbour through its matching face: the same surface, at the same point.
+        const Deformation &Tn = s.cells[next].T;
+        int f_in = cell.neighbor_face[exit_face];
+        if (cell.T.is_prism()) {  // (p, q) = (where along the edge, w); the neighbour may run it backwards
+            const double(*uv)[2] = cell.T.uv;
+            int k = exit_face, k1 = (k + 1) % 3;
+            double eu = uv[k1][0] - uv[k][0], ev = uv[k1][1] - uv[k][1];
+            double p = std::clamp(((st.U.x - uv[k][0]) * eu + (st.U.y - uv[k][1]) * ev) / (eu * eu + ev * ev), 0.0, 1.0);
+            U = Tn.face_point(f_in, cell.neighbor_flip[exit_face] ? 1 - p : p, st.U.z);
+        } else {  // same (p, q) on the opposite face
+            U = st.U;
+            U[exit_face / 2] = exit_face % 2 ? 0.0 : 1.0;
+        }
+        Vec3 X, g;
+        double c;
+        Tn.eval(U, &X, &J);
         ++w.acc.evals;
         Mat3 J_inv;
         if (!inverse(J, J_inv)) return;
-        double into = (J_inv * w.D)[a];
-        if (exit_face % 2 ? into <= 0 : into >= 0) return;  // grazing the shared face: no way in
+        Tn.face_plane(f_in, g, c);
+        if (dot(g, J_inv * w.D) >= 0) return;  // grazing the shared face: no way in
         t = t_exit;
         ci = next;
         if (std::find(seen.begin(), seen.end(), ci) == seen.end()) seen.push_back(ci);
@@ -572,7 +642,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
         double hp = (hit.p - bt.p0) / bt.dp, hq = (hit.q - bt.q0) / bt.dq;
         Vec3 E = bt.v[3] - bt.v[2] - bt.v[1] + bt.v[0];
         Vec3 n_f = cross(bt.v[1] - bt.v[0] + hq * E, bt.v[2] - bt.v[0] + hp * E);
-        double facing = dot(bt.face % 2 ? n_f : -n_f, w.D) / (norm(n_f) + 1e-300);
+        double facing = bt.sign * dot(n_f, w.D) / (norm(n_f) + 1e-300);
         const Cell &cell = s.cells[bt.cell];
         double t = tmin;
         Vec3 U;
@@ -589,12 +659,21 @@ void march_cells(Walk &w, double tmin, double tmax) {
             double p = hit.p, q = hit.q;
             int face = bt.face;
             t = hit.t;
-            if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
+            if (cell.T.is_prism()) {  // every face of a prism is its patch exactly: no refinement
+                clamp_to_face(cell.T, face, p, q);
+                cell.T.eval(cell.T.face_point(face, p, q), nullptr, &J);
+                ++w.acc.evals;
+            } else if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) {
+                continue;
+            }
             if (t >= tmax || t <= tmin) continue;
-            U = face_point(face, std::clamp(p, 0.0, 1.0), std::clamp(q, 0.0, 1.0));
+            clamp_to_face(cell.T, face, p, q);
+            U = cell.T.face_point(face, p, q);
             Mat3 J_inv;
-            int a = face / 2;
-            bool inward = inverse(J, J_inv) && (face % 2 ? (J_inv * w.D)[a] < 0 : (J_inv * w.D)[a] > 0);
+            Vec3 g;
+            double c;
+            cell.T.face_plane(face, g, c);
+            bool inward = inverse(J, J_inv) && dot(g, J_inv * w.D) < 0;
             if (!inward) {  // grazing: the refined face says exit after all
                 if (!first_hit) continue;
                 start_inside = true;
@@ -663,16 +742,73 @@ void Scene::finalize() {
     boundary_prims.clear();
     cell_boxes.assign(cells.size(), Box{});
     std::vector<Box> boxes;
+    // Whether dP/dp x dP/dq of a primitive points out of its cell: compared, at the patch's
+    // centre, with the scene-space normal J^-T g of the face's plane.
+    auto orient = [](const Deformation &T, BoundaryPrim &b) {
+        double pc = b.triangle ? 1.0 / 3 : b.p0 + 0.5 * b.dp, qc = b.triangle ? 1.0 / 3 : b.q0 + 0.5 * b.dq;
+        Vec3 E = b.v[3] - b.v[2] - b.v[1] + b.v[0];
+        Vec3 n_f = cross(b.v[1] - b.v[0] + 0.5 * E, b.v[2] - b.v[0] + 0.5 * E), g;
+        double c;
+        Mat3 J, Ji;
+        T.eval(T.face_point(b.face, pc, qc), nullptr, &J);
+        T.face_plane(b.face, g, c);
+        b.sign = inverse(J, Ji) && dot(n_f, transpose(Ji) * g) < 0 ? -1 : 1;
+    };
     for (size_t ci = 0; ci < cells.size(); ++ci) {
         const Deformation &T = cells[ci].T;
-        bool bilinear = T.kind == Kind::Affine || T.kind == Kind::Trilinear;
         Box &cell_box = cell_boxes[ci];
+        if (T.is_prism()) {
+            // Exact faces: three bilinear sides and two flat end triangles; the cell lies in
+            // the convex hull of its six corners (X is a convex blend of them).
+            for (int f : {0, 1, 2, 4, 5}) {
+                bool tri = f >= 4;
+                BoundaryPrim b{int32_t(ci), f, true, tri, 1, {}, {}, 0, 0, 1, 1};
+                const double pq[4][2] = {{0, 0}, {1, 0}, {0, 1}, {1, 1}};
+                for (int v = 0; v < (tri ? 3 : 4); ++v) {
+                    T.eval(T.face_point(f, pq[v][0], pq[v][1]), &b.v[v], nullptr);
+                    b.box.grow(b.v[v]);
+                }
+                if (tri) b.v[3] = b.v[1] + b.v[2] - b.v[0];
+                cell_box.grow(b.box);
+                if (cells[ci].neighbor[f] >= 0) continue;
+                orient(T, b);
+                boundary_prims.push_back(b);
+                boxes.push_back(b.box);
+            }
+            // The neighbour's side over the same edge: the one whose ends are ours.
+            for (int k = 0; k < 3; ++k) {
+                int nb = cells[ci].neighbor[k];
+                if (nb < 0) continue;
+                const Deformation &Tn = cells[nb].T;
+                Vec3 a, b, best_a, best_b;
+                T.eval(T.face_point(k, 0, 0), &a, nullptr);
+                T.eval(T.face_point(k, 1, 0), &b, nullptr);
+                double best = INFINITY;
+                for (int k2 = 0; k2 < 3 && Tn.is_prism(); ++k2) {
+                    Vec3 c0, c1;
+                    Tn.eval(Tn.face_point(k2, 0, 0), &c0, nullptr);
+                    Tn.eval(Tn.face_point(k2, 1, 0), &c1, nullptr);
+                    for (int flip = 0; flip < 2; ++flip) {
+                        double d = flip ? norm(c0 - b) + norm(c1 - a) : norm(c0 - a) + norm(c1 - b);
+                        if (d < best) { best = d; cells[ci].neighbor_face[k] = int8_t(k2); cells[ci].neighbor_flip[k] = flip; }
+                    }
+                }
+                if (!(best <= 1e-9 * (1 + norm(b - a) + max_abs(a))))
+                    throw std::invalid_argument("cell " + std::to_string(ci) + ": neighbour " + std::to_string(nb) +
+                                                " has no side over the same edge");
+            }
+            Vec3 margin = 1e-9 * (cell_box.hi - cell_box.lo);
+            cell_box.lo = cell_box.lo - margin;
+            cell_box.hi = cell_box.hi + margin;
+            continue;
+        }
+        bool bilinear = T.kind == Kind::Affine || T.kind == Kind::Trilinear;
         for (int f = 0; f < 6; ++f) {
             // The face sampled on a kProbe x kProbe grid: the cell's box, and how curved it is.
             Vec3 X[kProbe][kProbe];
             for (int j = 0; j < kProbe; ++j)
                 for (int i = 0; i < kProbe; ++i) {
-                    T.eval(face_point(f, double(i) / (kProbe - 1), double(j) / (kProbe - 1)), &X[i][j], nullptr);
+                    T.eval(T.face_point(f, double(i) / (kProbe - 1), double(j) / (kProbe - 1)), &X[i][j], nullptr);
                     cell_box.grow(X[i][j]);
                 }
             if (cells[ci].neighbor[f] >= 0) continue;  // shared with a neighbour: not outer boundary
@@ -711,12 +847,13 @@ void Scene::finalize() {
             for (int j = 0; j < n; ++j)
                 for (int i = 0; i < n; ++i) {
                     double p0 = double(i) / n, q0 = double(j) / n, d = 1.0 / n;
-                    BoundaryPrim b{int32_t(ci), f, bilinear, {}, {}, p0, q0, d, d};
+                    BoundaryPrim b{int32_t(ci), f, bilinear, false, 1, {}, {}, p0, q0, d, d};
                     const double pq[4][2] = {{p0, q0}, {p0 + d, q0}, {p0, q0 + d}, {p0 + d, q0 + d}};
                     for (int v = 0; v < 4; ++v) {
-                        T.eval(face_point(f, pq[v][0], pq[v][1]), &b.v[v], nullptr);
+                        T.eval(T.face_point(f, pq[v][0], pq[v][1]), &b.v[v], nullptr);
                         b.box.grow(b.v[v]);  // a bilinear patch lies in the convex hull of its corners
                     }
+                    orient(T, b);
                     boundary_prims.push_back(b);
                     boxes.push_back(b.box);
                 }

@@ -29,6 +29,11 @@ struct Cell {
     // face 2a + (1 - s) is the same surface with the same (p, q): a ray leaving here enters
     // there with U_a = 1 - s and the other coordinates unchanged, without a new intersection.
     int32_t neighbor[6] = {-1, -1, -1, -1, -1, -1};
+    // Filled by Scene::finalize: the neighbour's face across each face (hexahedra: the
+    // opposite one, 2a + 1 - s; prisms: the neighbour's side over the same edge), and whether
+    // that side runs along the edge the other way (then p becomes 1 - p).
+    int8_t neighbor_face[6] = {1, 0, 3, 2, 5, 4};
+    bool neighbor_flip[6] = {};
 };
 
 struct Light {
@@ -73,11 +78,14 @@ struct Scene {
     // Built by finalize(): the outer boundary of the cells (faces without a neighbour) and a
     // BVH over it, a BVH over the cells' boxes (which cell holds a point), one over the meshes.
     // A boundary primitive is a bilinear patch over [p0, p0 + dp] x [q0, q0 + dq] of a face:
-    // the whole face of an affine or trilinear cell (then intersected exactly), or one of the
-    // n x n pieces of a curved face, n chosen per face from how far it is from bilinear.
+    // the whole face of an affine, trilinear or prism cell (then intersected exactly), or one
+    // of the n x n pieces of a curved face, n chosen per face from how far it is from
+    // bilinear. A prism's end faces are triangles (v[0..2], at (p, q) = (0,0), (1,0), (0,1)).
     struct BoundaryPrim {
         int32_t cell, face;
         bool exact;        // the patch is the face itself
+        bool triangle;     // v[0..2] is a triangle (v[3] = v[1] + v[2] - v[0], for its normal)
+        double sign;       // +1 when dP/dp x dP/dq points out of the cell, else -1
         Box box;           // tested before the patch itself (BVH leaves hold several)
         Vec3 v[4];         // corners at (p0, q0), (p0 + dp, q0), (p0, q0 + dq), (p0 + dp, q0 + dq)
         double p0, q0, dp, dq;

@@ -58,10 +58,10 @@ def test_inverse_fills_its_outputs(U):
 
 
 def test_param_count_and_max_params():
-    counts = {k: _core.param_count(k) for k in range(6)}
-    assert counts == {0: 12, 1: 12 + 24, 2: 12 + 192, 3: 15, 4: 17, 5: 15}
+    counts = {k: _core.param_count(k) for k in range(7)}
+    assert counts == {0: 12, 1: 12 + 24, 2: 12 + 192, 3: 15, 4: 17, 5: 15, 6: 12 + 24}
     assert _core.MAX_PARAMS == max(counts.values())
-    assert _core.param_count(6) == -1 and _core.param_count(-1) == -1
+    assert _core.param_count(7) == -1 and _core.param_count(-1) == -1
 
 
 # == wrong shapes and layouts: TypeError ===========================================================
@@ -130,7 +130,7 @@ def test_wrong_parameter_count_raises_value_error(U):
         _core.min_det(KIND, PARAMS[:5].copy(), 4)
 
 
-@pytest.mark.parametrize("kind", [6, -1, 99])
+@pytest.mark.parametrize("kind", [7, -1, 99])
 def test_unknown_kind_raises_value_error(kind, U):
     with pytest.raises(ValueError, match="unknown"):
         _core.forward(kind, PARAMS, U, np.empty_like(U))
