@@ -106,3 +106,35 @@ def closest_approach(O, D, c) -> np.ndarray:
     oc = np.asarray(c) - O
     t = np.maximum(np.einsum("...k,k->...", D, oc), 0)
     return np.linalg.norm(O + t[..., None] * D - c, axis=-1)
+
+
+def silhouette_gap(shell: vtex.Shell, camera: vtex.Camera, width: int, height: int, iso: float = 0.5):
+    """DESIGN.md invariant 8: the curved-ray silhouette of `shell` against VTK's off-screen
+    rendering of its extracted, deformed iso-surface ``density = iso``. Returns ``(ours,
+    theirs, gap)``: the two coverage masks and, for every pixel where they differ, its
+    distance in pixels to the explicit silhouette."""
+    import os
+
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    import pyvista as pv
+    from scipy import ndimage
+
+    ours = vtex.render(vtex.Scene(camera=camera, shells=[shell]), width, height, threads=2).rgba[..., 3] > 0.5
+    plotter = pv.Plotter(off_screen=True, window_size=(width, height))
+    plotter.add_mesh(pv.wrap(shell.extract_mesh(iso)), color="white", lighting=False)
+    plotter.set_background("black")
+    plotter.camera.position, plotter.camera.focal_point = camera.eye, camera.target
+    plotter.camera.up, plotter.camera.view_angle = camera.up, camera.fov
+    theirs = plotter.screenshot(return_img=True)[..., 0] > 127
+    plotter.close()
+    edge = theirs ^ ndimage.binary_erosion(theirs)
+    return ours, theirs, ndimage.distance_transform_edt(~edge)[ours != theirs]
+
+
+def voxel_footprint(corners: np.ndarray, resolution: int, camera: vtex.Camera, height: int) -> float:
+    """The largest voxel on screen, in pixels: the longest cell edge (`corners` (C, k, 3) of
+    every cell, consecutive corners joined by edges, closed) over `resolution`, seen at the
+    nearest cell's distance."""
+    edge = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=-1).max()
+    near = np.linalg.norm(corners.reshape(-1, 3) - np.array(camera.eye), axis=1).min()
+    return edge / resolution / (2 * np.tan(np.radians(camera.fov) / 2) * near) * height

@@ -13,6 +13,8 @@ from vtex import _core, surfaces
 from vtex.mapping import FoldError, offset
 from vtex.render import pack
 
+from helpers import silhouette_gap, voxel_footprint
+
 
 @pytest.fixture(scope="module")
 def ball():
@@ -177,39 +179,22 @@ def test_bad_surface_arguments_are_refused(ball):
 
 @pytest.mark.parametrize("kind", ["trilinear", "tricubic"])
 def test_silhouette_matches_the_explicit_route(kind):
-    """DESIGN.md invariant 8: the curved-ray silhouette of a shell against VTK's rendering of
-    the extracted, deformed iso-surface (pyvista off-screen). Metric: the largest distance from
+    """DESIGN.md invariant 8 (tests/helpers.silhouette_gap). Metric: the largest distance from
     a pixel where the two masks differ to the explicit silhouette, against one voxel's
     footprint on screen (plus a pixel of quantisation)."""
-    import os
-
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    pv = pytest.importorskip("pyvista")
-    from scipy import ndimage
-
+    pytest.importorskip("pyvista")
     n = 16
     ball = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.35), n)
     shell = vtex.Shell.from_surface(surfaces.torus(1.0, 0.35, cells=(12, 6)), 0.3, ball, kind=kind, kappa=3000,
                                     rotations=False)
     cam = vtex.Camera(eye=(0, -3.5, 2.5), target=(0, 0, 0), fov=35)
-    W, H = 256, 192
-    ours = vtex.render(vtex.Scene(camera=cam, shells=[shell]), W, H, threads=2).rgba[..., 3] > 0.5
-    plotter = pv.Plotter(off_screen=True, window_size=(W, H))
-    plotter.add_mesh(pv.wrap(shell.extract_mesh()), color="white", lighting=False)
-    plotter.set_background("black")
-    plotter.camera.position, plotter.camera.focal_point = cam.eye, cam.target
-    plotter.camera.up, plotter.camera.view_angle = cam.up, cam.fov
-    theirs = plotter.screenshot(return_img=True)[..., 0] > 127
-    plotter.close()
-    edge = theirs ^ ndimage.binary_erosion(theirs)
-    distance = ndimage.distance_transform_edt(~edge)[ours != theirs]
-    # the largest voxel on screen: the longest cell edge over n, at the nearest cell's distance
-    corners = np.array([T.forward(np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], float))
-                        for T in shell.deformations]).reshape(-1, 2, 2, 2, 3)
-    edge_len = max(np.linalg.norm(np.diff(corners, axis=ax), axis=-1).max() for ax in (1, 2, 3))
-    near = np.linalg.norm(corners.reshape(-1, 3) - np.array(cam.eye), axis=1).min()
-    footprint = edge_len / n / (2 * np.tan(np.radians(cam.fov) / 2) * near) * H
+    ours, theirs, gap = silhouette_gap(shell, cam, 256, 192)
+    # the cell's 12 edges: the 4 cycles of corners along u, v and w
+    U = np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], float)
+    X = np.array([T.forward(U) for T in shell.deformations])
+    corners = np.concatenate([X[:, [0, 1, 3, 2]], X[:, [4, 5, 7, 6]], X[:, [0, 1, 5, 4]], X[:, [2, 3, 7, 6]]])
+    footprint = voxel_footprint(corners, n, cam, 192)
     assert 0.3 < ours.mean() < 0.5
-    print(f"{kind}: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {distance.max():.2f} px from "
+    print(f"{kind}: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from "
           f"the explicit silhouette; voxel footprint {footprint:.2f} px")
-    assert distance.max() <= footprint + 1.0, (distance.max(), footprint)
+    assert gap.max() <= footprint + 1.0, (gap.max(), footprint)

@@ -11,7 +11,8 @@ C++ core, vectorised over ``(N, 3)`` arrays:
   step halving when the residual grows, and the number of evaluations spent per point.
 
 Kinds: :class:`Affine`, :class:`Trilinear` (8 corners), :class:`Tricubic` (4x4x4 Bezier
-control points) and Barr's :class:`Twist`, :class:`Bend` and :class:`Taper`. Barr's maps and
+control points), :class:`Prism` (a triangle and its offsets, read through UVs) and Barr's
+:class:`Twist`, :class:`Bend` and :class:`Taper`. Barr's maps and
 the affine map also have a closed-form inverse, :meth:`Deformation.exact_inverse`, which is
 what the Newton inverse is tested against.
 
@@ -28,7 +29,7 @@ import numpy as np
 from . import _core
 from ._checks import as_array, as_int, as_number, as_points
 
-__all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Twist", "Bend", "Taper",
+__all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Prism", "Twist", "Bend", "Taper",
            "InverseResult", "folded_cells"]
 
 
@@ -139,7 +140,7 @@ class Deformation:
         (array([[0.2, 0.3, 0.9]]), True)
         """
         X = as_points(X, "X")
-        U0 = np.full_like(X, 0.5) if U0 is None else as_points(U0, "U0")
+        U0 = np.tile(self.centre, (len(X), 1)) if U0 is None else as_points(U0, "U0")
         if U0.shape != X.shape:
             raise ValueError(f"U0 must have the shape of X {X.shape}, got {U0.shape}")
         tol = as_number(tol, "tol", low=0, low_open=True)
@@ -159,6 +160,11 @@ class Deformation:
         except ValueError as exc:
             raise NotImplementedError(f"{type(self).__name__} has no closed-form inverse; use inverse()") from exc
         return U
+
+    @property
+    def centre(self) -> np.ndarray:
+        """A point well inside the cell, in ``U`` (Newton's default start)."""
+        return np.full(3, 0.5)
 
     # -- bijectivity --------------------------------------------------------------------------
     def min_det(self, samples: int = 8) -> tuple[float, np.ndarray]:
@@ -283,6 +289,70 @@ class Tricubic(Deformation):
         g = np.arange(4) / 3
         U = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(64, 3)
         return cls(T.forward(U))
+
+
+class Prism(Deformation):
+    """A prism over a triangle: ``X = sum_k lambda_k (P_k + w H_k)``.
+
+    ``U = (u, v, w)`` is texel space: ``(u, v)`` ranges over the triangle's texel coordinates
+    `uvs` (texel space is periodic, so they may leave ``[0, 1]^2``: a large triangle shows
+    several tiles), ``lambda_k(u, v)`` are the barycentric weights of that UV triangle and
+    ``w`` the height. The map is affine in ``(u, v)`` at each height, so every side is a
+    bilinear patch and the ends are flat triangles: the shell's boundary is intersected exactly.
+
+    Parameters
+    ----------
+    vertices : (3, 3) array
+        Base triangle ``P_k``, counter-clockwise seen from its outside (the side `offsets` point to).
+    offsets : (3, 3) array
+        ``H_k``: the top of the prism is ``P_k + H_k``.
+    uvs : (3, 2) array
+        Texel coordinates of the three corners, counter-clockwise too (positive area).
+
+    Examples
+    --------
+    >>> import numpy as np, vtex
+    >>> P = vtex.deform.Prism([[0, 0, 0], [2, 0, 0], [0, 2, 0]], [[0, 0, 1]] * 3, [[0, 0], [2, 0], [0, 2]])
+    >>> P.forward([[0.5, 0.5, 0.5]])  # texel coordinates are scene x, y here
+    array([[0.5, 0.5, 0.5]])
+    """
+
+    kind = 6
+
+    def __init__(self, vertices, offsets, uvs):
+        P = as_array(vertices, "vertices", (3, 3))
+        H = as_array(offsets, "offsets", (3, 3))
+        T = as_array(uvs, "uvs", (3, 2))
+        e1, e2 = T[1] - T[0], T[2] - T[0]
+        area = e1[0] * e2[1] - e1[1] * e2[0]
+        if not area > 1e-14 * (e1 @ e1 + e2 @ e2):
+            raise ValueError(f"uvs must form a counter-clockwise triangle of positive area, got signed area "
+                             f"{area / 2:.3g}: flip two corners, or give the triangle UVs of its own")
+        super().__init__(self._block(None, None, np.concatenate([P.ravel(), H.ravel(), T.ravel()])))
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(3, 3) base triangle."""
+        return self._params[12:21].reshape(3, 3).copy()
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """(3, 3) offsets of the top from the base."""
+        return self._params[21:30].reshape(3, 3).copy()
+
+    @property
+    def uvs(self) -> np.ndarray:
+        """(3, 2) texel coordinates of the corners."""
+        return self._params[30:36].reshape(3, 2).copy()
+
+    @property
+    def centre(self) -> np.ndarray:
+        return np.array([*self.uvs.mean(0), 0.5])
+
+    def texel_coordinates(self, weights, w) -> np.ndarray:
+        """``U`` at barycentric `weights` (N, 3) of the triangle and heights `w` (N,)."""
+        weights = as_array(weights, "weights", (-1, 3))
+        return np.column_stack([weights @ self.uvs, np.broadcast_to(np.asarray(w, np.float64), len(weights))])
 
 
 class Twist(Deformation):

@@ -1,4 +1,4 @@
-"""Mapping texels onto base surfaces: shells of deformed cells over a quad grid.
+"""Mapping texels onto base surfaces: shells of deformed cells over a quad grid or a mesh.
 
 The shell over a :class:`~vtex.surfaces.QuadGrid` offsets every grid point along its normal
 (tilted where the fur is combed) by a height, constant or per vertex. Quad ``(i, j)`` and its
@@ -9,8 +9,12 @@ offset become one cell:
   converted cell by cell into Bezier patches, and joined linearly in ``w``: neighbouring cells
   meet with matching tangents (C^2 across the surface), so strands do not kink at cell borders.
 
-Cells share their side faces with their neighbours (across seams too, on wrapping grids), so
-a ray passes from cell to cell without new intersections. Heights that fold a cell (``det J
+Over a :class:`~vtex.surfaces.TriMesh` every triangle and its offset become one
+``kind="prism"`` cell, its texel read through the triangle's texel coordinates (periodic, so
+a triangle may show many tiles or part of one).
+
+Cells share their side faces with their neighbours (across seams too, on wrapping grids and
+across UV seams of meshes), so a ray passes from cell to cell without new intersections. Heights that fold a cell (``det J
 <= 0``) are reported with how far they may go, or clamped, never rendered silently.
 """
 
@@ -19,13 +23,13 @@ from __future__ import annotations
 import numpy as np
 
 from ._checks import as_array, as_int
-from .deform import Tricubic, Trilinear
-from .surfaces import QuadGrid
+from .deform import Prism, Tricubic, Trilinear
+from .surfaces import QuadGrid, TriMesh
 from .texel import Texel
 
-__all__ = ["offset", "shell_cells", "FoldError"]
+__all__ = ["offset", "shell_cells", "prism_cells", "FoldError"]
 
-KINDS = ("trilinear", "tricubic")
+KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp")
 
 
@@ -66,16 +70,18 @@ def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
     """
     shape = grid.points.shape[:2]
     h = _per_vertex(height, shape, "height", positive=True)
-    N = grid.normals
-    if comb is None:
-        d = N
-    else:
-        c = np.asarray(comb, np.float64)
-        c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
-        tangential = c - np.einsum("ijk,ijk->ij", c, N)[..., None] * N
-        d = N + tangential
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d = _strand_directions(grid.normals, comb)
     return grid.points + h[..., None] * d, d
+
+
+def _strand_directions(N: np.ndarray, comb) -> np.ndarray:
+    """Unit ``normalize(N + comb_t)``: the normals tilted by the tangential part of `comb`."""
+    if comb is None:
+        return N
+    c = np.asarray(comb, np.float64)
+    c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
+    d = N + c - np.sum(c * N, axis=-1, keepdims=True) * N
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
 def _phantom(P: np.ndarray, axis: int, wrap: bool) -> np.ndarray:
@@ -171,8 +177,8 @@ def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str
     ``det J`` and the fraction of the height at which each stops folding; ``"clamp"`` lowers
     the heights of the vertices of folded cells to that fraction (times 0.95) and checks again.
     """
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if kind not in KINDS[:2]:
+        raise ValueError(f"kind must be one of {KINDS[:2]} over a quad grid, got {kind!r}")
     if folds not in FOLDS:
         raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
     samples = as_int(samples, "samples", 1, 64)
@@ -228,3 +234,83 @@ def choose_texels(texels, count: int, seed: int, rotations: bool):
     used, ids = np.unique(key, return_inverse=True)
     out = [pool[k // 4] if k % 4 == 0 else rotated(pool[k // 4], int(k % 4)) for k in used]
     return out, ids.astype(np.int32)
+
+
+def _mesh_neighbors(F: np.ndarray) -> np.ndarray:
+    """(T, 6) prism neighbours: side ``k`` (edge ``F[f, k] -> F[f, k+1]``) is shared with the
+    triangle holding the reversed edge, when exactly one does (a manifold, consistently
+    oriented edge); ends (faces 4, 5) and face 3 (none) get -1."""
+    n = int(F.max()) + 1
+    E = np.stack([F, np.roll(F, -1, axis=1)], -1).reshape(-1, 2)
+    key, rkey = E[:, 0] * n + E[:, 1], E[:, 1] * n + E[:, 0]
+    uniq, counts = np.unique(key, return_counts=True)
+    pos = np.minimum(np.searchsorted(uniq, rkey), len(uniq) - 1)
+    ok = (uniq[pos] == rkey) & (counts[pos] == 1) & (counts[np.searchsorted(uniq, key)] == 1)
+    order = np.argsort(key, kind="stable")  # the row of each unique key (all counts are 1 where ok)
+    first = order[np.searchsorted(key[order], rkey[ok])]
+    nb = np.full((len(F), 6), -1, np.int64)
+    flat = nb[:, :3].reshape(-1).copy()
+    flat[np.flatnonzero(ok)] = first // 3
+    nb[:, :3] = flat.reshape(-1, 3)
+    return nb
+
+
+def prism_cells(surface: TriMesh, offsets: np.ndarray, tiling=(1.0, 1.0)):
+    """The prism cells of a shell over `surface` with per-vertex `offsets` (V, 3), texel
+    coordinates ``surface.uvs * tiling``, and their neighbours (T, 6)."""
+    P, H = surface.vertices[surface.faces], offsets[surface.faces]
+    uv = surface.uvs * np.asarray(tiling, np.float64)
+    cells = [Prism(P[f], H[f], uv[f]) for f in range(len(P))]
+    return cells, _mesh_neighbors(surface.faces)
+
+
+def _tiling(tiling) -> np.ndarray:
+    t = np.atleast_1d(np.asarray(tiling, np.float64))
+    if t.shape == (1,):
+        t = np.repeat(t, 2)
+    t = as_array(t, "tiling", (2,))
+    if np.any(t <= 0):
+        raise ValueError(f"tiling must be positive texel repeats per unit of UV, got {t.tolist()}")
+    return t
+
+
+def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise", samples: int = 4):
+    """Cells, neighbours and per-vertex offsets of a prism shell over `surface`, after the
+    fold check (as :func:`build`; `height` is per vertex of the mesh given, or a function)."""
+    if folds not in FOLDS:
+        raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
+    samples = as_int(samples, "samples", 1, 64)
+    tiling = _tiling(tiling)
+    h = surface.at_vertices(height, "height")
+    if np.any(h <= 0):
+        raise ValueError(f"height must be positive, got a minimum of {h.min():g}")
+    d = _strand_directions(surface.normals, None if comb is None else surface.at_vertices(comb, "comb", 3))
+    F = surface.faces
+    for attempt in range(6):
+        H = h[:, None] * d
+        cells, nb = prism_cells(surface, H, tiling)
+        dets = _min_dets(cells, samples)
+        folded = np.flatnonzero(~(dets > 0))
+        if len(folded) == 0:
+            return cells, nb, H, h
+
+        def safe(c):
+            lo, hi = 0.0, 1.0
+            T = cells[c]
+            for _ in range(12):
+                f = 0.5 * (lo + hi)
+                lo, hi = (f, hi) if Prism(T.vertices, f * T.offsets, T.uvs).min_det(samples)[0] > 0 else (lo, f)
+            return lo
+        report = [(int(c), float(dets[c]), safe(int(c))) for c in folded[:50]]
+        if folds == "raise" or attempt == 5:
+            listed = ", ".join(f"triangle {c}: min det J {dj:.3g}, folds above {f:.0%} of its height"
+                               for c, dj, f in report[:8])
+            base = " Some fold at their base: a crease or spike there is too sharp for one strand direction " \
+                "per vertex (split or smooth it)." if any(f == 0 for _, _, f in report) else ""
+            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}.{base} Lower the "
+                            "height there, smooth the mesh, or pass folds='clamp' to lower it automatically.", report)
+        scale = np.ones_like(h)
+        for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
+            scale[F[c]] = np.minimum(scale[F[c]], 0.95 * max(f, 0.05))
+        h = h * scale
+    raise AssertionError("unreachable")

@@ -8,7 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from ._checks import as_array, as_int, as_number, as_points, as_vector
-from .deform import Deformation, folded_cells
+from .deform import Deformation, Prism, folded_cells
 from .texel import Texel
 
 __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
@@ -305,31 +305,35 @@ class Shell:
                      density_scale=self.density_scale)
 
     @classmethod
-    def from_surface(cls, surface, height, texels, *, kind: str = "trilinear", tiling=(1, 1), comb=None,
-                     seed: int = 0, rotations: bool = True, density_scale=None, folds: str = "raise",
+    def from_surface(cls, surface, height, texels, *, kind: str | None = None, tiling=(1, 1), comb=None,
+                     seed: int = 0, rotations: bool | None = None, density_scale=None, folds: str = "raise",
                      kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0) -> "Shell":
         """A shell of texels laid over a base surface (see :mod:`vtex.mapping`).
 
         Parameters
         ----------
-        surface : vtex.surfaces.QuadGrid
-            The base surface; every quad (after `tiling`) becomes one cell.
+        surface : vtex.surfaces.QuadGrid, vtex.surfaces.TriMesh, trimesh.Trimesh or pyvista mesh
+            The base surface: every quad (after `tiling`) or triangle becomes one cell.
         height : float, array or callable
-            Shell thickness: one value, one per vertex of the tiled grid, or ``f(points)``.
+            Shell thickness: one value, one per vertex (of the tiled grid, or of the mesh), or
+            ``f(points)``.
         texels : Texel, list of Texel, or TexelLibrary
             Each cell shows one, chosen at random (seeded).
-        kind : {"trilinear", "tricubic"}
-            Trilinear cells through the offset corners, or tricubic cells from the B-spline of
-            the grid (neighbours join smoothly).
-        tiling : (a, b)
-            Cells per quad of `surface` along ``u`` and ``v``.
+        kind : {"trilinear", "tricubic", "prism"}
+            Over a grid (default ``"trilinear"``): trilinear cells through the offset corners,
+            or tricubic cells from the B-spline of the grid (neighbours join smoothly). Over a
+            mesh, ``"prism"`` (the default there): one prism per triangle, the texel read
+            through the mesh's UVs (see :class:`vtex.surfaces.TriMesh` for meshes without).
+        tiling : (a, b) or float
+            Grids: cells per quad along ``u`` and ``v``. Meshes: texel repeats per unit of UV.
         comb : (3,) vector, array or callable, optional
             Direction the strands lean towards (its tangential part tilts them).
         seed, rotations : int, bool
             Seed of the texel choice, and whether each cell also turns its texel by a random
-            quarter turn about ``w``.
+            quarter turn about ``w`` (default: yes on grids; no on meshes, where a cell is a
+            piece of a periodic texel and turning it would cut strands at triangle edges).
         density_scale : float, array or callable, optional
-            Per-vertex factor on `kappa`; a cell takes the mean of its four.
+            Per-vertex factor on `kappa`; a cell takes the mean of its corners.
         folds : {"raise", "clamp"}
             What to do when a height folds a cell: raise :class:`vtex.mapping.FoldError`
             (which cells, and how far their height may go), or lower the height there.
@@ -343,10 +347,16 @@ class Shell:
         (72, [66, 6, 5, 1, -1, -1])
         """
         from . import mapping
-        from .surfaces import QuadGrid, _cells
+        from .surfaces import QuadGrid, TriMesh, _cells
 
         if not isinstance(surface, QuadGrid):
-            raise TypeError(f"surface must be a vtex.surfaces.QuadGrid, got {type(surface).__name__}")
+            return cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
+                                  density_scale, folds, kappa, specular, shininess)
+        kind = kind or "trilinear"
+        rotations = True if rotations is None else rotations
+        if kind == "prism":
+            raise ValueError("kind='prism' needs a triangle mesh surface; a QuadGrid takes 'trilinear' or "
+                             "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
         grid = surface.refined(*_cells(tiling, "tiling"))
         at_points = lambda v: v(grid.points) if callable(v) else v
         cells, nb, top, h = mapping.build(grid, at_points(height), kind, at_points(comb), folds)
@@ -357,6 +367,28 @@ class Shell:
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
         shell.surface, shell.heights = grid, h
+        return shell
+
+    @classmethod
+    def _from_mesh(cls, surface, height, texels, kind, tiling, comb, seed, rotations, density_scale, folds,
+                   kappa, specular, shininess) -> "Shell":
+        from . import mapping
+        from .surfaces import TriMesh
+
+        if kind != "prism":
+            raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
+                             "need a vtex.surfaces.QuadGrid)")
+        mesh = surface if isinstance(surface, TriMesh) else TriMesh(surface)
+        cells, nb, _, h = mapping.build_prisms(mesh, height, comb, tiling, folds)
+        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
+        scale = None
+        if density_scale is not None:
+            ds = mesh.at_vertices(density_scale, "density_scale")
+            if np.any(ds < 0):
+                raise ValueError(f"density_scale must be non-negative, got a minimum of {ds.min():g}")
+            scale = ds[mesh.faces].mean(1)
+        shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
+        shell.surface, shell.heights = mesh, h
         return shell
 
     def extract_mesh(self, iso: float = 0.5, level: int | None = None):
@@ -371,6 +403,8 @@ class Shell:
         verts, faces, start = [], [], 0
         for T, tid in zip(self.deformations, self.texel_ids):
             P, F = surfaces[tid]
+            if isinstance(T, Prism) and len(F):
+                P, F = _prism_piece(P, F, T.uvs)
             if len(F) == 0:
                 continue
             verts.append(T.forward(P))
@@ -382,9 +416,13 @@ class Shell:
 
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> "Mesh":
         """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
-        quads each) as an opaque :class:`Mesh`: the surface the strands grow from, exactly."""
+        quads each; prisms: their base triangles) as an opaque :class:`Mesh`: the surface the
+        strands grow from, exactly."""
         from .surfaces import grid_faces
 
+        if all(isinstance(T, Prism) for T in self.deformations):
+            V = np.concatenate([T.vertices for T in self.deformations])
+            return Mesh(V, np.arange(len(V)).reshape(-1, 3), color, **kw)
         r = as_int(resolution, "resolution", 1, 64)
         g = np.linspace(0, 1, r + 1)
         uu, vv = np.meshgrid(g, g, indexing="ij")
@@ -393,6 +431,27 @@ class Shell:
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)
+
+
+def _prism_piece(P: np.ndarray, F: np.ndarray, uvs: np.ndarray):
+    """The texel's iso-surface (P, F) repeated over the tiles that the UV triangle `uvs`
+    covers and cut to it: what a prism cell shows, in its texel coordinates."""
+    import trimesh
+    from trimesh.intersections import slice_faces_plane
+
+    lo, hi = np.floor(uvs.min(0)).astype(int), np.ceil(uvs.max(0)).astype(int)
+    tiles = [(i, j) for i in range(lo[0], hi[0]) for j in range(lo[1], hi[1])]
+    V = np.concatenate([P + [i, j, 0] for i, j in tiles])
+    Fs = np.concatenate([F + k * len(P) for k in range(len(tiles))])
+    for k in range(3):  # keep the side of edge k -> k+1 where the third corner lies
+        a, b, c = uvs[k], uvs[(k + 1) % 3], uvs[(k + 2) % 3]
+        n = np.array([-(b - a)[1], (b - a)[0], 0.0])
+        if n[:2] @ (c - a) < 0:
+            n = -n
+        V, Fs = slice_faces_plane(V, Fs, n, np.array([*a, 0.0]))[:2]
+        if len(Fs) == 0:
+            break
+    return np.asarray(V, np.float64), np.asarray(Fs, np.int64)
 
 
 def _iso_surface(texel: Texel, iso: float, level: int | None):

@@ -1,5 +1,7 @@
 """Base surfaces that shells are laid on: grids of quads with a normal per vertex.
 
+Two kinds: quad grids (trilinear and tricubic shells) and triangle meshes (prism shells).
+
 A :class:`QuadGrid` holds ``(nu + 1) x (nv + 1)`` points ``X[i, j]``; quad ``(i, j)`` spans
 ``X[i:i+2, j:j+2]`` and becomes one cell of a shell, with ``u`` along ``i``, ``v`` along ``j``
 and ``w`` along the normal. Normals are oriented so that ``(dX/du, dX/dv, N)`` is right-handed
@@ -8,6 +10,11 @@ its last row then repeats its first, and the cells on either side of the seam ar
 
 Parametric grids keep their formula, so that :meth:`QuadGrid.refined` evaluates it again
 rather than interpolating.
+
+A :class:`TriMesh` is any triangle mesh (a `trimesh.Trimesh`, a `pyvista.PolyData`, or
+vertices and faces): welded by position, with libigl's angle-weighted vertex normals, and
+texel coordinates per face corner from the mesh's UVs or, without them, from a box
+projection (see :class:`TriMesh`).
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import numpy as np
 
 from ._checks import as_array, as_int, as_number, as_vector
 
-__all__ = ["QuadGrid", "plane", "heightfield", "sphere", "cylinder", "torus"]
+__all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus"]
 
 
 def _cells(cells, name="cells") -> tuple[int, int]:
@@ -258,3 +265,178 @@ def torus(major: float = 1.0, minor: float = 0.35, cells=(48, 16), center=(0.0, 
         ring = np.stack([R * np.cos(phi), R * np.sin(phi), np.zeros_like(phi)], -1)
         return c + ring + r * N, N
     return _parametric(fn, cells, wrap_u=True, wrap_v=True)
+
+
+class TriMesh:
+    """A triangle mesh as a base surface: one prism cell per triangle.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, pyvista.PolyData, or (vertices, faces)
+        The surface. Vertices that share a position are welded (UV seams split vertices in
+        most files), so that normals, offsets and cell adjacency run across seams.
+    uv : (V, 2) array, False or None
+        Texel coordinates per vertex of `mesh`. ``None`` takes the mesh's own (trimesh's
+        ``visual.uv``, pyvista's active texture coordinates) when it has them; ``False``
+        ignores them.
+
+    Notes
+    -----
+    Without UVs (or for triangles whose UVs are flat), each triangle is projected onto the
+    coordinate plane most facing it (a box projection), in units of the bounding box's
+    diagonal: texel space is continuous within each of the six projection charts and breaks
+    at their borders. Triangles whose UVs are mirrored (mirrored islands of symmetric
+    models) get ``u -> -u``: their texel shows mirrored.
+
+    Examples
+    --------
+    >>> import trimesh, vtex
+    >>> m = vtex.surfaces.TriMesh(trimesh.creation.icosphere(1))
+    >>> m.faces.shape, m.uvs.shape, m.uv_source
+    ((80, 3), (80, 3, 2), 'box projection')
+    """
+
+    def __init__(self, mesh, uv=None):
+        V, F, own_uv = _mesh_arrays(mesh)
+        if len(F) == 0:
+            raise ValueError("the mesh has no faces: a prism shell needs triangles (check that the file loaded "
+                             "as a mesh, not a point cloud)")
+        if not np.all(np.isfinite(V)):
+            bad = np.flatnonzero(~np.isfinite(V).all(1))
+            raise ValueError(f"the mesh has {len(bad)} non-finite vertices (first: {bad[:5].tolist()}): "
+                             "remove or repair them before mapping")
+        if F.min() < 0 or F.max() >= len(V):
+            raise ValueError(f"faces index vertices 0..{len(V) - 1}, got [{F.min()}, {F.max()}]")
+        welded, inverse = np.unique(V, axis=0, return_inverse=True)
+        Fw = inverse.reshape(-1)[F]
+        e1, e2 = welded[Fw[:, 1]] - welded[Fw[:, 0]], welded[Fw[:, 2]] - welded[Fw[:, 0]]
+        area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
+        scale = max(float(np.ptp(welded, axis=0).max()), 1e-300)
+        degenerate = np.flatnonzero(area2 <= 1e-12 * scale ** 2)
+        if len(degenerate):
+            raise ValueError(f"the mesh has {len(degenerate)} degenerate (zero-area) triangles (first: "
+                             f"{degenerate[:5].tolist()}): drop them first, e.g. with trimesh "
+                             "mesh.update_faces(mesh.nondegenerate_faces())")
+        import igl
+
+        self.vertices, self.faces = welded, np.ascontiguousarray(Fw, np.int64)
+        N = igl.per_vertex_normals(self.vertices, self.faces,
+                                   igl.PerVertexNormalsWeightingType.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE)
+        self.normals = _visible_directions(N, np.cross(e1, e2) / area2[:, None], self.faces)
+        self._n_source = len(V)
+        self.source_index = np.full(len(welded), -1, np.int64)  # one vertex of `mesh` per welded vertex
+        self.source_index[inverse.reshape(-1)[::-1]] = np.arange(len(V))[::-1]
+        if uv is None:
+            uv = own_uv
+        elif uv is not False:
+            uv = as_array(uv, "uv", (len(V), 2))
+        self.uvs, self.uv_source = _corner_uvs(welded, Fw, None if uv is False or uv is None else uv[F])
+
+    @property
+    def cells(self) -> int:
+        """The number of triangles (prism cells)."""
+        return len(self.faces)
+
+    def at_vertices(self, value, name: str, width: int | None = None) -> np.ndarray:
+        """`value` per welded vertex (``(V,)``, or ``(V, width)``), from one value for all, one
+        per vertex of the mesh given, or a function of the (V, 3) welded vertices."""
+        n, tail = len(self.vertices), (() if width is None else (width,))
+        if callable(value):
+            a = np.asarray(value(self.vertices), np.float64)
+            return as_array(np.broadcast_to(a, (n,) + tail) if a.shape in (tail, (n,) + tail) else a, name,
+                            (n,) + tail)
+        a = np.asarray(value, np.float64)
+        if a.shape == tail:
+            return as_array(np.broadcast_to(a, (n,) + tail), name, (n,) + tail)
+        return as_array(a, name, (self._n_source,) + tail)[self.source_index]
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices, faces)``."""
+        return self.vertices, self.faces
+
+    def __repr__(self) -> str:
+        return f"vtex.surfaces.TriMesh({self.cells} triangles, uvs from {self.uv_source})"
+
+
+def _visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, margin: float = 0.2,
+                        rounds: int = 30) -> np.ndarray:
+    """Vertex directions that every adjacent triangle sees from its front: ``n_f . d >= margin``.
+
+    A prism folds at its base where a corner's offset points into the triangle's back (sharp
+    creases, thin parts: angle-weighted normals of a crease can lean past 90 degrees from one
+    of its faces). Each round pushes such directions towards the faces they fail, as in the
+    offset-direction fixes of shell mapping; where no direction sees every face (a spike
+    sharper than a hemisphere) the fold check reports the triangles.
+    """
+    d = N.copy()
+    corners = F.reshape(-1)
+    fn = np.repeat(face_normals, 3, axis=0)
+    for _ in range(rounds):
+        dots = np.einsum("ij,ij->i", fn, d[corners])
+        bad = dots < margin
+        if not bad.any():
+            break
+        push = np.zeros_like(d)
+        np.add.at(push, corners[bad], (margin - dots[bad])[:, None] * fn[bad])
+        d += push
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d
+
+
+def _mesh_arrays(mesh):
+    """(vertices, faces, per-vertex uv or None) of a trimesh, a pyvista mesh or a pair."""
+    if isinstance(mesh, tuple) and len(mesh) == 2:
+        V, F = mesh
+        return as_array(np.asarray(V, np.float64), "vertices", (-1, 3)) if np.size(V) else np.zeros((0, 3)), \
+            np.asarray(F, np.int64).reshape(-1, 3), None
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover - a declared dependency
+        trimesh = None
+    if trimesh is not None and isinstance(mesh, trimesh.Trimesh):
+        uv = getattr(mesh.visual, "uv", None)
+        uv = None if uv is None or len(uv) != len(mesh.vertices) else np.asarray(uv, np.float64)
+        return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3), uv
+    try:
+        import pyvista as pv
+    except ImportError:
+        pv = None
+    if pv is not None and isinstance(mesh, pv.DataSet):
+        surf = mesh.extract_surface() if not isinstance(mesh, pv.PolyData) else mesh
+        surf = surf.triangulate()
+        uv = surf.active_texture_coordinates
+        F = surf.regular_faces if surf.n_cells else np.zeros((0, 3), np.int64)
+        return np.asarray(surf.points, np.float64), np.asarray(F, np.int64).reshape(-1, 3), \
+            None if uv is None else np.asarray(uv, np.float64)
+    raise TypeError("the surface must be a vtex.surfaces.QuadGrid or a triangle mesh (vtex.surfaces.TriMesh, "
+                    f"trimesh.Trimesh, a pyvista mesh, or (vertices, faces)), got {type(mesh).__name__}")
+
+
+def _corner_uvs(V: np.ndarray, F: np.ndarray, uv: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """(F, 3, 2) texel coordinates per face corner, counter-clockwise: the mesh's UVs where
+    they span the triangle (mirrored ones flipped in u), a box projection elsewhere."""
+    def signed_area(t):
+        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+        return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+    P = V[F]
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    axis = np.argmax(np.abs(n), axis=1)
+    sign = np.sign(n[np.arange(len(F)), axis])
+    # Project onto the plane most facing the triangle, with axes (a1, a2) such that
+    # e_a1 x e_a2 = sign * e_axis: the projected triangle is counter-clockwise.
+    a1, a2 = (axis + 1) % 3, (axis + 2) % 3
+    a1, a2 = np.where(sign > 0, a1, a2), np.where(sign > 0, a2, a1)
+    diag = max(float(np.linalg.norm(np.ptp(V, axis=0))), 1e-300)
+    box = np.stack([np.take_along_axis(P, np.broadcast_to(a1[:, None, None], (len(F), 3, 1)), 2)[..., 0],
+                    np.take_along_axis(P, np.broadcast_to(a2[:, None, None], (len(F), 3, 1)), 2)[..., 0]], -1) / diag
+    if uv is None:
+        return box, "box projection"
+    uv = np.array(uv, np.float64)
+    area = signed_area(uv)
+    size = np.einsum("fkc,fkc->f", uv - uv.mean(1, keepdims=True), uv - uv.mean(1, keepdims=True))
+    flat = ~(np.abs(area) > 1e-10 * np.maximum(size, 1e-300))
+    mirrored = ~flat & (area < 0)
+    uv[mirrored, :, 0] *= -1
+    uv[flat] = box[flat]
+    return uv, "mesh UVs" if not flat.any() else f"mesh UVs ({int(flat.sum())} flat triangles box-projected)"
