@@ -129,3 +129,62 @@ def test_cli_refuses_a_bad_scene_before_rendering(folder, capsys):
     assert main(["render", str(folder / "bad.toml"), "-o", str(folder / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "hieght" in err and not (folder / "x.png").exists()
+
+
+MESHY = """\
+[texels.ball]
+file = "ball.vtex"
+
+[[shells]]
+surface = { type = "icosphere", radius = 1.0, subdivisions = 1 }
+height = "heights.npy"
+density_scale = 0.5
+texels = ["ball"]
+tiling = 3.5
+wind = { strength = 0.3, gravity = 0.2 }
+
+[[shells]]
+surface = { type = "mesh", example = "ant.ply", scale = 0.05 }
+height = 0.04
+texels = ["ball"]
+kind = "prism"
+folds = "clamp"
+"""
+
+
+def test_mesh_surfaces_per_vertex_values_and_wind(folder):
+    (folder / "meshy.toml").write_text(MESHY)
+    np.save(folder / "heights.npy", np.linspace(0.1, 0.2, 42))  # an icosphere of 1 subdivision has 42 vertices
+    scene, _ = load_scene(folder / "meshy.toml")
+    sphere, ant = scene.shells
+    assert isinstance(sphere.deformations[0], vtex.deform.Prism) and len(sphere.deformations) == 80
+    np.testing.assert_allclose(sorted(sphere.heights), np.linspace(0.1, 0.2, 42))
+    np.testing.assert_allclose(sphere.density_scale, 0.5)
+    assert sphere.at(1.0) is not sphere and ant.at(1.0) is ant  # only the first blows in the wind
+    assert ant.surface.uv_source == "box projection" and len(ant.deformations) == ant.surface.cells
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("wind = { strength = 0.3, gravity = 0.2 }", "wind = { strenght = 0.3 }", "unknown key"),
+    ("wind = { strength = 0.3, gravity = 0.2 }", "wind = { strength = 0.3, gust = 2 }", "[0, 1]"),
+    ('example = "ant.ply"', 'example = "bunny.ply"', "must be one of"),
+    ('example = "ant.ply"', 'example = "ant.ply", file = "ant.ply"', "exactly one of file or example"),
+    ('height = "heights.npy"', 'height = "heights.txt"', ".npy file"),
+    ('height = "heights.npy"', 'height = "other.npy"', "does not exist"),
+    ("tiling = 3.5", "tiling = -1", "positive"),
+])
+def test_malformed_mesh_shells_are_refused(folder, old, new, words):
+    np.save(folder / "heights.npy", np.full(42, 0.1))
+    text = MESHY.replace(old, new)
+    assert text != MESHY
+    (folder / "bad.toml").write_text(text)
+    with pytest.raises(SceneFileError) as err:
+        load_scene(folder / "bad.toml")
+    assert words in str(err.value) and "shells[" in str(err.value) and "line" in str(err.value)
+
+
+def test_a_height_file_of_the_wrong_length_names_the_key(folder):
+    (folder / "meshy.toml").write_text(MESHY)
+    np.save(folder / "heights.npy", np.full(41, 0.1))
+    with pytest.raises(SceneFileError, match=r"shells\[0\].*height"):
+        load_scene(folder / "meshy.toml")

@@ -31,7 +31,7 @@ def as_array(value, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{name} must be an array of numbers of shape {shape}, got {type(value).__name__}") from exc
     if arr.ndim != len(shape) or any(s != -1 and s != a for s, a in zip(shape, arr.shape)):
-        want = "(" + ", ".join("N" if s == -1 else str(s) for s in shape) + ")"
+        want = "(" + ", ".join("N" if s == -1 else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
         raise ValueError(f"{name} must have shape {want}, got shape {arr.shape}")
     if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {np.count_nonzero(~np.isfinite(arr))} non-finite values")

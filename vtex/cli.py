@@ -4,8 +4,9 @@
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
-- ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH]``: a scene file (see
-  :mod:`vtex.scenefile`), checked whole before rendering starts.
+- ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END]``: a scene
+  file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
+  renders an animation (shells with ``wind``) frame by frame.
 """
 
 from __future__ import annotations
@@ -29,6 +30,16 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"{w}x{h} is {w * h / 2**20:.0f} Mpixel; at most {MAX_PIXELS // 2**20} "
                                          "Mpixel can be rendered")
     return w, h
+
+
+def _frames(text: str) -> tuple[int, int]:
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"frames must be FIRST:END (integers, END not rendered), got {text!r}")
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"frames must satisfy 0 <= FIRST < END, got {text!r}")
+    return a, b
 
 
 def _out_dir(text: str) -> Path:
@@ -125,12 +136,28 @@ def _render(args) -> int:
     t0 = time.perf_counter()
     scene, options = load_scene(args.scene)
     w, h = args.size or options.get("size", (512, 512))
+    frames = args.frames or options.get("frames")
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s", flush=True)
-    image = render(scene, w, h, threads=args.threads, progress=True)
-    path = image.save(out)
-    print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
+    if frames is None:
+        image = render(scene, w, h, threads=args.threads, progress=True)
+        path = image.save(out)
+        print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
+        return 0
+    # A sequence: frame k at time k / fps, written to OUT_0000.png and on. Each frame is
+    # written whole (Image.save goes through a temporary file), so a stopped run loses none.
+    from tqdm import tqdm
+
+    fps = options.get("fps", 24.0)
+    first, end = frames
+    t0 = time.perf_counter()
+    for k in tqdm(range(first, end), desc="frames", unit="frame"):
+        image = render(scene.at(k / fps), w, h, threads=args.threads)
+        path = image.save(out.with_name(f"{out.stem}_{k:04d}{out.suffix}"))
+    print(f"render: {end - first} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
+          f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {out.with_name(f'{out.stem}_{first:04d}{out.suffix}').resolve()}"
+          f" and on")
     return 0
 
 
@@ -162,6 +189,9 @@ def main(argv=None) -> int:
     ren.add_argument("-o", "--output", required=True, help="the image to write (.png, or .exr with AOVs)")
     ren.add_argument("--size", type=_size, default=None, help="image size WxH (default: the scene's, else 512x512)")
     ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    ren.add_argument("--frames", type=_frames, default=None, metavar="FIRST:END",
+                     help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ... (default: the "
+                          "scene's [animation] frames, else one still)")
     ren.set_defaults(run=_render)
     args = parser.parse_args(argv)
     try:

@@ -20,6 +20,8 @@ across UV seams of meshes), so a ray passes from cell to cell without new inters
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ._checks import as_array, as_int
@@ -27,7 +29,7 @@ from .deform import Prism, Tricubic, Trilinear
 from .surfaces import QuadGrid, TriMesh
 from .texel import Texel
 
-__all__ = ["offset", "shell_cells", "prism_cells", "FoldError"]
+__all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "Wind"]
 
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp")
@@ -39,6 +41,67 @@ class FoldError(ValueError):
     def __init__(self, message: str, cells: list):
         super().__init__(message)
         self.cells = cells
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Wind and gravity on a shell: a comb that changes with time (``Shell.at(time)``).
+
+    Only the cells' control points move: every strand direction is tilted by the tangential
+    part of ``comb(X) + wind(t, X)`` and renormalised, so strands lean but keep their length
+    (the offset is ``height * normalize(N + c_t)``); texels never change. The wind blows
+    along `direction` in gusts that travel across the surface::
+
+        wind(t, X) = strength * (1 - gust + gust * sin(2 pi (frequency t - (X . direction) / wavelength))) * direction
+                     + gravity * (0, 0, -1)
+
+    Parameters
+    ----------
+    direction : (3,) vector
+        Where the wind blows to (normalised).
+    strength : float
+        Mean tilt (``tan`` of the lean angle on a surface facing up, for ``gust = 0``).
+    gust : float in [0, 1]
+        Fraction of the strength that comes and goes.
+    frequency : float
+        Gusts per unit of time.
+    wavelength : float
+        Distance between gust fronts, in scene units.
+    gravity : float
+        Tilt towards ``-z`` (strands droop on the sides of a body).
+
+    Examples
+    --------
+    >>> import numpy as np, vtex
+    >>> wind = vtex.mapping.Wind(direction=(1, 0, 0), strength=0.5, gust=0.0)
+    >>> wind(0.0, np.zeros((1, 3))).tolist()
+    [[0.5, 0.0, 0.0]]
+    """
+
+    direction: tuple = (1.0, 0.0, 0.0)
+    strength: float = 0.4
+    gust: float = 0.5
+    frequency: float = 0.5
+    wavelength: float = 2.0
+    gravity: float = 0.0
+
+    def __post_init__(self):
+        from ._checks import as_number, as_vector
+
+        d = as_vector(self.direction, "direction", nonzero=True)
+        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        as_number(self.strength, "strength", low=0)
+        as_number(self.gust, "gust", low=0, high=1)
+        as_number(self.frequency, "frequency", low=0)
+        as_number(self.wavelength, "wavelength", low=0, low_open=True)
+        as_number(self.gravity, "gravity", low=0)
+
+    def __call__(self, time: float, points: np.ndarray) -> np.ndarray:
+        """The comb the wind adds at `time`, per point of `points` (..., 3)."""
+        d = np.asarray(self.direction)
+        phase = 2 * np.pi * (self.frequency * time - (points @ d) / self.wavelength)
+        amount = self.strength * (1 - self.gust + self.gust * np.sin(phase))
+        return amount[..., None] * d + np.array([0.0, 0.0, -self.gravity])
 
 
 def _per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:

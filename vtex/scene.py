@@ -275,6 +275,7 @@ class Shell:
                 raise ValueError("density_scale must be non-negative")
         self.density_scale = density_scale
         self.surface, self.heights = None, None  # the base grid and heights, for shells from_surface
+        self._pose = None  # from_surface: what rebuilds the cells at another time (see at())
         self.deformations: list[Deformation] = deformations
         self.texels: list[Texel] = texels
         self.texel_ids = ids
@@ -307,7 +308,7 @@ class Shell:
     @classmethod
     def from_surface(cls, surface, height, texels, *, kind: str | None = None, tiling=(1, 1), comb=None,
                      seed: int = 0, rotations: bool | None = None, density_scale=None, folds: str = "raise",
-                     kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0) -> "Shell":
+                     motion=None, kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0) -> "Shell":
         """A shell of texels laid over a base surface (see :mod:`vtex.mapping`).
 
         Parameters
@@ -337,6 +338,10 @@ class Shell:
         folds : {"raise", "clamp"}
             What to do when a height folds a cell: raise :class:`vtex.mapping.FoldError`
             (which cells, and how far their height may go), or lower the height there.
+        motion : callable, optional
+            ``motion(time, points) -> comb`` added to `comb` at each time, such as
+            :class:`vtex.mapping.Wind`; :meth:`at` poses the shell (the shell returned is
+            the pose at time 0).
 
         Examples
         --------
@@ -349,9 +354,12 @@ class Shell:
         from . import mapping
         from .surfaces import QuadGrid, TriMesh, _cells
 
+        if motion is not None and not callable(motion):
+            raise TypeError(f"motion must be callable as motion(time, points), such as vtex.mapping.Wind(), got "
+                            f"{type(motion).__name__}")
         if not isinstance(surface, QuadGrid):
             return cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
-                                  density_scale, folds, kappa, specular, shininess)
+                                  density_scale, folds, motion, kappa, specular, shininess)
         kind = kind or "trilinear"
         rotations = True if rotations is None else rotations
         if kind == "prism":
@@ -359,7 +367,14 @@ class Shell:
                              "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
         grid = surface.refined(*_cells(tiling, "tiling"))
         at_points = lambda v: v(grid.points) if callable(v) else v
-        cells, nb, top, h = mapping.build(grid, at_points(height), kind, at_points(comb), folds)
+        comb0 = at_points(comb)
+
+        def pose(h, time):
+            c = comb0 if motion is None else _add_comb(comb0, motion(time, grid.points), grid.points.shape)
+            return mapping.build(grid, h, kind, c, folds)
+        cells, nb, top, h = mapping.build(grid, at_points(height), kind, comb0, folds)
+        if motion is not None:  # the rest pose fixes the heights (clamped or not); time 0 is a pose
+            cells, nb, top, h = pose(h, 0.0)
         chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
         scale = None
         if density_scale is not None:
@@ -367,11 +382,13 @@ class Shell:
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
         shell.surface, shell.heights = grid, h
+        if motion is not None:
+            shell._pose = lambda time: pose(h, time)[0]
         return shell
 
     @classmethod
     def _from_mesh(cls, surface, height, texels, kind, tiling, comb, seed, rotations, density_scale, folds,
-                   kappa, specular, shininess) -> "Shell":
+                   motion, kappa, specular, shininess) -> "Shell":
         from . import mapping
         from .surfaces import TriMesh
 
@@ -379,7 +396,14 @@ class Shell:
             raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
                              "need a vtex.surfaces.QuadGrid)")
         mesh = surface if isinstance(surface, TriMesh) else TriMesh(surface)
-        cells, nb, _, h = mapping.build_prisms(mesh, height, comb, tiling, folds)
+        comb0 = None if comb is None else mesh.at_vertices(comb, "comb", 3)
+
+        def pose(h, time):
+            c = comb0 if motion is None else _add_comb(comb0, motion(time, mesh.vertices), mesh.vertices.shape)
+            return mapping.build_prisms(mesh, h, c, tiling, folds)
+        cells, nb, _, h = mapping.build_prisms(mesh, height, comb0, tiling, folds)
+        if motion is not None:
+            cells, nb, _, h = pose(h, 0.0)
         chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
         scale = None
         if density_scale is not None:
@@ -389,6 +413,30 @@ class Shell:
             scale = ds[mesh.faces].mean(1)
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
         shell.surface, shell.heights = mesh, h
+        if motion is not None:
+            shell._pose = lambda time: pose(h, time)[0]
+        return shell
+
+    def at(self, time: float) -> "Shell":
+        """The shell posed at `time` by the `motion` it was built with (itself if none): new
+        control points, the same texels, texel choice and neighbours.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+        >>> grass = vtex.Shell.from_surface(vtex.surfaces.plane(cells=4), 0.2, tex,
+        ...                                 motion=vtex.mapping.Wind(strength=0.5, gust=0.0))
+        >>> top = lambda s: s.deformations[0].forward([[0.5, 0.5, 1.0]])[0].round(3).tolist()
+        >>> top(grass.at(0.0)) == top(grass.at(1.0)), top(grass.at(0.0))[0] > 0  # steady wind along +x
+        (True, True)
+        """
+        time = as_number(time, "time")
+        if self._pose is None:
+            return self
+        shell = Shell(self._pose(time), self.texels, self.texel_ids, self.kappa, self.specular, self.shininess,
+                      check=False, neighbors=self.neighbors, density_scale=self.density_scale)
+        shell.surface, shell.heights, shell._pose = self.surface, self.heights, self._pose
         return shell
 
     def extract_mesh(self, iso: float = 0.5, level: int | None = None):
@@ -431,6 +479,11 @@ class Shell:
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)
+
+
+def _add_comb(comb, wind: np.ndarray, shape) -> np.ndarray:
+    """`comb` (None, a (3,) vector or per point) plus the per-point `wind`."""
+    return wind if comb is None else np.broadcast_to(np.asarray(comb, np.float64), shape) + wind
 
 
 def _prism_piece(P: np.ndarray, F: np.ndarray, uvs: np.ndarray):
@@ -504,6 +557,11 @@ class Scene:
                                     f"got {type(x).__name__}")
         self.ambient = tuple(_colour(self.ambient, "ambient").tolist())
         self.background = tuple(_colour(self.background, "background").tolist())
+
+    def at(self, time: float) -> "Scene":
+        """The scene with every shell posed at `time` (:meth:`Shell.at`)."""
+        return Scene(self.camera, [s.at(time) for s in self.shells], self.meshes, self.lights, self.ambient,
+                     self.background)
 
     def transformed(self, matrix=None, offset=None) -> "Scene":
         """The whole scene moved by a similarity ``X -> matrix X + offset`` (rigid motion and

@@ -29,7 +29,11 @@ file, the key and its line, and says what was expected::
     center = [0, 0, -0.5]
     size = 8
 
-The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``.
+The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``. A shell
+may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0.5,
+frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
+``[animation]`` table sets ``fps`` (default 24) and the default ``frames = [first, end]`` of
+``vtex render --frames``.
 """
 
 from __future__ import annotations
@@ -73,10 +77,24 @@ def _int(v, low=0, high=1 << 20):
     return v
 
 
+def _unit(v):
+    x = _num(v, low=0)
+    if x > 1:
+        raise ValueError("a number in [0, 1]")
+    return x
+
+
 def _str(v, choices=None):
     if not isinstance(v, str) or (choices and v not in choices):
         raise ValueError(f"one of {sorted(choices)}" if choices else "a string")
     return v
+
+
+def _frames(v):
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+            and 0 <= v[0] < v[1]):
+        raise ValueError("[first, end] frame numbers with 0 <= first < end (end not rendered, as in range())")
+    return tuple(v)
 
 
 def _cells(v):
@@ -85,6 +103,26 @@ def _cells(v):
     if isinstance(v, list) and len(v) == 2:
         return tuple(_int(x, 1, 1 << 14) for x in v)
     raise ValueError("a count or [nu, nv]")
+
+
+PYVISTA_EXAMPLES = ("ant.ply", "airplane.ply", "nut.ply", "sphere.ply", "globe.vtk")
+
+
+def _tiling(v):
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return (_num(v, positive=True),) * 2
+    if isinstance(v, list) and len(v) == 2:
+        return tuple(_num(x, positive=True) for x in v)
+    raise ValueError("a positive number or [a, b]")
+
+
+def _per_vertex(v):
+    """A number, or a .npy file of one value per vertex (data only)."""
+    if isinstance(v, str):
+        if not v.endswith(".npy"):
+            raise ValueError("a positive number or a .npy file of one value per vertex")
+        return v
+    return _num(v, positive=True)
 
 
 SURFACES = {
@@ -96,7 +134,15 @@ SURFACES = {
                  "cells": _cells, "center": _vec},
     "torus": {"major": lambda v: _num(v, positive=True), "minor": lambda v: _num(v, positive=True),
               "cells": _cells, "center": _vec},
+    # Triangle meshes (prism shells): a file next to the scene, or one of the meshes pyvista ships.
+    "mesh": {"file": _str, "example": lambda v: _str(v, set(PYVISTA_EXAMPLES)), "uv": bool,
+             "scale": lambda v: _num(v, positive=True), "offset": _vec},
+    "icosphere": {"radius": lambda v: _num(v, positive=True), "subdivisions": lambda v: _int(v, 0, 7),
+                  "center": _vec},
 }
+WIND = {"direction": _vec, "strength": lambda v: _num(v, low=0), "gust": lambda v: _unit(v),
+        "frequency": lambda v: _num(v, low=0), "wavelength": lambda v: _num(v, positive=True),
+        "gravity": lambda v: _num(v, low=0)}
 TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "height": _num, "lean": _num,
         "droop": _num, "curl": _num, "radius": lambda v: _num(v, positive=True),
         "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
@@ -104,14 +150,16 @@ TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
     "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
                "ambient": _vec, "background": _vec},
+    "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _vec, "intensity": lambda v: _num(v, low=0)},
     "texels": {"file": _str, "library": _str, "tuft": dict},
-    "shells": {"surface": dict, "height": lambda v: _num(v, positive=True), "texels": list,
-               "kind": lambda v: _str(v, {"trilinear", "tricubic"}), "tiling": _cells, "comb": _vec,
+    "shells": {"surface": dict, "height": _per_vertex, "texels": list,
+               "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
+               "density_scale": _per_vertex,
                "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
                "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp"}),
-               "base_color": _vec},
+               "base_color": _vec, "wind": dict},
     "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
                "tiles": lambda v: _int(v, 1, 1024), "color": _vec, "specular": lambda v: _num(v, low=0),
                "scale": lambda v: _num(v, positive=True), "offset": _vec},
@@ -174,7 +222,8 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
 
 
 def load_scene(path):
-    """Read a scene file; returns ``(scene, options)`` with ``options["size"]`` if given.
+    """Read a scene file; returns ``(scene, options)``, options holding what the file sets of
+    ``size`` ([render]), ``fps`` and ``frames`` ([animation]).
 
     Examples
     --------
@@ -198,7 +247,7 @@ def load_scene(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneFileError(f"{path}: not valid TOML: {exc}") from None
-    known = {"camera", "render", "lights", "texels", "shells", "meshes"}
+    known = {"camera", "render", "animation", "lights", "texels", "shells", "meshes"}
     for key in data:
         if key not in known:
             raise src.error(key, f"unknown table; expected some of {sorted(known)}", "", None, key)
@@ -213,6 +262,7 @@ def load_scene(path):
     # -- check everything first --------------------------------------------------------------
     camera = _check(src, data.get("camera", {}), TABLES["camera"], "camera", "camera", None)
     render_opts = _check(src, data.get("render", {}), TABLES["render"], "render", "render", None)
+    animation = _check(src, data.get("animation", {}), TABLES["animation"], "animation", "animation", None)
     lights = data.get("lights", [])
     if not isinstance(lights, list):
         raise src.error("lights", "must be an array of tables [[lights]]", "", None, "lights")
@@ -242,9 +292,17 @@ def load_scene(path):
             raise src.error(f"shells[{i}].surface.type", f"must be one of {sorted(SURFACES)}, got {stype!r}", "shells",
                             i, "surface")
         s["surface"] = (stype, _check(src, surf, SURFACES[stype], f"shells[{i}].surface", "shells", i))
+        if stype == "mesh" and ("file" in s["surface"][1]) == ("example" in s["surface"][1]):
+            raise src.error(f"shells[{i}].surface", "a mesh surface takes exactly one of file or example", "shells",
+                            i, "surface")
         if "file" in s["surface"][1]:
             s["surface"][1]["file"] = file_at(s["surface"][1]["file"], f"shells[{i}].surface.file", "shells", i,
                                               "surface")
+        for key in ("height", "density_scale"):
+            if isinstance(s.get(key), str):
+                s[key] = file_at(s[key], f"shells[{i}].{key}", "shells", i, key)
+        if "wind" in s:
+            s["wind"] = _check(src, s["wind"], WIND, f"shells[{i}].wind", "shells", i)
         for name in s["texels"]:
             if name not in texel_specs:
                 raise src.error(f"shells[{i}].texels", f"names texel {name!r}, which no [texels.{name}] defines "
@@ -294,7 +352,17 @@ def load_scene(path):
         surface = build(f"shells[{i}].surface", "shells", i, "surface", lambda: _surface(stype, sopts))
         names = s.pop("texels")
         base_color = s.pop("base_color", None)
+        if "wind" in s:
+            w = s.pop("wind")
+            s["motion"] = build(f"shells[{i}].wind", "shells", i, "wind", lambda: vtex.mapping.Wind(
+                **{k: tuple(v) if isinstance(v, np.ndarray) else v for k, v in w.items()}))
         chosen = [t for name in names for t in texels[name]]
+        for key in ("height", "density_scale"):
+            if isinstance(s.get(key), Path):
+                s[key] = build(f"shells[{i}].{key}", "shells", i, key,
+                               lambda: np.load(s[key], allow_pickle=False))  # data only: never unpickle
+        if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
+            s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
                       lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
         shell_objs.append(shell)
@@ -306,13 +374,41 @@ def load_scene(path):
     scene = build("scene", "", None, None, lambda: vtex.Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
-    return scene, ({"size": render_opts["size"]} if "size" in render_opts else {})
+    options = {"size": render_opts["size"]} if "size" in render_opts else {}
+    options.update(animation)
+    return scene, options
+
+
+def _grid_tiling(t):
+    if any(x != int(x) for x in t):
+        raise ValueError(f"must be whole cells per quad on a grid surface, got {list(t)}")
+    return tuple(int(x) for x in t)
 
 
 def _surface(kind: str, o: dict):
     from . import surfaces
 
     o = dict(o)
+    if kind == "mesh":
+        if "example" in o:
+            import pyvista as pv
+
+            V, F, uv = surfaces._mesh_arrays(pv.read(Path(pv.__file__).parent / "examples" / o["example"]))
+        else:  # as stored: TriMesh refuses what a shell cannot use (no faces, degenerate ones)
+            import trimesh
+
+            try:
+                loaded = trimesh.load(str(o["file"]), force="mesh", process=False)
+            except Exception as exc:  # trimesh raises many kinds on bad files
+                raise ValueError(f"cannot read mesh file {o['file']}: {exc}") from None
+            V, F, uv = surfaces._mesh_arrays(loaded)
+        V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
+        return surfaces.TriMesh((V, F), uv=uv if o.get("uv", True) and uv is not None else False)
+    if kind == "icosphere":
+        import trimesh
+
+        m = trimesh.creation.icosphere(o.get("subdivisions", 3), o.get("radius", 1.0))
+        return surfaces.TriMesh((m.vertices + o.get("center", np.zeros(3)), m.faces))
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:
