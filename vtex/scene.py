@@ -427,9 +427,11 @@ class Shell:
         >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
         >>> grass = vtex.Shell.from_surface(vtex.surfaces.plane(cells=4), 0.2, tex,
         ...                                 motion=vtex.mapping.Wind(strength=0.5, gust=0.0))
-        >>> top = lambda s: s.deformations[0].forward([[0.5, 0.5, 1.0]])[0].round(3).tolist()
-        >>> top(grass.at(0.0)) == top(grass.at(1.0)), top(grass.at(0.0))[0] > 0  # steady wind along +x
-        (True, True)
+        >>> tip = lambda s: s.deformations[0].forward([[0.5, 0.5, 1.0]])[0].round(3).tolist()
+        >>> tip(grass.at(0.0)) == tip(grass.at(1.0))  # a steady wind
+        True
+        >>> tip(grass.at(0.0))  # cell 0's strand rises from (-0.375, -0.375, 0), leaning to +x
+        [-0.286, -0.375, 0.179]
         """
         time = as_number(time, "time")
         if self._pose is None:
