@@ -240,6 +240,22 @@ NB_MODULE(_core, m) {
         render_rows(s, w, h, y0, y1, threads, p, a);
     }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
 
+    m.def("sample_points", [](const Scene &s, Arr<double, -1, 3> P, int threads, Out<float, -1> density,
+                              Out<float, -1, 3> albedo, Out<int32_t, -1> cell, Out<double, -1, 3> U) {
+        size_t n = P.shape(0);
+        if (density.shape(0) != n || albedo.shape(0) != n || cell.shape(0) != n || U.shape(0) != n)
+            throw std::invalid_argument("sample_points: every output needs one row per point");
+        const double *p = P.data();
+        for (size_t i = 0; i < 3 * n; ++i)
+            if (!std::isfinite(p[i])) throw std::invalid_argument("sample_points: points must be finite");
+        float *d = density.data(), *a = albedo.data();
+        int32_t *c = cell.data();
+        double *u = U.data();
+        nb::gil_scoped_release release;
+        sample_points(s, p, n, threads, d, a, c, u);
+    }, "scene"_a, "points"_a.noconvert(), "threads"_a, "density"_a.noconvert(), "albedo"_a.noconvert(),
+       "cell"_a.noconvert(), "U"_a.noconvert());
+
     m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction) {
         Vec3 O = row(origin.data(), 0), D = row(direction.data(), 0);
         for (int i = 0; i < 3; ++i)

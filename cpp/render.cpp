@@ -876,6 +876,51 @@ void Scene::finalize() {
     meshes.build(boxes);
 }
 
+void sample_points(const Scene &s, const double *P, size_t n, int threads, float *density, float *albedo,
+                   int32_t *cell, double *U) {
+    std::atomic<size_t> next{0};
+    constexpr size_t kChunk = 4096;
+    auto worker = [&]() {
+        for (size_t start; (start = next.fetch_add(kChunk)) < n;)
+            for (size_t i = start; i < std::min(n, start + kChunk); ++i) {
+                Vec3 X{P[3 * i], P[3 * i + 1], P[3 * i + 2]}, Ui;
+                int32_t found = -1;
+                s.cell_bvh.walk(X, Vec3{1, 1, 1}, 0.0, 0.0, [&](int32_t ci) {
+                    const Box &b = s.cell_boxes[ci];
+                    for (int a = 0; a < 3; ++a)
+                        if (X[a] < b.lo[a] || X[a] > b.hi[a]) return false;
+                    const Deformation &T = s.cells[ci].T;
+                    InverseResult r = inv_T(T, X, T.centre(), 1e-9, 30, 0.25, true);
+                    if (!r.converged || !T.contains(r.U, 1e-9)) return false;
+                    found = ci;
+                    Ui = r.U;
+                    return true;
+                });
+                cell[i] = found;
+                float rho = 0, al[3] = {0, 0, 0};
+                if (found >= 0) {
+                    const Cell &c = s.cells[found];
+                    const Octree &tree = s.texels[c.texel];
+                    Node node = locate_in(c.T, tree, Ui, Vec3{});
+                    rho = tree.density[node.index];
+                    for (int k = 0; k < 3; ++k) al[k] = tree.albedo[3 * size_t(node.index) + k];
+                } else {
+                    Ui = Vec3{NAN, NAN, NAN};
+                }
+                density[i] = rho;
+                for (int k = 0; k < 3; ++k) {
+                    albedo[3 * i + k] = al[k];
+                    U[3 * i + k] = Ui[k];
+                }
+            }
+    };
+    threads = std::max(1, std::min<int>(threads, int((n + kChunk - 1) / kChunk)));
+    if (threads == 1) { worker(); return; }
+    std::vector<std::thread> pool;
+    for (int i = 0; i < threads; ++i) pool.emplace_back(worker);
+    for (auto &t : pool) t.join();
+}
+
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record) {
     std::vector<BoundaryHit> scratch;
     return trace(scene, O, normalize(D), scratch, record);

@@ -103,6 +103,12 @@ struct Scene {
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba,
                  float *aov);
 
+// What the shells hold at scene points P[0..n): the finest-level density and albedo of the
+// texel voxel there (0 outside every cell), the cell (or -1) and the point's texel-space U.
+// The first cell found holds a point where cells overlap. Rows of points over `threads` workers.
+void sample_points(const Scene &scene, const double *P, size_t n, int threads, float *density, float *albedo,
+                   int32_t *cell, double *U);
+
 // Walks one ray (origin O, direction D) through the scene and returns the accumulated result;
 // crossings are appended to `record` when it is not null.
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record);

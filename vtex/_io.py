@@ -20,11 +20,12 @@ def check_writable(path) -> Path:
     return path
 
 
-def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` on a temporary file beside `path`, then rename it into place."""
+def atomic_write(path: Path, write, suffix: str = "") -> None:
+    """Call ``write(tmp_path)`` on a temporary file beside `path`, then rename it into place;
+    `suffix` ends the temporary name, for writers that pick the format by extension."""
     parent = path.parent if str(path.parent) else Path(".")
     for _ in range(100):
-        tmp = str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
+        tmp = str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp{suffix}")
         try:  # mode 0666 less the umask, like any new file (mkstemp would make it 0600)
             os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
             break

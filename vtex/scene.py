@@ -8,6 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from ._checks import as_array, as_int, as_number, as_points, as_vector
+from . import _core
 from .deform import Deformation, Prism, folded_cells
 from .texel import Texel
 
@@ -463,6 +464,88 @@ class Shell:
         if not faces:
             raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
         return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``: a box around every cell (each sampled on a 5^3 lattice, prisms on
+        their six corners, whose convex hull holds them)."""
+        g = np.linspace(0, 1, 5)
+        lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        pts = np.concatenate([T.forward(np.concatenate([T.texel_coordinates(np.eye(3), 0.0),
+                                                        T.texel_coordinates(np.eye(3), 1.0)]))
+                              if isinstance(T, Prism) else T.forward(lattice) for T in self.deformations])
+        lo, hi = pts.min(0), pts.max(0)
+        curved = any(not isinstance(T, Prism) and T.kind not in (0, 1) for T in self.deformations)
+        pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
+        return lo - pad, hi + pad
+
+    def bake(self, resolution: int = 128, path=None, threads: int | None = None):
+        """The explicit route's other half: the deformed shell resampled on a scene-space grid.
+
+        Every grid point takes the density and albedo of the texel voxel it falls in (its
+        cell found through the core's cell BVH, its texel coordinates by Newton's ``invT``),
+        at the texel's finest level; points outside the shell get density 0 and cell -1.
+
+        Parameters
+        ----------
+        resolution : int
+            Grid points along the longest side of the shell's bounding box (cubic spacing).
+        path : str or Path, optional
+            Also write the grid there (``.vti``, VTK's image format).
+        threads : int, optional
+            Worker threads (default: all cores).
+
+        Returns
+        -------
+        pyvista.ImageData
+            Point data ``density``, ``albedo`` (3) and ``cell``.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> tex = vtex.Texel.from_grid([[[1.0]]])  # one full voxel
+        >>> box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [2, 1, 1])], tex)
+        >>> grid = box.bake(resolution=9)
+        >>> grid.dimensions, float(grid["density"].mean())
+        ((9, 5, 5), 1.0)
+        """
+        import os
+
+        from .render import pack
+
+        try:
+            import pyvista as pv
+        except ImportError as exc:
+            raise ImportError("Shell.bake needs pyvista: pip install 'vtex[viz]'") from exc
+        n = as_int(resolution, "resolution", 2, 2048)
+        threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
+        if path is not None:
+            from ._io import check_writable
+
+            path = check_writable(path)
+            if path.suffix.lower() not in (".vti", ".vtk"):
+                raise ValueError(f"path must end in .vti (or .vtk), got {path}")
+        lo, hi = self.bounds()
+        h = max(float(np.max(hi - lo)), 1e-300) / (n - 1)
+        dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int) + 1, 1)
+        if np.prod(dims) > 512 ** 3:
+            raise ValueError(f"a {tuple(dims)} grid is over 512^3 points: lower resolution")
+        axes = [lo[a] + h * np.arange(dims[a]) for a in range(3)]
+        P = np.ascontiguousarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3))
+        # (x runs fastest, as VTK stores image points)
+        density = np.empty(len(P), np.float32)
+        albedo = np.empty((len(P), 3), np.float32)
+        cell = np.empty(len(P), np.int32)
+        U = np.empty((len(P), 3))
+        _core.sample_points(pack(Scene(shells=[self])), P, threads, density, albedo, cell, U)
+        grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
+        grid.point_data["density"] = density
+        grid.point_data["albedo"] = albedo
+        grid.point_data["cell"] = cell
+        if path is not None:
+            from ._io import atomic_write
+
+            atomic_write(path, grid.save, suffix=path.suffix)
+        return grid
 
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> "Mesh":
         """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`

@@ -1,0 +1,95 @@
+"""Shell.bake, the deformed shell resampled on a scene grid: point lookups against the forward
+map and the texel's own voxels, the baked mass against a quadrature of density times det J,
+and prisms against the box cells they equal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vtex
+from vtex import _core, surfaces
+from vtex.render import pack
+
+pv = pytest.importorskip("pyvista")
+
+
+@pytest.fixture(scope="module")
+def ball():
+    return vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+
+
+def leaf_density(texel, U):
+    """The finest-level density at texel points U (periodic in u, v), by indexing the dense level."""
+    d = texel.level(texel.levels)["density"]
+    r = d.shape[0]
+    i = np.clip(np.floor(np.column_stack([U[:, 0] % 1, U[:, 1] % 1, U[:, 2]]) * r).astype(int), 0, r - 1)
+    return d[i[:, 0], i[:, 1], i[:, 2]]
+
+
+@pytest.mark.parametrize("kind", ["trilinear", "tricubic", "prism"])
+def test_points_map_back_to_their_texel_voxel(kind, ball, rng):
+    if kind == "prism":
+        import trimesh
+        shell = vtex.Shell.from_surface(trimesh.creation.icosphere(2, 1.0), 0.2, ball, tiling=3)
+    else:
+        shell = vtex.Shell.from_surface(surfaces.torus(1.0, 0.35, cells=(12, 6)), 0.2, ball, kind=kind,
+                                        rotations=False)
+    cells = rng.integers(len(shell.deformations), size=300)
+    U, X = [], []
+    for c in cells:
+        T = shell.deformations[c]
+        u = T.texel_coordinates(rng.dirichlet(np.ones(3), 1), rng.uniform(0.02, 0.98)) if kind == "prism" else \
+            rng.uniform(0.02, 0.98, (1, 3))
+        U.append(u[0])
+        X.append(T.forward(u)[0])
+    U, X = np.array(U), np.array(X)
+    n = len(X)
+    density, albedo, cell, Uo = np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32), \
+        np.empty((n, 3))
+    _core.sample_points(pack(vtex.Scene(shells=[shell])), X, 2, density, albedo, cell, Uo)
+    np.testing.assert_array_equal(cell, cells)  # cells do not overlap: the one it came from
+    np.testing.assert_allclose(Uo, U, atol=1e-8)
+    np.testing.assert_allclose(density, leaf_density(ball, U), atol=1e-6)
+
+
+def test_the_baked_mass_is_the_integral_of_density_times_det_j(ball, rng):
+    """sum(density) h^3 over the grid against sum over cells of E[rho(U) det J(U)] (midpoint
+    quadrature over each texel voxel, det J from the forward Jacobians)."""
+    shell = vtex.Shell.from_surface(surfaces.torus(1.0, 0.35, cells=(16, 8)), 0.25, ball, rotations=False)
+    grid = shell.bake(resolution=160)
+    h = grid.spacing[0]
+    baked = float(grid["density"].sum()) * h ** 3
+    r = 16
+    g = (np.arange(r) + 0.5) / r
+    U = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    rho = leaf_density(ball, U)
+    exact = sum(float(np.sum(rho * np.linalg.det(T.jacobian(U)))) / r ** 3 for T in shell.deformations)
+    assert baked == pytest.approx(exact, rel=0.01)
+    assert set(np.unique(grid["cell"])) >= set(range(len(shell.deformations)))
+
+
+def test_prisms_bake_like_the_box_cells_they_equal(ball):
+    from test_prism import square
+
+    cells, nb = square(2.0, 0.4)
+    boxes = [vtex.deform.Trilinear.box([i, j, 0], [1, 1, 0.4]) for i in (0, 1) for j in (0, 1)]
+    a = vtex.Shell(cells, ball, neighbors=nb).bake(resolution=41)
+    b = vtex.Shell(boxes, ball).bake(resolution=41)
+    assert a.dimensions == b.dimensions
+    np.testing.assert_allclose(a["density"], b["density"], atol=1e-6)
+
+
+def test_bake_writes_a_vti_file_and_refuses_bad_arguments(ball, tmp_path):
+    shell = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 0.5])], ball)
+    out = tmp_path / "shell.vti"
+    grid = shell.bake(resolution=17, path=out)
+    again = pv.read(out)
+    np.testing.assert_array_equal(again["density"], grid["density"])
+    assert [p.name for p in tmp_path.iterdir()] == ["shell.vti"]  # no temporary left
+    with pytest.raises(ValueError, match=".vti"):
+        shell.bake(resolution=8, path=tmp_path / "shell.png")
+    with pytest.raises(ValueError, match="resolution"):
+        shell.bake(resolution=1)
+    with pytest.raises(ValueError, match="does not exist"):
+        shell.bake(resolution=8, path=tmp_path / "nowhere" / "x.vti")
