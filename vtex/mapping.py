@@ -26,7 +26,7 @@ import numpy as np
 
 from ._checks import as_array, as_int
 from .deform import Prism, Tricubic, Trilinear
-from .surfaces import QuadGrid, TriMesh
+from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
 __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "Wind"]
@@ -348,6 +348,8 @@ def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: 
     if np.any(h <= 0):
         raise ValueError(f"height must be positive, got a minimum of {h.min():g}")
     d = _strand_directions(surface.normals, None if comb is None else surface.at_vertices(comb, "comb", 3))
+    if comb is not None:  # combing may lean a strand past a neighbouring face: lean it back
+        d = visible_directions(d, surface.face_normals, surface.faces)
     F = surface.faces
     for attempt in range(6):
         H = h[:, None] * d

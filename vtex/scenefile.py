@@ -136,7 +136,7 @@ SURFACES = {
               "cells": _cells, "center": _vec},
     # Triangle meshes (prism shells): a file next to the scene, or one of the meshes pyvista ships.
     "mesh": {"file": _str, "example": lambda v: _str(v, set(PYVISTA_EXAMPLES)), "uv": bool,
-             "scale": lambda v: _num(v, positive=True), "offset": _vec},
+             "scale": lambda v: _num(v, positive=True), "rotate": _vec, "offset": _vec},
     "icosphere": {"radius": lambda v: _num(v, positive=True), "subdivisions": lambda v: _int(v, 0, 7),
                   "center": _vec},
 }
@@ -402,6 +402,10 @@ def _surface(kind: str, o: dict):
             except Exception as exc:  # trimesh raises many kinds on bad files
                 raise ValueError(f"cannot read mesh file {o['file']}: {exc}") from None
             V, F, uv = surfaces._mesh_arrays(loaded)
+        if "rotate" in o:  # degrees about x, then y, then z
+            from scipy.spatial.transform import Rotation
+
+            V = Rotation.from_euler("xyz", o["rotate"], degrees=True).apply(V)
         V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
         return surfaces.TriMesh((V, F), uv=uv if o.get("uv", True) and uv is not None else False)
     if kind == "icosphere":

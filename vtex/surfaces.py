@@ -322,7 +322,8 @@ class TriMesh:
         self.vertices, self.faces = welded, np.ascontiguousarray(Fw, np.int64)
         N = igl.per_vertex_normals(self.vertices, self.faces,
                                    igl.PerVertexNormalsWeightingType.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE)
-        self.normals = _visible_directions(N, np.cross(e1, e2) / area2[:, None], self.faces)
+        self.face_normals = np.cross(e1, e2) / area2[:, None]
+        self.normals = visible_directions(N, self.face_normals, self.faces)
         self._n_source = len(V)
         self.source_index = np.full(len(welded), -1, np.int64)  # one vertex of `mesh` per welded vertex
         self.source_index[inverse.reshape(-1)[::-1]] = np.arange(len(V))[::-1]
@@ -358,7 +359,7 @@ class TriMesh:
         return f"vtex.surfaces.TriMesh({self.cells} triangles, uvs from {self.uv_source})"
 
 
-def _visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, margin: float = 0.2,
+def visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, margin: float = 0.2,
                         rounds: int = 30) -> np.ndarray:
     """Vertex directions that every adjacent triangle sees from its front: ``n_f . d >= margin``.
 

@@ -1,0 +1,69 @@
+"""
+Leaves on a sphere
+==================
+
+A texel of leaves built from implicit shapes (each leaf the intersection of four spheres: a
+thin lens cut to an almond), three seeded variants in a :class:`vtex.TexelLibrary`, laid over
+a sphere as tricubic cells with random choices and quarter turns. The script writes the
+library and a copy of ``gallery/scenes/leaves_sphere.toml`` beside it, then renders the
+scene file, so the same picture renders from the command line:
+``vtex render OUT_DIR/leaves_sphere.toml -o leaves.png``.
+
+Run: ``python gallery/06_leaves_on_a_sphere.py [OUT_DIR]``.
+"""
+
+# %%
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import vtex
+from vtex import implicit
+from vtex.scenefile import load_scene
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+out.mkdir(parents=True, exist_ok=True)
+scenes = Path(__file__).resolve().parent / "scenes"
+
+
+# %%
+# One leaf: a lens of thickness `t` (two spheres of radius R1 along z) cut to an almond of
+# width `wd` (two spheres of radius R2 along x), tilted about x and turned about z.
+def leaf(center, length, width, tilt, turn, colour):
+    t, R1 = 0.035, 1.0
+    R2 = (length ** 2 + width ** 2) / (4 * width)  # circles through the tips (+-length/2) and +-width/2
+    c = np.zeros(3)
+    lens = implicit.sphere(c + [0, 0, R1 - t / 2], R1, colour) & implicit.sphere(c - [0, 0, R1 - t / 2], R1, colour)
+    almond = implicit.sphere(c + [R2 - width / 2, 0, 0], R2, colour) & implicit.sphere(c - [R2 - width / 2, 0, 0],
+                                                                                           R2, colour)
+    ca, sa, cb, sb = np.cos(tilt), np.sin(tilt), np.cos(turn), np.sin(turn)
+    R = np.array([[cb, -sb, 0], [sb, cb, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    return implicit.translate(implicit.rotate(lens & almond, R, center=(0, 0, 0)), center)
+
+
+def leaves(seed):
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k in range(8):
+        centre = [rng.uniform(0.25, 0.75), rng.uniform(0.25, 0.75), 0.2 + 0.6 * k / 7]
+        green = np.array([0.18, 0.42, 0.12]) * rng.uniform(0.7, 1.3) + [0.05 * k, 0.02 * k, 0]
+        parts.append(leaf(centre, rng.uniform(0.35, 0.5), rng.uniform(0.14, 0.2), rng.uniform(0.3, 0.9),
+                          rng.uniform(0, 2 * np.pi), green))
+    return implicit.union(*parts)
+
+
+library = vtex.TexelLibrary()
+for seed in range(3):
+    library.add(f"leaves_{seed}", vtex.Texel.from_implicit(leaves(seed), 64), seed=seed)
+library.save(out / "leaves.vtexlib")
+shutil.copy(scenes / "leaves_sphere.toml", out / "leaves_sphere.toml")
+
+# %%
+scene, options = load_scene(out / "leaves_sphere.toml")
+cells = sum(len(s.deformations) for s in scene.shells)
+image = vtex.render(scene, *options["size"], progress=True)
+image.save(out / "leaves_sphere.png")
+print(f"wrote {out / 'leaves_sphere.png'}: {cells} tricubic cells, {len(library)} texels, "
+      f"{image.metadata['seconds']} s")
