@@ -10,7 +10,9 @@ GALLERY = Path(__file__).resolve().parent.parent / "gallery"
 SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"], "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"],
            "02_texel_from_mesh.py": ["ant.png"], "03_fur_tuft.py": ["tuft.png"],
            "04_texel_library.py": ["library.png", "garden.vtexlib"],
-           "05_fur_and_grass.py": ["fur_torus.png", "grass_terrain.png"]}
+           "05_fur_and_grass.py": ["fur_torus.png", "grass_terrain.png"],
+           "06_leaves_on_a_sphere.py": ["leaves_sphere.png", "leaves.vtexlib"],
+           "07_fur_on_a_mesh.py": ["fur_ant.png"], "08_grass_in_the_wind.py": ["wind_0000.png", "wind_0011.png", "wind.gif"]}
 
 
 @pytest.mark.slow
