@@ -18,6 +18,11 @@ threads             whole-image time of the demo scene on one thread and on all 
 voxelize            Texel.from_mesh on a ~100k-triangle torus at 128^3, 256^3 and 512^3 against
                     trimesh's voxelized(pitch).fill() at the same pitch: time and peak memory, each
                     run in a child process of its own (peak RSS from wait4).
+scale               the same view of a fur shell over a plane with 100, 1,000, 10,000 and 100,000
+                    texel instances (cells), by the curved-ray route (one copy of the texel) and by
+                    the explicit route (Shell.extract_mesh, rendered by VTK off-screen): time and
+                    peak memory of each, in child processes; the explicit one under a memory cap,
+                    so that where it runs out is measured, not guessed.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -47,7 +52,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -706,15 +711,10 @@ class Bench:
                 code = mesh_code + body.format(n=n) + (
                     "print(json.dumps(dict(seconds=time.perf_counter() - t, faces=len(mesh.faces), "
                     "true_volume=float(mesh.volume), **(extra if 'extra' in dir() else {}))))")
-                proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-                stdout, stderr = proc.stdout.read(), proc.stderr.read()  # small: no deadlock
-                _, status, usage = os.wait4(proc.pid, 0)
-                proc.returncode = os.waitstatus_to_exitcode(status)
-                if proc.returncode != 0:
-                    rows.append((f"{name} {n}^3", f"FAILED: {stderr.decode()[-300:]}"))
+                fig, error = run_child(code)
+                if error:
+                    rows.append((f"{name} {n}^3", f"FAILED: {error}"))
                     continue
-                fig = json.loads(stdout.decode().strip().splitlines()[-1])
-                fig["peak_rss_mb"] = _child_peak_mb(usage)
                 res[name] = fig
             out[n] = res
             if {"vtex", "trimesh", "baseline"} <= res.keys():
@@ -733,6 +733,92 @@ class Bench:
         self.out["voxelize"] = out
         table(f"voxelize: a torus of {faces} triangles   [{self.reproduce('voxelize')}]", rows)
 
+
+
+    # -- 7 ------------------------------------------------------------------------------------
+    def scale(self):
+        """The curved route's memory must grow with cells, not with instances x voxels."""
+        a = self.args
+        counts = (100, 1_000) if a.quick else (100, 1_000, 10_000, 100_000)
+        size = min(self.size, 384)
+        cap_gb = 12.0  # of this machine's memory: the explicit route gets this much address space
+        res = 32 if a.quick else 64
+        common = (
+            "import json, os, time, numpy as np\n"
+            "os.environ.setdefault('VTK_DEFAULT_OPENGL_WINDOW', 'vtkEGLRenderWindow')\n"
+            "import vtex\n"
+            f"tex = vtex.author.strands(vtex.author.tuft(count=40, seed=3, spread=0.45, height=0.9), radius=0.02, "
+            f"resolution={res})\n"
+            "k = int(round({n} ** 0.5))\n"
+            "t0 = time.perf_counter()\n"
+            "shell = vtex.Shell.from_surface(vtex.surfaces.plane(size=4.0, cells=(k, k)), 3.2 / k, tex, kappa=60,\n"
+            "                                rotations=False)\n"
+            "cam = vtex.Camera(eye=(0.0, -4.2, 3.2), target=(0.0, 0.3, 0.0), fov=40)\n"
+            "t_build = time.perf_counter() - t0\n")
+        curved = common + (
+            "scene = vtex.Scene(camera=cam, shells=[shell], lights=[vtex.DirectionalLight()])\n"
+            "t0 = time.perf_counter()\n"
+            f"img = vtex.render(scene, {size}, {size}, threads={a.threads})\n"
+            "print(json.dumps(dict(build=t_build, seconds=time.perf_counter() - t0, cells=len(shell.deformations),\n"
+            "                      coverage=float(np.mean(img.rgba[..., 3] > 0.5)))))\n")
+        explicit = common + (
+            "import resource\n"
+            f"resource.setrlimit(resource.RLIMIT_AS, ({int(cap_gb * 2 ** 30)}, resource.RLIM_INFINITY))\n"
+            "import pyvista as pv\n"
+            "t0 = time.perf_counter()\n"
+            "mesh = shell.extract_mesh()\n"
+            "t_extract = time.perf_counter() - t0\n"
+            f"pl = pv.Plotter(off_screen=True, window_size=({size}, {size}))\n"
+            "pl.add_mesh(pv.wrap(mesh), color='white')\n"
+            "pl.camera.position, pl.camera.focal_point, pl.camera.up = cam.eye, cam.target, cam.up\n"
+            "pl.camera.view_angle = cam.fov\n"
+            "shot = pl.screenshot(return_img=True)\n"
+            "print(json.dumps(dict(build=t_build, extract=t_extract, seconds=time.perf_counter() - t0,\n"
+            "                      triangles=len(mesh.faces))))\n")
+        rows, out, ran_out = [], {}, None
+        for n in counts:
+            fig_c, err_c = run_child(curved.replace("{n}", str(n)))
+            fig_e, err_e = (None, "skipped: it ran out at a smaller count") if ran_out else \
+                run_child(explicit.replace("{n}", str(n)))
+            if err_e and not ran_out and ("MemoryError" in err_e or "bad_alloc" in err_e or "memory" in err_e.lower()):
+                ran_out = n
+            out[n] = {"curved": fig_c or {"error": err_c}, "explicit": fig_e or {"error": err_e}}
+            cur = (f"{fmt_s(fig_c['seconds'])} render + {fig_c['build']:.2f} s build, peak {fig_c['peak_rss_mb']:.0f} MB"
+                   if fig_c else f"FAILED: {err_c}")
+            exp = (f"{fmt_s(fig_e['seconds'])} ({fig_e['extract']:.1f} s extract), peak {fig_e['peak_rss_mb']:.0f} MB, "
+                   f"{fig_e['triangles']:,} triangles" if fig_e else f"{'ran out of memory' if ran_out == n else ''} "
+                   f"{err_e[-160:]}")
+            rows += [(f"{n:>7,} instances curved", cur), (f"{n:>7,} instances explicit", exp)]
+        ok = [n for n in counts if "peak_rss_mb" in out[n]["curved"]]
+        if len(ok) >= 2:
+            lo, hi = out[ok[0]]["curved"], out[ok[-1]]["curved"]
+            per_cell = (hi["peak_rss_mb"] - lo["peak_rss_mb"]) / (ok[-1] - ok[0]) * 1024
+            rows.append(("curved memory per cell", f"{per_cell:.2f} kB (from {ok[0]:,} to {ok[-1]:,} cells); one "
+                                                   f"{res}^3 texel for all"))
+        rows.append(("explicit route", f"runs out of its {cap_gb:g} GB cap at {ran_out:,} instances" if ran_out else
+                     f"did not run out up to {counts[-1]:,} instances under a {cap_gb:g} GB cap"))
+        self.out["scale"] = {"counts": out, "explicit_runs_out_at": ran_out, "size": size, "texel_resolution": res,
+                             "explicit_cap_gb": cap_gb}
+        table(f"scale: fur over a 4x4 plane, {res}^3 tuft texel, {size}x{size}, {a.threads} thread(s)   "
+              f"[{self.reproduce('scale')}]", rows)
+
+
+def run_child(code: str) -> tuple[dict | None, str | None]:
+    """Run `code` in a fresh Python; (its last stdout line as JSON plus peak_rss_mb, None) or
+    (None, the end of its stderr). Peak memory is the child's own (rusage from wait4)."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:  # files: no pipe deadlock
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+        code_ = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read().decode(errors="replace"), err.read().decode(errors="replace")
+    if code_ != 0:
+        last = [l for l in stderr.strip().splitlines() if l.strip()][-1:] or [f"exit status {code_}"]
+        return None, f"{last[0][-300:]} (exit {code_})"
+    fig = json.loads(stdout.strip().splitlines()[-1])
+    fig["peak_rss_mb"] = _child_peak_mb(usage)
+    return fig, None
 
 
 def _child_peak_mb(usage) -> float:
