@@ -218,3 +218,18 @@ def test_prism_silhouette_matches_the_explicit_route():
     print(f"prism: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from the "
           f"explicit silhouette; voxel footprint {footprint:.2f} px")
     assert gap.max() <= footprint + 1.0, (gap.max(), footprint)
+
+
+def test_prism_images_do_not_depend_on_threads_or_a_rigid_motion(ball, rng):
+    """DESIGN.md invariants 5 and 9 for prism shells."""
+    from scipy.spatial.transform import Rotation
+
+    shell = vtex.Shell.from_surface(trimesh.creation.icosphere(2, 1.0), 0.2, ball, tiling=3, kappa=60)
+    scene = vtex.Scene(camera=vtex.Camera(eye=(0.3, -3.2, 1.4), target=(0, 0, 0)), shells=[shell],
+                       meshes=[shell.base_mesh()], lights=[vtex.DirectionalLight()])
+    one = vtex.render(scene, 64, 48, threads=1).rgba
+    np.testing.assert_array_equal(vtex.render(scene, 64, 48, threads=2).rgba, one)
+    R = Rotation.random(random_state=7).as_matrix() * 1.7
+    moved = vtex.render(scene.transformed(R, rng.normal(size=3)), 64, 48, threads=2).rgba
+    assert one[..., 3].mean() > 0.2
+    assert np.mean(np.abs(moved - one) > 1e-3) < 0.002  # a few silhouette pixels may flip by round-off
