@@ -780,7 +780,7 @@ void Scene::finalize() {
                 int nb = cells[ci].neighbor[k];
                 if (nb < 0) continue;
                 const Deformation &Tn = cells[nb].T;
-                Vec3 a, b, best_a, best_b;
+                Vec3 a, b;
                 T.eval(T.face_point(k, 0, 0), &a, nullptr);
                 T.eval(T.face_point(k, 1, 0), &b, nullptr);
                 double best = INFINITY;

@@ -14,8 +14,10 @@ Over a :class:`~vtex.surfaces.TriMesh` every triangle and its offset become one
 a triangle may show many tiles or part of one).
 
 Cells share their side faces with their neighbours (across seams too, on wrapping grids and
-across UV seams of meshes), so a ray passes from cell to cell without new intersections. Heights that fold a cell (``det J
-<= 0``) are reported with how far they may go, or clamped, never rendered silently.
+across UV seams of meshes), so a ray passes from cell to cell without new intersections.
+Heights that fold a cell (``det J <= 0``) are reported with how far they may go, or clamped,
+never rendered silently. A motion such as :class:`Wind` poses the shell at any time
+(``Shell.at``) by moving control points only.
 """
 
 from __future__ import annotations
