@@ -135,9 +135,10 @@ NB_MODULE(_core, m) {
                             Arr<int32_t, -1> cell_texel, Arr<double, -1, 3> cell_material,
                             Arr<int32_t, -1, 6> cell_neighbor,
                             Arr<int32_t, -1> node_child, Arr<float, -1> node_density, Arr<float, -1, 3> node_normal,
-                            Arr<float, -1, 3> node_albedo, Arr<int32_t, -1> texel_root,
+                            Arr<float, -1, 3> node_albedo, Arr<float, -1, 6> node_ellipsoid, Arr<int32_t, -1> texel_root,
                             Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
-                            Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode) {
+                            Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode,
+                            int shade_mode, int shade_samples) {
             new (s) Scene();
             size_t nc = cell_kind.shape(0), nn = node_child.shape(0), nt = texel_root.shape(0);
             check_rows(nc, cell_params.shape(0), "cell_params");
@@ -147,6 +148,12 @@ NB_MODULE(_core, m) {
             check_rows(nn, node_density.shape(0), "node_density");
             check_rows(nn, node_normal.shape(0), "node_normal");
             check_rows(nn, node_albedo.shape(0), "node_albedo");
+            check_rows(nn, node_ellipsoid.shape(0), "node_ellipsoid");
+            if (shade_mode != 0 && shade_mode != 1) throw std::invalid_argument("shade_mode must be 0 (normal) or 1 (ellipsoid)");
+            if (shade_samples < 2 || shade_samples > kMaxEllipseSamples || shade_samples % 2)
+                throw std::invalid_argument("shade_samples must be even, in [2, " + std::to_string(kMaxEllipseSamples) + "]");
+            s->shade = ShadeMode(shade_mode);
+            s->shade_samples = shade_samples;
             check_rows(mesh_tris.shape(0), mesh_material.shape(0), "mesh_material");
             if (mode != 0 && mode != 1) throw std::invalid_argument("mode must be 0 (curved) or 1 (straight)");
             s->mode = RayMode(mode);
@@ -186,6 +193,7 @@ NB_MODULE(_core, m) {
             s->node_density.assign(node_density.data(), node_density.data() + nn);
             s->node_normal.assign(node_normal.data(), node_normal.data() + 3 * nn);
             s->node_albedo.assign(node_albedo.data(), node_albedo.data() + 3 * nn);
+            s->node_ellipsoid.assign(node_ellipsoid.data(), node_ellipsoid.data() + 6 * nn);
             for (size_t i = 0; i < nt; ++i) {
                 Octree o;
                 o.root = texel_root.data()[i];
@@ -207,8 +215,8 @@ NB_MODULE(_core, m) {
             s->finalize();
         },
         "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "cell_neighbor"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
-        "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
-        "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a)
+        "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "node_ellipsoid"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
+        "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a, "shade_mode"_a = 0, "shade_samples"_a = 16)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
         .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
 
@@ -239,6 +247,19 @@ NB_MODULE(_core, m) {
         nb::gil_scoped_release release;
         render_rows(s, w, h, y0, y1, threads, p, a);
     }, "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
+
+    m.def("visible_normals", [](Arr<double, 3, 3> Q, Arr<double, 3> d, int samples) {
+        if (samples < 2 || samples > kMaxEllipseSamples || samples % 2)
+            throw std::invalid_argument("samples must be even, in [2, " + std::to_string(kMaxEllipseSamples) + "]");
+        Mat3 M;
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) M.m[r][c] = Q.data()[3 * r + c];
+        Vec3 N[kMaxEllipseSamples];
+        int n = visible_normals(M, normalize(row(d.data(), 0)), half_disc_pattern(samples / 2), N);
+        std::vector<double> out;
+        for (int k = 0; k < n; ++k) out.insert(out.end(), {N[k].x, N[k].y, N[k].z});
+        return out;
+    }, "Q"_a.noconvert(), "d"_a.noconvert(), "samples"_a);
 
     m.def("sample_points", [](const Scene &s, Arr<double, -1, 3> P, int threads, Out<float, -1> density,
                               Out<float, -1, 3> albedo, Out<int32_t, -1> cell, Out<double, -1, 3> U) {

@@ -12,6 +12,9 @@ struct Octree {
     const float *density = nullptr;   // per node
     const float *normal = nullptr;    // per node, 3 floats (texel space, may be zero)
     const float *albedo = nullptr;    // per node, 3 floats
+    // per node, 6 floats: the reflectance ellipsoid's P (xx, yy, zz, xy, xz, yz), scaled so that
+    // sqrt(w^T P w) is its projected area along a unit w over its mean projected area
+    const float *ellipsoid = nullptr;
     int32_t root = 0;
 };
 

@@ -122,6 +122,25 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Ve
     return c;
 }
 
+// Phong averaged over the visible normals N[0..n) of a voxel's ellipsoid (paper section 4):
+// albedo * (ambient + sum_l c_l mean(max(N.L, 0))) + sum_l c_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
+Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albedo, double ks, double shininess) {
+    Vec3 c = albedo * s.ambient;
+    for (const Light &l : s.lights) {
+        Vec3 L = l.type == 0 ? l.v : normalize(l.v - P);
+        Vec3 H = normalize(d + L);
+        double diff = 0, spec = 0;
+        for (int k = 0; k < n; ++k) {
+            double nl = dot(N[k], L);
+            if (nl <= 0) continue;
+            diff += nl;
+            if (ks > 0) spec += std::pow(std::max(0.0, dot(N[k], H)), shininess);
+        }
+        c = c + (diff / n) * (albedo * l.color) + (ks * spec / n) * l.color;
+    }
+    return c;
+}
+
 // ---------------------------------------------------------------------------------------
 // Walking a cell: node to node along the ray, each step ending on an exact slice crossing.
 
@@ -423,6 +442,7 @@ struct Walk {
     bool shading;  // false for shadow rays: optical depth only
     Accum &acc;
     std::vector<Crossing> *record;
+    Vec3 *normals = nullptr;  // room for the visible normals of one voxel (shading walks)
 };
 
 // Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
@@ -444,17 +464,36 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         float rho = tree.density[node.index];
         if (rho > 0 && t1 > seg.t0) {
             // Optical depth in texel space: deformation does not change the micro-elements crossed.
+            // With ellipsoids, the extinction along the texel-space direction w of the segment
+            // is kappa rho sigma(w) / sigma_mean: sqrt(w^T P w) per unit of |w| (anisotropic occlusion).
             double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
-            double tau = cell.kappa * rho * frac * norm(seg.U1 - seg.U0);
+            Vec3 dU = seg.U1 - seg.U0;
+            double length = norm(dU);
+            const bool ellipsoid = w.s.shade == ShadeMode::Ellipsoid;
+            Mat3 P;
+            if (ellipsoid) {
+                P = symmetric(tree.ellipsoid + 6 * size_t(node.index));
+                length = std::sqrt(std::max(dot(dU, P * dU), 0.0));
+            }
+            double tau = cell.kappa * rho * frac * length;
             double alpha = 1 - std::exp(-tau);
             if (w.shading) {
                 const float *no = tree.normal + 3 * size_t(node.index);
                 const float *al = tree.albedo + 3 * size_t(node.index);
-                Vec3 No{no[0], no[1], no[2]}, d = -w.D;
-                Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
+                Vec3 No{no[0], no[1], no[2]}, d = -w.D, albedo{al[0], al[1], al[2]};
                 double tm = 0.5 * (seg.t0 + t1);
-                Vec3 c = phong(w.s, w.scratch, w.O + tm * w.D, Ns, d, Vec3{al[0], al[1], al[2]}, cell.specular,
-                               cell.shininess, nullptr);
+                Vec3 c;
+                int n_normals = 0;
+                if (ellipsoid) {
+                    Mat3 Qs = transpose(seg.J_inv) * P * seg.J_inv;
+                    n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
+                }
+                if (n_normals > 0) {
+                    c = phong_mean(w.s, w.normals, n_normals, w.O + tm * w.D, d, albedo, cell.specular, cell.shininess);
+                } else {
+                    Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
+                    c = phong(w.s, w.scratch, w.O + tm * w.D, Ns, d, albedo, cell.specular, cell.shininess, nullptr);
+                }
                 w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
                 if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
             }
@@ -714,7 +753,8 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
     int32_t prim = -1;
     double tmax = INFINITY;
     bool mesh = mesh_closest(s, O, D, 0, tmax, prim);
-    Walk w{s, scratch, O, D, true, acc, record};
+    Vec3 normals[kMaxEllipseSamples];
+    Walk w{s, scratch, O, D, true, acc, record, normals};
     march_cells(w, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];
@@ -738,7 +778,9 @@ void Scene::finalize() {
         o.density = node_density.data();
         o.normal = node_normal.data();
         o.albedo = node_albedo.data();
+        o.ellipsoid = node_ellipsoid.data();
     }
+    pattern = half_disc_pattern(std::max(1, shade_samples / 2));
     boundary_prims.clear();
     cell_boxes.assign(cells.size(), Box{});
     std::vector<Box> boxes;

@@ -12,6 +12,7 @@
 #include "bvh.h"
 #include "deform.h"
 #include "octree.h"
+#include "shading.h"
 
 namespace vtex {
 
@@ -20,6 +21,11 @@ struct Triangle {
 };
 
 enum class RayMode : int32_t { Curved = 0, Straight = 1 };
+
+// How voxels are lit: Phong with the voxel's normal carried by J^-T (paper section 3), with
+// isotropic occlusion; or the ellipsoidal model of section 4 (Phong averaged over the visible
+// normals of the deformed ellipsoid) with anisotropic occlusion.
+enum class ShadeMode : int32_t { Normal = 0, Ellipsoid = 1 };
 
 struct Cell {
     Deformation T;
@@ -65,12 +71,15 @@ struct Crossing {
 struct Scene {
     std::vector<Cell> cells;
     std::vector<int32_t> node_child;
-    std::vector<float> node_density, node_normal, node_albedo;
+    std::vector<float> node_density, node_normal, node_albedo, node_ellipsoid;
     std::vector<Octree> texels;
     std::vector<Light> lights;
     Camera camera;
     Vec3 ambient, background;
     RayMode mode = RayMode::Curved;
+    ShadeMode shade = ShadeMode::Normal;
+    int shade_samples = 16;         // visible normals per voxel and ray (Ellipsoid)
+    std::vector<double> pattern;    // the half-disc samples, built by finalize()
 
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess

@@ -17,16 +17,28 @@ __all__ = ["render", "pack"]
 
 MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 32 bytes a pixel
 MODES = {"curved": 0, "straight": 1}
+SHADINGS = {"normal": 0, "ellipsoid": 1}
 
 
-def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
-    """Flatten a scene into the arrays the core takes, and build its BVHs."""
+def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
+         mean: str = "exact") -> "_core.Scene":
+    """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
+    :func:`render`)."""
+    from . import shading as _shading
+
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    if shading not in SHADINGS:
+        raise ValueError(f"shading must be one of {sorted(SHADINGS)}, got {shading!r}")
+    samples = as_int(samples, "samples", 2, 256)
+    if samples % 2:
+        raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
+    if mean not in _shading.MEANS:
+        raise ValueError(f"mean must be one of {_shading.MEANS}, got {mean!r}")
     kinds, params, cell_texel, material, neighbor = [], [], [], [], []
-    child, dens, norm, alb, roots = [], [], [], [], []
+    child, dens, norm, alb, ell, roots = [], [], [], [], [], []
     offset = 0
     texel_index = {}
     for shell in scene.shells:
@@ -40,6 +52,8 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
                 dens.append(tex.density)
                 norm.append(tex.normal)
                 alb.append(tex.albedo)
+                ell.append(_shading.texel_ellipsoids(tex, mean) if shading == "ellipsoid" else
+                           np.zeros((len(tex.child), 6), np.float32))
                 offset += len(tex.child)
             local.append(texel_index[key])
         scale = np.ones(len(shell.deformations)) if shell.density_scale is None else shell.density_scale
@@ -69,16 +83,17 @@ def pack(scene: Scene, mode: str = "curved") -> "_core.Scene":
         cell_neighbor=cat(neighbor, (0, 6), np.int32),
         node_child=cat(child, (0,), np.int32), node_density=cat(dens, (0,), np.float32),
         node_normal=cat(norm, (0, 3), np.float32), node_albedo=cat(alb, (0, 3), np.float32),
+        node_ellipsoid=cat(ell, (0, 6), np.float32),
         texel_root=np.array(roots, np.int32),
         mesh_tris=cat(tris, (0, 3, 3), np.float64), mesh_material=cat(mats, (0, 5), np.float32),
         lights=np.array([l.packed() for l in scene.lights], np.float64).reshape(-1, 7),
         camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
         shading=np.array([*scene.ambient, *scene.background], np.float64),
-        mode=MODES[mode])
+        mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples)
 
 
-def render(scene: Scene, width: int, height: int, *, mode: str = "curved", threads: int | None = None,
-           progress: bool = False) -> Image:
+def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "normal",
+           samples: int = 16, mean: str = "exact", threads: int | None = None, progress: bool = False) -> Image:
     """Render a scene.
 
     Parameters
@@ -90,6 +105,18 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", threa
         ``"curved"`` walks rays through each cell's texel space with Newton crossings (the
         paper's method); ``"straight"`` is the reference path for affine cells only: the same
         octree walk with exact linear crossings and no Newton.
+    shading : {"normal", "ellipsoid"}
+        ``"normal"``: Phong with each voxel's normal carried by ``J^-T`` (the paper's section 3),
+        isotropic occlusion. ``"ellipsoid"``: the paper's section 4 (see :mod:`vtex.shading`):
+        Phong averaged over the visible normals of each voxel's reflectance ellipsoid carried
+        into the scene by ``J``, and extinction proportional to the ellipsoid's apparent area
+        along the ray (fur is more transparent along its strands than across them).
+    samples : int
+        Visible normals per voxel and ray for ``shading="ellipsoid"`` (even: half the apparent
+        ellipse is sampled, each sample with its mirror).
+    mean : {"exact", "paper"}
+        The mean apparent area that normalises the extinction: a quarter of the ellipsoid's
+        surface area (Cauchy), or the paper's ``pi/3 (r1 r2 + r2 r3 + r1 r3)``.
     threads : int, optional
         Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
     progress : bool
@@ -117,7 +144,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", threa
         raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
                          f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
-    core = pack(scene, mode)
+    core = pack(scene, mode, shading, samples, mean)
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, 4), np.float32)
     start = time.perf_counter()
@@ -130,4 +157,4 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", threa
     seconds = time.perf_counter() - start
     aovs = {"depth": aov[..., 0], "alpha": rgba[..., 3].copy(), "evals": aov[..., 1], "crossings": aov[..., 2],
             "cell_id": aov[..., 3]}
-    return Image(rgba, aovs, {"mode": mode, "seconds": f"{seconds:.3f}", "threads": threads})
+    return Image(rgba, aovs, {"mode": mode, "shading": shading, "seconds": f"{seconds:.3f}", "threads": threads})

@@ -1,0 +1,217 @@
+"""The ellipsoidal reflectance model in deformed space (Neyret, section 4), in plain numpy.
+
+This module is the readable reference of what the core computes per voxel and ray, and the
+oracle its tests compare the core against; it is slow on purpose (one voxel at a time).
+
+A voxel's reflectance ellipsoid is ``x^T Q_o x = 1`` in texel space, with ``Q_o`` proportional
+to the voxel's SGGX matrix ``S`` (trace 1; the ellipsoid's projected area along a unit ``w``
+is ``pi sqrt(w^T Q w / det Q)``, proportional to SGGX's ``sqrt(w^T S w)``). A flat patch has
+``S = n n^T``, a disc with no thickness: :func:`quadric` adds ``eps I`` so that every
+ellipsoid has radii (a disc gets a thickness ratio of about ``sqrt(eps)``).
+
+Carried into the scene by the local Jacobian ``J`` (``X = J U`` near the voxel centre), the
+ellipsoid is ``Q_s = J^-T Q_o J^-1`` (:func:`scene_quadric`). Seen along ``d`` (unit, towards
+the eye), its outline is the ellipse ``Q' = Q - Q d d^T Q / d^T Q d`` in the plane normal to
+``d`` (:func:`apparent_ellipse`). Points ``(x, y)`` sampled uniformly over the ellipse lift to
+the visible point ``M = x l + y h + z d`` of the ellipsoid, ``z`` the larger root of
+
+    z^2 d^T Q d + 2 z (x d^T Q l + y d^T Q h) + (x^2 l^T Q l + y^2 h^T Q h + 2 x y h^T Q l - 1) = 0,
+
+whose other root gives the visible point over ``(-x, -y)``: half of the ellipse is sampled.
+The normal there is ``N = Q M / |Q M|``, and ``Q M = x Q l + y Q h + z Q d``. The voxel's
+illumination is the mean of Phong over the samples (:func:`illumination`): the paper's
+integral of Phong over the visible normals of the shape, weighted by their apparent area,
+written over the apparent ellipse. :func:`illumination_quadrature` computes that integral by
+dense quadrature over the ellipsoid's surface, independently.
+
+Occlusion is anisotropic too: a voxel's extinction along a texel-space direction ``w`` is
+``kappa rho sigma(w) / sigma_mean`` with ``sigma`` the projected area of its ellipsoid and
+``sigma_mean`` the mean of ``sigma`` over all directions, a quarter of the ellipsoid's surface
+area (Cauchy; :func:`mean_apparent_area`, through Carlson's ``R_G``). The paper approximates it
+by the areas along the three axes, ``pi/3 (r1 r2 + r2 r3 + r1 r3)``
+(:func:`mean_apparent_area_paper`). A round voxel keeps ``sigma / sigma_mean = 1``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["quadric", "scene_quadric", "apparent_area", "apparent_ellipse", "ellipse_samples", "visible_points",
+           "illumination", "illumination_quadrature", "radii", "mean_apparent_area", "mean_apparent_area_paper",
+           "extinction_ratio", "phong", "EPS", "SAMPLES"]
+
+EPS = 1e-3      #: ``Q_o = S + EPS trace(S) I``: the thickness floor of flat ellipsoids
+SAMPLES = 16    #: default samples per voxel and ray (8 on half the ellipse, each with its mirror)
+
+
+def quadric(S: np.ndarray, eps: float = EPS) -> np.ndarray:
+    """``Q_o`` (3, 3) of a voxel from its SGGX matrix `S` (3, 3), ``S + eps trace(S) I``."""
+    S = np.asarray(S, np.float64)
+    return S + eps * np.trace(S) * np.eye(3)
+
+
+def scene_quadric(Q: np.ndarray, J_inv: np.ndarray) -> np.ndarray:
+    """``Q_s = J^-T Q_o J^-1``: the ellipsoid carried into the scene by ``X = J U``."""
+    return J_inv.T @ Q @ J_inv
+
+
+def apparent_area(Q: np.ndarray, w: np.ndarray) -> float:
+    """Area of the ellipsoid's outline seen along the unit `w`: ``pi sqrt(w^T Q w / det Q)``."""
+    w = np.asarray(w, np.float64)
+    w = w / np.linalg.norm(w)
+    return float(np.pi * np.sqrt(w @ Q @ w / np.linalg.det(Q)))
+
+
+def apparent_ellipse(Q: np.ndarray, d: np.ndarray):
+    """The outline seen along `d`: ``(l, h, lam_l, lam_h)``, its axes (unit, normal to `d`)
+    and the eigenvalues of ``Q' = Q - Q d d^T Q / d^T Q d`` on them (semi-axes ``1/sqrt(lam)``)."""
+    d = d / np.linalg.norm(d)
+    Qd = Q @ d
+    Qp = Q - np.outer(Qd, Qd) / (d @ Qd)
+    # any orthonormal basis (e1, e2) of the plane normal to d, then the 2 x 2 eigenproblem
+    a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(d, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    E = np.stack([e1, e2], 1)
+    lam, vec = np.linalg.eigh(E.T @ Qp @ E)
+    l = E @ vec[:, 0]
+    if l[np.argmax(np.abs(l))] < 0:  # a fixed orientation (l, h = d x l, d), as the core's
+        l = -l
+    return l, np.cross(d, l), float(lam[0]), float(lam[1])
+
+
+def ellipse_samples(n: int = SAMPLES) -> np.ndarray:
+    """(n // 2, 2) points of the unit half disc (``y >= 0``), uniform in area and stratified:
+    radii ``sqrt((k + 1/2) / m)``, angles by the golden ratio folded onto ``[0, pi)``. Each
+    stands for itself and its mirror ``(-x, -y)``."""
+    m = max(n // 2, 1)
+    k = np.arange(m)
+    r = np.sqrt((k + 0.5) / m)
+    phi = np.pi * ((k * 0.6180339887498949) % 1.0)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], 1)
+
+
+def visible_points(Q: np.ndarray, d: np.ndarray, n: int = SAMPLES) -> np.ndarray:
+    """(2 (n // 2), 3) visible points ``M`` of the ellipsoid (centre at 0) over the apparent
+    ellipse's samples and their mirrors, by the paper's quadratic in ``z``."""
+    d = d / np.linalg.norm(d)
+    l, h, lam_l, lam_h = apparent_ellipse(Q, d)
+    u = ellipse_samples(n)
+    x, y = u[:, 0] / np.sqrt(lam_l), u[:, 1] / np.sqrt(lam_h)
+    a = d @ Q @ d
+    b = x * (d @ Q @ l) + y * (d @ Q @ h)
+    c = x * x * (l @ Q @ l) + y * y * (h @ Q @ h) + 2 * x * y * (h @ Q @ l) - 1
+    root = np.sqrt(np.maximum(b * b - a * c, 0.0))
+    z_front, z_back = (-b + root) / a, (-b - root) / a
+    front = x[:, None] * l + y[:, None] * h + z_front[:, None] * d
+    mirror = -(x[:, None] * l + y[:, None] * h + z_back[:, None] * d)  # the front point over (-x, -y)
+    return np.concatenate([front, mirror])
+
+
+def phong(N: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per unit normal (k, 3): Lambert ``max(N.L, 0)`` and the highlight ``max(N.H, 0)^r``, both
+    zero where ``N.L <= 0`` (the paper's ``1_(vis > 0)``)."""
+    H = (d + L) / np.linalg.norm(d + L)
+    nl = N @ L
+    lit = nl > 0
+    return np.where(lit, nl, 0.0), np.where(lit, np.maximum(N @ H, 0.0) ** shininess, 0.0)
+
+
+def illumination(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0, n: int = SAMPLES):
+    """``(diffuse, specular)``: Phong averaged over the visible normals of the ellipsoid `Q`
+    seen from `d` and lit from `L` (unit, scene space), by `n` samples of its outline."""
+    d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
+    M = visible_points(Q, d, n)
+    N = M @ Q  # Q symmetric: rows are (Q M)^T
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    diff, spec = phong(N, d, L, shininess)
+    return float(diff.mean()), float(spec.mean())
+
+
+def illumination_quadrature(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0,
+                            n_theta: int = 600, n_phi: int = 1200):
+    """The same integral by quadrature over the surface: ``M = A u`` for ``u`` on the unit
+    sphere (``A = Q^-1/2``), area element ``det A |A^-1 u| dOmega``, normal ``~ A^-1 u``,
+    weight ``vis_d = max(N.d, 0)`` (the normal's apparent area), midpoint rule in
+    ``(cos theta, phi)``."""
+    d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
+    lam, V = np.linalg.eigh(Q)
+    A_inv = V @ np.diag(np.sqrt(lam)) @ V.T  # Q^(1/2)
+    ct = -1 + (np.arange(n_theta) + 0.5) * 2 / n_theta
+    ph = (np.arange(n_phi) + 0.5) * 2 * np.pi / n_phi
+    st = np.sqrt(1 - ct ** 2)
+    u = np.stack([np.outer(st, np.cos(ph)), np.outer(st, np.sin(ph)), np.outer(ct, np.ones(n_phi))], -1).reshape(-1, 3)
+    g = u @ A_inv  # A^-T u, A symmetric
+    area = np.linalg.norm(g, axis=1) / np.sqrt(np.prod(lam))  # det A |A^-T u|, up to the constant dOmega
+    N = g / np.linalg.norm(g, axis=1, keepdims=True)
+    w = area * np.maximum(N @ d, 0.0)
+    diff, spec = phong(N, d, L, shininess)
+    return float((w * diff).sum() / w.sum()), float((w * spec).sum() / w.sum())
+
+
+def radii(Q: np.ndarray) -> np.ndarray:
+    """Semi-axes ``1 / sqrt(eigenvalues)`` of the ellipsoid ``x^T Q x = 1``, ascending."""
+    return np.sort(1 / np.sqrt(np.linalg.eigvalsh(Q)))
+
+
+def mean_apparent_area(Q: np.ndarray) -> float:
+    """Mean of the projected area over all directions: a quarter of the surface area (Cauchy),
+    ``pi a b c R_G(a^-2, b^-2, c^-2)`` with Carlson's symmetric integral ``R_G``."""
+    from scipy.special import elliprg
+
+    a, b, c = radii(Q)
+    return float(np.pi * a * b * c * elliprg(a ** -2, b ** -2, c ** -2))
+
+
+def mean_apparent_area_paper(Q: np.ndarray) -> float:
+    """The paper's approximation from the areas along the three axes, ``pi/3 (r1 r2 + r2 r3 + r1 r3)``."""
+    a, b, c = radii(Q)
+    return float(np.pi / 3 * (a * b + b * c + a * c))
+
+
+def extinction_ratio(S: np.ndarray, w: np.ndarray, exact: bool = True, eps: float = EPS) -> float:
+    """``sigma(w) / sigma_mean`` of a voxel with SGGX matrix `S` along the texel-space `w`:
+    the factor on ``kappa rho`` (1 for a round voxel)."""
+    Q = quadric(S, eps)
+    return apparent_area(Q, w) / (mean_apparent_area(Q) if exact else mean_apparent_area_paper(Q))
+
+
+MEANS = ("exact", "paper")
+
+
+def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.ndarray:
+    """(M, 6) float32 matrices ``P`` (xx, yy, zz, xy, xz, yz) that the core reads per node: ``Q_o``
+    scaled so that ``sqrt(w^T P w)`` is ``sigma(w) / sigma_mean`` for a unit `w`, from (M, 6)
+    SGGX matrices `S`. ``mean="exact"`` takes Cauchy's mean, ``"paper"`` the paper's
+    approximation. Vectorised form of :func:`extinction_ratio` (tested against it)."""
+    from scipy.special import elliprg
+
+    from .texel import sggx_matrix
+
+    if mean not in MEANS:
+        raise ValueError(f"mean must be one of {MEANS}, got {mean!r}")
+    S = sggx_matrix(np.asarray(S, np.float64))
+    tr = np.trace(S, axis1=-2, axis2=-1)
+    tr = np.where(tr > 0, tr, 1.0)  # an empty node: shaded as round
+    Q = np.where(np.trace(S, axis1=-2, axis2=-1)[..., None, None] > 0, S, np.eye(3) / 3) + \
+        (eps * tr)[..., None, None] * np.eye(3)
+    Q /= tr[..., None, None]  # scale-free: keeps the numbers near 1
+    lam = np.linalg.eigvalsh(Q)
+    a, b, c = (1 / np.sqrt(lam)).T
+    det = np.prod(lam, axis=-1)
+    if mean == "exact":
+        m = np.pi * a * b * c * elliprg(lam[:, 0], lam[:, 1], lam[:, 2])
+    else:
+        m = np.pi / 3 * (a * b + b * c + a * c)
+    P = Q * (np.pi ** 2 / (det * m ** 2))[:, None, None]
+    return np.stack([P[:, 0, 0], P[:, 1, 1], P[:, 2, 2], P[:, 0, 1], P[:, 0, 2], P[:, 1, 2]], 1).astype(np.float32)
+
+
+def texel_ellipsoids(texel, mean: str = "exact") -> np.ndarray:
+    """:func:`node_ellipsoids` of a texel's nodes, computed once per texel and `mean` (texels
+    are immutable: the result is kept on the texel)."""
+    cache = texel.__dict__.setdefault("_node_ellipsoids", {})
+    if mean not in cache:
+        cache[mean] = node_ellipsoids(texel.sggx, mean)
+    return cache[mean]
