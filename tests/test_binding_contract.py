@@ -184,7 +184,8 @@ def scene_arrays() -> dict:
     return dict(cell_kind=np.array([0], np.int32), cell_params=params, cell_texel=np.array([0], np.int32),
                 cell_material=np.array([[100.0, 0.3, 32.0]]), cell_neighbor=np.full((1, 6), -1, np.int32), node_child=child,
                 node_density=np.full(9, 0.5, np.float32), node_normal=np.zeros((9, 3), np.float32),
-                node_albedo=np.full((9, 3), 0.8, np.float32), texel_root=np.array([0], np.int32),
+                node_albedo=np.full((9, 3), 0.8, np.float32),
+                node_ellipsoid=np.zeros((9, 6), np.float32), texel_root=np.array([0], np.int32),
                 mesh_tris=np.zeros((0, 3, 3)), mesh_material=np.zeros((0, 5), np.float32),
                 lights=np.zeros((0, 7)), camera=np.array([0.5, -2, 0.5, 0, 1, 0, 1, 0, 0, 0, 0, 1, 0.4]),
                 shading=np.array([0.1, 0.1, 0.1, 0.0, 0.0, 0.0]), mode=0)
