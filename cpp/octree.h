@@ -24,13 +24,14 @@ struct Node {
     Vec3 lo, hi;
 };
 
-// The leaf containing U; ties on a split plane go to the side the direction Du points to,
-// so that a point exactly on a slice lands in the node the ray is entering.
-inline Node locate(const Octree &t, Vec3 U, Vec3 Du) {
+// The leaf containing U, or its ancestor at max_level (inner nodes hold filtered values); ties
+// on a split plane go to the side the direction Du points to, so that a point exactly on a
+// slice lands in the node the ray is entering.
+inline Node locate(const Octree &t, Vec3 U, Vec3 Du, int max_level = 1 << 30) {
     Node n{t.root, 0, {0, 0, 0}, {1, 1, 1}};
     double size = 1;
     for (int a = 0; a < 3; ++a) U[a] = std::clamp(U[a], 0.0, 1.0);
-    while (t.child[n.index] >= 0) {
+    while (t.child[n.index] >= 0 && n.level < max_level) {
         size *= 0.5;
         int bits = 0;
         for (int a = 0; a < 3; ++a) {

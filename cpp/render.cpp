@@ -14,6 +14,7 @@ constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops 
 constexpr double kSliceTol = 3e-4;     // Newton step (texel units) below which a crossing is accepted
 constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
 constexpr int kMaxCrossings = 1 << 20; // per cell visit: a guard against a walk that cannot progress
+constexpr double kShadowWeight = 2e-3;  // a voxel adding less to its pixel reuses the ray's last shadow
 
 // Face f = 2*axis + side of the unit cube, parametrised by the other two axes (p, q).
 inline void face_axes(int f, int &a, int &a1, int &a2) {
@@ -35,12 +36,12 @@ inline void clamp_to_face(const Deformation &T, int f, double &p, double &q) {
 
 // The octree leaf holding U. Prisms read the texel periodically in (u, v): the leaf of
 // U - floor(U) in its tile, ties on a tile border going the way Du points, as in locate.
-inline Node locate_in(const Deformation &T, const Octree &tree, Vec3 U, Vec3 Du) {
-    if (!T.is_prism()) return locate(tree, U, Du);
+inline Node locate_in(const Deformation &T, const Octree &tree, Vec3 U, Vec3 Du, int max_level = 1 << 30) {
+    if (!T.is_prism()) return locate(tree, U, Du, max_level);
     Vec3 o{std::floor(U.x), std::floor(U.y), 0};
     if (U.x == o.x && Du.x < 0) o.x -= 1;
     if (U.y == o.y && Du.y < 0) o.y -= 1;
-    Node n = locate(tree, U - o, Du);
+    Node n = locate(tree, U - o, Du, max_level);
     n.lo = n.lo + o;
     n.hi = n.hi + o;
     return n;
@@ -63,7 +64,7 @@ struct BoundaryHit {
 // Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
 
 double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work);
+                            Accum &work, int max_level = 1 << 30);
 
 bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim) {
     bool found = false;
@@ -102,18 +103,20 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
 }
 
 // Shadow rays are cast when `work` is given; their evaluations and crossings are added to it.
+// `vis` gives the lights' visibilities instead, when the caller has them.
 Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
-           double shininess, Accum *work) {
+           double shininess, Accum *work, const double *vis_given = nullptr) {
     if (dot(N, d) < 0) N = -N;  // normals are undirected: face the viewer
     Vec3 c = albedo * s.ambient;
-    for (const Light &l : s.lights) {
+    for (size_t li = 0; li < s.lights.size(); ++li) {
+        const Light &l = s.lights[li];
         Vec3 L;
         double dist = INFINITY;
         if (l.type == 0) L = l.v;
         else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
         double nl = dot(N, L);
         if (nl <= 0) continue;
-        double vis = work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
+        double vis = vis_given ? vis_given[li] : work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
         if (vis <= 0) continue;
         Vec3 H = normalize(d + L);
         double spec = ks > 0 ? ks * std::pow(std::max(0.0, dot(N, H)), shininess) : 0;
@@ -124,9 +127,13 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Ve
 
 // Phong averaged over the visible normals N[0..n) of a voxel's ellipsoid (paper section 4):
 // albedo * (ambient + sum_l c_l mean(max(N.L, 0))) + sum_l c_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
-Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albedo, double ks, double shininess) {
+Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albedo, double ks, double shininess,
+                const double *vis) {
     Vec3 c = albedo * s.ambient;
-    for (const Light &l : s.lights) {
+    for (size_t li = 0; li < s.lights.size(); ++li) {
+        const Light &l = s.lights[li];
+        double v = vis ? vis[li] : 1.0;
+        if (v <= 0) continue;
         Vec3 L = l.type == 0 ? l.v : normalize(l.v - P);
         Vec3 H = normalize(d + L);
         double diff = 0, spec = 0;
@@ -136,7 +143,7 @@ Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albed
             diff += nl;
             if (ks > 0) spec += std::pow(std::max(0.0, dot(N[k], H)), shininess);
         }
-        c = c + (diff / n) * (albedo * l.color) + (ks * spec / n) * l.color;
+        c = c + (v * diff / n) * (albedo * l.color) + (v * ks * spec / n) * l.color;
     }
     return c;
 }
@@ -443,6 +450,9 @@ struct Walk {
     Accum &acc;
     std::vector<Crossing> *record;
     Vec3 *normals = nullptr;  // room for the visible normals of one voxel (shading walks)
+    int max_level = 1 << 30;  // deepest octree level walked (shadow rays stop coarser)
+    double *vis = nullptr;    // per light: the last visibility computed along this ray
+    bool have_vis = false;
 };
 
 // Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
@@ -454,7 +464,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
     Segment seg;
     for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
-        Node node = locate_in(cell.T, tree, st.U, st.Du);
+        Node node = locate_in(cell.T, tree, st.U, st.Du, w.max_level);
         int axis = 0;
         int64_t e0 = st.evals;
         if (!st.next(node, seg, axis)) break;
@@ -488,11 +498,29 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     Mat3 Qs = transpose(seg.J_inv) * P * seg.J_inv;
                     n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
                 }
+                Vec3 P = w.O + tm * w.D;
+                const double *vis = nullptr;
+                if (w.s.shadow_lod >= 0 && w.vis) {
+                    // Curved shadow rays from the voxel, through every shell, at an octree level
+                    // shadow_lod coarser than the voxel's; where this segment adds little to the
+                    // pixel, the last visibility of the ray is reused.
+                    if (!w.have_vis || w.acc.T * alpha > kShadowWeight) {
+                        for (size_t k = 0; k < w.s.lights.size(); ++k) {
+                            const Light &l = w.s.lights[k];
+                            Vec3 L = l.type == 0 ? l.v : l.v - P;
+                            double dist = l.type == 0 ? INFINITY : norm(L);
+                            w.vis[k] = shadow_transmittance(w.s, w.scratch, P, normalize(L), dist, w.acc,
+                                                            std::max(0, node.level - w.s.shadow_lod));
+                        }
+                        w.have_vis = true;
+                    }
+                    vis = w.vis;
+                }
                 if (n_normals > 0) {
-                    c = phong_mean(w.s, w.normals, n_normals, w.O + tm * w.D, d, albedo, cell.specular, cell.shininess);
+                    c = phong_mean(w.s, w.normals, n_normals, P, d, albedo, cell.specular, cell.shininess, vis);
                 } else {
                     Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
-                    c = phong(w.s, w.scratch, w.O + tm * w.D, Ns, d, albedo, cell.specular, cell.shininess, nullptr);
+                    c = phong(w.s, w.scratch, P, Ns, d, albedo, cell.specular, cell.shininess, nullptr, vis);
                 }
                 w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
                 if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
@@ -737,11 +765,12 @@ void march_cells(Walk &w, double tmin, double tmax) {
 }
 
 double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work) {
+                            Accum &work, int max_level) {
     double eps = 1e-7 * (1 + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
     Walk w{s, scratch, P, L, false, acc, nullptr};
+    w.max_level = max_level;
     march_cells(w, eps, dist);
     work.evals += acc.evals;  // every evaluation counts, shadow rays' too
     work.crossings += acc.crossings;
@@ -754,7 +783,9 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
     double tmax = INFINITY;
     bool mesh = mesh_closest(s, O, D, 0, tmax, prim);
     Vec3 normals[kMaxEllipseSamples];
+    double vis[kMaxLights];
     Walk w{s, scratch, O, D, true, acc, record, normals};
+    w.vis = vis;
     march_cells(w, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];

@@ -42,6 +42,8 @@ struct Cell {
     bool neighbor_flip[6] = {};
 };
 
+constexpr int kMaxLights = 64;
+
 struct Light {
     int32_t type = 0;  // 0: directional (v = unit direction towards the light); 1: point (v = position)
     Vec3 v, color;
@@ -80,6 +82,9 @@ struct Scene {
     ShadeMode shade = ShadeMode::Normal;
     int shade_samples = 16;         // visible normals per voxel and ray (Ellipsoid)
     std::vector<double> pattern;    // the half-disc samples, built by finalize()
+    // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each
+    // lit voxel, walked shadow_lod octree levels coarser than the voxel.
+    int shadow_lod = -1;
 
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess

@@ -21,7 +21,7 @@ SHADINGS = {"normal": 0, "ellipsoid": 1}
 
 
 def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
-         mean: str = "exact") -> "_core.Scene":
+         mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2) -> "_core.Scene":
     """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
     :func:`render`)."""
     from . import shading as _shading
@@ -37,6 +37,9 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
     if mean not in _shading.MEANS:
         raise ValueError(f"mean must be one of {_shading.MEANS}, got {mean!r}")
+    shadow_lod = as_int(shadow_lod, "shadow_lod", 0, 16)
+    if len(scene.lights) > 64:
+        raise ValueError(f"at most 64 lights, got {len(scene.lights)}")
     kinds, params, cell_texel, material, neighbor = [], [], [], [], []
     child, dens, norm, alb, ell, roots = [], [], [], [], [], []
     offset = 0
@@ -89,11 +92,13 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         lights=np.array([l.packed() for l in scene.lights], np.float64).reshape(-1, 7),
         camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
         shading=np.array([*scene.ambient, *scene.background], np.float64),
-        mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples)
+        mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples,
+        shadow_lod=shadow_lod if volume_shadows else -1)
 
 
 def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "normal",
-           samples: int = 16, mean: str = "exact", threads: int | None = None, progress: bool = False) -> Image:
+           samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2,
+           threads: int | None = None, progress: bool = False) -> Image:
     """Render a scene.
 
     Parameters
@@ -117,6 +122,13 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     mean : {"exact", "paper"}
         The mean apparent area that normalises the extinction: a quarter of the ellipsoid's
         surface area (Cauchy), or the paper's ``pi/3 (r1 r2 + r2 r3 + r1 r3)``.
+    volume_shadows : bool
+        Shadows on the voxels themselves (fur shadowing itself, one shell on another): a
+        curved shadow ray towards each light from every voxel that adds to its pixel, through
+        every shell and mesh. Off, only meshes receive shadows (from shells and meshes).
+    shadow_lod : int
+        Those shadow rays walk the octree this many levels coarser than the voxel they start
+        from (filtered densities and ellipsoids): fewer crossings, softer shadows.
     threads : int, optional
         Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
     progress : bool
@@ -144,7 +156,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
                          f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
-    core = pack(scene, mode, shading, samples, mean)
+    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod)
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, 4), np.float32)
     start = time.perf_counter()
