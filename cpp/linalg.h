@@ -78,6 +78,19 @@ inline bool inverse(const Mat3 &A, Mat3 &out) {
     out.m[2][2] = s * (m[0][0] * m[1][1] - m[0][1] * m[1][0]);
     return true;
 }
+// Largest eigenvalue of a symmetric 3x3 matrix (the trigonometric solution of its cubic).
+inline double max_eigen_sym(const Mat3 &A) {
+    const auto &m = A.m;
+    double p1 = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
+    double q = (m[0][0] + m[1][1] + m[2][2]) / 3;
+    if (p1 <= 1e-300) return std::fmax(m[0][0], std::fmax(m[1][1], m[2][2]));
+    double a = m[0][0] - q, b = m[1][1] - q, c = m[2][2] - q;
+    double p = std::sqrt((a * a + b * b + c * c + 2 * p1) / 6);
+    Mat3 B = {{{a / p, m[0][1] / p, m[0][2] / p}, {m[1][0] / p, b / p, m[1][2] / p}, {m[2][0] / p, m[2][1] / p, c / p}}};
+    double r = std::fmin(1.0, std::fmax(-1.0, det(B) / 2));
+    return q + 2 * p * std::cos(std::acos(r) / 3);
+}
+
 // Solves [a b c] x = r by Cramer's rule; false when the columns are (nearly) dependent.
 inline bool solve_columns(Vec3 a, Vec3 b, Vec3 c, Vec3 r, Vec3 &x) {
     Vec3 bc = cross(b, c);

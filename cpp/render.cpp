@@ -451,6 +451,7 @@ struct Walk {
     std::vector<Crossing> *record;
     Vec3 *normals = nullptr;  // room for the visible normals of one voxel (shading walks)
     int max_level = 1 << 30;  // deepest octree level walked (shadow rays stop coarser)
+    double cone = 0;          // the ray's cone radius per unit of t (0: no level of detail)
     double *vis = nullptr;    // per light: the last visibility computed along this ray
     bool have_vis = false;
 };
@@ -464,7 +465,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
     Segment seg;
     for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
-        Node node = locate_in(cell.T, tree, st.U, st.Du, w.max_level);
+        int max_level = w.max_level;
+        if (w.cone > 0) {  // the level whose voxel is the cone's diameter in texel space
+            double r = w.cone * st.t * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
+            if (r > 0) max_level = std::min(max_level, std::max(0, int(std::floor(-std::log2(2 * r)))));
+        }
+        Node node = locate_in(cell.T, tree, st.U, st.Du, max_level);
         int axis = 0;
         int64_t e0 = st.evals;
         if (!st.next(node, seg, axis)) break;
@@ -777,7 +783,8 @@ double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, V
     return acc.T;
 }
 
-Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record) {
+Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record,
+            double cone = 0) {
     Accum acc;
     int32_t prim = -1;
     double tmax = INFINITY;
@@ -786,6 +793,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
     double vis[kMaxLights];
     Walk w{s, scratch, O, D, true, acc, record, normals};
     w.vis = vis;
+    w.cone = cone;
     march_cells(w, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];
@@ -999,6 +1007,17 @@ Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *recor
     return trace(scene, O, normalize(D), scratch, record);
 }
 
+// A hash of (pixel, sample, seed) to [0, 1): jitter that does not depend on the thread.
+inline double jitter(uint32_t x, uint32_t y, uint32_t k, uint32_t seed, uint32_t axis) {
+    uint32_t h = x * 0x8da6b343u ^ y * 0xd8163841u ^ k * 0xcb1ab31fu ^ seed * 0x165667b1u ^ axis * 0x27d4eb2fu;
+    h ^= h >> 16;
+    h *= 0x7feb352du;
+    h ^= h >> 15;
+    h *= 0x846ca68bu;
+    h ^= h >> 16;
+    return (h >> 8) * (1.0 / 16777216.0);
+}
+
 void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
     constexpr int kTile = 16;
     int tiles_x = (width + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
@@ -1006,27 +1025,42 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
     std::atomic<int> next{0};
     const Camera &cam = s.camera;
     double aspect = double(width) / height;
+    int k = std::max(1, int(std::lround(std::sqrt(double(s.spp)))));  // k x k strata
+    // Half a pixel per unit of distance, shrunk with the strata: the cone of one sample.
+    double cone = s.lod * cam.tan_half_fov / height / k;
     auto worker = [&]() {
         std::vector<BoundaryHit> scratch;
         for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
             int tx = tile % tiles_x, ty = tile / tiles_x;
             for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
                 for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) {
-                    // Pixel centres; image row 0 is the top of the picture.
-                    double sx = (2 * (x + 0.5) / width - 1) * cam.tan_half_fov * aspect;
-                    double sy = (1 - 2 * (y + 0.5) / height) * cam.tan_half_fov;
-                    Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
-                    Accum a = trace(s, cam.eye, D, scratch, nullptr);
-                    Vec3 c = a.rgb + a.T * s.background;
-                    size_t k = size_t(y) * width + x;
-                    rgba[4 * k + 0] = float(c.x);
-                    rgba[4 * k + 1] = float(c.y);
-                    rgba[4 * k + 2] = float(c.z);
-                    rgba[4 * k + 3] = float(1 - a.T);
-                    aov[4 * k + 0] = float(a.depth);
-                    aov[4 * k + 1] = float(a.evals);
-                    aov[4 * k + 2] = float(a.crossings);
-                    aov[4 * k + 3] = float(a.first_cell);
+                    Vec3 sum;
+                    double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1;
+                    for (int j = 0; j < k; ++j)
+                        for (int i = 0; i < k; ++i) {
+                            // Pixel centres at 1 spp; stratified jitter otherwise. Row 0 is the top.
+                            double ox = k == 1 ? 0.5 : (i + jitter(x, y, j * k + i, s.seed, 0)) / k;
+                            double oy = k == 1 ? 0.5 : (j + jitter(x, y, j * k + i, s.seed, 1)) / k;
+                            double sx = (2 * (x + ox) / width - 1) * cam.tan_half_fov * aspect;
+                            double sy = (1 - 2 * (y + oy) / height) * cam.tan_half_fov;
+                            Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
+                            Accum a = trace(s, cam.eye, D, scratch, nullptr, cone);
+                            sum = sum + a.rgb + a.T * s.background;
+                            alpha += 1 - a.T;
+                            evals += a.evals;
+                            crossings += a.crossings;
+                            if (i == 0 && j == 0) { depth = a.depth; first = a.first_cell; }
+                        }
+                    double inv = 1.0 / (k * k);
+                    size_t p = size_t(y) * width + x;
+                    rgba[4 * p + 0] = float(inv * sum.x);
+                    rgba[4 * p + 1] = float(inv * sum.y);
+                    rgba[4 * p + 2] = float(inv * sum.z);
+                    rgba[4 * p + 3] = float(inv * alpha);
+                    aov[4 * p + 0] = float(depth);
+                    aov[4 * p + 1] = float(evals);
+                    aov[4 * p + 2] = float(crossings);
+                    aov[4 * p + 3] = float(first);
                 }
         }
     };

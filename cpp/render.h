@@ -85,6 +85,13 @@ struct Scene {
     // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each
     // lit voxel, walked shadow_lod octree levels coarser than the voxel.
     int shadow_lod = -1;
+    // Level of detail: each primary ray is a cone of radius lod * (half a pixel) per unit of
+    // distance (over sqrt(spp) with supersampling); the walk stops at the octree level whose
+    // voxel matches the cone's diameter in texel space (the radius times the largest singular
+    // value of J^-1). 0: always the finest level.
+    double lod = 0;
+    int spp = 1;            // samples per pixel: stratified k x k jittered (spp = k^2), seeded
+    uint32_t seed = 0;
 
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from . import _core
-from ._checks import as_int
+from ._checks import as_int, as_number
 from .deform import Affine
 from .image import Image
 from .scene import Scene
@@ -21,7 +21,8 @@ SHADINGS = {"normal": 0, "ellipsoid": 1}
 
 
 def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
-         mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2) -> "_core.Scene":
+         mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2, lod: float = 0.0, spp: int = 1,
+         seed: int = 0) -> "_core.Scene":
     """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
     :func:`render`)."""
     from . import shading as _shading
@@ -38,6 +39,11 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
     if mean not in _shading.MEANS:
         raise ValueError(f"mean must be one of {_shading.MEANS}, got {mean!r}")
     shadow_lod = as_int(shadow_lod, "shadow_lod", 0, 16)
+    lod = as_number(lod, "lod", low=0)
+    spp = as_int(spp, "spp", 1, 1024)
+    if round(spp ** 0.5) ** 2 != spp:
+        raise ValueError(f"spp must be a square (k x k strata per pixel): 1, 4, 9, 16, ..., got {spp}")
+    seed = as_int(seed, "seed", 0, 2 ** 32 - 1)
     if len(scene.lights) > 64:
         raise ValueError(f"at most 64 lights, got {len(scene.lights)}")
     kinds, params, cell_texel, material, neighbor = [], [], [], [], []
@@ -93,12 +99,13 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
         shading=np.array([*scene.ambient, *scene.background], np.float64),
         mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples,
-        shadow_lod=shadow_lod if volume_shadows else -1)
+        shadow_lod=shadow_lod if volume_shadows else -1, lod=lod, spp=spp, seed=seed)
 
 
 def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "normal",
            samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2,
-           threads: int | None = None, progress: bool = False) -> Image:
+           lod: float = 0.0, spp: int = 1, seed: int = 0, threads: int | None = None,
+           progress: bool = False) -> Image:
     """Render a scene.
 
     Parameters
@@ -129,6 +136,16 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     shadow_lod : int
         Those shadow rays walk the octree this many levels coarser than the voxel they start
         from (filtered densities and ellipsoids): fewer crossings, softer shadows.
+    lod : float
+        Level of detail by ray cones: each ray is a cone of radius ``lod`` times half a pixel
+        (per sample, with supersampling), and the walk stops at the octree level whose voxel
+        matches the cone's diameter in texel space (its radius times the largest singular
+        value of ``J^-1``), reading filtered values. ``0`` (the default) walks the finest level.
+    spp : int
+        Samples per pixel, a square ``k^2``: stratified on a ``k x k`` grid, jittered by a hash
+        of the pixel, the sample and `seed` (the same image whatever the thread count).
+    seed : int
+        Seed of that jitter.
     threads : int, optional
         Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
     progress : bool
@@ -156,7 +173,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
                          f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
-    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod)
+    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed)
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, 4), np.float32)
     start = time.perf_counter()

@@ -1,0 +1,57 @@
+"""Level of detail by ray cones, and supersampling: a distant furry plane at 1 spp with LOD
+against 64 spp without, the work saved, and the invariances of stratified, seeded samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vtex
+
+
+@pytest.fixture(scope="module")
+def far_fur():
+    fur = vtex.author.strands(vtex.author.tuft(count=120, seed=1, spread=0.45), radius=0.01, resolution=64)
+    shell = vtex.Shell.from_surface(vtex.surfaces.plane(size=40, cells=80), 0.3, fur, kappa=80)
+    return vtex.Scene(camera=vtex.Camera(eye=(0, -30, 8), target=(0, 0, 0), fov=25), shells=[shell],
+                      lights=[vtex.DirectionalLight()])
+
+
+@pytest.mark.slow
+def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur):
+    """The reference is 64 stratified samples per pixel at the finest level. One sample per
+    pixel at the finest level aliases (strands much thinner than a pixel); with LOD each ray
+    reads the filtered level of its footprint: less error for fewer crossings."""
+    kw = dict(shading="ellipsoid")
+    ref = vtex.render(far_fur, 128, 96, spp=64, **kw)
+    plain = vtex.render(far_fur, 128, 96, **kw)
+    lod = vtex.render(far_fur, 128, 96, lod=1.0, **kw)
+    err = lambda img: float(np.abs(img.rgba[..., :3] - ref.rgba[..., :3]).mean())
+    mean = float(ref.rgba[..., :3].mean())
+    print(f"mean |error| per pixel: 1 spp {err(plain):.4f}, 1 spp + LOD {err(lod):.4f} (image mean {mean:.3f}); "
+          f"crossings {plain.aovs['crossings'].sum():.3g} -> {lod.aovs['crossings'].sum():.3g}")
+    assert err(lod) < 0.6 * err(plain)
+    assert err(lod) < 0.25 * mean
+    assert abs(float(lod.rgba[..., :3].mean()) - mean) < 0.06 * mean  # no brightening or darkening
+    assert lod.aovs["crossings"].sum() < 0.7 * plain.aovs["crossings"].sum()
+
+
+def test_lod_zero_is_the_finest_walk(far_fur):
+    np.testing.assert_array_equal(vtex.render(far_fur, 48, 32).rgba, vtex.render(far_fur, 48, 32, lod=0.0).rgba)
+
+
+def test_supersampling_is_stratified_seeded_and_thread_independent(far_fur):
+    one = vtex.render(far_fur, 40, 30, spp=4, seed=7, threads=1).rgba
+    np.testing.assert_array_equal(vtex.render(far_fur, 40, 30, spp=4, seed=7, threads=2).rgba, one)
+    assert np.abs(vtex.render(far_fur, 40, 30, spp=4, seed=8).rgba - one).max() > 0
+    # a uniform colour stays exact under averaging
+    flat = vtex.Scene(camera=vtex.Camera(eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0)),
+                      meshes=[vtex.Mesh.plane(size=100, colors=[(0.5, 0.5, 0.5)])], lights=[vtex.DirectionalLight()])
+    np.testing.assert_allclose(vtex.render(flat, 16, 16, spp=9).rgba, vtex.render(flat, 16, 16).rgba, atol=1e-6)
+
+
+@pytest.mark.parametrize("kw, words", [({"spp": 3}, "square"), ({"spp": 0}, "spp"), ({"lod": -1.0}, "lod"),
+                                        ({"seed": -2}, "seed")])
+def test_bad_lod_and_spp_arguments_are_refused(kw, words):
+    with pytest.raises(ValueError, match=words):
+        vtex.render(vtex.Scene(), 8, 8, **kw)
