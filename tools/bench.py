@@ -23,6 +23,12 @@ scale               the same view of a fur shell over a plane with 100, 1,000, 1
                     the explicit route (Shell.extract_mesh, rendered by VTK off-screen): time and
                     peak memory of each, in child processes; the explicit one under a memory cap,
                     so that where it runs out is measured, not guessed.
+shading             the fur-torus scene (gallery/scenes/fur_torus.toml) before and after the
+                    ellipsoidal model: normal shading without volume shadows, then the ellipsoid
+                    at 8, 16, 32 and 64 samples (the cost per sample and crossing is the slope),
+                    then with volume shadows; same view, side by side.
+lod                 a distant furry plane: 1 spp with LOD against 64 spp without, and 1 spp
+                    without: time and mean error per pixel against the 64 spp picture.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -52,7 +58,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -110,10 +116,10 @@ def timed(fn, repeat: int) -> dict:
 class Frame:
     """A scene packed once, with its buffers: render() runs the core only."""
 
-    def __init__(self, scene: vtex.Scene, size: int, mode: str = "curved"):
+    def __init__(self, scene: vtex.Scene, size: int, mode: str = "curved", **options):
         self.scene, self.size, self.mode = scene, size, mode
         t0 = time.perf_counter()
-        self.core = pack(scene, mode)
+        self.core = pack(scene, mode, **options)
         self.pack_seconds = time.perf_counter() - t0
         self.rgba = np.zeros((size, size, 4), np.float32)
         self.aov = np.zeros((size, size, 4), np.float32)
@@ -801,6 +807,71 @@ class Bench:
                              "explicit_cap_gb": cap_gb}
         table(f"scale: fur over a 4x4 plane, {res}^3 tuft texel, {size}x{size}, {a.threads} thread(s)   "
               f"[{self.reproduce('scale')}]", rows)
+
+
+    # -- 8 ------------------------------------------------------------------------------------
+    def shading(self):
+        from pathlib import Path
+
+        from vtex.scenefile import load_scene
+
+        a = self.args
+        scene, _ = load_scene(Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "fur_torus.toml")
+        size = min(self.size, 384)
+        runs = [("normal, no volume shadows (before)", dict(shading="normal"))]
+        runs += [(f"ellipsoid, {n} samples", dict(shading="ellipsoid", samples=n)) for n in (8, 16, 32, 64)]
+        runs += [("ellipsoid, 16 samples, volume shadows (after)", dict(shading="ellipsoid", samples=16,
+                                                                        volume_shadows=True))]
+        rows, out = [], {}
+        for name, opts in runs:
+            frame = Frame(scene, size, **opts)
+            t = frame.time(a.threads, a.repeat)
+            out[name] = {"seconds": t["best"], "crossings": float(frame.crossings.sum()), **opts}
+            frame.save(a.save, "shading_" + name.split(",")[0] + "_" + str(opts.get("samples", "")))
+        n = np.array([8, 16, 32, 64], float)
+        ts = np.array([out[f"ellipsoid, {k} samples"]["seconds"] for k in (8, 16, 32, 64)])
+        slope = np.polyfit(n, ts, 1)[0]
+        crossings = out["ellipsoid, 16 samples"]["crossings"]
+        before = out[runs[0][0]]["seconds"]
+        for name, _ in runs:
+            rows.append((name, f"{fmt_s(out[name]['seconds'])}   {out[name]['seconds'] / before:5.2f}x the first"))
+        rows.append(("cost per sample", f"{slope / crossings * 1e9 * a.threads:.2f} ns per sample and crossing (slope of "
+                                        f"time over samples, x {a.threads} threads, {crossings:.3g} crossings a frame)"))
+        self.out["shading"] = {"runs": out, "ns_per_sample_and_crossing": slope / crossings * 1e9 * a.threads,
+                               "size": size}
+        table(f"shading: fur_torus.toml at {size}x{size}, {a.threads} thread(s)   [{self.reproduce('shading')}]",
+              rows)
+
+    # -- 9 ------------------------------------------------------------------------------------
+    def lod(self):
+        a = self.args
+        fur = vtex.author.strands(vtex.author.tuft(count=120, seed=1, spread=0.45), radius=0.01,
+                                  resolution=32 if a.quick else 64)
+        shell = vtex.Shell.from_surface(vtex.surfaces.plane(size=40, cells=80), 0.3, fur, kappa=80)
+        scene = vtex.Scene(camera=vtex.Camera(eye=(0, -30, 8), target=(0, 0, 0), fov=25), shells=[shell],
+                           lights=[vtex.DirectionalLight()])
+        size = min(self.size, 256)
+        runs = {"64 spp, no LOD (reference)": dict(spp=64), "1 spp, no LOD": {}, "1 spp, LOD 1": dict(lod=1.0),
+                "1 spp, LOD 2": dict(lod=2.0)}
+        frames, out = {}, {}
+        for name, opts in runs.items():
+            f = Frame(scene, size, shading="ellipsoid", **opts)
+            t = f.time(a.threads, 1 if opts.get("spp") else a.repeat)
+            frames[name] = f.rgba.copy()
+            out[name] = {"seconds": t["best"], "crossings": float(f.crossings.sum())}
+            f.save(a.save, "lod_" + name.replace(" ", "_").replace(",", ""))
+        ref = frames["64 spp, no LOD (reference)"]
+        mean = float(ref[..., :3].mean())
+        rows = []
+        for name in runs:
+            err = float(np.abs(frames[name][..., :3] - ref[..., :3]).mean())
+            out[name]["mean_abs_error"] = err
+            rows.append((name, f"{fmt_s(out[name]['seconds'])}   error {err:.4f} ({err / mean:.1%} of the mean "
+                               f"{mean:.3f}), {out[name]['crossings']:.3g} crossings"))
+        ratio = out["64 spp, no LOD (reference)"]["seconds"] / out["1 spp, LOD 1"]["seconds"]
+        rows.append(("64 spp / (1 spp + LOD 1)", f"{ratio:8.1f}x time"))
+        self.out["lod"] = out
+        table(f"lod: a distant furry plane, ellipsoid shading, {size}x{size}   [{self.reproduce('lod')}]", rows)
 
 
 def run_child(code: str) -> tuple[dict | None, str | None]:
