@@ -511,12 +511,17 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     // shadow_lod coarser than the voxel's; where this segment adds little to the
                     // pixel, the last visibility of the ray is reused.
                     if (!w.have_vis || w.acc.T * alpha > kShadowWeight) {
+                        int level = std::max(0, node.level - w.s.shadow_lod);
                         for (size_t k = 0; k < w.s.lights.size(); ++k) {
                             const Light &l = w.s.lights[k];
                             Vec3 L = l.type == 0 ? l.v : l.v - P;
                             double dist = l.type == 0 ? INFINITY : norm(L);
-                            w.vis[k] = shadow_transmittance(w.s, w.scratch, P, normalize(L), dist, w.acc,
-                                                            std::max(0, node.level - w.s.shadow_lod));
+                            L = normalize(L);
+                            // Start one shadow-level voxel towards the light: a voxel's own coarse
+                            // node would otherwise shadow the surface it belongs to (acne).
+                            double skip = std::ldexp(1.0, -level) / std::max(norm(seg.J_inv * L), 1e-300);
+                            w.vis[k] = skip >= dist ? 1.0 : shadow_transmittance(w.s, w.scratch, P + skip * L, L,
+                                                                                 dist - skip, w.acc, level);
                         }
                         w.have_vis = true;
                     }

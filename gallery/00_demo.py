@@ -2,9 +2,12 @@
 The paper's figure: a texel before and after a trilinear distortion
 ===================================================================
 
-One 128³ texel holds a sphere and a CSG cube (a box with a spherical hole). It is shown in an
-undistorted cell and in a trilinearly distorted one, over a floor, with shadows. The texel is
-never deformed: the renderer curves the rays through the cell's texel space.
+One 128³ texel holds a sphere and a CSG cube (a box with a spherical hole) on a slightly
+anisotropic floor of its own. It is shown in an undistorted cell and in a trilinearly
+distorted one, over a floor, with shadows. The texel is never deformed: the renderer curves
+the rays through the cell's texel space, and carries each voxel's reflectance ellipsoid into
+the scene with the local Jacobian, so the highlights and shadows do not just follow the
+deformation as a painted texture would.
 
 Run: ``python gallery/00_demo.py [OUT_DIR]``
 """
@@ -17,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import vtex
-from vtex.demo import demo_distortion, demo_texel
+from vtex.demo import RENDER, demo_distortion, demo_texel
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
@@ -43,8 +46,11 @@ scene = vtex.Scene(
 )
 
 # %%
-# Render with curved rays and save; the EXR holds the AOVs as extra channels.
-image = vtex.render(scene, 1024, 512, progress=True)
+# Render with curved rays, the ellipsoidal reflectance model (each voxel's ellipsoid carried
+# into the scene by J, its visible normals averaged through Phong) and curved shadow rays
+# from the voxels (the texel's floor receives the sphere's shadow inside each cell); save.
+# The EXR holds the AOVs as extra channels.
+image = vtex.render(scene, 1024, 512, progress=True, **RENDER)  # shading="ellipsoid", volume_shadows=True
 image.save(out / "demo.png")
 image.save(out / "demo.exr")
 evals, crossings = image.aovs["evals"].sum(), image.aovs["crossings"].sum()

@@ -105,4 +105,4 @@ def test_volume_shadows_darken_fur_from_within(ball):
     b = vtex.render(scene, 64, 48, shading="ellipsoid", volume_shadows=True)
     rows = a.aovs["alpha"].mean(1) > 0.2
     dim = b.rgba[..., :3].sum((1, 2))[rows] / a.rgba[..., :3].sum((1, 2))[rows]
-    assert np.all(dim <= 1 + 1e-6) and dim[len(dim) // 2] < 0.75 * dim[0] and dim[0] < 1.0
+    assert np.all(dim <= 1 + 1e-6) and dim[len(dim) // 2] < 0.75 * dim[0] and dim[-1] < 0.5

@@ -54,15 +54,15 @@ def _out_dir(text: str) -> Path:
 
 
 def _demo(args) -> int:
-    from .demo import demo_scene
+    from .demo import RENDER, demo_scene
     from .render import render
 
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
     w, h = args.size
-    print(f"rendering {w}x{h} with curved rays ...", flush=True)
-    image = render(scene, w, h, threads=args.threads, progress=True)
+    print(f"rendering {w}x{h} with curved rays, the ellipsoidal model and shadows on the voxels ...", flush=True)
+    image = render(scene, w, h, threads=args.threads, progress=True, **RENDER)
     ev, cr = image.aovs["evals"].sum(), image.aovs["crossings"].sum()
     png = image.save(args.output / "demo.png")
     exr = image.save(args.output / "demo.exr")

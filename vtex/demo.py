@@ -1,6 +1,8 @@
 """The figure of the paper's section 5, from built-in data: one texel holding a sphere and a
-CSG cube (a box with a spherical hole), shown before and after a trilinear distortion, side
-by side over a checkered floor, lit by a directional light that casts shadows."""
+CSG cube (a box with a spherical hole) on a slightly anisotropic floor of its own, shown
+before and after a trilinear distortion, side by side over a checkered floor, lit by a
+directional light that casts shadows. ``RENDER`` holds the options it is rendered with: the
+ellipsoidal model of the paper's section 4 and shadows on the voxels."""
 
 from __future__ import annotations
 
@@ -10,11 +12,21 @@ from . import deform, implicit
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
-__all__ = ["demo_texel", "demo_distortion", "demo_scene"]
+__all__ = ["demo_texel", "demo_distortion", "demo_scene", "RENDER"]
+
+RENDER = {"shading": "ellipsoid", "volume_shadows": True}  #: how `vtex demo` renders the scene
+
+# The texel's floor: a slab whose micro-surface is brushed along u (normals spread along u
+# more than along v), the "slightly anisotropic" floor of the paper's figure.
+FLOOR_HEIGHT = 0.045
+FLOOR_SGGX = np.array([0.14, 0.03, 0.83, 0.0, 0.0, 0.0], np.float32)  # xx, yy, zz, xy, xz, yz; trace 1
+FLOOR_ALBEDO = (0.82, 0.78, 0.66)
 
 
-def demo_texel(resolution: int = 128, progress: bool = False) -> Texel:
-    """A sphere beside a cube with a spherical hole (CSG), resting on the texel's floor.
+def demo_texel(resolution: int = 128, progress: bool = False, floor: bool = True) -> Texel:
+    """A sphere beside a cube with a spherical hole (CSG), resting on the texel's floor (a slab
+    ``FLOOR_HEIGHT`` thick with the anisotropic ellipsoid ``FLOOR_SGGX``; ``floor=False``
+    leaves it out).
 
     Examples
     --------
@@ -25,7 +37,19 @@ def demo_texel(resolution: int = 128, progress: bool = False) -> Texel:
     ball = implicit.sphere([0.28, 0.55, 0.25], 0.23, albedo=(0.95, 0.35, 0.2))
     cube = implicit.box([0.72, 0.42, 0.2], [0.18, 0.18, 0.18], albedo=(0.3, 0.55, 0.95))
     hole = implicit.sphere([0.72, 0.42, 0.2], 0.23, albedo=(0.95, 0.85, 0.3))
-    return Texel.from_implicit(ball | (cube - hole), resolution, progress=progress)
+    objects = Texel.from_implicit(ball | (cube - hole), resolution, progress=progress)
+    if not floor:
+        return objects
+    f = objects.level(objects.levels)
+    w = (np.arange(resolution) + 0.5) / resolution
+    slab = np.clip((FLOOR_HEIGHT - (w - 0.5 / resolution)) * resolution, 0, 1)[None, None, :]  # coverage per voxel
+    slab = np.broadcast_to(slab, f["density"].shape)
+    on_floor = slab > f["density"]  # where the floor is denser than the objects, it shows
+    density = np.maximum(f["density"], slab)
+    normal = np.where(on_floor[..., None], np.array([0, 0, 1], np.float32), f["normal"])
+    albedo = np.where(on_floor[..., None], np.array(FLOOR_ALBEDO, np.float32), f["albedo"])
+    sggx = np.where(on_floor[..., None], FLOOR_SGGX, f["sggx"])
+    return Texel.from_grid(density, normal, albedo, sggx=sggx)
 
 
 def demo_distortion(origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:

@@ -21,7 +21,7 @@ SHADINGS = {"normal": 0, "ellipsoid": 1}
 
 
 def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
-         mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2, lod: float = 0.0, spp: int = 1,
+         mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1, lod: float = 0.0, spp: int = 1,
          seed: int = 0) -> "_core.Scene":
     """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
     :func:`render`)."""
@@ -103,7 +103,7 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
 
 
 def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "normal",
-           samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 2,
+           samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1,
            lod: float = 0.0, spp: int = 1, seed: int = 0, threads: int | None = None,
            progress: bool = False) -> Image:
     """Render a scene.
