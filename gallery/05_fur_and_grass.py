@@ -25,6 +25,6 @@ scenes = Path(__file__).resolve().parent / "scenes"
 for name in ("fur_torus", "grass_terrain"):
     scene, options = load_scene(scenes / f"{name}.toml")
     cells = sum(len(s.deformations) for s in scene.shells)
-    image = vtex.render(scene, *options["size"], progress=True)
+    image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
     image.save(out / f"{name}.png")
     print(f"wrote {out / (name + '.png')}: {cells} cells, one copy of each texel, {image.metadata['seconds']} s")

@@ -63,7 +63,7 @@ shutil.copy(scenes / "leaves_sphere.toml", out / "leaves_sphere.toml")
 # %%
 scene, options = load_scene(out / "leaves_sphere.toml")
 cells = sum(len(s.deformations) for s in scene.shells)
-image = vtex.render(scene, *options["size"], progress=True)
+image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
 image.save(out / "leaves_sphere.png")
 print(f"wrote {out / 'leaves_sphere.png'}: {cells} tricubic cells, {len(library)} texels, "
       f"{image.metadata['seconds']} s")

@@ -28,7 +28,7 @@ scenes = Path(__file__).resolve().parent / "scenes"
 scene, options = load_scene(scenes / "fur_ant.toml")
 (shell,) = scene.shells
 lowered = np.count_nonzero(shell.heights < shell.heights.max() - 1e-12)
-image = vtex.render(scene, *options["size"], progress=True)
+image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
 image.save(out / "fur_ant.png")
 print(f"wrote {out / 'fur_ant.png'}: {len(shell.deformations)} prism cells over {shell.surface}, "
       f"{lowered} vertex heights lowered by the fold clamp, {image.metadata['seconds']} s")

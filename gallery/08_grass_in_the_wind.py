@@ -29,7 +29,7 @@ scene, options = load_scene(scenes / "grass_wind.toml")
 first, end = options["frames"]
 frames, t0 = [], time.perf_counter()
 for k in range(first, end):
-    image = vtex.render(scene.at(k / options["fps"]), *options["size"])
+    image = vtex.render(scene.at(k / options["fps"]), *options["size"], **options.get("render", {}))
     frames.append(image.save(out / f"wind_{k:04d}.png"))
 seconds = time.perf_counter() - t0
 

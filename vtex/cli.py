@@ -140,8 +140,9 @@ def _render(args) -> int:
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s", flush=True)
+    how = options.get("render", {})
     if frames is None:
-        image = render(scene, w, h, threads=args.threads, progress=True)
+        image = render(scene, w, h, threads=args.threads, progress=True, **how)
         path = image.save(out)
         print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
         return 0
@@ -153,7 +154,7 @@ def _render(args) -> int:
     first, end = frames
     t0 = time.perf_counter()
     for k in tqdm(range(first, end), desc="frames", unit="frame"):
-        image = render(scene.at(k / fps), w, h, threads=args.threads)
+        image = render(scene.at(k / fps), w, h, threads=args.threads, **how)
         path = image.save(out.with_name(f"{out.stem}_{k:04d}{out.suffix}"))
     print(f"render: {end - first} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
           f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {out.with_name(f'{out.stem}_{first:04d}{out.suffix}').resolve()}"

@@ -29,7 +29,9 @@ file, the key and its line, and says what was expected::
     center = [0, 0, -0.5]
     size = 8
 
-The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``. A shell
+The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``, and how to
+render: ``shading = "ellipsoid"``, ``samples``, ``mean``, ``volume_shadows = true``,
+``shadow_lod``, ``lod``, ``spp`` and ``seed`` (the arguments of :func:`vtex.render`). A shell
 may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0.5,
 frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
 ``[animation]`` table sets ``fps`` (default 24) and the default ``frames = [first, end]`` of
@@ -87,6 +89,18 @@ def _unit(v):
 def _str(v, choices=None):
     if not isinstance(v, str) or (choices and v not in choices):
         raise ValueError(f"one of {sorted(choices)}" if choices else "a string")
+    return v
+
+
+def _even(v):
+    if _int(v, 2, 256) % 2:
+        raise ValueError("an even integer in [2, 256]")
+    return v
+
+
+def _square(v):
+    if round(_int(v, 1, 1024) ** 0.5) ** 2 != v:
+        raise ValueError("a square number of samples per pixel (1, 4, 9, 16, ...)")
     return v
 
 
@@ -149,7 +163,12 @@ TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "h
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
     "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
-               "ambient": _vec, "background": _vec},
+               "ambient": _vec, "background": _vec,
+               # how to render (the arguments of vtex.render)
+               "shading": lambda v: _str(v, {"normal", "ellipsoid"}), "samples": lambda v: _even(v),
+               "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
+               "shadow_lod": lambda v: _int(v, 0, 16), "lod": lambda v: _num(v, low=0),
+               "spp": lambda v: _square(v), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _vec, "intensity": lambda v: _num(v, low=0)},
@@ -223,7 +242,9 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
 
 def load_scene(path):
     """Read a scene file; returns ``(scene, options)``, options holding what the file sets of
-    ``size`` ([render]), ``fps`` and ``frames`` ([animation]).
+    ``size`` ([render]), ``fps`` and ``frames`` ([animation]), and ``render``: the keyword
+    arguments of :func:`vtex.render` that [render] sets (``shading``, ``samples``, ``mean``,
+    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``seed``).
 
     Examples
     --------
@@ -376,6 +397,9 @@ def load_scene(path):
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
     options = {"size": render_opts["size"]} if "size" in render_opts else {}
     options.update(animation)
+    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
+    if render:
+        options["render"] = render
     return scene, options
 
 

@@ -1,0 +1,38 @@
+"""
+A close-up of fur: the ellipsoidal reflectance model
+====================================================
+
+The same scene (``gallery/scenes/fur_closeup.toml``) rendered twice: with each voxel's normal
+carried by ``J^-T`` (the paper's section 3), and with the paper's section 4, where each voxel's
+reflectance ellipsoid (a long thin one along a strand) is carried into the scene by the cells'
+Jacobian, its apparent ellipse is sampled and Phong is averaged over the visible normals, the
+strands are more transparent along their length than across it, and curved shadow rays from
+the voxels let the strands shadow each other. The highlight then runs across the strands
+where the combing bends them. ``vtex render gallery/scenes/fur_closeup.toml -o fur.png``
+renders the second.
+
+Run: ``python gallery/09_fur_closeup.py [OUT_DIR]``.
+"""
+
+# %%
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import vtex
+from vtex.image import Image
+from vtex.scenefile import load_scene
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+out.mkdir(parents=True, exist_ok=True)
+scene, options = load_scene(Path(__file__).resolve().parent / "scenes" / "fur_closeup.toml")
+w, h = options["size"]
+
+# %%
+normal = vtex.render(scene, w, h, progress=True)                               # section 3: one normal per voxel
+ellipsoid = vtex.render(scene, w, h, progress=True, **options["render"])       # section 4, with shadows
+both = np.concatenate([normal.rgba, ellipsoid.rgba], axis=1)
+Image(both, {}, {}).save(out / "fur_closeup.png")
+print(f"wrote {out / 'fur_closeup.png'}: normals {normal.metadata['seconds']} s, ellipsoids and volume shadows "
+      f"{ellipsoid.metadata['seconds']} s")
