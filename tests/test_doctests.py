@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
-           "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile"]
+           "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
+           "vtex.shading"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -56,7 +56,16 @@ def scene_quadric(Q: np.ndarray, J_inv: np.ndarray) -> np.ndarray:
 
 
 def apparent_area(Q: np.ndarray, w: np.ndarray) -> float:
-    """Area of the ellipsoid's outline seen along the unit `w`: ``pi sqrt(w^T Q w / det Q)``."""
+    """Area of the ellipsoid's outline seen along the unit `w`: ``pi sqrt(w^T Q w / det Q)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vtex import shading
+    >>> Q = np.diag([1.0, 1.0, 1 / 0.25 ** 2])  # radii 1, 1, 0.25
+    >>> round(shading.apparent_area(Q, [0, 0, 1]) / np.pi, 6), round(shading.apparent_area(Q, [1, 0, 0]) / np.pi, 6)
+    (1.0, 0.25)
+    """
     w = np.asarray(w, np.float64)
     w = w / np.linalg.norm(w)
     return float(np.pi * np.sqrt(w @ Q @ w / np.linalg.det(Q)))
@@ -120,7 +129,21 @@ def phong(N: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float) -> tupl
 
 def illumination(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0, n: int = SAMPLES):
     """``(diffuse, specular)``: Phong averaged over the visible normals of the ellipsoid `Q`
-    seen from `d` and lit from `L` (unit, scene space), by `n` samples of its outline."""
+    seen from `d` and lit from `L` (unit, scene space), by `n` samples of its outline.
+
+    Examples
+    --------
+    A flat disc seen and lit along its normal: every visible normal is the disc's (nearly: the
+    thickness floor ``EPS`` rounds its rim, which the sharp highlight feels).
+
+    >>> import numpy as np
+    >>> from vtex import shading
+    >>> up = np.array([0, 0, 1.0])
+    >>> [round(x, 3) for x in shading.illumination(shading.quadric(np.diag([0.0, 0, 1])), up, up)]
+    [0.998, 0.955]
+    >>> [round(x, 3) for x in shading.illumination(shading.quadric(np.diag([0.0, 0, 1]), eps=1e-8), up, up)]
+    [1.0, 1.0]
+    """
     d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
     M = visible_points(Q, d, n)
     N = M @ Q  # Q symmetric: rows are (Q M)^T
@@ -157,7 +180,15 @@ def radii(Q: np.ndarray) -> np.ndarray:
 
 def mean_apparent_area(Q: np.ndarray) -> float:
     """Mean of the projected area over all directions: a quarter of the surface area (Cauchy),
-    ``pi a b c R_G(a^-2, b^-2, c^-2)`` with Carlson's symmetric integral ``R_G``."""
+    ``pi a b c R_G(a^-2, b^-2, c^-2)`` with Carlson's symmetric integral ``R_G``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vtex import shading
+    >>> round(shading.mean_apparent_area(np.eye(3)) / np.pi, 9)  # a unit sphere: pi
+    1.0
+    """
     from scipy.special import elliprg
 
     a, b, c = radii(Q)
