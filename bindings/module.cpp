@@ -182,7 +182,8 @@ NB_MODULE(_core, m) {
                 if (param_count(Kind(kind)) < 0) throw std::invalid_argument("cell_kind: unknown kind");
                 if (!c.T.init(Kind(kind), cell_params.data() + i * kMaxParams))
                     throw std::invalid_argument("cell " + std::to_string(i) + (Kind(kind) == Kind::Prism
-                                                ? ": flat or mirrored UV triangle" : ": singular placement"));
+                                                ? ": flat or mirrored UV triangle, or a singular placement"
+                                                : ": singular placement"));
                 c.texel = cell_texel.data()[i];
                 if (c.texel < 0 || size_t(c.texel) >= nt)
                     throw std::invalid_argument("cell_texel[" + std::to_string(i) + "] is out of range");

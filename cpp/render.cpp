@@ -519,7 +519,9 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                             L = normalize(L);
                             // Start one shadow-level voxel towards the light: a voxel's own coarse
                             // node would otherwise shadow the surface it belongs to (acne).
-                            double skip = std::ldexp(1.0, -level) / std::max(norm(seg.J_inv * L), 1e-300);
+                            // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
+                            double skip = std::min(std::ldexp(1.0, -level), 0.25) /
+                                          std::max(norm(seg.J_inv * L), 1e-300);
                             w.vis[k] = skip >= dist ? 1.0 : shadow_transmittance(w.s, w.scratch, P + skip * L, L,
                                                                                  dist - skip, w.acc, level);
                         }
@@ -541,9 +543,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         }
         if (seg.t1 >= tmax) return tmax;
         // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
-        if (axis >= 3) {  // a prism's side (the predictor only offers sides the ray heads out of)
-            exit_face = axis - 3;
-            return seg.t1;
+        if (axis >= 3) {  // a prism's side: an exit when the ray heads out (it may touch and curve back in)
+            if (dot(cell.T.side_g[axis - 3], st.Du) > 0) {
+                exit_face = axis - 3;
+                return seg.t1;
+            }
+            continue;
         }
         double c = st.U[axis];
         bool boundary = !cell.T.is_prism() || axis == 2;  // a prism's texel repeats in u, v
@@ -838,11 +843,24 @@ void Scene::finalize() {
         Mat3 J, Ji;
         T.eval(T.face_point(b.face, pc, qc), nullptr, &J);
         T.face_plane(b.face, g, c);
-        b.sign = inverse(J, Ji) && dot(n_f, transpose(Ji) * g) < 0 ? -1 : 1;
+        if (inverse(J, Ji)) b.sign = dot(n_f, transpose(Ji) * g) < 0 ? -1 : 1;
+        else b.sign = b.face % 2 ? 1 : -1;  // singular at the centre: the cube's face parity
     };
+    if (lights.size() > size_t(kMaxLights))
+        throw std::invalid_argument("at most " + std::to_string(kMaxLights) + " lights");
     for (size_t ci = 0; ci < cells.size(); ++ci) {
         const Deformation &T = cells[ci].T;
         Box &cell_box = cell_boxes[ci];
+        for (int f = 0; f < 6; ++f) {  // a shell is one kind of cell, one layer thick
+            int nb = cells[ci].neighbor[f];
+            if (nb < 0) continue;
+            if (cells[nb].T.is_prism() != T.is_prism())
+                throw std::invalid_argument("cell " + std::to_string(ci) + " and its neighbour " + std::to_string(nb) +
+                                            " are of different kinds (prism and hexahedron)");
+            if (T.is_prism() && f >= 3)
+                throw std::invalid_argument("cell " + std::to_string(ci) + ": a prism has neighbours across its "
+                                            "sides (faces 0, 1, 2) only");
+        }
         if (T.is_prism()) {
             // Exact faces: three bilinear sides and two flat end triangles; the cell lies in
             // the convex hull of its six corners (X is a convex blend of them).
@@ -866,16 +884,21 @@ void Scene::finalize() {
                 int nb = cells[ci].neighbor[k];
                 if (nb < 0) continue;
                 const Deformation &Tn = cells[nb].T;
-                Vec3 a, b;
+                Vec3 a, b, at, bt;  // the edge's ends at the base and at the top
                 T.eval(T.face_point(k, 0, 0), &a, nullptr);
                 T.eval(T.face_point(k, 1, 0), &b, nullptr);
+                T.eval(T.face_point(k, 0, 1), &at, nullptr);
+                T.eval(T.face_point(k, 1, 1), &bt, nullptr);
                 double best = INFINITY;
                 for (int k2 = 0; k2 < 3 && Tn.is_prism(); ++k2) {
-                    Vec3 c0, c1;
+                    Vec3 c0, c1, c0t, c1t;
                     Tn.eval(Tn.face_point(k2, 0, 0), &c0, nullptr);
                     Tn.eval(Tn.face_point(k2, 1, 0), &c1, nullptr);
+                    Tn.eval(Tn.face_point(k2, 0, 1), &c0t, nullptr);
+                    Tn.eval(Tn.face_point(k2, 1, 1), &c1t, nullptr);
                     for (int flip = 0; flip < 2; ++flip) {
-                        double d = flip ? norm(c0 - b) + norm(c1 - a) : norm(c0 - a) + norm(c1 - b);
+                        double d = flip ? norm(c0 - b) + norm(c1 - a) + norm(c0t - bt) + norm(c1t - at)
+                                        : norm(c0 - a) + norm(c1 - b) + norm(c0t - at) + norm(c1t - bt);
                         if (d < best) { best = d; cells[ci].neighbor_face[k] = int8_t(k2); cells[ci].neighbor_flip[k] = flip; }
                     }
                 }

@@ -233,3 +233,16 @@ def test_prism_images_do_not_depend_on_threads_or_a_rigid_motion(ball, rng):
     moved = vtex.render(scene.transformed(R, rng.normal(size=3)), 64, 48, threads=2).rgba
     assert one[..., 3].mean() > 0.2
     assert np.mean(np.abs(moved - one) > 1e-3) < 0.002  # a few silhouette pixels may flip by round-off
+
+
+def test_the_core_refuses_neighbours_a_prism_cannot_have(ball):
+    """Shells are one layer of one kind: a prism's ends have no neighbour, and a prism and a
+    hexahedron do not share faces (the face numbers mean different things)."""
+    cells, nb = square(1.0, 0.4)
+    stacked = nb.copy()
+    stacked[0, 5], stacked[1, 4] = 1, 0
+    with pytest.raises(ValueError, match="sides"):
+        pack(vtex.Scene(shells=[vtex.Shell(cells, ball, neighbors=stacked)]))
+    mixed = [cells[0], vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 0.4])]
+    with pytest.raises(ValueError, match="different kinds"):
+        pack(vtex.Scene(shells=[vtex.Shell(mixed, ball, neighbors=nb)]))
