@@ -64,7 +64,7 @@ struct BoundaryHit {
 // Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
 
 double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work, int max_level = 1 << 30);
+                            Accum &work, int max_level = 1 << 30, double cone0 = 0);
 
 bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim) {
     bool found = false;
@@ -452,6 +452,7 @@ struct Walk {
     Vec3 *normals = nullptr;  // room for the visible normals of one voxel (shading walks)
     int max_level = 1 << 30;  // deepest octree level walked (shadow rays stop coarser)
     double cone = 0;          // the ray's cone radius per unit of t (0: no level of detail)
+    double cone0 = 0;         // and at t = 0 (shadow rays: the primary cone where they start)
     double *vis = nullptr;    // per light: the last visibility computed along this ray
     bool have_vis = false;
 };
@@ -466,8 +467,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     Segment seg;
     for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
         int max_level = w.max_level;
-        if (w.cone > 0) {  // the level whose voxel is the cone's diameter in texel space
-            double r = w.cone * st.t * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
+        if (w.cone > 0 || w.cone0 > 0) {  // the level whose voxel is the cone's diameter in texel space
+            double r = (w.cone0 + w.cone * st.t) * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
             if (r > 0) max_level = std::min(max_level, std::max(0, int(std::floor(-std::log2(2 * r)))));
         }
         Node node = locate_in(cell.T, tree, st.U, st.Du, max_level);
@@ -522,8 +523,10 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                             // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
                             double skip = std::min(std::ldexp(1.0, -level), 0.25) /
                                           std::max(norm(seg.J_inv * L), 1e-300);
+                            // With LOD, the shadow ray also keeps the primary cone's radius at P.
                             w.vis[k] = skip >= dist ? 1.0 : shadow_transmittance(w.s, w.scratch, P + skip * L, L,
-                                                                                 dist - skip, w.acc, level);
+                                                                                 dist - skip, w.acc, level,
+                                                                                 w.cone * tm);
                         }
                         w.have_vis = true;
                     }
@@ -781,12 +784,13 @@ void march_cells(Walk &w, double tmin, double tmax) {
 }
 
 double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work, int max_level) {
+                            Accum &work, int max_level, double cone0) {
     double eps = 1e-7 * (1 + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
     Walk w{s, scratch, P, L, false, acc, nullptr};
     w.max_level = max_level;
+    w.cone0 = cone0;  // a cylinder of the primary cone's radius at P (the light is far, or a point)
     march_cells(w, eps, dist);
     work.evals += acc.evals;  // every evaluation counts, shadow rays' too
     work.crossings += acc.crossings;

@@ -88,6 +88,14 @@ def test_a_shell_shadows_the_voxels_of_another(ball):
     ratio = shaded.rgba[..., :3][seen].sum(1) / base.rgba[..., :3][seen].sum(1)
     # the upper box is 0.5 thick: half a texel length in z, so tau = kappa * 1 (texel units)
     np.testing.assert_allclose(ratio, np.exp(-kappa_up), rtol=1e-5)
+    # with LOD the shadow rays keep the primary cone's radius and read coarser levels: a full
+    # texel is the same at every level, so the same dimming
+    base_lod = vtex.render(vtex.Scene(camera=cam, shells=[lower], **dark), 48, 32, volume_shadows=True, lod=4.0)
+    shaded_lod = vtex.render(vtex.Scene(camera=cam, shells=[lower, upper], **dark), 48, 32, volume_shadows=True,
+                             lod=4.0)
+    seen_lod = (base_lod.aovs["alpha"] > 0.5) & (base_lod.rgba[..., :3].sum(-1) > 1e-3)
+    np.testing.assert_allclose(shaded_lod.rgba[..., :3][seen_lod].sum(1) / base_lod.rgba[..., :3][seen_lod].sum(1),
+                               np.exp(-kappa_up), rtol=1e-5)
     # without volume shadows the voxels are lit as before
     off = vtex.render(vtex.Scene(camera=cam, shells=[lower, upper], **dark), 48, 32)
     alone = vtex.render(vtex.Scene(camera=cam, shells=[lower], **dark), 48, 32)

@@ -135,7 +135,9 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         every shell and mesh. Off, only meshes receive shadows (from shells and meshes).
     shadow_lod : int
         Those shadow rays walk the octree this many levels coarser than the voxel they start
-        from (filtered densities and ellipsoids): fewer crossings, softer shadows.
+        from (filtered densities and ellipsoids): fewer crossings, softer shadows. With `lod`,
+        they also keep the primary ray's cone radius where they start, and read the level it
+        matches when that is coarser.
     lod : float
         Level of detail by ray cones: each ray is a cone of radius ``lod`` times half a pixel
         (per sample, with supersampling), and the walk stops at the octree level whose voxel
