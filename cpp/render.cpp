@@ -467,9 +467,19 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     Segment seg;
     for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
         int max_level = w.max_level;
-        if (w.cone > 0 || w.cone0 > 0) {  // the level whose voxel is the cone's diameter in texel space
+        double blend = 1;  // weight of the node walked against its parent (LOD between two levels)
+        if (w.cone > 0 || w.cone0 > 0) {
+            // The continuous level whose voxel is the cone's diameter in texel space, L + f: walk
+            // level L + 1 and blend its values with its parent's (at L) by f, as a mipmap does
+            // between two levels, so that the level does not switch abruptly along the view.
             double r = (w.cone0 + w.cone * st.t) * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
-            if (r > 0) max_level = std::min(max_level, std::max(0, int(std::floor(-std::log2(2 * r)))));
+            if (r > 0) {
+                double level = std::max(0.0, -std::log2(2 * r));
+                if (level < max_level) {
+                    max_level = int(level) + 1;
+                    blend = level - std::floor(level);
+                }
+            }
         }
         Node node = locate_in(cell.T, tree, st.U, st.Du, max_level);
         int axis = 0;
@@ -478,7 +488,15 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         ++w.acc.crossings;
         if (w.record) w.record->push_back({ci, axis, int32_t(st.evals - e0), seg.t1, seg.U1});
         double t1 = std::min(seg.t1, tmax);
-        float rho = tree.density[node.index];
+        int32_t parent = -1;
+        if (blend < 1 && node.level == max_level && node.level > 0)
+            parent = locate_in(cell.T, tree, 0.5 * (seg.U0 + seg.U1), st.Du, node.level - 1).index;
+        const double wf = parent >= 0 ? blend : 1, wc = 1 - wf;  // fine and coarse weights
+        auto mix = [&](const float *field, int k, int i) {
+            float v = field[size_t(k) * node.index + i];
+            return parent >= 0 ? wf * v + wc * field[size_t(k) * parent + i] : double(v);
+        };
+        double rho = mix(tree.density, 1, 0);
         if (rho > 0 && t1 > seg.t0) {
             // Optical depth in texel space: deformation does not change the micro-elements crossed.
             // With ellipsoids, the extinction along the texel-space direction w of the segment
@@ -487,17 +505,23 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             Vec3 dU = seg.U1 - seg.U0;
             double length = norm(dU);
             const bool ellipsoid = w.s.shade == ShadeMode::Ellipsoid;
+            // Opacity of the segment through one node; between two LOD levels the opacities are
+            // blended (as a mipmap blends filtered values), not the densities under the exp.
+            auto opacity = [&](int32_t k) {
+                double len = ellipsoid ? std::sqrt(std::max(dot(dU, symmetric(tree.ellipsoid + 6 * size_t(k)) * dU), 0.0))
+                                       : length;
+                return 1 - std::exp(-cell.kappa * tree.density[k] * frac * len);
+            };
+            double alpha = wf * opacity(node.index) + (parent >= 0 ? wc * opacity(parent) : 0.0);
             Mat3 P;
             if (ellipsoid) {
-                P = symmetric(tree.ellipsoid + 6 * size_t(node.index));
-                length = std::sqrt(std::max(dot(dU, P * dU), 0.0));
+                float e[6];
+                for (int i = 0; i < 6; ++i) e[i] = float(mix(tree.ellipsoid, 6, i));
+                P = symmetric(e);
             }
-            double tau = cell.kappa * rho * frac * length;
-            double alpha = 1 - std::exp(-tau);
             if (w.shading) {
-                const float *no = tree.normal + 3 * size_t(node.index);
-                const float *al = tree.albedo + 3 * size_t(node.index);
-                Vec3 No{no[0], no[1], no[2]}, d = -w.D, albedo{al[0], al[1], al[2]};
+                Vec3 No{mix(tree.normal, 3, 0), mix(tree.normal, 3, 1), mix(tree.normal, 3, 2)}, d = -w.D;
+                Vec3 albedo{mix(tree.albedo, 3, 0), mix(tree.albedo, 3, 1), mix(tree.albedo, 3, 2)};
                 double tm = 0.5 * (seg.t0 + t1);
                 Vec3 c;
                 int n_normals = 0;
