@@ -246,3 +246,37 @@ def test_the_core_refuses_neighbours_a_prism_cannot_have(ball):
     mixed = [cells[0], vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 0.4])]
     with pytest.raises(ValueError, match="different kinds"):
         pack(vtex.Scene(shells=[vtex.Shell(mixed, ball, neighbors=nb)]))
+
+
+def test_per_vertex_values_follow_their_vertices_through_welding_and_poses(ball):
+    """Values given per vertex of the mesh land on those vertices, whether the mesh splits its
+    vertices at seams (welded here) or not (reordered by the welding), and a pose at any time
+    of a windless motion is the rest pose."""
+    ico = trimesh.creation.icosphere(2, 1.0)
+    split = (ico.vertices[ico.faces].reshape(-1, 3), np.arange(3 * len(ico.faces)).reshape(-1, 3))
+    for mesh, V in ((ico, ico.vertices), (split, split[0])):
+        h = np.where(V[:, 2] > 0, 0.2, 0.1)  # taller strands on the upper half
+        comb = np.where(V[:, 2:] > 0, [1.0, 0, 0], [0.0, 0, 0])  # combed on the upper half only
+        shell = vtex.Shell.from_surface(mesh, h, ball, comb=comb, motion=vtex.mapping.Wind(strength=0.0))
+        tm = shell.surface
+        np.testing.assert_allclose(shell.heights, np.where(tm.vertices[:, 2] > 0, 0.2, 0.1))
+        for T in shell.deformations:
+            for P, H in zip(T.vertices, T.offsets):
+                n = tm.normals[np.argmin(np.linalg.norm(tm.vertices - P, axis=1))]
+                if P[2] < 0:  # not combed: straight along the (pushed) normal
+                    np.testing.assert_allclose(H / np.linalg.norm(H), n, atol=1e-9)
+        a, b = shell.at(0.0), shell.at(1.0)
+        np.testing.assert_allclose(np.concatenate([T.offsets for T in a.deformations]),
+                                   np.concatenate([T.offsets for T in b.deformations]), atol=1e-12)
+
+
+def test_faces_that_are_not_triangles_and_unused_vertices(ball):
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [1e3, 1e3, 1e3]], float)
+    with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
+        vtex.Shell.from_surface((V, [[0, 1, 3, 2]]), 0.1, ball)
+    with pytest.raises(ValueError, match="integer"):
+        vtex.Shell.from_surface((V, [[0.0, 1.0, 2.0]]), 0.1, ball)
+    # an unused vertex far away neither makes small triangles degenerate nor needs a height
+    shell = vtex.Shell.from_surface([V * [1e-3, 1e-3, 1] + [0, 0, 0], [[0, 1, 2], [1, 3, 2]]], [0.1, 0.1, 0.1, 0.1, 0.0],
+                                    ball)
+    assert len(shell.deformations) == 2 and np.all(np.isfinite(shell.surface.normals))

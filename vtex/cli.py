@@ -152,6 +152,8 @@ def _render(args) -> int:
 
     fps = options.get("fps", 24.0)
     first, end = frames
+    if all(s.at(1.0) is s for s in scene.shells):
+        print("note: no shell of this scene moves (none has wind): every frame is the same picture", flush=True)
     t0 = time.perf_counter()
     for k in tqdm(range(first, end), desc="frames", unit="frame"):
         image = render(scene.at(k / fps), w, h, threads=args.threads, **how)

@@ -339,17 +339,26 @@ def _tiling(tiling) -> np.ndarray:
     return t
 
 
-def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise", samples: int = 4):
+def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise", samples: int = 4,
+                 welded: bool = False):
     """Cells, neighbours and per-vertex offsets of a prism shell over `surface`, after the
-    fold check (as :func:`build`; `height` is per vertex of the mesh given, or a function)."""
+    fold check (as :func:`build`). `height` and `comb` are per vertex of the mesh given (or a
+    number, a vector, a function of the points); with ``welded=True``, arrays already hold one
+    value per vertex of `surface` (``surface.vertices``), as the heights this returns do."""
     if folds not in FOLDS:
         raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
     samples = as_int(samples, "samples", 1, 64)
     tiling = _tiling(tiling)
-    h = surface.at_vertices(height, "height")
+    n = len(surface.vertices)
+    if welded:
+        h = as_array(np.broadcast_to(np.asarray(height, np.float64), (n,)), "height", (n,))
+        c = None if comb is None else as_array(np.broadcast_to(np.asarray(comb, np.float64), (n, 3)), "comb", (n, 3))
+    else:
+        h = surface.at_vertices(height, "height")
+        c = None if comb is None else surface.at_vertices(comb, "comb", 3)
     if np.any(h <= 0):
         raise ValueError(f"height must be positive, got a minimum of {h.min():g}")
-    d = _strand_directions(surface.normals, None if comb is None else surface.at_vertices(comb, "comb", 3))
+    d = _strand_directions(surface.normals, c)
     if comb is not None:  # combing may lean a strand past a neighbouring face: lean it back
         d = visible_directions(d, surface.face_normals, surface.faces)
     F = surface.faces
@@ -374,8 +383,10 @@ def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: 
                                for c, dj, f in report[:8])
             base = " Some fold at their base: a crease or spike there is too sharp for one strand direction " \
                 "per vertex (split or smooth it)." if any(f == 0 for _, _, f in report) else ""
-            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}.{base} Lower the "
-                            "height there, smooth the mesh, or pass folds='clamp' to lower it automatically.", report)
+            fix = "smooth the mesh there (lowering the height six times did not unfold them)" if folds == "clamp" \
+                else "lower the height there, smooth the mesh, or pass folds='clamp' to lower it automatically"
+            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}.{base} To fix: {fix}.",
+                            report)
         scale = np.ones_like(h)
         for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
             scale[F[c]] = np.minimum(scale[F[c]], 0.95 * max(f, 0.05))

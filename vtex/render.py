@@ -38,6 +38,8 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
     if mean not in _shading.MEANS:
         raise ValueError(f"mean must be one of {_shading.MEANS}, got {mean!r}")
+    if not isinstance(volume_shadows, (bool, np.bool_)):
+        raise TypeError(f"volume_shadows must be True or False, got {volume_shadows!r}")
     shadow_lod = as_int(shadow_lod, "shadow_lod", 0, 16)
     lod = as_number(lod, "lod", low=0)
     spp = as_int(spp, "spp", 1, 1024)

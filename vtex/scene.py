@@ -301,10 +301,15 @@ class Shell:
         return cls(deformations, texels, texel_ids, kappa, specular, shininess, check, samples)
 
     def transformed(self, M, t) -> "Shell":
-        """The shell moved by a similarity (which keeps every det J positive: no new check)."""
-        return Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
-                     self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors,
-                     density_scale=self.density_scale)
+        """The shell moved by a similarity (which keeps every det J positive: no new check);
+        its motion, if any, moves with it."""
+        moved = Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
+                      self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors,
+                      density_scale=self.density_scale)
+        if self._pose is not None:
+            pose = self._pose
+            moved._pose = lambda time: [d.transformed(M, t) for d in pose(time)]
+        return moved
 
     @classmethod
     def from_surface(cls, surface, height, texels, *, kind: str | None = None, tiling=(1, 1), comb=None,
@@ -397,12 +402,14 @@ class Shell:
             raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
                              "need a vtex.surfaces.QuadGrid)")
         mesh = surface if isinstance(surface, TriMesh) else TriMesh(surface)
+        # Per-vertex values are read once, onto the welded vertices; every pose uses those.
+        h0 = mesh.at_vertices(height, "height")
         comb0 = None if comb is None else mesh.at_vertices(comb, "comb", 3)
 
         def pose(h, time):
             c = comb0 if motion is None else _add_comb(comb0, motion(time, mesh.vertices), mesh.vertices.shape)
-            return mapping.build_prisms(mesh, h, c, tiling, folds)
-        cells, nb, _, h = mapping.build_prisms(mesh, height, comb0, tiling, folds)
+            return mapping.build_prisms(mesh, h, c, tiling, folds, welded=True)
+        cells, nb, _, h = mapping.build_prisms(mesh, h0, comb0, tiling, folds, welded=True)
         if motion is not None:
             cells, nb, _, h = pose(h, 0.0)
         chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)

@@ -415,7 +415,10 @@ def _surface(kind: str, o: dict):
     o = dict(o)
     if kind == "mesh":
         if "example" in o:
-            import pyvista as pv
+            try:
+                import pyvista as pv
+            except ImportError:
+                raise ValueError("example meshes come with pyvista: pip install 'vtex[viz]'") from None
 
             V, F, uv = surfaces._mesh_arrays(pv.read(Path(pv.__file__).parent / "examples" / o["example"]))
         else:  # as stored: TriMesh refuses what a shell cannot use (no faces, degenerate ones)

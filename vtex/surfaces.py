@@ -301,14 +301,17 @@ class TriMesh:
         if len(F) == 0:
             raise ValueError("the mesh has no faces: a prism shell needs triangles (check that the file loaded "
                              "as a mesh, not a point cloud)")
-        if not np.all(np.isfinite(V)):
-            bad = np.flatnonzero(~np.isfinite(V).all(1))
-            raise ValueError(f"the mesh has {len(bad)} non-finite vertices (first: {bad[:5].tolist()}): "
-                             "remove or repair them before mapping")
         if F.min() < 0 or F.max() >= len(V):
             raise ValueError(f"faces index vertices 0..{len(V) - 1}, got [{F.min()}, {F.max()}]")
-        welded, inverse = np.unique(V, axis=0, return_inverse=True)
-        Fw = inverse.reshape(-1)[F]
+        # Only the vertices the faces use, welded by position (UV seams split vertices).
+        used = np.unique(F)
+        if not np.all(np.isfinite(V[used])):
+            bad = used[~np.isfinite(V[used]).all(1)]
+            raise ValueError(f"the mesh has {len(bad)} non-finite vertices (first: {bad[:5].tolist()}): "
+                             "remove or repair them before mapping")
+        welded, inverse = np.unique(V[used], axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        Fw = inverse[np.searchsorted(used, F)]
         e1, e2 = welded[Fw[:, 1]] - welded[Fw[:, 0]], welded[Fw[:, 2]] - welded[Fw[:, 0]]
         area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
         scale = max(float(np.ptp(welded, axis=0).max()), 1e-300)
@@ -326,12 +329,16 @@ class TriMesh:
         self.normals = visible_directions(N, self.face_normals, self.faces)
         self._n_source = len(V)
         self.source_index = np.full(len(welded), -1, np.int64)  # one vertex of `mesh` per welded vertex
-        self.source_index[inverse.reshape(-1)[::-1]] = np.arange(len(V))[::-1]
+        self.source_index[inverse[::-1]] = used[::-1]
+        note = ""
         if uv is None:
             uv = own_uv
+            if isinstance(uv, str):  # UVs the mesh has but that do not fit it
+                uv, note = None, f" ({own_uv})"
         elif uv is not False:
             uv = as_array(uv, "uv", (len(V), 2))
         self.uvs, self.uv_source = _corner_uvs(welded, Fw, None if uv is False or uv is None else uv[F])
+        self.uv_source += note
 
     @property
     def cells(self) -> int:
@@ -386,17 +393,24 @@ def visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, m
 
 def _mesh_arrays(mesh):
     """(vertices, faces, per-vertex uv or None) of a trimesh, a pyvista mesh or a pair."""
-    if isinstance(mesh, tuple) and len(mesh) == 2:
+    if isinstance(mesh, (tuple, list)) and len(mesh) == 2:
         V, F = mesh
+        F = np.asarray(F)
+        if F.size and (F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer)):
+            raise ValueError(f"faces must be an integer array of shape (N, 3) (triangles), got {F.dtype} of shape "
+                             f"{F.shape}; triangulate quads first")
         return as_array(np.asarray(V, np.float64), "vertices", (-1, 3)) if np.size(V) else np.zeros((0, 3)), \
-            np.asarray(F, np.int64).reshape(-1, 3), None
+            F.astype(np.int64).reshape(-1, 3), None
     try:
         import trimesh
     except ImportError:  # pragma: no cover - a declared dependency
         trimesh = None
     if trimesh is not None and isinstance(mesh, trimesh.Trimesh):
         uv = getattr(mesh.visual, "uv", None)
-        uv = None if uv is None or len(uv) != len(mesh.vertices) else np.asarray(uv, np.float64)
+        if uv is not None and len(uv) != len(mesh.vertices):  # say so in uv_source, not silently
+            uv = f"its {len(uv)} UVs do not match its {len(mesh.vertices)} vertices: ignored"
+        elif uv is not None:
+            uv = np.asarray(uv, np.float64)
         return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3), uv
     try:
         import pyvista as pv
