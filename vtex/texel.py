@@ -399,17 +399,7 @@ class Texel:
         if path.suffix.lower() != ".vti":
             raise ValueError(f"the VTK image file must end in .vti, got {path}")
         grid = self.to_pyvista(k)
-
-        def write(tmp):  # VTK picks the writer by extension: write beside, then move onto tmp
-            import os
-            staged = tmp + ".vti"
-            try:
-                grid.save(staged)
-                os.replace(staged, tmp)
-            finally:
-                if os.path.exists(staged):
-                    os.unlink(staged)
-        atomic_write(path, write)
+        atomic_write(path, grid.save, suffix=".vti")  # VTK picks the writer by extension
         return path
 
     def stats(self) -> dict:
