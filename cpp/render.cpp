@@ -4,7 +4,8 @@
 #include <atomic>
 #include <stdexcept>
 #include <string>
-#include <thread>
+
+#include "parallel.h"
 
 namespace vtex {
 
@@ -102,11 +103,14 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
     });
 }
 
-// Shadow rays are cast when `work` is given; their evaluations and crossings are added to it.
-// `vis` gives the lights' visibilities instead, when the caller has them.
-Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Vec3 d, Vec3 albedo, double ks,
-           double shininess, Accum *work, const double *vis_given = nullptr) {
-    if (dot(N, d) < 0) N = -N;  // normals are undirected: face the viewer
+// Phong averaged over unit normals N[0..n), facing the viewer: one normal (paper section 3),
+// or the visible normals of a voxel's ellipsoid (section 4):
+// albedo * (ambient + sum_l c_l vis_l mean(max(N.L, 0))) + sum_l c_l vis_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
+// A light's visibility vis_l is vis_given[l] when given; else, when `work` is given, a shadow
+// ray's (cast only if some normal faces the light; its evaluations and crossings are added to
+// `work`); else 1.
+Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, Vec3 d, Vec3 albedo,
+           double ks, double shininess, Accum *work, const double *vis_given) {
     Vec3 c = albedo * s.ambient;
     for (size_t li = 0; li < s.lights.size(); ++li) {
         const Light &l = s.lights[li];
@@ -114,27 +118,6 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 N, Ve
         double dist = INFINITY;
         if (l.type == 0) L = l.v;
         else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
-        double nl = dot(N, L);
-        if (nl <= 0) continue;
-        double vis = vis_given ? vis_given[li] : work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
-        if (vis <= 0) continue;
-        Vec3 H = normalize(d + L);
-        double spec = ks > 0 ? ks * std::pow(std::max(0.0, dot(N, H)), shininess) : 0;
-        c = c + (vis * nl) * (albedo * l.color) + (vis * spec) * l.color;
-    }
-    return c;
-}
-
-// Phong averaged over the visible normals N[0..n) of a voxel's ellipsoid (paper section 4):
-// albedo * (ambient + sum_l c_l mean(max(N.L, 0))) + sum_l c_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
-Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albedo, double ks, double shininess,
-                const double *vis) {
-    Vec3 c = albedo * s.ambient;
-    for (size_t li = 0; li < s.lights.size(); ++li) {
-        const Light &l = s.lights[li];
-        double v = vis ? vis[li] : 1.0;
-        if (v <= 0) continue;
-        Vec3 L = l.type == 0 ? l.v : normalize(l.v - P);
         Vec3 H = normalize(d + L);
         double diff = 0, spec = 0;
         for (int k = 0; k < n; ++k) {
@@ -143,7 +126,10 @@ Vec3 phong_mean(const Scene &s, const Vec3 *N, int n, Vec3 P, Vec3 d, Vec3 albed
             diff += nl;
             if (ks > 0) spec += std::pow(std::max(0.0, dot(N[k], H)), shininess);
         }
-        c = c + (v * diff / n) * (albedo * l.color) + (v * ks * spec / n) * l.color;
+        if (diff <= 0) continue;  // no normal faces this light
+        double vis = vis_given ? vis_given[li] : work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
+        if (vis <= 0) continue;
+        c = c + (vis * diff / n) * (albedo * l.color) + (vis * (ks * spec) / n) * l.color;
     }
     return c;
 }
@@ -557,10 +543,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     vis = w.vis;
                 }
                 if (n_normals > 0) {
-                    c = phong_mean(w.s, w.normals, n_normals, P, d, albedo, cell.specular, cell.shininess, vis);
+                    c = phong(w.s, w.scratch, P, w.normals, n_normals, d, albedo, cell.specular, cell.shininess,
+                              nullptr, vis);
                 } else {
                     Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
-                    c = phong(w.s, w.scratch, P, Ns, d, albedo, cell.specular, cell.shininess, nullptr, vis);
+                    if (dot(Ns, d) < 0) Ns = -Ns;  // normals are undirected: face the viewer
+                    c = phong(w.s, w.scratch, P, &Ns, 1, d, albedo, cell.specular, cell.shininess, nullptr, vis);
                 }
                 w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
                 if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
@@ -769,16 +757,15 @@ void march_cells(Walk &w, double tmin, double tmax) {
             double p = hit.p, q = hit.q;
             int face = bt.face;
             t = hit.t;
-            if (cell.T.is_prism()) {  // every face of a prism is its patch exactly: no refinement
-                clamp_to_face(cell.T, face, p, q);
-                cell.T.eval(cell.T.face_point(face, p, q), nullptr, &J);
-                ++w.acc.evals;
-            } else if (!refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) {
-                continue;
-            }
+            // Every face of a prism is its patch exactly: no refinement, only J at the hit.
+            if (!cell.T.is_prism() && !refine_entry(cell.T, w.O, w.D, face, t, p, q, J, w.acc.evals)) continue;
             if (t >= tmax || t <= tmin) continue;
             clamp_to_face(cell.T, face, p, q);
             U = cell.T.face_point(face, p, q);
+            if (cell.T.is_prism()) {
+                cell.T.eval(U, nullptr, &J);
+                ++w.acc.evals;
+            }
             Mat3 J_inv;
             Vec3 g;
             double c;
@@ -839,7 +826,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
         P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
-        Vec3 c = phong(s, scratch, P, N, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc);
+        Vec3 c = phong(s, scratch, P, &N, 1, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr);
         acc.rgb = acc.rgb + acc.T * c;
         if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;
@@ -1051,11 +1038,7 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
                 }
             }
     };
-    threads = std::max(1, std::min<int>(threads, int((n + kChunk - 1) / kChunk)));
-    if (threads == 1) { worker(); return; }
-    std::vector<std::thread> pool;
-    for (int i = 0; i < threads; ++i) pool.emplace_back(worker);
-    for (auto &t : pool) t.join();
+    run_workers(threads, (long long)((n + kChunk - 1) / kChunk), worker);
 }
 
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record) {
@@ -1120,11 +1103,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
                 }
         }
     };
-    threads = std::max(1, std::min(threads, n_tiles));
-    if (threads == 1) { worker(); return; }
-    std::vector<std::thread> pool;
-    for (int i = 0; i < threads; ++i) pool.emplace_back(worker);
-    for (auto &t : pool) t.join();
+    run_workers(threads, n_tiles, worker);
 }
 
 }  // namespace vtex

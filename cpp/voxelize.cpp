@@ -3,9 +3,10 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <thread>
 #include <utility>
 #include <vector>
+
+#include "parallel.h"
 
 namespace vtex {
 namespace {
@@ -125,11 +126,7 @@ void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, 
             open[vc] = unbalanced;
         }
     };
-    threads = std::max(1, std::min(threads, n * n));
-    if (threads == 1) { worker(); return; }
-    std::vector<std::thread> pool;
-    for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
-    for (auto &t : pool) t.join();
+    run_workers(threads, (long long)n * n, worker);
 }
 
 }  // namespace vtex
