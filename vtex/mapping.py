@@ -249,31 +249,53 @@ def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str
     samples = as_int(samples, "samples", 1, 64)
     h = _per_vertex(height, grid.points.shape[:2], "height", positive=True)
     nu, nv = grid.cells
-    for attempt in range(6):
+
+    def make(h):
         top, _ = offset(grid, h, comb)
-        cells, nb = shell_cells(grid, top, kind)
-        dets = _min_dets(cells, samples)
-        folded = np.flatnonzero(~(dets > 0))
-        if len(folded) == 0:
-            return cells, nb, top, h
-        report = [(int(c), float(dets[c]), _safe_fraction(grid, top, kind, int(c), samples)) for c in folded[:50]]
-        if folds == "raise" or attempt == 5:
-            listed = ", ".join(f"cell {c} (i={c // nv}, j={c % nv}): min det J {d:.3g}, folds above {f:.0%} of "
-                               f"its height" for c, d, f in report[:8])
-            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}. Lower the height "
-                            "there, smooth the surface, or pass folds='clamp' to lower it automatically.", report)
-        scale = np.ones_like(h)
-        for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
-            i, j = divmod(c, nv)
-            for a in (0, 1):
-                for b in (0, 1):
-                    ii, jj = (i + a) % (nu + 1), (j + b) % (nv + 1)
-                    scale[ii, jj] = min(scale[ii, jj], 0.95 * max(f, 0.05))
+        return (*shell_cells(grid, top, kind), top)
+
+    def wrap(scale):  # the repeated row of a wrapping grid keeps its twin's height
         if grid.wrap_u:
             scale[0] = scale[-1] = np.minimum(scale[0], scale[-1])
         if grid.wrap_v:
             scale[:, 0] = scale[:, -1] = np.minimum(scale[:, 0], scale[:, -1])
-        h = h * scale
+        return scale
+    return _fold_loop(h, make, lambda c, cells, top: _safe_fraction(grid, top, kind, c, samples),
+                      lambda c: f"cell {c} (i={c // nv}, j={c % nv})",
+                      lambda c: (np.array([c // nv, c // nv + 1] * 2), np.repeat([c % nv, c % nv + 1], 2)),
+                      folds, samples, "surface", wrap)
+
+
+def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: str, even_out=None):
+    """The fold check of a shell, for grids and meshes alike. ``make(h) -> (cells, neighbours,
+    top)`` builds the cells from per-vertex heights `h`; cells with ``det J <= 0`` on the
+    lattice are reported in a :class:`FoldError` (``label(c)``, their min det J and ``safe(c,
+    cells, top)``, the fraction of the height at which each stops folding), or, with
+    ``folds="clamp"``, the heights at their ``corners(c)`` are lowered to just under that
+    fraction (``even_out`` then evens wrapped copies) and the check runs again, six times at
+    most. Returns ``(cells, neighbours, top, h)``."""
+    for attempt in range(6):
+        cells, nb, top = make(h)
+        dets = _min_dets(cells, samples)
+        folded = np.flatnonzero(~(dets > 0))
+        if len(folded) == 0:
+            return cells, nb, top, h
+        report = [(int(c), float(dets[c]), safe(int(c), cells, top)) for c in folded[:50]]
+        if folds == "raise" or attempt == 5:
+            listed = ", ".join(f"{label(c)}: min det J {d:.3g}, folds above {f:.0%} of its height"
+                               for c, d, f in report[:8])
+            base = " Some fold at their base: a crease or spike there is too sharp for one strand direction " \
+                "per vertex (split or smooth it)." if any(f == 0 for _, _, f in report) else ""
+            fix = f"smooth the {what} there (lowering the height six times did not unfold them)" \
+                if folds == "clamp" else \
+                f"lower the height there, smooth the {what}, or pass folds='clamp' to lower it automatically"
+            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}.{base} To fix: {fix}.",
+                            report)
+        scale = np.ones_like(h)
+        for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
+            at = corners(c)
+            scale[at] = np.minimum(scale[at], 0.95 * max(f, 0.05))
+        h = h * (scale if even_out is None else even_out(scale))
     raise AssertionError("unreachable")
 
 
@@ -362,33 +384,15 @@ def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: 
     if comb is not None:  # combing may lean a strand past a neighbouring face: lean it back
         d = visible_directions(d, surface.face_normals, surface.faces)
     F = surface.faces
-    for attempt in range(6):
-        H = h[:, None] * d
-        cells, nb = prism_cells(surface, H, tiling)
-        dets = _min_dets(cells, samples)
-        folded = np.flatnonzero(~(dets > 0))
-        if len(folded) == 0:
-            return cells, nb, H, h
 
-        def safe(c):
-            lo, hi = 0.0, 1.0
-            T = cells[c]
-            for _ in range(12):
-                f = 0.5 * (lo + hi)
-                lo, hi = (f, hi) if Prism(T.vertices, f * T.offsets, T.uvs).min_det(samples)[0] > 0 else (lo, f)
-            return lo
-        report = [(int(c), float(dets[c]), safe(int(c))) for c in folded[:50]]
-        if folds == "raise" or attempt == 5:
-            listed = ", ".join(f"triangle {c}: min det J {dj:.3g}, folds above {f:.0%} of its height"
-                               for c, dj, f in report[:8])
-            base = " Some fold at their base: a crease or spike there is too sharp for one strand direction " \
-                "per vertex (split or smooth it)." if any(f == 0 for _, _, f in report) else ""
-            fix = "smooth the mesh there (lowering the height six times did not unfold them)" if folds == "clamp" \
-                else "lower the height there, smooth the mesh, or pass folds='clamp' to lower it automatically"
-            raise FoldError(f"{len(folded)} cell(s) of the shell fold (det J <= 0): {listed}.{base} To fix: {fix}.",
-                            report)
-        scale = np.ones_like(h)
-        for c, _, f in report + [(int(c), 0.0, 0.5) for c in folded[50:]]:
-            scale[F[c]] = np.minimum(scale[F[c]], 0.95 * max(f, 0.05))
-        h = h * scale
-    raise AssertionError("unreachable")
+    def make(h):
+        H = h[:, None] * d
+        return (*prism_cells(surface, H, tiling), H)
+
+    def safe(c, cells, H):  # bisection on the fraction of the cell's offsets
+        lo, hi, T = 0.0, 1.0, cells[c]
+        for _ in range(12):
+            f = 0.5 * (lo + hi)
+            lo, hi = (f, hi) if Prism(T.vertices, f * T.offsets, T.uvs).min_det(samples)[0] > 0 else (lo, f)
+        return lo
+    return _fold_loop(h, make, safe, lambda c: f"triangle {c}", lambda c: F[c], folds, samples, "mesh")
