@@ -21,7 +21,7 @@ import numpy as np
 from ._checks import as_int
 from ._io import atomic_write, check_writable
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
-from .texel import Texel, sggx_matrix
+from .texel import Texel, sggx_matrix, sggx_pack
 
 __all__ = ["TexelLibrary", "rotated", "shifted"]
 
@@ -49,9 +49,7 @@ def rotated(texel: Texel, quarter_turns: int) -> Texel:
     total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
     f = texel.level(texel.levels)
     R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
-    S = sggx_matrix(f["sggx"])
-    S = R @ S @ R.T
-    packed = np.stack([S[..., 0, 0], S[..., 1, 1], S[..., 2, 2], S[..., 0, 1], S[..., 0, 2], S[..., 1, 2]], -1)
+    packed = sggx_pack(R @ sggx_matrix(f["sggx"]) @ R.T)
     turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
     fields = {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
               "sggx": turn(packed)}

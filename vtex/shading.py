@@ -218,7 +218,7 @@ def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.
     approximation. Vectorised form of :func:`extinction_ratio` (tested against it)."""
     from scipy.special import elliprg
 
-    from .texel import sggx_matrix
+    from .texel import sggx_matrix, sggx_pack
 
     if mean not in MEANS:
         raise ValueError(f"mean must be one of {MEANS}, got {mean!r}")
@@ -236,7 +236,7 @@ def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.
     else:
         m = np.pi / 3 * (a * b + b * c + a * c)
     P = Q * (np.pi ** 2 / (det * m ** 2))[:, None, None]
-    return np.stack([P[:, 0, 0], P[:, 1, 1], P[:, 2, 2], P[:, 0, 1], P[:, 0, 2], P[:, 1, 2]], 1).astype(np.float32)
+    return sggx_pack(P).astype(np.float32)
 
 
 def texel_ellipsoids(texel, mean: str = "exact") -> np.ndarray:

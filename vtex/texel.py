@@ -46,6 +46,12 @@ def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
     return out
 
 
+def sggx_pack(m: np.ndarray) -> np.ndarray:
+    """(..., 6) storage of symmetric (..., 3, 3) matrices: the inverse of :func:`sggx_matrix`."""
+    m = np.asarray(m)
+    return np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], m[..., 0, 1], m[..., 0, 2], m[..., 1, 2]], -1)
+
+
 def sggx_matrix(s: np.ndarray) -> np.ndarray:
     """(..., 3, 3) symmetric matrices from their (..., 6) storage."""
     s = np.asarray(s)
