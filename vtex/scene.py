@@ -381,14 +381,24 @@ class Shell:
         cells, nb, top, h = mapping.build(grid, at_points(height), kind, comb0, folds)
         if motion is not None:  # the rest pose fixes the heights (clamped or not); time 0 is a pose
             cells, nb, top, h = pose(h, 0.0)
-        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
         scale = None
         if density_scale is not None:
             ds = mapping._per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
+        return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
+                         kappa, specular, shininess)
+
+    @classmethod
+    def _laid(cls, cells, nb, surface, h, pose, texels, seed, rotations, scale, kappa, specular,
+              shininess) -> "Shell":
+        """The shell of `cells` over `surface` (heights `h`), its texels chosen, and posed at
+        other times by ``pose(h, time)`` when given."""
+        from . import mapping
+
+        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
-        shell.surface, shell.heights = grid, h
-        if motion is not None:
+        shell.surface, shell.heights = surface, h
+        if pose is not None:
             shell._pose = lambda time: pose(h, time)[0]
         return shell
 
@@ -412,18 +422,14 @@ class Shell:
         cells, nb, _, h = mapping.build_prisms(mesh, h0, comb0, tiling, folds, welded=True)
         if motion is not None:
             cells, nb, _, h = pose(h, 0.0)
-        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
         scale = None
         if density_scale is not None:
             ds = mesh.at_vertices(density_scale, "density_scale")
             if np.any(ds < 0):
                 raise ValueError(f"density_scale must be non-negative, got a minimum of {ds.min():g}")
             scale = ds[mesh.faces].mean(1)
-        shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
-        shell.surface, shell.heights = mesh, h
-        if motion is not None:
-            shell._pose = lambda time: pose(h, time)[0]
-        return shell
+        return cls._laid(cells, nb, mesh, h, pose if motion is not None else None, texels, seed, rotations, scale,
+                         kappa, specular, shininess)
 
     def at(self, time: float) -> "Shell":
         """The shell posed at `time` by the `motion` it was built with (itself if none): new
