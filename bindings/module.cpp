@@ -150,7 +150,8 @@ NB_MODULE(_core, m) {
             check_rows(nn, node_normal.shape(0), "node_normal");
             check_rows(nn, node_albedo.shape(0), "node_albedo");
             check_rows(nn, node_ellipsoid.shape(0), "node_ellipsoid");
-            if (shade_mode != 0 && shade_mode != 1) throw std::invalid_argument("shade_mode must be 0 (normal) or 1 (ellipsoid)");
+            if (shade_mode < 0 || shade_mode > 2)
+                throw std::invalid_argument("shade_mode must be 0 (normal), 1 (ellipsoid) or 2 (sggx)");
             if (shade_samples < 2 || shade_samples > kMaxEllipseSamples || shade_samples % 2)
                 throw std::invalid_argument("shade_samples must be even, in [2, " + std::to_string(kMaxEllipseSamples) + "]");
             s->shade = ShadeMode(shade_mode);
@@ -273,6 +274,23 @@ NB_MODULE(_core, m) {
         for (int k = 0; k < n; ++k) out.insert(out.end(), {N[k].x, N[k].y, N[k].z});
         return out;
     }, "Q"_a.noconvert(), "d"_a.noconvert(), "samples"_a);
+
+    m.def("illumination_sggx", [](Arr<double, 3, 3> Q, Arr<double, 3> d, Arr<double, 3> L, double shininess) {
+        Mat3 M;
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) M.m[r][c] = Q.data()[3 * r + c];
+        SggxView v;
+        if (!sggx_view(M, normalize(row(d.data(), 0)), v))
+            throw std::invalid_argument("illumination_sggx: Q must be positive definite");
+        double diffuse, specular;
+        sggx_terms(v, normalize(row(L.data(), 0)), shininess, diffuse, specular);
+        return nb::make_tuple(diffuse, specular);
+    }, "Q"_a.noconvert(), "d"_a.noconvert(), "L"_a.noconvert(), "shininess"_a);
+
+    m.def("carlson", [](double x, double y, double z) {
+        if (!(x > 0 && y > 0 && z > 0)) throw std::invalid_argument("carlson: arguments must be positive");
+        return nb::make_tuple(carlson_rf(x, y, z), carlson_rd(x, y, z));
+    }, "x"_a, "y"_a, "z"_a);
 
     m.def("sample_points", [](const Scene &s, Arr<double, -1, 3> P, int threads, Out<float, -1> density,
                               Out<float, -1, 3> albedo, Out<int32_t, -1> cell, Out<double, -1, 3> U) {

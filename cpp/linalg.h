@@ -91,6 +91,43 @@ inline double max_eigen_sym(const Mat3 &A) {
     return q + 2 * p * std::cos(std::acos(r) / 3);
 }
 
+// Eigen decomposition of a symmetric 3x3 by cyclic Jacobi rotations: A = V diag(lam) V^T, the
+// eigenvectors the columns of V (accurate for small eigenvalues too, unlike the cubic).
+inline void eigen_sym(const Mat3 &A, Vec3 &lam, Mat3 &V) {
+    Mat3 a = A;
+    V = Mat3::identity();
+    for (int sweep = 0; sweep < 16; ++sweep) {
+        double off = a.m[0][1] * a.m[0][1] + a.m[0][2] * a.m[0][2] + a.m[1][2] * a.m[1][2];
+        double diag = a.m[0][0] * a.m[0][0] + a.m[1][1] * a.m[1][1] + a.m[2][2] * a.m[2][2];
+        if (off <= 1e-32 * diag) break;
+        for (int p = 0; p < 2; ++p)
+            for (int q = p + 1; q < 3; ++q) {
+                double apq = a.m[p][q];
+                if (apq == 0) continue;
+                // The rotation in the (p, q) plane that zeroes a_pq: tan of its angle t.
+                double theta = (a.m[q][q] - a.m[p][p]) / (2 * apq);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1));
+                double c = 1 / std::sqrt(t * t + 1), s = t * c;
+                for (int k = 0; k < 3; ++k) {  // a <- a R (columns p, q)
+                    double akp = a.m[k][p], akq = a.m[k][q];
+                    a.m[k][p] = c * akp - s * akq;
+                    a.m[k][q] = s * akp + c * akq;
+                }
+                for (int k = 0; k < 3; ++k) {  // a <- R^T a (rows p, q)
+                    double apk = a.m[p][k], aqk = a.m[q][k];
+                    a.m[p][k] = c * apk - s * aqk;
+                    a.m[q][k] = s * apk + c * aqk;
+                }
+                for (int k = 0; k < 3; ++k) {
+                    double vkp = V.m[k][p], vkq = V.m[k][q];
+                    V.m[k][p] = c * vkp - s * vkq;
+                    V.m[k][q] = s * vkp + c * vkq;
+                }
+            }
+    }
+    lam = {a.m[0][0], a.m[1][1], a.m[2][2]};
+}
+
 // Solves [a b c] x = r by Cramer's rule; false when the columns are (nearly) dependent.
 inline bool solve_columns(Vec3 a, Vec3 b, Vec3 c, Vec3 r, Vec3 &x) {
     Vec3 bc = cross(b, c);

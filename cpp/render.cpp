@@ -104,13 +104,13 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
 }
 
 // Phong averaged over unit normals N[0..n), facing the viewer: one normal (paper section 3),
-// or the visible normals of a voxel's ellipsoid (section 4):
+// or the visible normals of a voxel's ellipsoid (section 4), or their closed forms (`sg`):
 // albedo * (ambient + sum_l c_l vis_l mean(max(N.L, 0))) + sum_l c_l vis_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
 // A light's visibility vis_l is vis_given[l] when given; else, when `work` is given, a shadow
 // ray's (cast only if some normal faces the light; its evaluations and crossings are added to
 // `work`); else 1.
-Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, Vec3 d, Vec3 albedo,
-           double ks, double shininess, Accum *work, const double *vis_given) {
+Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, const SggxView *sg,
+           Vec3 d, Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given) {
     Vec3 c = albedo * s.ambient;
     for (size_t li = 0; li < s.lights.size(); ++li) {
         const Light &l = s.lights[li];
@@ -120,7 +120,11 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3
         else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
         Vec3 H = normalize(d + L);
         double diff = 0, spec = 0;
-        for (int k = 0; k < n; ++k) {
+        if (sg) {
+            sggx_terms(*sg, L, shininess, diff, spec);
+            n = 1;
+        }
+        for (int k = 0; k < n && !sg; ++k) {
             double nl = dot(N[k], L);
             if (nl <= 0) continue;
             diff += nl;
@@ -490,7 +494,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
             Vec3 dU = seg.U1 - seg.U0;
             double length = norm(dU);
-            const bool ellipsoid = w.s.shade == ShadeMode::Ellipsoid;
+            const bool ellipsoid = w.s.shade != ShadeMode::Normal;  // sampled or analytic, the same ellipsoid
             // Opacity of the segment through one node; between two LOD levels the opacities are
             // blended (as a mipmap blends filtered values), not the densities under the exp.
             auto opacity = [&](int32_t k) {
@@ -511,9 +515,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 double tm = 0.5 * (seg.t0 + t1);
                 Vec3 c;
                 int n_normals = 0;
+                SggxView view;
+                bool analytic = false;
                 if (ellipsoid) {
                     Mat3 Qs = transpose(seg.J_inv) * P * seg.J_inv;
-                    n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
+                    if (w.s.shade == ShadeMode::Sggx) analytic = sggx_view(Qs, d, view);
+                    else n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
                 }
                 Vec3 P = w.O + tm * w.D;
                 const double *vis = nullptr;
@@ -542,13 +549,14 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     }
                     vis = w.vis;
                 }
-                if (n_normals > 0) {
-                    c = phong(w.s, w.scratch, P, w.normals, n_normals, d, albedo, cell.specular, cell.shininess,
-                              nullptr, vis);
+                if (n_normals > 0 || analytic) {
+                    c = phong(w.s, w.scratch, P, w.normals, n_normals, analytic ? &view : nullptr, d, albedo,
+                              cell.specular, cell.shininess, nullptr, vis);
                 } else {
                     Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
                     if (dot(Ns, d) < 0) Ns = -Ns;  // normals are undirected: face the viewer
-                    c = phong(w.s, w.scratch, P, &Ns, 1, d, albedo, cell.specular, cell.shininess, nullptr, vis);
+                    c = phong(w.s, w.scratch, P, &Ns, 1, nullptr, d, albedo, cell.specular, cell.shininess, nullptr,
+                              vis);
                 }
                 w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
                 if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
@@ -826,7 +834,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
         P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
-        Vec3 c = phong(s, scratch, P, &N, 1, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr);
+        Vec3 c = phong(s, scratch, P, &N, 1, nullptr, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr);
         acc.rgb = acc.rgb + acc.T * c;
         if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;

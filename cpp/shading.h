@@ -28,4 +28,24 @@ inline Mat3 symmetric(const float *s) {
 // Returns their number, or 0 when the outline is degenerate (Q not positive definite).
 int visible_normals(const Mat3 &Q, Vec3 d, const std::vector<double> &pattern, Vec3 *N);
 
+// Carlson's symmetric elliptic integrals R_F(x, y, z) and R_D(x, y, z) (z the distinguished
+// argument), by the duplication theorem and the series of DLMF 19.36.1; x, y, z > 0.
+double carlson_rf(double x, double y, double z);
+double carlson_rd(double x, double y, double z);
+
+// The analytic (SGGX) form of the same ellipsoid (vtex/shading.py: illumination_sggx): what its
+// closed forms need once per voxel and ray.
+constexpr double kSggxRoughness = 1.5;  // shading.ROUGHNESS: a Blinn lobe's width as added roughness
+struct SggxView {
+    Vec3 lam;  // eigenvalues of Q_s
+    Mat3 V;    // its eigenvectors (columns)
+    Vec3 t;    // int u_i^2 (u^T diag(lam) u)^-1/2 dOmega
+    Vec3 dl;   // d in eigen coordinates
+    Vec3 dp;   // Q_s^1/2 d, unit, in eigen coordinates
+};
+// False when Q is not positive definite.
+bool sggx_view(const Mat3 &Q, Vec3 d, SggxView &v);
+// Diffuse max(N.L, 0) and highlight max(N.H, 0)^r averaged over the visible normals, closed form.
+void sggx_terms(const SggxView &v, Vec3 L, double shininess, double &diffuse, double &specular);
+
 }  // namespace vtex

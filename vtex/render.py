@@ -17,7 +17,7 @@ __all__ = ["render", "pack"]
 
 MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 32 bytes a pixel
 MODES = {"curved": 0, "straight": 1}
-SHADINGS = {"normal": 0, "ellipsoid": 1}
+SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2}
 
 
 def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
@@ -63,7 +63,7 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
                 dens.append(tex.density)
                 norm.append(tex.normal)
                 alb.append(tex.albedo)
-                ell.append(_shading.texel_ellipsoids(tex, mean) if shading == "ellipsoid" else
+                ell.append(_shading.texel_ellipsoids(tex, mean) if shading != "normal" else
                            np.zeros((len(tex.child), 6), np.float32))
                 offset += len(tex.child)
             local.append(texel_index[key])
@@ -119,12 +119,16 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         ``"curved"`` walks rays through each cell's texel space with Newton crossings (the
         paper's method); ``"straight"`` is the reference path for affine cells only: the same
         octree walk with exact linear crossings and no Newton.
-    shading : {"normal", "ellipsoid"}
+    shading : {"normal", "ellipsoid", "sggx"}
         ``"normal"``: Phong with each voxel's normal carried by ``J^-T`` (the paper's section 3),
         isotropic occlusion. ``"ellipsoid"``: the paper's section 4 (see :mod:`vtex.shading`):
         Phong averaged over the visible normals of each voxel's reflectance ellipsoid carried
         into the scene by ``J``, and extinction proportional to the ellipsoid's apparent area
         along the ray (fur is more transparent along its strands than across them).
+        ``"sggx"``: the same ellipsoids, occlusion and shadows, with the sampled mean replaced
+        by closed forms (the SGGX microflake form, :func:`vtex.shading.illumination_sggx`):
+        no samples, and its error against the paper's integral is smaller than that of 16
+        samples (``docs/core.md``).
     samples : int
         Visible normals per voxel and ray for ``shading="ellipsoid"`` (even: half the apparent
         ellipse is sampled, each sample with its mirror).

@@ -30,7 +30,7 @@ file, the key and its line, and says what was expected::
     size = 8
 
 The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``, and how to
-render: ``shading = "ellipsoid"``, ``samples``, ``mean``, ``volume_shadows = true``,
+render: ``shading = "ellipsoid"`` (or ``"sggx"``), ``samples``, ``mean``, ``volume_shadows = true``,
 ``shadow_lod``, ``lod``, ``spp`` and ``seed`` (the arguments of :func:`vtex.render`). A shell
 may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0.5,
 frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
@@ -165,7 +165,7 @@ TABLES = {
     "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
                "ambient": _vec, "background": _vec,
                # how to render (the arguments of vtex.render)
-               "shading": lambda v: _str(v, {"normal", "ellipsoid"}), "samples": lambda v: _even(v),
+               "shading": lambda v: _str(v, {"normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
                "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
                "shadow_lod": lambda v: _int(v, 0, 16), "lod": lambda v: _num(v, low=0),
                "spp": lambda v: _square(v), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},

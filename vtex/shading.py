@@ -30,6 +30,25 @@ Occlusion is anisotropic too: a voxel's extinction along a texel-space direction
 area (Cauchy; :func:`mean_apparent_area`, through Carlson's ``R_G``). The paper approximates it
 by the areas along the three axes, ``pi/3 (r1 r2 + r2 r3 + r1 r3)``
 (:func:`mean_apparent_area_paper`). A round voxel keeps ``sigma / sigma_mean = 1``.
+
+The analytic mode (:func:`illumination_sggx`, ``render(shading="sggx")``) reads the same
+ellipsoid as an SGGX microflake distribution (Heitz et al. 2015: ``Q_s`` is its matrix ``S``,
+up to scale) and replaces the sampling by closed forms:
+
+- Diffuse. Mapping the ellipsoid onto the unit sphere (``M = A u``, ``A = Q^-1/2``) turns the
+  integral of ``max(N.L, 0) max(N.d, 0)`` over its surface into
+  ``|A^-1 L| |A^-1 d| det A`` times the integral over the sphere of the lobe
+  ``(u.L')+ (u.d')+`` (``L' ~ A^-1 L``, ``d' ~ A^-1 d``, unit) weighted by
+  ``w(u) = (u^T Q u)^-1/2``. The lobe is projected onto the spherical harmonics of degree
+  0 and 2 (a quadratic form ``u^T G u``, from its closed-form second moments,
+  :func:`lobe_moments`), and ``w`` integrates against it exactly through the tensor
+  ``T = int u u^T w dOmega`` (Carlson's ``R_F`` and ``R_D``, :func:`normal_tensor`). Exact for
+  a sphere; what is dropped is the lobe's degree 4 and up.
+- Specular. The Blinn lobe ``max(N.H, 0)^r`` is narrow, so its mean over the visible normals
+  is ``2 pi / (r + 1)`` times the visible-normal density at ``H``, ``(H.d)+ D(H) / sigma(d)``,
+  SGGX's closed form, with ``S`` widened by the lobe itself (``S + b tr(S) I / (r + 2)``,
+  ``b = ROUGHNESS``, the width of a Blinn lobe as an added roughness) so that sharp ellipsoids
+  keep a finite highlight.
 """
 
 from __future__ import annotations
@@ -38,10 +57,12 @@ import numpy as np
 
 __all__ = ["quadric", "scene_quadric", "apparent_area", "apparent_ellipse", "ellipse_samples", "visible_points",
            "illumination", "illumination_quadrature", "radii", "mean_apparent_area", "mean_apparent_area_paper",
-           "extinction_ratio", "phong", "EPS", "SAMPLES"]
+           "extinction_ratio", "phong", "lobe_moments", "normal_tensor", "illumination_sggx", "EPS",
+           "SAMPLES", "ROUGHNESS"]
 
 EPS = 1e-3      #: ``Q_o = S + EPS trace(S) I``: the thickness floor of flat ellipsoids
 SAMPLES = 16    #: default samples per voxel and ray (8 on half the ellipse, each with its mirror)
+ROUGHNESS = 1.5  #: the analytic highlight widens ``S`` by ``ROUGHNESS tr(S) / (r + 2)``: a Blinn lobe's width
 
 
 def quadric(S: np.ndarray, eps: float = EPS) -> np.ndarray:
@@ -171,6 +192,97 @@ def illumination_quadrature(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shinine
     w = area * np.maximum(N @ d, 0.0)
     diff, spec = phong(N, d, L, shininess)
     return float((w * diff).sum() / w.sum()), float((w * spec).sum() / w.sum())
+
+
+def lobe_moments(cos_gamma: float) -> np.ndarray:
+    """Second moments ``(m1, m2, m3)`` over the unit sphere of the lobe ``(u.a)+ (u.b)+`` for
+    unit ``a``, ``b`` at the angle ``gamma``, in the frame (bisector of ``a`` and ``b``, their
+    difference, their normal), where the moment matrix is diagonal. ``m1 + m2 + m3`` is the
+    lobe's integral, ``2/3 (sin gamma + (pi - gamma) cos gamma)``.
+
+    In spherical coordinates about the normal, the lobe is ``sin^2(theta) (cos^2(phi) - sin^2(gamma/2))``
+    on ``|phi| < h = (pi - gamma) / 2``; the moments are products of an integral in ``theta``
+    (4/15 or 16/15) and one in ``phi``.
+
+    Examples
+    --------
+    >>> from vtex import shading
+    >>> [round(float(m), 6) for m in shading.lobe_moments(1.0)]  # a = b: (u.a)^2 on a hemisphere
+    [1.256637, 0.418879, 0.418879]
+    """
+    c = float(np.clip(cos_gamma, -1.0, 1.0))
+    g = np.arccos(c)
+    h = (np.pi - g) / 2
+    s2 = (1 - c) / 2  # sin^2(gamma / 2)
+    sin2h, sin4h = np.sin(g), -np.sin(2 * g)
+    phi_c = 3 * h / 4 + sin2h / 2 + sin4h / 16 - s2 * (h + sin2h / 2)   # int cos^2 phi (cos^2 phi - s2)
+    phi_s = h / 4 - sin4h / 16 - s2 * (h - sin2h / 2)                  # int sin^2 phi (cos^2 phi - s2)
+    phi_0 = h * c + sin2h / 2                                          # int (cos^2 phi - s2)
+    return np.array([16 / 15 * phi_c, 16 / 15 * phi_s, 4 / 15 * phi_0])
+
+
+def normal_tensor(lam) -> np.ndarray:
+    """``t_i = int u_i^2 (u^T diag(lam) u)^-1/2 dOmega`` over the unit sphere, for positive
+    `lam`: ``2 pi R_F(lam) - 2 pi / 3 lam_i R_D(lam_j, lam_k, lam_i)`` (Carlson's symmetric
+    integrals; from ``x^-1/2 = 1/2 int_0^inf (x + s)^-3/2 ds``). Their sum is
+    ``int w = 4 pi R_F``.
+
+    Examples
+    --------
+    >>> from vtex import shading
+    >>> [round(float(t) * 3 / 4, 6) for t in shading.normal_tensor([1.0, 1, 1])]  # 4 pi / 3 each
+    [3.141593, 3.141593, 3.141593]
+    """
+    from scipy.special import elliprd, elliprf
+
+    x, y, z = (float(v) for v in lam)
+    rf = elliprf(x, y, z)
+    return 2 * np.pi * rf - 2 * np.pi / 3 * np.array([x * elliprd(y, z, x), y * elliprd(z, x, y), z * elliprd(x, y, z)])
+
+
+def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0,
+                      roughness: float = ROUGHNESS) -> tuple[float, float]:
+    """``(diffuse, specular)`` of the ellipsoid `Q` seen from `d` and lit from `L` (unit, scene
+    space) in closed form: the analytic counterpart of :func:`illumination` (module notes).
+
+    Examples
+    --------
+    A sphere seen and lit from the same side: the mean of ``N.d`` over its visible normals,
+    weighted by their apparent area, is 2/3 (the closed form is exact for a sphere).
+
+    >>> import numpy as np
+    >>> from vtex import shading
+    >>> z = np.array([0, 0, 1.0])
+    >>> round(shading.illumination_sggx(np.eye(3), z, z)[0], 12)
+    0.666666666667
+    """
+    d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
+    lam, V = np.linalg.eigh(Q)
+    dl, ll = V.T @ d, V.T @ L  # eigen coordinates
+    root = np.sqrt(lam)
+    Lp, dp = root * ll, root * dl  # A^-1 L, A^-1 d
+    a = np.linalg.norm(Lp)
+    Lp, dp = Lp / a, dp / np.linalg.norm(dp)
+    c = float(Lp @ dp)
+    diffuse = 0.0
+    if c > -1 + 1e-12:
+        m = lobe_moments(c)
+        e1 = (Lp + dp) / np.linalg.norm(Lp + dp)
+        e2 = Lp - dp
+        if e2 @ e2 < 1e-20:  # a = b: the lobe is round about e1, any normal to it will do
+            e2 = np.cross(e1, [1.0, 0, 0] if abs(e1[0]) < 0.9 else [0, 1.0, 0])
+        e2 /= np.linalg.norm(e2)
+        e3 = np.cross(e1, e2)
+        g = (15 * m - 3 * m.sum()) / (8 * np.pi)  # the lobe as u^T G u, G = sum g_k e_k e_k^T
+        t = normal_tensor(lam)
+        diffuse = max(float(a * sum(gk * (t @ e ** 2) for gk, e in zip(g, (e1, e2, e3))) / np.pi), 0.0)
+    specular = 0.0
+    if np.linalg.norm(d + L) > 1e-12:
+        H = V.T @ ((d + L) / np.linalg.norm(d + L))
+        lw = lam + roughness * lam.sum() / (shininess + 2)  # S widened by the lobe
+        D = 1 / (np.pi * np.sqrt(np.prod(lw)) * np.sum(H ** 2 / lw) ** 2)
+        specular = float(2 * np.pi / (shininess + 1) * max(H @ dl, 0.0) * D / np.sqrt(np.sum(lw * dl ** 2)))
+    return diffuse, specular
 
 
 def radii(Q: np.ndarray) -> np.ndarray:
