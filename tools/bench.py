@@ -26,7 +26,8 @@ scale               the same view of a fur shell over a plane with 100, 1,000, 1
 shading             the fur-torus scene (gallery/scenes/fur_torus.toml) before and after the
                     ellipsoidal model: normal shading without volume shadows, then the ellipsoid
                     at 8, 16, 32 and 64 samples (the cost per sample and crossing is the slope),
-                    then with volume shadows; same view, side by side.
+                    then with volume shadows, then the analytic (SGGX) mode with and without
+                    them; same view, side by side.
 lod                 a distant furry plane: 1 spp with LOD against 64 spp without, and 1 spp
                     without: time and mean error per pixel against the 64 spp picture.
 
@@ -822,12 +823,15 @@ class Bench:
         runs += [(f"ellipsoid, {n} samples", dict(shading="ellipsoid", samples=n)) for n in (8, 16, 32, 64)]
         runs += [("ellipsoid, 16 samples, volume shadows (after)", dict(shading="ellipsoid", samples=16,
                                                                         volume_shadows=True))]
+        runs += [("sggx (analytic)", dict(shading="sggx")),
+                 ("sggx (analytic), volume shadows", dict(shading="sggx", volume_shadows=True))]
         rows, out = [], {}
         for name, opts in runs:
             frame = Frame(scene, size, **opts)
             t = frame.time(a.threads, a.repeat)
             out[name] = {"seconds": t["best"], "crossings": float(frame.crossings.sum()), **opts}
-            frame.save(a.save, "shading_" + name.split(",")[0] + "_" + str(opts.get("samples", "")))
+            frame.save(a.save, "shading_" + name.split(",")[0].split(" ")[0] + "_" + str(opts.get("samples", "")) +
+                       ("_shadows" if opts.get("volume_shadows") else ""))
         n = np.array([8, 16, 32, 64], float)
         ts = np.array([out[f"ellipsoid, {k} samples"]["seconds"] for k in (8, 16, 32, 64)])
         slope = np.polyfit(n, ts, 1)[0]
