@@ -33,7 +33,28 @@ def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur):
     assert err(lod) < 0.6 * err(plain)
     assert err(lod) < 0.25 * mean
     assert abs(float(lod.rgba[..., :3].mean()) - mean) < 0.12 * mean  # filtered levels shift the mean a little
+    # coarse nodes keep their children's transmittance, so the coverage is the reference's
+    assert abs(float(lod.aovs["alpha"].mean()) - float(ref.aovs["alpha"].mean())) < 0.03 * float(ref.aovs["alpha"].mean())
     assert lod.aovs["crossings"].sum() < 0.7 * plain.aovs["crossings"].sum()
+
+
+def test_coarse_nodes_keep_their_childrens_transmittance():
+    """Two dense children of eight, side by side: of the twelve columns of two children, one
+    holds both, four hold one and seven none, so the root's density is
+    -ln((7 + e^-k rho + 4 e^-k rho / 2) / 12) / k, not the mean rho / 4. A full node keeps rho."""
+    from vtex._octree import transmittance_density
+
+    rho, kappa = 0.8, 5.0
+    grid = np.zeros((2, 2, 2))
+    grid[0, 0, 0] = grid[1, 0, 0] = rho
+    tex = vtex.Texel.from_grid(grid)
+    eff = transmittance_density(tex.child, tex.level_of, tex.density, kappa)
+    expected = -np.log((7 + np.exp(-kappa * rho) + 4 * np.exp(-kappa * rho / 2)) / 12) / kappa
+    assert tex.density[0] == pytest.approx(rho / 4)
+    assert eff[0] == pytest.approx(expected, rel=1e-6) and eff[0] < tex.density[0]
+    np.testing.assert_array_equal(eff[1:], tex.density[1:])  # the leaves
+    full = vtex.Texel.from_grid(np.full((4, 4, 4), rho))
+    np.testing.assert_allclose(transmittance_density(full.child, full.level_of, full.density, kappa), full.density)
 
 
 def test_lod_zero_is_the_finest_walk(far_fur):

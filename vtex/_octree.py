@@ -177,3 +177,29 @@ def constant_fields(density: float, albedo) -> np.ndarray:
     f[4:7] = np.asarray(albedo, np.float32)  # float32 values, so that they compare equal to stored ones
     f[7:13] = ISOTROPIC
     return f
+
+
+def transmittance_density(child: np.ndarray, level_of: np.ndarray, density: np.ndarray, kappa: float) -> np.ndarray:
+    """Densities of the inner nodes that keep their children's mean transmittance, for walks
+    that stop above the leaves (LOD, coarse shadow rays).
+
+    The mean density is right for the mass but not for the light: through a node half empty
+    and half dense, the mean of ``exp(-kappa rho h)`` over rays is larger than ``exp`` of the mean
+    (Jensen), so a coarse node read with its mean density is more opaque than the voxels it
+    stands for. Here an inner node of size ``h`` gets ``-ln(T) / (kappa h)``, ``T`` the mean
+    transmittance of its twelve axis-aligned columns of two children each (children first, so
+    the correction composes down the tree). Leaves keep their density.
+    """
+    rho = np.asarray(density, np.float64).copy()
+    if kappa <= 0 or len(child) == 0:
+        return rho.astype(np.float32)
+    for k in range(int(level_of.max()) - 1, -1, -1):
+        inner = np.flatnonzero((level_of == k) & (child >= 0))
+        if len(inner) == 0:
+            continue
+        r = rho[child[inner][:, None] + np.arange(8)].reshape(-1, 2, 2, 2)  # [z][y][x]: child x + 2y + 4z
+        half = 0.5 * kappa * 2.0 ** -k
+        T = (np.exp(-half * (r[:, 0] + r[:, 1])).sum((1, 2)) + np.exp(-half * (r[:, :, 0] + r[:, :, 1])).sum((1, 2)) +
+             np.exp(-half * (r[..., 0] + r[..., 1])).sum((1, 2))) / 12
+        rho[inner] = -np.log(np.maximum(T, 1e-300)) / (2 * half)
+    return rho.astype(np.float32)

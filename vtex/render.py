@@ -20,6 +20,16 @@ MODES = {"curved": 0, "straight": 1}
 SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2}
 
 
+def _transmittance_density(tex, kappa: float) -> np.ndarray:
+    """:func:`vtex._octree.transmittance_density` of a texel for one ``kappa``, kept on the texel."""
+    from ._octree import transmittance_density
+
+    cache = tex.__dict__.setdefault("_transmittance_density", {})
+    if kappa not in cache:
+        cache[kappa] = transmittance_density(tex.child, tex.level_of, tex.density, kappa)
+    return cache[kappa]
+
+
 def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
          mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1, lod: float = 0.0, spp: int = 1,
          seed: int = 0) -> "_core.Scene":
@@ -52,15 +62,16 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
     child, dens, norm, alb, ell, roots = [], [], [], [], [], []
     offset = 0
     texel_index = {}
+    coarse = lod > 0 or volume_shadows  # walks that stop above the leaves read transmittance densities
     for shell in scene.shells:
         local = []
         for tex in shell.texels:
-            key = id(tex)
+            key = (id(tex), shell.kappa) if coarse else id(tex)
             if key not in texel_index:
                 texel_index[key] = len(roots)
                 roots.append(offset)
                 child.append(np.where(tex.child >= 0, tex.child + offset, -1))
-                dens.append(tex.density)
+                dens.append(_transmittance_density(tex, shell.kappa) if coarse else tex.density)
                 norm.append(tex.normal)
                 alb.append(tex.albedo)
                 ell.append(_shading.texel_ellipsoids(tex, mean) if shading != "normal" else
