@@ -7,6 +7,11 @@
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END]``: a scene
   file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
   renders an animation (shells with ``wind``) frame by frame.
+- ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
+  [--screenshot OUT.png] [--window WxH]``: the debugging views of :mod:`vtex.viz` (the
+  deformed cells coloured by min det J by default), seen from the scene's camera, in a window
+  when there is a display; without one, ``--screenshot`` is required (the command says so
+  rather than write a file nobody asked for).
 """
 
 from __future__ import annotations
@@ -164,6 +169,66 @@ def _render(args) -> int:
     return 0
 
 
+def _show(args) -> int:
+    from .scenefile import load_scene
+
+    # Cheap checks first: the output, the display, the view's arguments.
+    if args.screenshot is not None:
+        from .viz import _png_path
+        _png_path(args.screenshot)
+    else:
+        from .viz import has_display
+        if not has_display():
+            raise ValueError("there is no display (DISPLAY and WAYLAND_DISPLAY are unset): pass --screenshot "
+                             "OUT.png to write the view to a file")
+    if args.level is not None and args.leaves is None:
+        raise ValueError("--level goes with --leaves CELL")
+    t0 = time.perf_counter()
+    scene, options = load_scene(args.scene)
+    from . import viz
+
+    w, h = args.size or options.get("size", (512, 512))
+    total = sum(len(s.deformations) for s in scene.shells)
+    if not scene.shells:
+        raise ValueError(f"{args.scene} has no shell: there are no cells to show")
+    if args.leaves is not None and not 0 <= args.leaves < total:
+        raise ValueError(f"--leaves must be a cell of the scene, 0..{total - 1} (cells of every shell, in order, "
+                         f"as the cell_id AOV numbers them), got {args.leaves}")
+    if args.ray is not None:
+        viz._pixel(args.ray, (w, h))
+    views, notes = [], []
+    if args.cells or (args.ray is None and args.leaves is None and args.aov is None):
+        for s in scene.shells:
+            views.append(viz.cells(s))
+        folded = sum(len(set(v["cell_id"][v["folded"].astype(bool)].tolist())) for v in views)
+        notes.append(f"{total} cells, {folded} folded (det J <= 0 on the 9^3 lattice)")
+    if args.ray is not None:
+        r = viz.ray(scene, tuple(args.ray), (w, h))
+        views.append(r)
+        rec = r.record
+        notes.append(f"ray of pixel {tuple(args.ray)} of {w}x{h}: {len(rec['t'])} crossings in "
+                     f"{len(set(rec['cell'].tolist()))} cells, {int(rec['evals'].sum())} Newton evaluations, "
+                     f"largest |T(U) - ray| {float(r.path['residual'].max(initial=0)):.2e}")
+    if args.leaves is not None:
+        shell, local = viz._global_cell(scene, args.leaves)
+        views.append(viz.leaves(shell, local, args.level))
+    if args.aov is not None:
+        from .render import render
+
+        image = render(scene, w, h, threads=args.threads, **options.get("render", {}))
+        views.append(viz.aov(image, args.aov))
+        notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
+    camera = None if (args.ray is not None and not args.cells) or (args.leaves is not None and not args.cells) \
+        else scene.camera
+    for n in notes:
+        print(n)
+    path = viz.show(*views, screenshot=args.screenshot, camera=camera, window_size=args.window,
+                    title=Path(args.scene).name)
+    if path is not None:
+        print(f"wrote {path.resolve()} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -196,10 +261,33 @@ def main(argv=None) -> int:
                      help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ... (default: the "
                           "scene's [animation] frames, else one still)")
     ren.set_defaults(run=_render)
+    show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
+                                       "pixel's curved ray, a cell's octree leaves, an AOV")
+    show.add_argument("scene", help="a .toml scene file")
+    show.add_argument("--cells", action="store_true", help="the deformed cells, coloured by min det J, folds "
+                                                           "outlined (the default view)")
+    show.add_argument("--ray", type=int, nargs=2, metavar=("X", "Y"), default=None,
+                      help="the ray of pixel (X, Y) of the scene's render size (row 0 at the top): its slice "
+                           "crossings, Newton evaluations, cells and leaves")
+    show.add_argument("--leaves", type=int, metavar="CELL", default=None,
+                      help="the octree leaves of cell CELL (numbered over all shells, as the cell_id AOV)")
+    show.add_argument("--level", type=int, default=None, help="octree level for --leaves (default: the finest)")
+    show.add_argument("--aov", default=None, choices=["evals", "crossings", "cell_id", "depth", "alpha",
+                                                      "evals_per_crossing"],
+                      help="render the scene and show this AOV as a heat map beside the other views")
+    show.add_argument("--size", type=_size, default=None, help="the render size --ray and --aov refer to "
+                                                               "(default: the scene's, else 512x512)")
+    show.add_argument("--window", type=_size, default=(1024, 768), help="window or screenshot size WxH "
+                                                                       "(default 1024x768)")
+    show.add_argument("--screenshot", default=None, metavar="OUT.png",
+                      help="write the view there, off screen, instead of opening a window (required without "
+                           "a display)")
+    show.add_argument("--threads", type=int, default=None, help="worker threads for --aov (default: all cores)")
+    show.set_defaults(run=_show)
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, ImportError) as exc:
         print(f"vtex {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

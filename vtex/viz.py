@@ -182,20 +182,18 @@ def _cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, sample
             X.append(x)
             U.append(L)
             dets.append(_det(J))
-        m = len(U[0]) if not prism else None
         sizes = np.array([len(u) for u in U])
         offsets = start + np.concatenate([[0], np.cumsum(sizes)[:-1]])
         cells_here = (local[None] + offsets[:, None, None]).reshape(-1, local.shape[1])
-        conn.append(np.column_stack([np.full(len(cells_here), local.shape[1]), cells_here]))
+        conn.append(np.column_stack([np.full(len(cells_here), local.shape[1]), cells_here]).ravel())
         types.append(np.full(len(cells_here), VTK_WEDGE if prism else VTK_HEXAHEDRON, np.uint8))
         owner.append(np.repeat(members, len(local)))
         points += X
         point_U += U
         point_det += dets
         start += int(sizes.sum())
-        del m
     owner = np.concatenate(owner)
-    grid = pv.UnstructuredGrid(np.concatenate(conn).ravel(), np.concatenate(types), np.concatenate(points))
+    grid = pv.UnstructuredGrid(np.concatenate(conn), np.concatenate(types), np.concatenate(points))
     U = np.concatenate(point_U)
     for a, name in enumerate("uvw"):
         grid.point_data[name] = U[:, a]
@@ -303,10 +301,7 @@ def iso_lines(grid, count: int = 4):
     for name in "uvw":
         if name not in grid.point_data:
             raise ValueError(f"grid must carry point data u, v, w (from vtex.viz.cells or leaves), lacks {name!r}")
-    try:
-        surface = grid.extract_surface(algorithm="dataset_surface")
-    except TypeError:  # pyvista before 0.47 has a single algorithm
-        surface = grid.extract_surface()
+    surface = _surface(grid)
     parts = []
     for a, name in enumerate("uvw"):
         lo, hi = float(surface[name].min()), float(surface[name].max())
@@ -477,7 +472,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     on_ray = O + rec["t"][:, None] * D
     data = {"t": rec["t"], "cell": rec["cell"], "axis": rec["axis"], "evals": rec["evals"],
             "residual": np.linalg.norm(X - on_ray, axis=1) if K else np.zeros(0)}
-    path = pv.lines_from_points(X) if K > 1 else pv.PolyData(X if K else np.zeros((0, 3)))
+    path = _polyline(X)
     crossings = pv.PolyData(X if K else np.zeros((0, 3)))
     for name, a in data.items():
         path.point_data[name] = a
@@ -516,7 +511,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
         leaf_parts.append((T, tex, int(rec["cell"][k]), node, level, lo, k))
     for v in np.unique(visit):
         at = np.flatnonzero(visit == v)
-        line = pv.lines_from_points(rec["U"][at]) if len(at) > 1 else pv.PolyData(rec["U"][at])
+        line = _polyline(rec["U"][at])
         line.point_data["cell"] = rec["cell"][at]
         line.point_data["evals"] = rec["evals"][at]
         texel_lines.append(line)
@@ -528,6 +523,22 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
                      (texel_path, "texel_path")):
         _tag(ds, name)
     return RayView(path, crossings, straight, cells_grid, leaves_grid, texel_path, O, D, rec)
+
+
+def _surface(grid):
+    """The outer faces of an UnstructuredGrid (faces of pieces that share no points)."""
+    try:
+        return grid.extract_surface(algorithm="dataset_surface")
+    except TypeError:  # pyvista before 0.47 has a single algorithm
+        return grid.extract_surface()
+
+
+def _polyline(X: np.ndarray):
+    """One polyline cell through the points X (none for fewer than two points)."""
+    pv = _pv()
+    if len(X) < 2:
+        return pv.PolyData(X if len(X) else np.zeros((0, 3)))
+    return pv.PolyData(X, lines=np.concatenate([[len(X)], np.arange(len(X))]))
 
 
 def _visits(rec: dict, prism: np.ndarray) -> np.ndarray:
@@ -834,11 +845,19 @@ def _camera(plotter, camera, ray_view: RayView | None = None):
     plotter.reset_camera_clipping_range()
 
 
+_FONT = [1.0]  # text scale of the plotter being built: small windows get small text
+
+
 def _bar(title: str, position: int) -> dict:
     """Horizontal scalar bars stacked from the bottom of the panel."""
+    f = _FONT[0]
     return {"title": title, "vertical": False, "position_x": 0.3, "position_y": 0.03 + 0.11 * position,
-            "height": 0.06, "width": 0.62, "title_font_size": 14, "label_font_size": 12, "fmt": "%.3g",
-            "n_labels": 5}
+            "height": 0.06, "width": 0.62, "title_font_size": max(5, round(14 * f)),
+            "label_font_size": max(5, round(12 * f)), "fmt": "%.3g", "n_labels": 5 if f > 0.5 else 3}
+
+
+def _text(p, text: str):
+    p.add_text(text, position="upper_edge", font_size=max(5, round(11 * _FONT[0])), color="white")
 
 
 def _add_cells(p, grid, scalars, bars, lines):
@@ -877,7 +896,7 @@ def _add_leaves(p, grid, bars, opacity=1.0, label="octree leaves"):
 def _add_ray(p, view: RayView, bars):
     p.add_mesh(view.straight, color="#bbbbbb", line_width=2, label="straight ray")
     if view.cells.n_cells:
-        outline = view.cells.extract_surface().extract_feature_edges(feature_angle=30, manifold_edges=False)
+        outline = _surface(view.cells).extract_feature_edges(feature_angle=30, manifold_edges=False)
         p.add_mesh(outline, color="#4060ff", line_width=1, label="cells crossed")
     _add_leaves(p, view.leaves, bars, opacity=0.45, label="leaves crossed")
     if view.path.n_points > 1:
@@ -892,14 +911,14 @@ def _add_texel_volume(p, view: TexelView):
     p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, 1],
                  scalar_bar_args=_bar("density", 0))
     p.add_mesh(_pv().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
-    p.add_text("texel: volume", position="upper_edge", font_size=11, color="white")
+    _text(p, "texel: volume")
 
 
 def _add_texel_surface(p, view: TexelView):
     if view.surface.n_points:
         p.add_mesh(view.surface, color="#d08040", smooth_shading=True)
     p.add_mesh(_pv().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
-    p.add_text("texel: iso-surface", position="upper_edge", font_size=11, color="white")
+    _text(p, "texel: iso-surface")
 
 
 def _add_aov(p, grid, bars):
@@ -950,6 +969,7 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
                             "vtex.viz.cells, ray, leaves, texel or aov")
         flat.append((kind, v))
     w, h = _size(window_size)
+    _FONT[0] = min(1.0, max(0.3, h / 700))
     off_screen = (not has_display()) if off_screen is None else bool(off_screen)
     scenes = [(k, v) for k, v in flat if k not in ("aov", "texel")]
     panels = [(k, v) for k, v in flat if k in ("aov", "texel")]
@@ -970,10 +990,10 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
                 p.add_mesh(v, color="black", line_width=1, label="u, v, w iso-lines")
         _camera(p, camera, next((v for k, v in scenes if k == "ray"), None))
         if legend and p.renderer._labels:
-            p.add_legend(bcolor="#1c1e24", border=False, size=(0.3, 0.04 * len(p.renderer._labels)),
-                         loc="upper left", face="rectangle")
+            p.add_legend(bcolor="#1c1e24", border=False, loc="upper left", face="rectangle",
+                         size=(0.3 * _FONT[0] ** 0.5, 0.04 * len(p.renderer._labels)))
         if title:
-            p.add_text(title, position="upper_edge", font_size=11, color="white")
+            _text(p, title)
         col = 1
     for kind, v in panels:
         for add in ((_add_texel_volume, _add_texel_surface) if kind == "texel" else (None,)):
@@ -981,8 +1001,7 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
             p.set_background("#1c1e24")
             if add is None:
                 _add_aov(p, v, [])
-                p.add_text(_TITLES.get(str(v.field_data["aov"][0]), "aov"), position="upper_edge", font_size=11,
-                           color="white")
+                _text(p, _TITLES.get(str(v.field_data["aov"][0]), "aov"))
             else:
                 add(p, v)
                 _camera(p, None)
