@@ -13,6 +13,8 @@ MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.ren
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
+    if name == "vtex.viz":
+        pytest.importorskip("pyvista")  # an optional dependency (vtex[viz])
     module = importlib.import_module(name)
     result = doctest.testmod(module, extraglobs={"np": np}, optionflags=doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.attempted > 0, f"{name} has no docstring example"
