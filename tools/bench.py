@@ -29,6 +29,10 @@ shading             the fur-torus scene (gallery/scenes/fur_torus.toml) before a
                     then with volume shadows; same view, side by side.
 lod                 a distant furry plane: 1 spp with LOD against 64 spp without, and 1 spp
                     without: time and mean error per pixel against the 64 spp picture.
+viz                 vtex.viz views of a 10,000-cell shell (100 x 100 cells over a wavy terrain),
+                    trilinear and tricubic: building the cells dataset (det J on the 9^3 fold
+                    lattice of every cell) and its 1024x768 off-screen screenshot, then a pixel's
+                    ray view and one cell's leaves.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -58,7 +62,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "viz")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -872,6 +876,47 @@ class Bench:
         rows.append(("64 spp / (1 spp + LOD 1)", f"{ratio:8.1f}x time"))
         self.out["lod"] = out
         table(f"lod: a distant furry plane, ellipsoid shading, {size}x{size}   [{self.reproduce('lod')}]", rows)
+
+    # -- 10 -----------------------------------------------------------------------------------
+    def viz(self):
+        try:
+            from vtex import viz
+        except ImportError as exc:
+            print(f"\nviz: skipped ({exc})")
+            return
+        a = self.args
+        n = 30 if a.quick else 100
+        fur = vtex.author.strands(vtex.author.tuft(count=40, seed=1, spread=0.4), radius=0.02, resolution=32)
+        g = np.linspace(-2, 2, n + 1)
+        X, Y = np.meshgrid(g, g, indexing="ij")
+        terrain = vtex.surfaces.heightfield(0.15 * np.sin(2 * X) * np.cos(3 * Y), size=4)
+        camera = vtex.Camera(eye=(4.5, -5.0, 4.0), target=(0, 0, 0), fov=35)
+        rows, out = [], {}
+        for kind in ("trilinear", "tricubic"):
+            t0 = time.perf_counter()
+            shell = vtex.Shell.from_surface(terrain, 0.12, fur, kind=kind)
+            built = time.perf_counter() - t0
+            holder = {}
+            t_cells = timed(lambda: holder.__setitem__("grid", viz.cells(shell)), a.repeat)
+            grid = holder["grid"]
+            t_shot = timed(lambda: viz.plot(grid, camera=camera, window_size=(1024, 768)), a.repeat)
+            scene = vtex.Scene(camera=camera, shells=[shell], lights=[vtex.DirectionalLight()])
+            t_ray = timed(lambda: viz.ray(scene, (512, 384), (1024, 768)), a.repeat)
+            t_leaves = timed(lambda: viz.leaves(shell, len(shell.deformations) // 2), a.repeat)
+            total = t_cells["best"] + t_shot["best"]
+            out[kind] = {"cells": len(shell.deformations), "shell_build_seconds": built,
+                         "cells_dataset_seconds": t_cells["best"], "screenshot_seconds": t_shot["best"],
+                         "view_seconds": total, "ray_seconds": t_ray["best"], "leaves_seconds": t_leaves["best"],
+                         "output_cells": grid.n_cells, "output_points": grid.n_points}
+            rows += [(f"{kind}: {len(shell.deformations):,} cells", f"{fmt_s(total)}   = dataset {fmt_s(t_cells['best']).strip()} "
+                      f"({grid.n_cells:,} VTK cells, {grid.n_points:,} points) + 1024x768 screenshot "
+                      f"{fmt_s(t_shot['best']).strip()}" + mark(total < 5.0)),
+                     ("  ray view, leaves view", f"{fmt_s(t_ray['best'])}   (pixel (512, 384): pack + trace + cells + "
+                      f"leaves); one cell's leaves {fmt_s(t_leaves['best']).strip()}"),
+                     ("  (shell build)", f"{fmt_s(built)}   Shell.from_surface with its fold check, not included")]
+        self.out["viz"] = out
+        table(f"viz: a {n * n:,}-cell shell over a terrain, off screen (target: a view in under 5 s)   "
+              f"[{self.reproduce('viz')}]", rows)
 
 
 def run_child(code: str) -> tuple[dict | None, str | None]:

@@ -163,9 +163,10 @@ def _cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, sample
     from vtk import VTK_HEXAHEDRON, VTK_WEDGE
 
     dmin, dmax = _det_range(deformations, samples)
+    curved = sum(_curved(T) for T in deformations)
     pieces = {}  # (is prism, n) -> cells of that tessellation
     for c, T in enumerate(deformations):
-        n = (resolution or 4) if _curved(T) else (resolution or 1)
+        n = (resolution or _default_pieces(curved)) if _curved(T) else (resolution or 1)
         pieces.setdefault((isinstance(T, Prism), n), []).append(c)
     points, conn, types, owner, point_U, point_det = [], [], [], [], [], []
     start = 0
@@ -207,6 +208,18 @@ def _cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, sample
     return _tag(grid, "cells")
 
 
+PIECES_BUDGET = 100_000  # pieces of curved cells by default: a 10,000-cell view stays interactive
+
+
+def _default_pieces(curved: int) -> int:
+    """Pieces per axis of a curved cell by default: 4, fewer when `curved` cells of 4^3 pieces
+    would pass PIECES_BUDGET (2 for 10,000 cells), at least 2 so that curvature shows."""
+    n = 4
+    while n > 2 and curved * n ** 3 > PIECES_BUDGET:
+        n -= 1
+    return n
+
+
 def _check_shell(shell, name="shell") -> Shell:
     if not isinstance(shell, Shell):
         raise TypeError(f"{name} must be a vtex.Shell, got {type(shell).__name__}")
@@ -225,13 +238,15 @@ def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=N
     become ``n^3`` hexahedra over an ``(n + 1)^3`` lattice, prisms ``n^3`` wedges over the
     triangle's barycentric lattice times ``n + 1`` heights. Affine, trilinear and prism cells
     are exact with ``n = 1`` (VTK interpolates their corners the same way); curved kinds
-    (tricubic, twist, bend, taper) default to ``n = 4``, enough to show how they bend.
+    (tricubic, twist, bend, taper) default to ``n = 4``, enough to show how they bend, or to 3
+    or 2 when a shell has so many curved cells that ``4^3`` pieces each would pass 100,000
+    (``n = 2`` for 10,000 cells).
 
     Parameters
     ----------
     shell : Shell
     resolution : int, optional
-        ``n`` for every cell (1 to 32); by default 1 for straight kinds, 4 for curved ones.
+        ``n`` for every cell (1 to 32); by default 1 for straight kinds, 2 to 4 for curved ones.
     samples : int
         Lattice of the fold check: ``det J`` is sampled on the ``(samples + 1)^3`` lattice of
         :meth:`vtex.deform.Deformation.min_det` (prisms: its barycentric lattice), as
