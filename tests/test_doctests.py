@@ -8,11 +8,13 @@ import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
            "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
-           "vtex.shading"]
+           "vtex.shading", "vtex.viz"]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
+    if name == "vtex.viz":
+        pytest.importorskip("pyvista")  # an optional dependency (vtex[viz])
     module = importlib.import_module(name)
     result = doctest.testmod(module, extraglobs={"np": np}, optionflags=doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.attempted > 0, f"{name} has no docstring example"
