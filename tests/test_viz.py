@@ -217,6 +217,19 @@ def test_explicit_ray_and_argument_errors(good_scene):
         viz.cells(good_scene.shells[0], which=[999])
 
 
+def test_a_ray_that_misses_shows_the_straight_ray_across_the_scene(good_scene):
+    """Nothing crossed: no path, and the straight ray is drawn as long as the scene is far."""
+    O = np.array(good_scene.camera.eye, float)
+    lo, hi = good_scene.shells[0].bounds()
+    away = O - 0.5 * (lo + hi)  # pointing away from the shells: nothing to cross
+    view = viz.ray(good_scene, origin=O, direction=away)
+    assert view.path.n_points == 0 and view.cells.n_cells == 0 and view.leaves.n_cells == 0
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    far = np.max(np.linalg.norm(corners - O, axis=1))
+    assert np.linalg.norm(view.straight.points[-1] - O) == pytest.approx(far, rel=1e-6)
+    np.testing.assert_allclose(view.straight.points[0], O, atol=1e-6)
+
+
 # -- leaves, texels, AOVs -------------------------------------------------------------------
 def test_leaves_cover_the_texel_with_its_mean_density(sphere32, rng):
     T = deform.Affine(np.diag([2.0, 1.0, 0.5]) + rng.uniform(-0.1, 0.1, (3, 3)), [1, 2, 3])

@@ -492,15 +492,15 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     for name, a in data.items():
         path.point_data[name] = a
         crossings.point_data[name] = a
-    # The straight ray over the traced range (to the far side of the shells when nothing was crossed).
+    # The straight ray over the traced range (as long as the scene is far when nothing was crossed).
     if K:
         t0, t1 = rec["t"].min(), rec["t"].max()
         pad = 0.25 * max(t1 - t0, 1e-3 * (1 + t1))
         t0, t1 = max(t0 - pad, 0.0), t1 + pad
     else:
-        corners = np.array([[b[i][0], b[j][1], b[k][2]] for b in [_scene_bounds(scene)]
-                            for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        t0, t1 = 0.0, max(float(np.max((corners - O) @ D)), 1e-6)
+        b = _scene_bounds(scene)  # (3, 2): axis, then low and high
+        corners = np.array([[b[0][i], b[1][j], b[2][k]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        t0, t1 = 0.0, float(np.max(np.linalg.norm(corners - O, axis=1)))  # as long as the scene is far
     straight = pv.Line(O + t0 * D, O + t1 * D)
     # Cells crossed, and per segment the octree leaf it lies in.
     prism = np.array([isinstance(_global_cell(scene, int(c))[0].deformations[_global_cell(scene, int(c))[1]], Prism)
@@ -924,7 +924,7 @@ def _add_ray(p, view: RayView, bars):
 
 def _add_texel_volume(p, view: TexelView):
     p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, 1],
-                 scalar_bar_args=_bar("density", 0))
+                 scalar_bar_args=_bar("texel density", 0))  # not the leaves' bar of another panel
     p.add_mesh(_pv().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
     _text(p, "texel: volume")
 
@@ -944,7 +944,9 @@ def _add_aov(p, grid, bars):
     kw = {"cmap": "inferno", "clim": [0, max(top, 1e-9)], "above_color": "white"}
     if name == "cell_id":  # categorical: a colour per cell, the background below the range
         kw = {"cmap": "tab20", "clim": [0, max(float(d.max()), 1.0)], "below_color": "black"}
-    p.add_mesh(grid, scalars=name, scalar_bar_args=_bar(_TITLES.get(name, name), len(bars)), lighting=False, **kw)
+    # Its own title: pyvista merges scalar bars of one title across panels (the ray's evaluations).
+    p.add_mesh(grid, scalars=name, scalar_bar_args=_bar(_TITLES.get(name, name) + " per pixel", len(bars)),
+               lighting=False, **kw)
     bars.append(name)
     p.view_xy()
     p.enable_parallel_projection()
