@@ -6,7 +6,7 @@ Grass over a terrain with a dimple, a bowl much tighter than the grass is tall. 
 bottom of a concave bowl along its normals by more than its radius of curvature turns the
 cells inside out: ``det J <= 0``, the map is no longer bijective, and the renderer cannot
 make sense of them. ``Shell.from_surface`` refuses such a shell; here we build it anyway,
-knowingly, see how it renders, find the folded cells with :mod:`vtex.viz`, look at a ray and
+knowingly (``folds="ignore"``), see how it renders, find the folded cells with :mod:`vtex.viz`, look at a ray and
 at the octree leaves through one of them, and fix it with ``folds="clamp"``.
 
 Writes ``debug_render.png`` (the folded shell, its evaluations and cell ids), ``debug_cells.png``
@@ -49,10 +49,8 @@ except vtex.mapping.FoldError as exc:
     print("from_surface refused the shell:", str(exc)[:300], "...")
 
 # %%
-# Built knowingly without the check: the same cells, through the mapping's building blocks.
-top, _ = vtex.mapping.offset(terrain, height)
-cells, neighbours = vtex.mapping.shell_cells(terrain, top, "tricubic")
-folded_shell = vtex.Shell(cells, blades, check=False, neighbors=neighbours, kappa=120)
+# Built knowingly with folds="ignore": the same cells, folds and all.
+folded_shell = vtex.Shell.from_surface(terrain, height, blades, kind="tricubic", folds="ignore", kappa=120)
 camera = vtex.Camera(eye=(2.4, -2.6, 2.3), target=(0, 0, -0.1), fov=36)
 lights = [vtex.DirectionalLight((-0.4, 0.6, -1.0)), vtex.PointLight((2, -2, 3), intensity=0.3)]
 scene = vtex.Scene(camera=camera, shells=[folded_shell], meshes=[folded_shell.base_mesh()], lights=lights)
@@ -73,8 +71,8 @@ grid = viz.cells(folded_shell)
 flags = np.asarray(grid["folded"], bool)
 bad = np.unique(grid["cell_id"][flags])
 worst = bad[np.argmin([folded_shell.deformations[c].min_det()[0] for c in bad])]
-print(f"{len(bad)} folded cells of {len(cells)}: {bad.tolist()}; the worst, cell {worst}, has min det J "
-      f"{folded_shell.deformations[worst].min_det()[0]:.3g}")
+print(f"{len(bad)} folded cells of {len(folded_shell.deformations)}: {bad.tolist()}; the worst, cell {worst}, "
+      f"has min det J {folded_shell.deformations[worst].min_det()[0]:.3g}")
 viz.plot(grid, camera=camera, window_size=(800, 600), title="min det J: folded cells outlined",
          screenshot=out / "debug_cells.png")
 

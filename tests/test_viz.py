@@ -370,6 +370,52 @@ def scene_file(tmp_path, sphere32):
     return path
 
 
+def test_folds_ignore_keeps_the_folded_cells_for_the_views():
+    """from_surface(folds="ignore") builds the cells the fold check refuses, unchanged: the same
+    maps as the building blocks give, and the views flag exactly the cells the FoldError names."""
+    x = np.linspace(-1, 1, 13)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    grid = vtex.surfaces.heightfield(-0.35 * np.exp(-(X ** 2 + Y ** 2) / 0.1), size=2)
+    tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.35), 16)
+    with pytest.raises(vtex.mapping.FoldError) as refused:
+        vtex.Shell.from_surface(grid, 0.45, tex, kind="tricubic")
+    kept = vtex.Shell.from_surface(grid, 0.45, tex, kind="tricubic", folds="ignore")
+    for a, b in zip(kept.deformations, dimple(0.45).deformations):
+        np.testing.assert_array_equal(a.params, b.params)
+    cells = viz.cells(kept, samples=6)  # the lattice of the shell's fold check
+    flagged = np.unique(cells["cell_id"][cells["folded"]])
+    named = sorted(c for c, _, _ in refused.value.cells)  # the first 50 folded cells
+    assert f"{len(flagged)} cell(s) of the shell fold" in str(refused.value) and len(flagged) > 0
+    assert flagged.tolist()[:len(named)] == named
+
+
+FOLDED_TORUS = """
+[camera]
+eye = [0, -4, 3]
+target = [0, 0, 0]
+[texels.ball]
+file = "ball.vtex"
+[[shells]]
+surface = { type = "torus", major = 1.0, minor = 0.35, cells = [24, 8] }
+height = 0.9
+folds = "ignore"
+texels = ["ball"]
+"""
+
+
+def test_show_looks_at_a_folded_scene_file(tmp_path, sphere32, capsys):
+    sphere32.save(tmp_path / "ball.vtex")
+    path = tmp_path / "torus.toml"
+    path.write_text(FOLDED_TORUS)
+    out = tmp_path / "folds.png"
+    assert main(["show", str(path), "--cells", "--screenshot", str(out), "--window", "200x150"]) == 0
+    printed = capsys.readouterr().out
+    assert "0 folded" not in printed and "folded" in printed and out.exists()
+    path.write_text(FOLDED_TORUS.replace('folds = "ignore"\n', ""))
+    assert main(["show", str(path), "--cells", "--screenshot", str(out)]) == 2
+    assert "fold" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_show_writes_a_screenshot(scene_file, tmp_path, capsys):
     out = tmp_path / "view.png"

@@ -34,7 +34,7 @@ from .texel import Texel
 __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "Wind"]
 
 KINDS = ("trilinear", "tricubic", "prism")
-FOLDS = ("raise", "clamp")
+FOLDS = ("raise", "clamp", "ignore")
 
 
 class FoldError(ValueError):
@@ -240,7 +240,9 @@ def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str
 
     ``folds="raise"`` raises :class:`FoldError` naming the folded cells, their smallest
     ``det J`` and the fraction of the height at which each stops folding; ``"clamp"`` lowers
-    the heights of the vertices of folded cells to that fraction (times 0.95) and checks again.
+    the heights of the vertices of folded cells to that fraction (times 0.95) and checks again;
+    ``"ignore"`` keeps the cells as they are, folds and all, to look at them with
+    :mod:`vtex.viz` (renders through folded cells are wrong).
     """
     if kind not in KINDS[:2]:
         raise ValueError(f"kind must be one of {KINDS[:2]} over a quad grid, got {kind!r}")
@@ -273,7 +275,10 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
     cells, top)``, the fraction of the height at which each stops folding), or, with
     ``folds="clamp"``, the heights at their ``corners(c)`` are lowered to just under that
     fraction (``even_out`` then evens wrapped copies) and the check runs again, six times at
-    most. Returns ``(cells, neighbours, top, h)``."""
+    most; ``folds="ignore"`` skips the check. Returns ``(cells, neighbours, top, h)``."""
+    if folds == "ignore":
+        cells, nb, top = make(h)
+        return cells, nb, top, h
     for attempt in range(6):
         cells, nb, top = make(h)
         dets = _min_dets(cells, samples)

@@ -341,9 +341,10 @@ class Shell:
             piece of a periodic texel and turning it would cut strands at triangle edges).
         density_scale : float, array or callable, optional
             Per-vertex factor on `kappa`; a cell takes the mean of its corners.
-        folds : {"raise", "clamp"}
+        folds : {"raise", "clamp", "ignore"}
             What to do when a height folds a cell: raise :class:`vtex.mapping.FoldError`
-            (which cells, and how far their height may go), or lower the height there.
+            (which cells, and how far their height may go), lower the height there, or keep the
+            folded cells (to find them with :mod:`vtex.viz`; renders through them are wrong).
         motion : callable, optional
             ``motion(time, points) -> comb`` added to `comb` at each time, such as
             :class:`vtex.mapping.Wind`; :meth:`at` poses the shell (the shell returned is

@@ -177,7 +177,7 @@ TABLES = {
                "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
                "density_scale": _per_vertex,
                "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
-               "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp"}),
+               "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp", "ignore"}),
                "base_color": _vec, "wind": dict},
     "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
                "tiles": lambda v: _int(v, 1, 1024), "color": _vec, "specular": lambda v: _num(v, low=0),

@@ -887,8 +887,8 @@ def _add_cells(p, grid, scalars, bars, lines):
         kw = {"cmap": "viridis"}
     straight = not np.any(grid.celltypes == 12) or grid.n_cells < 2000
     p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(straight), edge_color="#333333", line_width=1,
-               scalar_bar_args=_bar(_TITLES.get(scalars, scalars), len(bars)), label=f"cells ({_TITLES.get(scalars, scalars)})",
-               **kw)
+               scalar_bar_args=_bar(_TITLES.get(scalars, scalars), len(bars)),
+               label=f"cells ({_TITLES.get(scalars, scalars)})", **kw)
     bars.append(scalars)
     folded = np.asarray(grid["folded"], bool)
     if folded.any():
