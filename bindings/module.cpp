@@ -43,6 +43,15 @@ void check_rows(size_t a, size_t b, const char *what) {
 
 inline Vec3 row(const double *p, size_t i) { return {p[3 * i], p[3 * i + 1], p[3 * i + 2]}; }
 
+// A direction argument, normalised; a zero or non-finite vector is refused by name.
+inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
+    Vec3 v = row(p, 0);
+    double n = norm(v);
+    if (!(n > 0 && std::isfinite(n)))
+        throw std::invalid_argument(std::string(fn) + ": " + name + " must be a nonzero, finite direction");
+    return (1 / n) * v;
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
@@ -269,7 +278,7 @@ NB_MODULE(_core, m) {
         for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) M.m[r][c] = Q.data()[3 * r + c];
         Vec3 N[kMaxEllipseSamples];
-        int n = visible_normals(M, normalize(row(d.data(), 0)), half_disc_pattern(samples / 2), N);
+        int n = visible_normals(M, direction_arg(d.data(), "visible_normals", "d"), half_disc_pattern(samples / 2), N);
         std::vector<double> out;
         for (int k = 0; k < n; ++k) out.insert(out.end(), {N[k].x, N[k].y, N[k].z});
         return out;
@@ -280,10 +289,10 @@ NB_MODULE(_core, m) {
         for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) M.m[r][c] = Q.data()[3 * r + c];
         SggxView v;
-        if (!sggx_view(M, normalize(row(d.data(), 0)), v))
+        if (!sggx_view(M, direction_arg(d.data(), "illumination_sggx", "d"), v))
             throw std::invalid_argument("illumination_sggx: Q must be positive definite");
         double diffuse, specular;
-        sggx_terms(v, normalize(row(L.data(), 0)), shininess, diffuse, specular);
+        sggx_terms(v, direction_arg(L.data(), "illumination_sggx", "L"), shininess, diffuse, specular);
         return nb::make_tuple(diffuse, specular);
     }, "Q"_a.noconvert(), "d"_a.noconvert(), "L"_a.noconvert(), "shininess"_a);
 

@@ -130,7 +130,9 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3
             diff += nl;
             if (ks > 0) spec += std::pow(std::max(0.0, dot(N[k], H)), shininess);
         }
-        if (diff <= 0) continue;  // no normal faces this light
+        // No normal faces this light (the closed form's truncated diffuse can clamp to 0 while its
+        // highlight is still lit, so both are asked).
+        if (diff <= 0 && spec <= 0) continue;
         double vis = vis_given ? vis_given[li] : work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
         if (vis <= 0) continue;
         c = c + (vis * diff / n) * (albedo * l.color) + (vis * (ks * spec) / n) * l.color;

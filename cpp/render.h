@@ -24,7 +24,8 @@ enum class RayMode : int32_t { Curved = 0, Straight = 1 };
 
 // How voxels are lit: Phong with the voxel's normal carried by J^-T (paper section 3), with
 // isotropic occlusion; or the ellipsoidal model of section 4 (Phong averaged over the visible
-// normals of the deformed ellipsoid) with anisotropic occlusion.
+// normals of the deformed ellipsoid) with anisotropic occlusion, its normals sampled
+// (Ellipsoid) or their mean in closed form, read as an SGGX distribution (Sggx).
 enum class ShadeMode : int32_t { Normal = 0, Ellipsoid = 1, Sggx = 2 };
 
 struct Cell {

@@ -57,6 +57,21 @@ def test_coarse_nodes_keep_their_childrens_transmittance():
     np.testing.assert_allclose(transmittance_density(full.child, full.level_of, full.density, kappa), full.density)
 
 
+def test_transmittance_densities_of_opaque_nodes_do_not_underflow():
+    """Seven dense children of eight at kappa 3000: every column's transmittance underflows a
+    double, yet the three columns through the empty child see half the depth, so the root keeps
+    (k rho / 2 - ln(1/4 + 3/4 e^-(k rho / 2))) / k, about rho / 2, not the cap of a clamped T."""
+    from vtex._octree import transmittance_density
+
+    rho, kappa = 1.0, 3000.0
+    grid = np.full((2, 2, 2), rho)
+    grid[0, 0, 0] = 0
+    tex = vtex.Texel.from_grid(grid)
+    eff = transmittance_density(tex.child, tex.level_of, tex.density, kappa)
+    half = kappa * rho / 2
+    assert eff[0] == pytest.approx((half - np.log(0.25 + 0.75 * np.exp(-half))) / kappa, rel=1e-6)
+
+
 def test_lod_zero_is_the_finest_walk(far_fur):
     np.testing.assert_array_equal(vtex.render(far_fur, 48, 32).rgba, vtex.render(far_fur, 48, 32, lod=0.0).rgba)
 

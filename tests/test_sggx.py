@@ -91,6 +91,18 @@ def test_analytic_mode_against_quadrature_and_against_the_sampled_mode(rng):
         assert gap[0] < 0.006 and gap[1] < 0.3 * values[1]
 
 
+def test_the_highlight_holds_on_cases_it_was_not_fitted_on():
+    """shading.ROUGHNESS was fitted on the cases above (the fixture's seed); on forty others the
+    highlight keeps within 30 % of its mean value, as there."""
+    rng = np.random.default_rng(7)
+    for r in (16.0, 64.0):
+        cases = list(random_cases(rng))
+        ref = np.array([sh.illumination_quadrature(Q, d, L, r, 300, 600)[1] for Q, d, L in cases])
+        analytic = np.array([sh.illumination_sggx(Q, d, L, r)[1] for Q, d, L in cases])
+        print(f"r={r:3.0f}: held-out highlight mean error {np.abs(analytic - ref).mean():.4f} of mean {ref.mean():.4f}")
+        assert np.abs(analytic - ref).mean() < 0.3 * ref.mean()
+
+
 def test_the_core_closed_forms_are_the_reference(rng):
     for _ in range(200):
         Q, d, L = sh.scene_quadric(random_quadric(rng, 4.0), np.linalg.inv(random_jacobian(rng))), unit(rng), unit(rng)
@@ -99,6 +111,24 @@ def test_the_core_closed_forms_are_the_reference(rng):
                                        rtol=1e-10, atol=1e-14)
     with pytest.raises(ValueError, match="positive definite"):
         _core.illumination_sggx(np.diag([1.0, 1.0, 0.0]), np.array([0, 0, 1.0]), np.array([0, 0, 1.0]), 32.0)
+
+
+def test_bad_quadrics_and_directions_are_refused_by_name():
+    z = np.array([0, 0, 1.0])
+    for bad in (np.diag([1.0, 1.0, -0.5]), np.diag([1.0, 1.0, 0.0])):
+        with pytest.raises(ValueError, match="Q must be positive definite"):
+            sh.illumination_sggx(bad, z, z)
+    with pytest.raises(ValueError, match="Q must be a symmetric"):
+        sh.illumination_sggx(np.array([[1.0, 0.5, 0], [0, 1, 0], [0, 0, 1]]), z, z)
+    with pytest.raises(ValueError, match="lam must be three positive"):
+        sh.normal_tensor([-1.0, 1, 1])
+    for name, args in (("d", (np.zeros(3), z)), ("L", (z, np.zeros(3)))):
+        with pytest.raises(ValueError, match=f"^{name} must be a nonzero"):
+            sh.illumination_sggx(np.eye(3), *args)
+        with pytest.raises(ValueError, match=f": {name} must be a nonzero"):
+            _core.illumination_sggx(np.eye(3), *args, 32.0)
+    with pytest.raises(ValueError, match="d must be a nonzero"):
+        _core.visible_normals(np.eye(3), np.zeros(3), 16)
 
 
 def test_the_analytic_fibre_highlight_lies_on_the_kajiya_kay_cone():

@@ -830,10 +830,16 @@ class Bench:
         runs += [("sggx (analytic)", dict(shading="sggx")),
                  ("sggx (analytic), volume shadows", dict(shading="sggx", volume_shadows=True))]
         rows, out = [], {}
+        frames = {name: Frame(scene, size, **opts).render(a.threads) for name, opts in runs}  # packed and warm
+        times = {name: [] for name, _ in runs}
+        for _ in range(a.repeat):  # round robin, so that a slow spell of the machine slows every run alike
+            for name, frame in frames.items():
+                t0 = time.perf_counter()
+                frame.render(a.threads)
+                times[name].append(time.perf_counter() - t0)
         for name, opts in runs:
-            frame = Frame(scene, size, **opts)
-            t = frame.time(a.threads, a.repeat)
-            out[name] = {"seconds": t["best"], "crossings": float(frame.crossings.sum()), **opts}
+            frame = frames[name]
+            out[name] = {"seconds": min(times[name]), "crossings": float(frame.crossings.sum()), **opts}
             frame.save(a.save, "shading_" + name.split(",")[0].split(" ")[0] + "_" + str(opts.get("samples", "")) +
                        ("_shadows" if opts.get("volume_shadows") else ""))
         n = np.array([8, 16, 32, 64], float)

@@ -199,7 +199,8 @@ def transmittance_density(child: np.ndarray, level_of: np.ndarray, density: np.n
             continue
         r = rho[child[inner][:, None] + np.arange(8)].reshape(-1, 2, 2, 2)  # [z][y][x]: child x + 2y + 4z
         half = 0.5 * kappa * 2.0 ** -k
-        T = (np.exp(-half * (r[:, 0] + r[:, 1])).sum((1, 2)) + np.exp(-half * (r[:, :, 0] + r[:, :, 1])).sum((1, 2)) +
-             np.exp(-half * (r[..., 0] + r[..., 1])).sum((1, 2))) / 12
-        rho[inner] = -np.log(np.maximum(T, 1e-300)) / (2 * half)
+        depth = half * np.concatenate([(r[:, 0] + r[:, 1]).reshape(-1, 4), (r[:, :, 0] + r[:, :, 1]).reshape(-1, 4),
+                                       (r[..., 0] + r[..., 1]).reshape(-1, 4)], axis=1)  # the 12 columns
+        least = depth.min(axis=1)  # -ln(mean exp(-depth)) shifted by the least depth, so no column underflows
+        rho[inner] = (least - np.log(np.exp(-(depth - least[:, None])).mean(axis=1))) / (2 * half)
     return rho.astype(np.float32)

@@ -65,13 +65,15 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
     coarse = lod > 0 or volume_shadows  # walks that stop above the leaves read transmittance densities
     for shell in scene.shells:
         local = []
+        # One tree per texel and shell serves cells of different density_scale: correct it for their mean kappa.
+        kappa = shell.kappa * (1.0 if shell.density_scale is None else float(np.mean(shell.density_scale)))
         for tex in shell.texels:
-            key = (id(tex), shell.kappa) if coarse else id(tex)
+            key = (id(tex), kappa) if coarse else id(tex)
             if key not in texel_index:
                 texel_index[key] = len(roots)
                 roots.append(offset)
                 child.append(np.where(tex.child >= 0, tex.child + offset, -1))
-                dens.append(_transmittance_density(tex, shell.kappa) if coarse else tex.density)
+                dens.append(_transmittance_density(tex, kappa) if coarse else tex.density)
                 norm.append(tex.normal)
                 alb.append(tex.albedo)
                 ell.append(_shading.texel_ellipsoids(tex, mean) if shading != "normal" else
@@ -138,8 +140,8 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         along the ray (fur is more transparent along its strands than across them).
         ``"sggx"``: the same ellipsoids, occlusion and shadows, with the sampled mean replaced
         by closed forms (the SGGX microflake form, :func:`vtex.shading.illumination_sggx`):
-        no samples, and its error against the paper's integral is smaller than that of 16
-        samples (``docs/core.md``).
+        no samples; against the paper's integral its diffuse term errs about a third as much as
+        16 samples do, its highlight by about a quarter of the highlight's mean (``docs/core.md``).
     samples : int
         Visible normals per voxel and ray for ``shading="ellipsoid"`` (even: half the apparent
         ellipse is sampled, each sample with its mirror).

@@ -236,6 +236,8 @@ def normal_tensor(lam) -> np.ndarray:
     from scipy.special import elliprd, elliprf
 
     x, y, z = (float(v) for v in lam)
+    if not min(x, y, z) > 0:
+        raise ValueError(f"lam must be three positive eigenvalues of a quadric, got {[x, y, z]}")
     rf = elliprf(x, y, z)
     return 2 * np.pi * rf - 2 * np.pi / 3 * np.array([x * elliprd(y, z, x), y * elliprd(z, x, y), z * elliprd(x, y, z)])
 
@@ -256,8 +258,13 @@ def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: fl
     >>> round(shading.illumination_sggx(np.eye(3), z, z)[0], 12)
     0.666666666667
     """
-    d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
+    d, L = _direction(d, "d"), _direction(L, "L")
+    Q = np.asarray(Q, np.float64)
+    if Q.shape != (3, 3) or not np.allclose(Q, Q.T, rtol=1e-9, atol=0):
+        raise ValueError(f"Q must be a symmetric 3x3 matrix, got {Q.tolist()}; build it with shading.quadric")
     lam, V = np.linalg.eigh(Q)
+    if not lam[0] > 0:
+        raise ValueError(f"Q must be positive definite, got eigenvalues {lam.tolist()}; build it with shading.quadric")
     dl, ll = V.T @ d, V.T @ L  # eigen coordinates
     root = np.sqrt(lam)
     Lp, dp = root * ll, root * dl  # A^-1 L, A^-1 d
@@ -283,6 +290,14 @@ def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: fl
         D = 1 / (np.pi * np.sqrt(np.prod(lw)) * np.sum(H ** 2 / lw) ** 2)
         specular = float(2 * np.pi / (shininess + 1) * max(H @ dl, 0.0) * D / np.sqrt(np.sum(lw * dl ** 2)))
     return diffuse, specular
+
+
+def _direction(v, name: str) -> np.ndarray:
+    v = np.asarray(v, np.float64)
+    n = np.linalg.norm(v) if v.shape == (3,) else 0.0
+    if not (np.isfinite(n) and n > 0):
+        raise ValueError(f"{name} must be a nonzero 3-vector (a direction), got {v.tolist()}")
+    return v / n
 
 
 def radii(Q: np.ndarray) -> np.ndarray:
