@@ -12,6 +12,7 @@ pytest tests/test_viz.py`` rewrites them.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -379,13 +380,16 @@ def test_folds_ignore_keeps_the_folded_cells_for_the_views():
     tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.35), 16)
     with pytest.raises(vtex.mapping.FoldError) as refused:
         vtex.Shell.from_surface(grid, 0.45, tex, kind="tricubic")
-    kept = vtex.Shell.from_surface(grid, 0.45, tex, kind="tricubic", folds="ignore")
+    with pytest.warns(vtex.mapping.FoldWarning, match=r"keeps (\d+) folded cell") as warned:
+        kept = vtex.Shell.from_surface(grid, 0.45, tex, kind="tricubic", folds="ignore")
+    assert warned[0].filename == __file__  # the warning points at the caller's line
     for a, b in zip(kept.deformations, dimple(0.45).deformations):
         np.testing.assert_array_equal(a.params, b.params)
     cells = viz.cells(kept, samples=6)  # the lattice of the shell's fold check
     flagged = np.unique(cells["cell_id"][cells["folded"]])
     named = sorted(c for c, _, _ in refused.value.cells)  # the first 50 folded cells
     assert f"{len(flagged)} cell(s) of the shell fold" in str(refused.value) and len(flagged) > 0
+    assert f"keeps {len(flagged)} folded cell(s)" in str(warned[0].message)
     assert flagged.tolist()[:len(named)] == named
 
 
@@ -408,12 +412,14 @@ def test_show_looks_at_a_folded_scene_file(tmp_path, sphere32, capsys):
     path = tmp_path / "torus.toml"
     path.write_text(FOLDED_TORUS)
     out = tmp_path / "folds.png"
-    assert main(["show", str(path), "--cells", "--screenshot", str(out), "--window", "200x150"]) == 0
-    printed = capsys.readouterr().out
-    assert "0 folded" not in printed and "folded" in printed and out.exists()
+    with pytest.warns(vtex.mapping.FoldWarning):
+        assert main(["show", str(path), "--cells", "--screenshot", str(out), "--window", "200x150"]) == 0
+    shown = int(re.search(r"(\d+) folded", capsys.readouterr().out).group(1))
+    assert out.exists()
     path.write_text(FOLDED_TORUS.replace('folds = "ignore"\n', ""))
     assert main(["show", str(path), "--cells", "--screenshot", str(out)]) == 2
-    assert "fold" in capsys.readouterr().err
+    refused = int(re.search(r"(\d+) cell\(s\) of the shell fold", capsys.readouterr().err).group(1))
+    assert shown >= refused > 0  # show's 9^3 lattice finds at least the folds of the check's 7^3
 
 
 @pytest.mark.slow

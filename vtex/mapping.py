@@ -22,6 +22,7 @@ never rendered silently. A motion such as :class:`Wind` poses the shell at any t
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,10 +32,14 @@ from .deform import Prism, Tricubic, Trilinear
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
-__all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "Wind"]
+__all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "Wind"]
 
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")
+
+
+class FoldWarning(UserWarning):
+    """A shell built with ``folds="ignore"`` keeps cells that fold."""
 
 
 class FoldError(ValueError):
@@ -275,9 +280,15 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
     cells, top)``, the fraction of the height at which each stops folding), or, with
     ``folds="clamp"``, the heights at their ``corners(c)`` are lowered to just under that
     fraction (``even_out`` then evens wrapped copies) and the check runs again, six times at
-    most; ``folds="ignore"`` skips the check. Returns ``(cells, neighbours, top, h)``."""
+    most; ``folds="ignore"`` keeps them, with a warning that counts them. Returns ``(cells,
+    neighbours, top, h)``."""
     if folds == "ignore":
         cells, nb, top = make(h)
+        folded = int(np.sum(~(_min_dets(cells, samples) > 0)))
+        if folded:
+            warnings.warn(f"folds='ignore' keeps {folded} folded cell(s) of {len(cells)} (det J <= 0): renders "
+                          f"through them are wrong; find them with vtex.viz.cells or `vtex show SCENE --cells`",
+                          FoldWarning, stacklevel=4)
         return cells, nb, top, h
     for attempt in range(6):
         cells, nb, top = make(h)

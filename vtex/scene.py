@@ -344,7 +344,8 @@ class Shell:
         folds : {"raise", "clamp", "ignore"}
             What to do when a height folds a cell: raise :class:`vtex.mapping.FoldError`
             (which cells, and how far their height may go), lower the height there, or keep the
-            folded cells (to find them with :mod:`vtex.viz`; renders through them are wrong).
+            folded cells with a :class:`vtex.mapping.FoldWarning` (to find them with
+            :mod:`vtex.viz`; renders through them are wrong).
         motion : callable, optional
             ``motion(time, points) -> comb`` added to `comb` at each time, such as
             :class:`vtex.mapping.Wind`; :meth:`at` poses the shell (the shell returned is

@@ -15,8 +15,9 @@ plot nothing, so that what they hold can be checked by numbers:
 - :func:`texel`: a texel as a volume and as an iso-surface;
 - :func:`aov`: the renderer's per-pixel outputs (evaluations, crossings, cell id) as an image.
 
-:func:`plot` composes any of them in a ``pyvista.Plotter`` with a legend and scalar bars;
-:func:`show` opens it in a window, or writes a screenshot off screen. pyvista is an optional
+:func:`plotter` composes any of them in a ``pyvista.Plotter`` with a legend and scalar bars;
+:func:`plot` does that and shows it or writes a screenshot; :func:`show` opens a window when
+there is a display, or writes a screenshot off screen. pyvista is an optional
 dependency (``pip install 'vtex[viz]'``); ``import vtex`` does not need it.
 
 Examples
@@ -45,7 +46,7 @@ from .deform import Affine, Deformation, Prism, Trilinear
 from .scene import Camera, Scene, Shell
 from .texel import Texel
 
-__all__ = ["cells", "iso_lines", "ray", "pixel_ray", "leaves", "texel", "aov", "plot", "show", "RayView",
+__all__ = ["cells", "iso_lines", "ray", "pixel_ray", "leaves", "texel", "aov", "plotter", "plot", "show", "RayView",
            "TexelView", "has_display"]
 
 AOVS = ("evals", "crossings", "cell_id", "depth", "alpha", "evals_per_crossing")
@@ -520,7 +521,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
         if k > 0 and visit[k] == visit[k - 1]:
             Um = 0.5 * (rec["U"][k - 1] + U1)
         else:  # the cell's first segment: its start is not recorded; step back along J^-1 D
-            Du = np.linalg.solve(T.jacobian(U1)[0], D)
+            Du = np.linalg.lstsq(T.jacobian(U1)[0], D, rcond=None)[0]  # lstsq: J may be singular where cells fold
             Um = U1 - 1e-7 * Du / max(np.abs(Du).max(), 1e-300)
         node, level, lo = _locate(tex, Um, prism=isinstance(T, Prism))
         leaf_parts.append((T, tex, int(rec["cell"][k]), node, level, lo, k))
@@ -885,8 +886,9 @@ def _add_cells(p, grid, scalars, bars, lines):
         clim, kw = [-m, m], {"cmap": "RdBu"}  # zero, the fold, in the middle (white); folds red
     else:
         kw = {"cmap": "viridis"}
-    straight = not np.any(grid.celltypes == 12) or grid.n_cells < 2000
-    p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(straight), edge_color="#333333", line_width=1,
+    # Edges of every cell, unless the cells are the many pieces of curved ones (a black mesh of them).
+    edges = not np.any(grid.celltypes == _pv().CellType.HEXAHEDRON) or grid.n_cells < 2000
+    p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(edges), edge_color="#333333", line_width=1,
                scalar_bar_args=_bar(_TITLES.get(scalars, scalars), len(bars)),
                label=f"cells ({_TITLES.get(scalars, scalars)})", **kw)
     bars.append(scalars)
