@@ -393,6 +393,25 @@ def test_folds_ignore_keeps_the_folded_cells_for_the_views():
     assert flagged.tolist()[:len(named)] == named
 
 
+def test_folds_ignore_warns_once_for_mesh_shells_and_motions(recwarn):
+    """Prisms over a mesh warn as grid cells do, with the count FoldError gives; a shell in the
+    wind warns when built, not again at each pose."""
+    tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.35), 8)
+    torus = vtex.surfaces.torus(1.0, 0.35, cells=(24, 8))
+    mesh = vtex.surfaces.TriMesh(torus.triangles())
+    with pytest.raises(vtex.mapping.FoldError) as refused:
+        vtex.Shell.from_surface(mesh, 0.9, tex)
+    count = re.match(r"(\d+) cell", str(refused.value)).group(1)
+    vtex.Shell.from_surface(mesh, 0.9, tex, folds="ignore")
+    [w] = recwarn.list
+    assert issubclass(w.category, vtex.mapping.FoldWarning) and w.filename == __file__
+    assert f"keeps {count} folded cell(s) of {len(mesh.faces)}" in str(w.message)
+    recwarn.clear()
+    windy = vtex.Shell.from_surface(torus, 0.9, tex, folds="ignore", motion=vtex.mapping.Wind(strength=0.3))
+    windy.at(0.5), windy.at(1.0)
+    assert len(recwarn.list) == 1 and recwarn.list[0].filename == __file__
+
+
 FOLDED_TORUS = """
 [camera]
 eye = [0, -4, 3]

@@ -8,10 +8,10 @@
   file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
   renders an animation (shells with ``wind``) frame by frame.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
-  [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N]``: the debugging views of :mod:`vtex.viz` (the
-  deformed cells coloured by min det J by default), seen from the scene's camera, in a window
-  when there is a display; without one, ``--screenshot`` is required (the command says so
-  rather than write a file nobody asked for).
+  [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N]``: the debugging views of
+  :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
+  camera, in a window when there is a display; without one, ``--screenshot`` is required (the
+  command says so rather than write a file nobody asked for).
 """
 
 from __future__ import annotations

@@ -280,15 +280,9 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
     cells, top)``, the fraction of the height at which each stops folding), or, with
     ``folds="clamp"``, the heights at their ``corners(c)`` are lowered to just under that
     fraction (``even_out`` then evens wrapped copies) and the check runs again, six times at
-    most; ``folds="ignore"`` keeps them, with a warning that counts them. Returns ``(cells,
-    neighbours, top, h)``."""
+    most; ``folds="ignore"`` skips the check. Returns ``(cells, neighbours, top, h)``."""
     if folds == "ignore":
         cells, nb, top = make(h)
-        folded = int(np.sum(~(_min_dets(cells, samples) > 0)))
-        if folded:
-            warnings.warn(f"folds='ignore' keeps {folded} folded cell(s) of {len(cells)} (det J <= 0): renders "
-                          f"through them are wrong; find them with vtex.viz.cells or `vtex show SCENE --cells`",
-                          FoldWarning, stacklevel=4)
         return cells, nb, top, h
     for attempt in range(6):
         cells, nb, top = make(h)
@@ -313,6 +307,17 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
             scale[at] = np.minimum(scale[at], 0.95 * max(f, 0.05))
         h = h * (scale if even_out is None else even_out(scale))
     raise AssertionError("unreachable")
+
+
+def warn_folds(cells, stacklevel: int) -> None:
+    """The :class:`FoldWarning` of cells kept with ``folds="ignore"``, if any fold (on the
+    lattice of the fold check, :func:`build`'s or :func:`build_prisms`'s)."""
+    samples = 4 if cells and isinstance(cells[0], Prism) else 6
+    folded = int(np.sum(~(_min_dets(cells, samples) > 0)))
+    if folded:
+        warnings.warn(f"folds='ignore' keeps {folded} folded cell(s) of {len(cells)} (det J <= 0): renders through "
+                      f"them are wrong; find them with vtex.viz.cells or `vtex show SCENE --cells`", FoldWarning,
+                      stacklevel=stacklevel + 1)
 
 
 def choose_texels(texels, count: int, seed: int, rotations: bool):

@@ -366,8 +366,11 @@ class Shell:
             raise TypeError(f"motion must be callable as motion(time, points), such as vtex.mapping.Wind(), got "
                             f"{type(motion).__name__}")
         if not isinstance(surface, QuadGrid):
-            return cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
-                                  density_scale, folds, motion, kappa, specular, shininess)
+            shell = cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
+                                   density_scale, folds, motion, kappa, specular, shininess)
+            if folds == "ignore":
+                mapping.warn_folds(shell.deformations, stacklevel=2)
+            return shell
         kind = kind or "trilinear"
         rotations = True if rotations is None else rotations
         if kind == "prism":
@@ -387,6 +390,8 @@ class Shell:
         if density_scale is not None:
             ds = mapping._per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
+        if folds == "ignore":
+            mapping.warn_folds(cells, stacklevel=2)
         return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
                          kappa, specular, shininess)
 
