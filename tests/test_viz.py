@@ -289,13 +289,15 @@ def test_aov_image_orientation(good_scene):
         viz.aov(img, "normals")
 
 
-def test_vtex_imports_without_pyvista():
+def test_vtex_imports_without_pyvista(tmp_path):
     code = ("import sys; sys.modules['pyvista'] = None; import vtex, vtex.viz\n"
             "try:\n    vtex.viz.cells(None)\nexcept TypeError:\n    pass\n"
             "tex = vtex.Texel.from_grid([[[1.0]]])\n"
             "try:\n    vtex.viz.cells(vtex.Shell([vtex.deform.Affine()], tex))\n"
             "except ImportError as e:\n    print(e)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    # From another folder: `python -c` puts the working folder first on sys.path, and the project
+    # root's vtex/ is the source folder, without the compiled core of an installed (non-editable) vtex.
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert "pip install 'vtex[viz]'" in out.stdout, out.stderr[-2000:]
 
 
