@@ -123,7 +123,7 @@ def test_bad_quadrics_and_directions_are_refused_by_name():
     with pytest.raises(ValueError, match="lam must be three positive"):
         sh.normal_tensor([-1.0, 1, 1])
     for name, args in (("d", (np.zeros(3), z)), ("L", (z, np.zeros(3)))):
-        with pytest.raises(ValueError, match=f"^{name} must be a nonzero"):
+        with pytest.raises(ValueError, match=f"^{name} must be a non-zero vector"):
             sh.illumination_sggx(np.eye(3), *args)
         with pytest.raises(ValueError, match=f": {name} must be a nonzero"):
             _core.illumination_sggx(np.eye(3), *args, 32.0)

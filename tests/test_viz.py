@@ -387,7 +387,7 @@ def test_folds_ignore_keeps_the_folded_cells_for_the_views():
     assert warned[0].filename == __file__  # the warning points at the caller's line
     for a, b in zip(kept.deformations, dimple(0.45).deformations):
         np.testing.assert_array_equal(a.params, b.params)
-    cells = viz.cells(kept, samples=6)  # the lattice of the shell's fold check
+    cells = viz.cells(kept, samples=vtex.mapping.GRID_SAMPLES)  # the lattice of the shell's fold check
     flagged = np.unique(cells["cell_id"][cells["folded"]])
     named = sorted(c for c, _, _ in refused.value.cells)  # the first 50 folded cells
     assert f"{len(flagged)} cell(s) of the shell fold" in str(refused.value) and len(flagged) > 0

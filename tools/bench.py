@@ -109,13 +109,21 @@ with _quiet_build():
 
 def timed(fn, repeat: int) -> dict:
     """Warm up once, then time `repeat` calls: best, median and all of them (seconds)."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
+    return timed_together({"fn": fn}, repeat)["fn"]
+
+
+def timed_together(fns: dict, repeat: int) -> dict:
+    """:func:`timed` for several functions, their calls taken in turn (round robin), so that a
+    slow spell of the machine slows each alike: ``{name: {"best", "median", "times"}}``."""
+    for fn in fns.values():
         fn()
-        times.append(time.perf_counter() - t0)
-    return {"best": min(times), "median": statistics.median(times), "times": times}
+    times = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: {"best": min(t), "median": statistics.median(t), "times": t} for name, t in times.items()}
 
 
 class Frame:
@@ -830,16 +838,11 @@ class Bench:
         runs += [("sggx (analytic)", dict(shading="sggx")),
                  ("sggx (analytic), volume shadows", dict(shading="sggx", volume_shadows=True))]
         rows, out = [], {}
-        frames = {name: Frame(scene, size, **opts).render(a.threads) for name, opts in runs}  # packed and warm
-        times = {name: [] for name, _ in runs}
-        for _ in range(a.repeat):  # round robin, so that a slow spell of the machine slows every run alike
-            for name, frame in frames.items():
-                t0 = time.perf_counter()
-                frame.render(a.threads)
-                times[name].append(time.perf_counter() - t0)
+        frames = {name: Frame(scene, size, **opts) for name, opts in runs}
+        times = timed_together({name: (lambda f=f: f.render(a.threads)) for name, f in frames.items()}, a.repeat)
         for name, opts in runs:
             frame = frames[name]
-            out[name] = {"seconds": min(times[name]), "crossings": float(frame.crossings.sum()), **opts}
+            out[name] = {"seconds": times[name]["best"], "crossings": float(frame.crossings.sum()), **opts}
             frame.save(a.save, "shading_" + name.split(",")[0].split(" ")[0] + "_" + str(opts.get("samples", "")) +
                        ("_shadows" if opts.get("volume_shadows") else ""))
         n = np.array([8, 16, 32, 64], float)

@@ -36,6 +36,7 @@ __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "
 
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")
+GRID_SAMPLES, PRISM_SAMPLES = 6, 4  # the fold check's det J lattices: (n + 1)^3 points per cell
 
 
 class FoldWarning(UserWarning):
@@ -240,7 +241,8 @@ def _safe_fraction(grid, top, kind, cell: int, samples: int) -> float:
     return lo
 
 
-def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str = "raise", samples: int = 6):
+def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str = "raise",
+          samples: int = GRID_SAMPLES):
     """Cells, neighbours and the top grid of a shell over `grid`, after the fold check.
 
     ``folds="raise"`` raises :class:`FoldError` naming the folded cells, their smallest
@@ -312,7 +314,7 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
 def warn_folds(cells, stacklevel: int) -> None:
     """The :class:`FoldWarning` of cells kept with ``folds="ignore"``, if any fold (on the
     lattice of the fold check, :func:`build`'s or :func:`build_prisms`'s)."""
-    samples = 4 if cells and isinstance(cells[0], Prism) else 6
+    samples = PRISM_SAMPLES if cells and isinstance(cells[0], Prism) else GRID_SAMPLES
     folded = int(np.sum(~(_min_dets(cells, samples) > 0)))
     if folded:
         warnings.warn(f"folds='ignore' keeps {folded} folded cell(s) of {len(cells)} (det J <= 0): renders through "
@@ -382,8 +384,8 @@ def _tiling(tiling) -> np.ndarray:
     return t
 
 
-def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise", samples: int = 4,
-                 welded: bool = False):
+def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise",
+                 samples: int = PRISM_SAMPLES, welded: bool = False):
     """Cells, neighbours and per-vertex offsets of a prism shell over `surface`, after the
     fold check (as :func:`build`). `height` and `comb` are per vertex of the mesh given (or a
     number, a vector, a function of the points); with ``welded=True``, arrays already hold one

@@ -55,6 +55,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import as_array, as_vector
+
 __all__ = ["quadric", "scene_quadric", "apparent_area", "apparent_ellipse", "ellipse_samples", "visible_points",
            "illumination", "illumination_quadrature", "radii", "mean_apparent_area", "mean_apparent_area_paper",
            "extinction_ratio", "phong", "lobe_moments", "normal_tensor", "illumination_sggx", "EPS",
@@ -258,9 +260,10 @@ def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: fl
     >>> round(shading.illumination_sggx(np.eye(3), z, z)[0], 12)
     0.666666666667
     """
-    d, L = _direction(d, "d"), _direction(L, "L")
-    Q = np.asarray(Q, np.float64)
-    if Q.shape != (3, 3) or not np.allclose(Q, Q.T, rtol=1e-9, atol=0):
+    d, L = (as_vector(v, name, nonzero=True) for v, name in ((d, "d"), (L, "L")))
+    d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
+    Q = as_array(Q, "Q", (3, 3))
+    if not np.allclose(Q, Q.T, rtol=1e-9, atol=0):
         raise ValueError(f"Q must be a symmetric 3x3 matrix, got {Q.tolist()}; build it with shading.quadric")
     lam, V = np.linalg.eigh(Q)
     if not lam[0] > 0:
@@ -290,14 +293,6 @@ def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: fl
         D = 1 / (np.pi * np.sqrt(np.prod(lw)) * np.sum(H ** 2 / lw) ** 2)
         specular = float(2 * np.pi / (shininess + 1) * max(H @ dl, 0.0) * D / np.sqrt(np.sum(lw * dl ** 2)))
     return diffuse, specular
-
-
-def _direction(v, name: str) -> np.ndarray:
-    v = np.asarray(v, np.float64)
-    n = np.linalg.norm(v) if v.shape == (3,) else 0.0
-    if not (np.isfinite(n) and n > 0):
-        raise ValueError(f"{name} must be a nonzero 3-vector (a direction), got {v.tolist()}")
-    return v / n
 
 
 def radii(Q: np.ndarray) -> np.ndarray:
