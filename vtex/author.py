@@ -98,11 +98,14 @@ def mesh_boolean(a, b, op: str):
 
     def to_manifold(mesh, name):
         m = load_mesh(mesh)
-        result = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
-                                                     tri_verts=np.asarray(m.faces, np.uint32)))
+        how = "watertight inputs (trimesh's mesh.is_watertight tells; mesh.fill_holes() may close small holes)"
+        try:
+            result = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                                         tri_verts=np.asarray(m.faces, np.uint32)))
+        except Exception as error:  # manifold3d >= 4 raises from the constructor; earlier releases set status()
+            raise ValueError(f"{name} is not a closed manifold mesh ({error}); mesh booleans need {how}") from None
         if result.status() != manifold3d.Error.NoError:
-            raise ValueError(f"{name} is not a closed manifold mesh ({result.status().name}); mesh booleans need "
-                             "watertight inputs")
+            raise ValueError(f"{name} is not a closed manifold mesh ({result.status().name}); mesh booleans need {how}")
         return result
 
     out = getattr(to_manifold(a, "a"), _BOOLEANS[op])(to_manifold(b, "b")).to_mesh()
