@@ -57,6 +57,7 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
 NB_MODULE(_core, m) {
     m.doc() = "vtex C++ core: deformations, inversion and the curved-ray renderer";
     m.attr("MAX_PARAMS") = kMaxParams;
+    m.attr("AOVS") = kAovs;
 
     m.def("param_count", [](int kind) { return param_count(Kind(kind)); }, "kind"_a);
 
@@ -261,7 +262,7 @@ NB_MODULE(_core, m) {
     }, "V"_a.noconvert(), "F"_a.noconvert(), "n"_a, "s"_a, "threads"_a, "cov"_a.noconvert(), "open"_a.noconvert());
 
     m.def("render_rows", [](const Scene &s, int y0, int y1, int threads, Out<float, -1, -1, 4> rgba,
-                            Out<float, -1, -1, 4> aov) {
+                            Out<float, -1, -1, kAovs> aov) {
         int h = int(rgba.shape(0)), w = int(rgba.shape(1));
         if (aov.shape(0) != rgba.shape(0) || aov.shape(1) != rgba.shape(1))
             throw std::invalid_argument("render_rows: rgba and aov shapes differ");
@@ -317,17 +318,18 @@ NB_MODULE(_core, m) {
     }, "scene"_a, "points"_a.noconvert(), "threads"_a, "density"_a.noconvert(), "albedo"_a.noconvert(),
        "cell"_a.noconvert(), "U"_a.noconvert());
 
-    m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction) {
+    m.def("trace_ray", [](const Scene &s, Arr<double, 3> origin, Arr<double, 3> direction, int64_t max_record) {
         Vec3 O = row(origin.data(), 0), D = row(direction.data(), 0);
         for (int i = 0; i < 3; ++i)
             if (!std::isfinite(O[i]) || !std::isfinite(D[i]))
                 throw std::invalid_argument("trace_ray: origin and direction must be finite");
         if (!(norm(D) > 0)) throw std::invalid_argument("trace_ray: direction must be non-zero");
+        if (max_record < 0) throw std::invalid_argument("trace_ray: max_record must be >= 0");
         std::vector<Crossing> rec;
         Accum a;
         {
             nb::gil_scoped_release release;
-            a = trace_ray(s, O, D, &rec);
+            a = trace_ray(s, O, D, &rec, size_t(max_record));
         }
         std::vector<double> t, U;
         std::vector<int32_t> cell, axis, evals;
@@ -347,6 +349,9 @@ NB_MODULE(_core, m) {
         out["rgb"] = nb::make_tuple(a.rgb.x, a.rgb.y, a.rgb.z);
         out["transmittance"] = a.T;
         out["total_evals"] = a.evals;
+        out["total_crossings"] = a.crossings;
+        out["truncated"] = int64_t(rec.size()) >= max_record && a.crossings > int64_t(rec.size());
+        out["stuck"] = a.stuck;
         return out;
-    }, "scene"_a, "origin"_a.noconvert(), "direction"_a.noconvert());
+    }, "scene"_a, "origin"_a.noconvert(), "direction"_a.noconvert(), "max_record"_a = 1 << 16);
 }

@@ -16,6 +16,7 @@ struct Octree {
     // sqrt(w^T P w) is its projected area along a unit w over its mean projected area
     const float *ellipsoid = nullptr;
     int32_t root = 0;
+    int depth = 0;  // levels below the root (set by Scene::finalize)
 };
 
 struct Node {

@@ -14,7 +14,14 @@ namespace {
 constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops (early termination)
 constexpr double kSliceTol = 3e-4;     // Newton step (texel units) below which a crossing is accepted
 constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
-constexpr int kMaxCrossings = 1 << 20; // per cell visit: a guard against a walk that cannot progress
+constexpr double kSideSlack = 1e-9;    // texel units: a crossing this near a prism's side lies on it
+constexpr double kSeam = 1e-6;         // relative to a cell's size: a neighbour's face point this far from the ray is off it
+constexpr double kStall = 1e-7;        // texel units: a crossing moving the walk less goes nowhere
+// The guards of a walk; past one, the walk ends and counts as stuck (Accum::stuck).
+constexpr int kStallSteps = 16;            // crossings in a row that do not move the walk along the ray
+constexpr int64_t kEvalsPerCrossing = 32;  // evaluations a walk may spend per crossing made (about 1.5
+constexpr int64_t kEvalsAllowance = 4096;  // are usual), plus these for entries and a few hard crossings
+constexpr int64_t kEvalsPerVisit = 64;     // and, per ray, these per cell visited (entries into cells)
 constexpr double kShadowWeight = 2e-3;  // a voxel adding less to its pixel reuses the ray's last shadow
 
 // Face f = 2*axis + side of the unit cube, parametrised by the other two axes (p, q).
@@ -46,6 +53,19 @@ inline Node locate_in(const Deformation &T, const Octree &tree, Vec3 U, Vec3 Du,
     n.lo = n.lo + o;
     n.hi = n.hi + o;
     return n;
+}
+
+// U moved into the cell: the unit cube, or a prism's triangle in (u, v) (sides pushed back in
+// turn: twice settles a point near a corner). A walk must start inside its cell: from just
+// beyond a side, heading in, every step would find it leaving.
+inline void clamp_into(const Deformation &T, Vec3 &U) {
+    for (int a = T.is_prism() ? 2 : 0; a < 3; ++a) U[a] = std::clamp(U[a], 0.0, 1.0);
+    if (!T.is_prism()) return;
+    for (int pass = 0; pass < 2; ++pass)
+        for (int k = 0; k < 3; ++k) {
+            double e = dot(T.side_g[k], U) - T.side_c[k];
+            if (e > 0) U = U - e * T.side_g[k];
+        }
 }
 
 // Curved faces (tricubic and Barr cells) are cut into n x n bilinear patches, n a power of two
@@ -206,14 +226,19 @@ struct CurvedStepper {
             dU = dU - dot(g, dU) * g;  // in the plane, to round-off
             UU = UU + dU;
             tt += dt;
+            bool clamped = false;
             for (int a = 0; a < 3; ++a) {
-                double m = 0.25 * (T.hi[a] - T.lo[a]);
-                UU[a] = std::clamp(UU[a], T.lo[a] - m, T.hi[a] + m);
+                double m = 0.25 * (T.hi[a] - T.lo[a]), v = std::clamp(UU[a], T.lo[a] - m, T.hi[a] + m);
+                clamped |= v != UU[a];
+                UU[a] = v;
             }
+            if (clamped) UU = UU + (c - dot(g, UU)) * g;  // back onto the slice
             J_inv = Ji;  // the Jacobian of the last evaluation, within a step of UU
             Du = Dv;
             // |dt| in texel units: the t-step times the texel-space speed along the ray.
-            if (std::max(max_abs(dU), std::fabs(dt) * max_abs(Dv)) < kSliceTol) return true;
+            // A root beyond the cell's margin (the clamp moved the iterate off the slice) is no
+            // crossing of this cell.
+            if (std::max(max_abs(dU), std::fabs(dt) * max_abs(Dv)) < kSliceTol) return !clamped;
             for (int q = 0; q < 3; ++q)
                 if (UU[q] < n.lo[q] - slack || UU[q] > n.hi[q] + slack) return false;
         }
@@ -274,6 +299,14 @@ struct CurvedStepper {
         return worst;
     }
 
+    // Whether a crossing of plane (g, c) at tt goes nowhere: the walk stands on that plane
+    // already and tt does not move it off. The crossing wanted is the next one, strictly
+    // ahead (a ray on a prism's side, heading in, that curves back out through the same side
+    // would otherwise solve for the point it stands on, again and again).
+    bool stalls(const Vec3 &g, double c, double tt) const {
+        return std::fabs(dot(g, U) - c) <= kSideSlack && (tt - t) * max_abs(Du) <= kStall;
+    }
+
     // Solve the crossing on the predicted face. If the solution lies outside the node on
     // another axis, the ray curved out through that face first: aim there, from the solution
     // found. If Newton fails (the ray does not meet that face nearby), try the next face.
@@ -291,7 +324,7 @@ struct CurvedStepper {
             Vec3 g;
             double unused;
             plane(i, n, UU, g, unused);
-            bool ok = reach_slice(g, c, tt, UU, n) && tt >= t;
+            bool ok = reach_slice(g, c, tt, UU, n) && tt >= t && !stalls(g, c, tt);
             double excess;
             int worst = ok ? outside(n, UU, i, excess) : -1;
             if (ok && worst < 0) return true;
@@ -316,30 +349,46 @@ struct CurvedStepper {
     // exit, then polish it on the face it crossed. Costs tens of evaluations; rare.
     bool bracket_exit(const Node &n, double &tt, Vec3 &UU, int &i) {
         double size = n.hi.x - n.lo.x, speed = std::max(norm(Du), 1e-300);
+        if (T.is_prism()) size = std::min({size, T.hi.x - T.lo.x, T.hi.y - T.lo.y});  // coarse nodes outsize a prism
         double t_in = t, t_out = t, h = 0.25 * size / speed;
-        Vec3 U_in = U, U_out = U;
+        Vec3 U_in = U, U_out = U, Du_in = Du;
         auto inside = [&](const Vec3 &V) {
             double e;
             return outside(n, V, -1, e) < 0;
         };
+        // invT at O + t'D from the point predicted along the tangent, kept only when it lands
+        // near that prediction: where the map is nearly singular invT has other roots, and a
+        // march that jumps to one sees the ray leave where it does not.
+        auto follow = [&](double t_to, Vec3 &V, Vec3 &Dv) {
+            double ds = t_to - t_in;
+            Vec3 guess = U_in + ds * Du_in;
+            InverseResult r = inv_T(T, O + t_to * D, guess, 1e-12, 30);
+            evals += r.evals;
+            if (!r.converged || max_abs(r.U - guess) > 0.5 * std::fabs(ds) * max_abs(Du_in) + 1e-9) return false;
+            Mat3 Ji;
+            V = r.U;
+            Dv = inverse(r.J, Ji) ? Ji * D : Du_in;
+            return true;
+        };
         bool found = false;
+        Vec3 Dv;
         for (int k = 0; k < 64 && !found; ++k) {
             t_out = t_in + h;
-            InverseResult r = inv_T(T, O + t_out * D, U_in, 1e-12, 30);
-            evals += r.evals;
-            if (!r.converged) return false;
-            U_out = r.U;
-            if (inside(U_out)) { t_in = t_out; U_in = U_out; }
+            if (!follow(t_out, U_out, Dv)) {  // off the branch: a shorter step
+                h *= 0.5;
+                if (h * speed < kStall) return false;
+                continue;
+            }
+            if (inside(U_out)) { t_in = t_out; U_in = U_out; Du_in = Dv; }
             else found = true;
         }
         if (!found) return false;
         for (int k = 0; k < 40 && t_out - t_in > 1e-12 * (1 + std::fabs(t_out)); ++k) {
             double tm = 0.5 * (t_in + t_out);
-            InverseResult r = inv_T(T, O + tm * D, U_in, 1e-12, 30);
-            evals += r.evals;
-            if (!r.converged) return false;
-            if (inside(r.U)) { t_in = tm; U_in = r.U; }
-            else { t_out = tm; U_out = r.U; }
+            Vec3 Um;
+            if (!follow(tm, Um, Dv)) break;  // the bracket is as tight as the branch allows
+            if (inside(Um)) { t_in = tm; U_in = Um; Du_in = Dv; }
+            else { t_out = tm; U_out = Um; }
         }
         double excess, c;
         i = outside(n, U_out, -1, excess);
@@ -348,11 +397,12 @@ struct CurvedStepper {
         plane(i, n, U_out, g, c);
         tt = t_out;
         UU = U_out;
-        if (!reach_slice(g, c, tt, UU, n) || tt < t) {  // keep the bisected point, on the face
+        if (!reach_slice(g, c, tt, UU, n) || tt < t || stalls(g, c, tt)) {  // keep the bisected point, on the face
             tt = t_out;
             UU = U_out + (c - dot(g, U_out)) * g;
         }
-        for (int q = 0; q < 3; ++q) if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
+        // Into the node on the other axes (a prism's side runs across u and v: only w then).
+        for (int q = i >= 3 ? 2 : 0; q < 3; ++q) if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
         return true;
     }
 
@@ -447,6 +497,15 @@ struct Walk {
     double cone0 = 0;         // and at t = 0 (shadow rays: the primary cone where they start)
     double *vis = nullptr;    // per light: the last visibility computed along this ray
     bool have_vis = false;
+    size_t max_record = 0;    // crossings recorded at most (when record is set)
+    // The walk's guards: it is stuck when it gave up; its budget counts its own evaluations
+    // and crossings, those of the shadow rays it cast being taken out of acc's.
+    bool stuck = false;
+    int64_t visits = 0, shadow_evals = 0, shadow_crossings = 0;
+    bool over_budget(int64_t stepper_evals) const {
+        return acc.evals + stepper_evals - shadow_evals >
+               kEvalsPerCrossing * (acc.crossings - shadow_crossings) + kEvalsAllowance + kEvalsPerVisit * visits;
+    }
 };
 
 // Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
@@ -456,8 +515,23 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     const Cell &cell = w.s.cells[ci];
     const Octree &tree = w.s.texels[cell.texel];
     if (w.acc.first_cell < 0 && w.shading) w.acc.first_cell = ci;
+    ++w.visits;
+    // A visit crosses each of the finest slices a few times at most (a curved ray may come
+    // back), a prism's texel repeating over the cell's uv extent; and spends a few evaluations
+    // per crossing. Past either, or stalled in place, the walk gives up, and says so.
+    double span = cell.T.is_prism() ? 1 + std::max(cell.T.hi.x - cell.T.lo.x, cell.T.hi.y - cell.T.lo.y) : 1;
+    const int64_t max_crossings = int64_t(6 * std::ldexp(span, tree.depth)) + 64;
+    int stalled = 0;
+    auto give_up = [&]() {
+        w.stuck = true;
+        ++w.acc.stuck;
+        return st.t;
+    };
     Segment seg;
-    for (int n_cross = 0; n_cross < kMaxCrossings; ++n_cross) {
+    for (int64_t n_cross = 0;; ++n_cross) {
+        if (n_cross >= max_crossings || st.evals > kEvalsPerCrossing * n_cross + kEvalsAllowance ||
+            w.over_budget(st.evals))
+            return give_up();
         int max_level = w.max_level;
         double blend = 1;  // weight of the node walked against its parent (LOD between two levels)
         if (w.cone > 0 || w.cone0 > 0) {
@@ -476,9 +550,17 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         Node node = locate_in(cell.T, tree, st.U, st.Du, max_level);
         int axis = 0;
         int64_t e0 = st.evals;
-        if (!st.next(node, seg, axis)) break;
+        if (!st.next(node, seg, axis)) return give_up();
         ++w.acc.crossings;
-        if (w.record) w.record->push_back({ci, axis, int32_t(st.evals - e0), seg.t1, seg.U1});
+        if (w.record && w.record->size() < w.max_record)
+            w.record->push_back({ci, axis, int32_t(st.evals - e0), seg.t1, seg.U1});
+        // Crossings that do not move the walk: at a node's corner two or three come at one
+        // point; many in a row mean the walk is caught there.
+        if (max_abs(seg.U1 - seg.U0) <= kStall && (seg.t1 - seg.t0) * max_abs(st.Du) <= kStall) {
+            if (++stalled >= kStallSteps) return give_up();
+        } else {
+            stalled = 0;
+        }
         double t1 = std::min(seg.t1, tmax);
         int32_t parent = -1;
         if (blend < 1 && node.level == max_level && node.level > 0)
@@ -532,6 +614,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     // pixel, the last visibility of the ray is reused.
                     if (!w.have_vis || w.acc.T * alpha > kShadowWeight) {
                         int level = std::max(0, node.level - w.s.shadow_lod);
+                        const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
                         for (size_t k = 0; k < w.s.lights.size(); ++k) {
                             const Light &l = w.s.lights[k];
                             Vec3 L = l.type == 0 ? l.v : l.v - P;
@@ -548,6 +631,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                                                                                  w.cone * tm);
                         }
                         w.have_vis = true;
+                        w.shadow_evals += w.acc.evals - evals0;
+                        w.shadow_crossings += w.acc.crossings - crossings0;
                     }
                     vis = w.vis;
                 }
@@ -568,12 +653,25 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         }
         if (seg.t1 >= tmax) return tmax;
         // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
-        if (axis >= 3) {  // a prism's side: an exit when the ray heads out (it may touch and curve back in)
-            if (dot(cell.T.side_g[axis - 3], st.Du) > 0) {
-                exit_face = axis - 3;
+        if (cell.T.is_prism()) {
+            // A prism's side is an exit when the ray lies on it, or beyond it, heading out (it may
+            // touch a side and curve back in). Every side is asked, not only the one crossed: near
+            // a corner the crossing can land just past the other side, heading out through it,
+            // while it heads in through the one crossed (the walk then stalled at the corner).
+            int side = -1;
+            double beyond = -kSideSlack;
+            for (int k = 0; k < 3; ++k) {
+                double e = dot(cell.T.side_g[k], st.U) - cell.T.side_c[k];
+                if ((axis == 3 + k || e >= beyond) && dot(cell.T.side_g[k], st.Du) > 0) {
+                    side = k;
+                    beyond = std::max(e, beyond);
+                }
+            }
+            if (side >= 0) {
+                exit_face = side;
                 return seg.t1;
             }
-            continue;
+            if (axis >= 3) continue;
         }
         double c = st.U[axis];
         bool boundary = !cell.T.is_prism() || axis == 2;  // a prism's texel repeats in u, v
@@ -582,7 +680,6 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             return seg.t1;
         }
     }
-    return st.t;
 }
 
 // Refines a hit on a tessellated face to the true deformed face: Newton on (t, p, q). A ray
@@ -629,7 +726,7 @@ bool inside_cell(Walk &w, int ci, Vec3 P, Vec3 &U, Mat3 &J) {
     w.acc.evals += r.evals;
     if (!r.converged || !T.contains(r.U, 1e-6)) return false;
     U = r.U;
-    for (int a = T.is_prism() ? 2 : 0; a < 3; ++a) U[a] = std::clamp(U[a], 0.0, 1.0);
+    clamp_into(T, U);
     J = r.J;
     return true;
 }
@@ -656,7 +753,14 @@ int locate_cell(Walk &w, Vec3 P, const std::vector<int32_t> &used, Vec3 &U, Mat3
 void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
                     std::vector<std::pair<int32_t, double>> &done, std::vector<int32_t> &seen) {
     const Scene &s = w.s;
-    for (int hops = 0; ci >= 0 && hops < 1 << 20; ++hops) {
+    // A ray visits each cell a few times at most (a curved ray may come back into a cell).
+    const size_t max_hops = 4 * s.cells.size() + 16;
+    for (size_t hops = 0; ci >= 0; ++hops) {
+        if (hops >= max_hops) {
+            w.stuck = true;
+            ++w.acc.stuck;
+            return;
+        }
         const Cell &cell = s.cells[ci];
         CurvedStepper st{cell.T, w.O, w.D, t};
         st.U = U;
@@ -669,7 +773,7 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
         double t_exit = walk_cell(w, ci, st, tmax, exit_face);
         w.acc.evals += st.evals;
         done.push_back({ci, t_exit});
-        if (w.acc.T == 0 || exit_face < 0) return;
+        if (w.acc.T == 0 || exit_face < 0 || w.stuck) return;
         int next = cell.neighbor[exit_face];
         if (next < 0) return;
         // Enter the neighbour through its matching face: the same surface, at the same point.
@@ -689,6 +793,18 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
         double c;
         Tn.eval(U, &X, &J);
         ++w.acc.evals;
+        // The shared face's point is the ray's only if the walk left exactly on that face: a
+        // crossing near a corner may lie just past it. Then invT places it in the neighbour.
+        const Vec3 X_ray = w.O + t_exit * w.D;
+        const Box &box = s.cell_boxes[ci];
+        if (norm(X - X_ray) > kSeam * norm(box.hi - box.lo)) {
+            InverseResult r = inv_T(Tn, X_ray, U, kSliceTol, 20, 0.25, false);
+            w.acc.evals += r.evals;
+            if (!r.converged || !Tn.contains(r.U, 1e-6)) return;  // not in the neighbour: the walk ends here
+            U = r.U;
+            clamp_into(Tn, U);
+            J = r.J;
+        }
         Mat3 J_inv;
         if (!inverse(J, J_inv)) return;
         Tn.face_plane(f_in, g, c);
@@ -725,7 +841,8 @@ void march_cells(Walk &w, double tmin, double tmax) {
             for (int a = 0; a < 3; ++a) st.U[a] = std::clamp(st.U[a], 0.0, 1.0);
             int exit_face;
             walk_cell(w, ci, st, tmax, exit_face);
-            if (w.acc.T == 0) return;
+            w.acc.evals += st.evals;
+            if (w.acc.T == 0 || w.stuck) return;
         }
         return;
     }
@@ -799,7 +916,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
             }
         }
         walk_connected(w, ci, t, U, J, tmax, done, seen);
-        if (w.acc.T == 0) break;
+        if (w.acc.T == 0 || w.stuck) break;
     }
     w.scratch.resize(base);
 }
@@ -815,11 +932,12 @@ double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, V
     march_cells(w, eps, dist);
     work.evals += acc.evals;  // every evaluation counts, shadow rays' too
     work.crossings += acc.crossings;
+    work.stuck += acc.stuck;
     return acc.T;
 }
 
 Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record,
-            double cone = 0) {
+            double cone = 0, size_t max_record = 0) {
     Accum acc;
     int32_t prim = -1;
     double tmax = INFINITY;
@@ -829,6 +947,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
     Walk w{s, scratch, O, D, true, acc, record, normals};
     w.vis = vis;
     w.cone = cone;
+    w.max_record = max_record;
     march_cells(w, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];
@@ -853,6 +972,15 @@ void Scene::finalize() {
         o.normal = node_normal.data();
         o.albedo = node_albedo.data();
         o.ellipsoid = node_ellipsoid.data();
+        o.depth = 0;  // by a walk over the nodes: the guards of a walk scale with it
+        std::vector<std::pair<int32_t, int>> stack{{o.root, 0}};
+        while (!stack.empty()) {
+            auto [node, level] = stack.back();
+            stack.pop_back();
+            o.depth = std::max(o.depth, level);
+            if (o.child[node] >= 0)
+                for (int k = 0; k < 8; ++k) stack.push_back({o.child[node] + k, level + 1});
+        }
     }
     pattern = half_disc_pattern(std::max(1, shade_samples / 2));
     boundary_prims.clear();
@@ -1051,9 +1179,9 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
     run_workers(threads, (long long)((n + kChunk - 1) / kChunk), worker);
 }
 
-Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record) {
+Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record, size_t max_record) {
     std::vector<BoundaryHit> scratch;
-    return trace(scene, O, normalize(D), scratch, record);
+    return trace(scene, O, normalize(D), scratch, record, 0, max_record);
 }
 
 // A hash of (pixel, sample, seed) to [0, 1): jitter that does not depend on the thread.
@@ -1084,7 +1212,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
             for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
                 for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) {
                     Vec3 sum;
-                    double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1;
+                    double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1, stuck = 0;
                     for (int j = 0; j < k; ++j)
                         for (int i = 0; i < k; ++i) {
                             // Pixel centres at 1 spp; stratified jitter otherwise. Row 0 is the top.
@@ -1098,6 +1226,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
                             alpha += 1 - a.T;
                             evals += a.evals;
                             crossings += a.crossings;
+                            stuck += a.stuck;
                             if (i == 0 && j == 0) { depth = a.depth; first = a.first_cell; }
                         }
                     double inv = 1.0 / (k * k);
@@ -1106,10 +1235,12 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
                     rgba[4 * p + 1] = float(inv * sum.y);
                     rgba[4 * p + 2] = float(inv * sum.z);
                     rgba[4 * p + 3] = float(inv * alpha);
-                    aov[4 * p + 0] = float(depth);
-                    aov[4 * p + 1] = float(evals);
-                    aov[4 * p + 2] = float(crossings);
-                    aov[4 * p + 3] = float(first);
+                    float *out = aov + kAovs * p;
+                    out[0] = float(depth);
+                    out[1] = float(evals);
+                    out[2] = float(crossings);
+                    out[3] = float(first);
+                    out[4] = float(stuck);
                 }
         }
     };

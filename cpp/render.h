@@ -62,6 +62,10 @@ struct Accum {
     double depth = INFINITY;
     int64_t evals = 0, crossings = 0;
     int32_t first_cell = -1;
+    // Walks (this ray's, and its shadow rays') ended by a guard: a walk that stopped moving
+    // along the ray or spent more evaluations than its crossings allow. Never silent: the
+    // renderer reports it per pixel.
+    int32_t stuck = 0;
 };
 
 // One slice crossing, recorded by trace_ray for debugging and for checking exactness.
@@ -120,8 +124,10 @@ struct Scene {
     void finalize();
 };
 
-// Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*4:
-// depth, evaluations, crossings, first cell id), using `threads` workers over 16x16 tiles.
+constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cell id, stuck walks
+
+// Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*kAovs),
+// using `threads` workers over 16x16 tiles.
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba,
                  float *aov);
 
@@ -132,7 +138,7 @@ void sample_points(const Scene &scene, const double *P, size_t n, int threads, f
                    int32_t *cell, double *U);
 
 // Walks one ray (origin O, direction D) through the scene and returns the accumulated result;
-// crossings are appended to `record` when it is not null.
-Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record);
+// crossings are appended to `record` when it is not null, up to `max_record` of them.
+Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record, size_t max_record = 1 << 16);
 
 }  // namespace vtex

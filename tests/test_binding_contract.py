@@ -106,7 +106,7 @@ def test_inverse_refuses_int64_iterations(U):
 def test_render_rows_refuses_float64_buffers(sphere32):
     core = pack(vtex.Scene(shells=[vtex.Shell.from_cells(deform.Affine(), sphere32)],
                            camera=vtex.Camera(eye=(0.5, -2, 0.5), target=(0.5, 0.5, 0.5))))
-    rgba, aov = np.zeros((8, 8, 4)), np.zeros((8, 8, 4), np.float32)
+    rgba, aov = np.zeros((8, 8, 4)), np.zeros((8, 8, _core.AOVS), np.float32)
     with pytest.raises(TypeError):
         _core.render_rows(core, 0, 8, 1, rgba, aov)
 
@@ -194,7 +194,7 @@ def scene_arrays() -> dict:
 def test_scene_arrays_are_valid():
     s = _core.Scene(**scene_arrays())
     assert s.n_cells == 1
-    rgba, aov = np.zeros((4, 4, 4), np.float32), np.zeros((4, 4, 4), np.float32)
+    rgba, aov = np.zeros((4, 4, 4), np.float32), np.zeros((4, 4, _core.AOVS), np.float32)
     _core.render_rows(s, 0, 4, 1, rgba, aov)
     assert rgba[..., 3].max() > 0  # the camera looks at the cell
 
@@ -242,12 +242,14 @@ def test_scene_refuses_int64_indices():
 
 def test_render_rows_checks_rows_and_buffers():
     s = _core.Scene(**scene_arrays())
-    rgba, aov = np.zeros((4, 5, 4), np.float32), np.zeros((4, 5, 4), np.float32)
+    rgba, aov = np.zeros((4, 5, 4), np.float32), np.zeros((4, 5, _core.AOVS), np.float32)
     for y0, y1 in ((-1, 2), (0, 5), (3, 2)):
         with pytest.raises(ValueError, match="row range"):
             _core.render_rows(s, y0, y1, 1, rgba, aov)
     with pytest.raises(ValueError, match="shapes"):
-        _core.render_rows(s, 0, 4, 1, rgba, np.zeros((4, 4, 4), np.float32))
+        _core.render_rows(s, 0, 4, 1, rgba, np.zeros((4, 4, _core.AOVS), np.float32))
+    with pytest.raises(TypeError):  # an AOV buffer of the old width
+        _core.render_rows(s, 0, 4, 1, rgba, np.zeros((4, 5, 4), np.float32))
     with pytest.raises(TypeError):
         _core.render_rows(s, 0, 4, 1, np.zeros((4, 5, 3), np.float32), aov)
 

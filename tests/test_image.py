@@ -14,7 +14,7 @@ import pytest
 import vtex
 from vtex import deform
 
-AOV_NAMES = ("depth", "alpha", "evals", "crossings", "cell_id")
+AOV_NAMES = ("depth", "alpha", "evals", "crossings", "cell_id", "stuck")
 
 
 def srgb_encode(x: np.ndarray) -> np.ndarray:

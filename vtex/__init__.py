@@ -18,10 +18,10 @@ except ImportError as exc:  # the source folder shadows the installed package
 from . import author, deform, implicit, mapping, surfaces
 from .image import Image
 from .library import TexelLibrary
-from .render import render
+from .render import StuckRayWarning, render
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
 __version__ = "0.1.0"
 __all__ = ["author", "deform", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
-           "Scene", "render", "Image"]
+           "Scene", "render", "StuckRayWarning", "Image"]

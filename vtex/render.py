@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 
 import numpy as np
 
@@ -15,8 +16,14 @@ from .scene import Scene
 
 __all__ = ["render", "pack"]
 
-MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 32 bytes a pixel
+MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
 MODES = {"curved": 0, "straight": 1}
+
+
+class StuckRayWarning(RuntimeWarning):
+    """Some ray walks of a render got stuck and were ended by the core's guards (see ``render``)."""
+
+
 SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2}
 
 
@@ -175,7 +182,11 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     Returns
     -------
     Image
-        RGBA and the AOVs ``depth``, ``alpha``, ``evals``, ``crossings``, ``cell_id``.
+        RGBA and the AOVs ``depth``, ``alpha``, ``evals``, ``crossings``, ``cell_id`` and ``stuck``
+        (walks, primary or shadow, that a guard ended: a walk that stopped moving along its ray
+        or spent more Newton evaluations than its crossings allow; 0 on a healthy render).
+        ``metadata["stuck_pixels"]`` counts the pixels with one, and a :class:`StuckRayWarning`
+        names the first of them.
 
     Examples
     --------
@@ -196,7 +207,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
     core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed)
     rgba = np.zeros((height, width, 4), np.float32)
-    aov = np.zeros((height, width, 4), np.float32)
+    aov = np.zeros((height, width, _core.AOVS), np.float32)
     start = time.perf_counter()
     bands = [(y, min(height, y + 32)) for y in range(0, height, 32)] if progress else [(0, height)]
     if progress:
@@ -206,5 +217,14 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         _core.render_rows(core, y0, y1, threads, rgba, aov)
     seconds = time.perf_counter() - start
     aovs = {"depth": aov[..., 0], "alpha": rgba[..., 3].copy(), "evals": aov[..., 1], "crossings": aov[..., 2],
-            "cell_id": aov[..., 3]}
-    return Image(rgba, aovs, {"mode": mode, "shading": shading, "seconds": f"{seconds:.3f}", "threads": threads})
+            "cell_id": aov[..., 3], "stuck": aov[..., 4]}
+    stuck = int(np.count_nonzero(aovs["stuck"]))
+    if stuck:
+        ys, xs = np.nonzero(aovs["stuck"])
+        first = ", ".join(f"({x}, {y})" for x, y in zip(xs[:5].tolist(), ys[:5].tolist()))
+        warnings.warn(f"{stuck} pixel(s) hold a ray walk that got stuck and was ended by its guard (first at x, y: "
+                      f"{first}); they may be wrong. The AOV 'stuck' counts the walks per pixel; vtex.viz.ray on "
+                      "one of them shows where its walk stopped. Please report the scene.", StuckRayWarning,
+                      stacklevel=2)
+    return Image(rgba, aovs, {"mode": mode, "shading": shading, "seconds": f"{seconds:.3f}", "threads": threads,
+                              "stuck_pixels": stuck})

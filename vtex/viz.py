@@ -37,19 +37,22 @@ import os
 from pathlib import Path
 import sys
 from typing import NamedTuple
+import warnings
 
 import numpy as np
 
 from . import _core
 from ._checks import as_int, as_number, as_vector
 from .deform import Affine, Deformation, Prism, Trilinear
+from .render import StuckRayWarning
 from .scene import Camera, Scene, Shell
 from .texel import Texel
 
 __all__ = ["cells", "iso_lines", "ray", "pixel_ray", "leaves", "texel", "aov", "plotter", "plot", "show", "RayView",
            "TexelView", "has_display"]
 
-AOVS = ("evals", "crossings", "cell_id", "depth", "alpha", "evals_per_crossing")
+AOVS = ("evals", "crossings", "cell_id", "depth", "alpha", "evals_per_crossing", "stuck")
+MAX_RECORD = 1 << 16  # crossings of one ray kept by ray(): beyond, a walk is lost in the details
 
 
 def _pv():
@@ -475,11 +478,19 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     pv = _pv()
     from .render import pack
 
-    r = _core.trace_ray(pack(scene), O, D)
+    r = _core.trace_ray(pack(scene), O, D, max_record=MAX_RECORD)
     rec = {"t": np.asarray(r["t"], np.float64), "U": np.asarray(r["U"], np.float64).reshape(-1, 3),
            "cell": np.asarray(r["cell"], np.int64), "axis": np.asarray(r["axis"], np.int64),
            "evals": np.asarray(r["evals"], np.int64), "rgb": np.asarray(r["rgb"]),
-           "transmittance": float(r["transmittance"]), "total_evals": int(r["total_evals"])}
+           "transmittance": float(r["transmittance"]), "total_evals": int(r["total_evals"]),
+           "total_crossings": int(r["total_crossings"]), "truncated": bool(r["truncated"]),
+           "stuck": int(r["stuck"])}
+    if rec["truncated"]:
+        warnings.warn(f"the ray made {rec['total_crossings']} crossings; the first {MAX_RECORD} are shown",
+                      stacklevel=2)
+    if rec["stuck"]:
+        warnings.warn(f"{rec['stuck']} walk(s) of this ray got stuck and were ended by the core's guard (the "
+                      "last crossings shown are where the walk stopped)", StuckRayWarning, stacklevel=2)
     K = len(rec["t"])
     X = np.empty((K, 3))
     for k in range(K):
@@ -791,7 +802,8 @@ def aov(image, name: str = "evals"):
     name : str
         The array to show (the active scalars): ``evals`` (T/J evaluations, Newton's and the
         entries'), ``crossings`` (slice crossings), ``cell_id`` (first cell entered, -1 none),
-        ``depth``, ``alpha`` or ``evals_per_crossing``. Every one is stored.
+        ``depth``, ``alpha``, ``evals_per_crossing`` or ``stuck`` (walks a guard ended). Every
+        one is stored.
 
     Examples
     --------
@@ -827,7 +839,8 @@ def aov(image, name: str = "evals"):
 # -- plotting -------------------------------------------------------------------------------
 _TITLES = {"det_min": "min det J", "det_max": "max det J", "det": "det J", "density": "density",
            "evals": "Newton evaluations", "crossings": "slice crossings", "cell_id": "cell id", "depth": "depth",
-           "alpha": "alpha", "evals_per_crossing": "evaluations per crossing", "texel_id": "texel id"}
+           "alpha": "alpha", "evals_per_crossing": "evaluations per crossing", "texel_id": "texel id",
+           "stuck": "stuck walks"}
 
 
 def has_display() -> bool:
