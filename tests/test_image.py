@@ -75,7 +75,7 @@ def random_image(rng) -> vtex.Image:
     rgba[0, 0] = [0.0, 0.0031308, 1.0, 0.5]
     aovs = {"depth": np.where(rng.uniform(size=(h, w)) < 0.3, np.inf, rng.uniform(0, 10, (h, w))),
             "alpha": rgba[..., 3], "evals": rng.integers(0, 500, (h, w)), "crossings": rng.integers(0, 100, (h, w)),
-            "cell_id": rng.integers(-1, 5, (h, w))}
+            "cell_id": rng.integers(-1, 5, (h, w)), "stuck": rng.integers(0, 2, (h, w))}
     return vtex.Image(rgba, aovs, {"mode": "curved", "seconds": "0.001"})
 
 
