@@ -329,8 +329,10 @@ NB_MODULE(_core, m) {
         Accum a;
         {
             nb::gil_scoped_release release;
-            a = trace_ray(s, O, D, &rec, size_t(max_record));
+            a = trace_ray(s, O, D, &rec, size_t(max_record) + 1);  // one more: whether any was left out
         }
+        const bool truncated = rec.size() > size_t(max_record);
+        if (truncated) rec.pop_back();
         std::vector<double> t, U;
         std::vector<int32_t> cell, axis, evals;
         for (const Crossing &c : rec) {
@@ -350,7 +352,7 @@ NB_MODULE(_core, m) {
         out["transmittance"] = a.T;
         out["total_evals"] = a.evals;
         out["total_crossings"] = a.crossings;
-        out["truncated"] = int64_t(rec.size()) >= max_record && a.crossings > int64_t(rec.size());
+        out["truncated"] = truncated;
         out["stuck"] = a.stuck;
         return out;
     }, "scene"_a, "origin"_a.noconvert(), "direction"_a.noconvert(), "max_record"_a = 1 << 16);

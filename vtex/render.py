@@ -224,7 +224,8 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         first = ", ".join(f"({x}, {y})" for x, y in zip(xs[:5].tolist(), ys[:5].tolist()))
         warnings.warn(f"{stuck} pixel(s) hold a ray walk that got stuck and was ended by its guard (first at x, y: "
                       f"{first}); they may be wrong. The AOV 'stuck' counts the walks per pixel; vtex.viz.ray on "
-                      "one of them shows where its walk stopped. Please report the scene.", StuckRayWarning,
+                      "one of them shows where its walk stopped. Folded cells (folds='ignore') are a known cause; "
+                      "otherwise, please report the scene.", StuckRayWarning,
                       stacklevel=2)
     return Image(rgba, aovs, {"mode": mode, "shading": shading, "seconds": f"{seconds:.3f}", "threads": threads,
                               "stuck_pixels": stuck})
