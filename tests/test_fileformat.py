@@ -164,7 +164,7 @@ def test_not_a_vtex_file(tmp_path):
         (tmp_path / name).write_bytes(content)
         with pytest.raises(TexelFileError, match=name):
             vtex.Texel.load(tmp_path / name)
-    with pytest.raises(TexelFileError, match="no such file"):
+    with pytest.raises(TexelFileError, match="does not exist"):
         vtex.Texel.load(tmp_path / "missing.vtex")
 
 
@@ -228,3 +228,147 @@ def test_adversarial_headers_with_valid_checksums(tmp_path):
         path.write_bytes(MAGIC + struct.pack("<I", len(blob)) + blob + struct.pack("<I", zlib.crc32(blob)))
         with pytest.raises(TexelFileError, match=f"{name}.vtex"):
             vtex.Texel.load(path)
+
+
+# -- issue 12: what load refuses, the constructor and save refuse; bounded reads; temp files --
+def _fields(texel):
+    return dict(child=texel.child, density=texel.density, normal=texel.normal, albedo=texel.albedo,
+                level_of=texel.level_of, resolution=texel.resolution, sggx=texel.sggx)
+
+
+def _chain(levels):
+    """An octree of `levels` levels, each inner node's first child inner again."""
+    m = 1 + 8 * levels
+    child = np.full(m, -1, np.int64)
+    level = np.zeros(m, np.int64)
+    inner = 0
+    for k in range(levels):
+        child[inner] = 1 + 8 * k
+        level[1 + 8 * k:9 + 8 * k] = k + 1
+        inner = 1 + 8 * k
+    return child, level, m
+
+
+def test_constructor_refuses_what_the_loader_refuses(texel):
+    """Each of these used to be built, saved, then refused by Texel.load."""
+    f = _fields(texel)
+    bad_density = np.array(texel.density)
+    bad_density[3] = np.nan
+    past_end = np.array(texel.child)
+    past_end[np.flatnonzero(past_end >= 0)[-1]] = len(past_end) - 2
+    negative = np.array(texel.albedo)
+    negative[5] = -1
+    child, level, m = _chain(1100)
+    z = np.zeros(m, np.float32)
+    cases = [(dict(f, density=bad_density), "density"), (dict(f, resolution=3), "resolution"),
+             (dict(f, child=past_end), "child indices"), (dict(f, albedo=negative), "albedo"),
+             (dict(child=child, density=z, normal=np.zeros((m, 3)), albedo=np.zeros((m, 3)), level_of=level,
+                   resolution=512), "level_of values must fit int8")]
+    for fields, match in cases:
+        with pytest.raises(ValueError, match=match):
+            vtex.Texel(**fields)
+    child, level, m = _chain(12)  # fits int8, but deeper than any resolution allows
+    with pytest.raises(ValueError, match="levels"):
+        vtex.Texel(child, np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3)), level, 512)
+
+
+def test_save_refuses_a_texel_changed_after_construction(texel, tmp_path):
+    density = np.array(texel.density)
+    t = vtex.Texel(**dict(_fields(texel), density=density))
+    density[0] = 2.0  # the caller's array, edited in place after the checks
+    with pytest.raises(ValueError, match="density"):
+        t.save(tmp_path / "x.vtex")
+    with pytest.raises(ValueError, match="density"):
+        vtex.TexelLibrary.save.__globals__["texel_to_bytes"](t)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_metadata_numbers_that_are_not_finite(texel, saved, tmp_path):
+    data = saved.read_bytes()
+    (length,) = struct.unpack("<I", data[8:12])
+    header = json.loads(data[12:12 + length])
+    header["metadata"]["scale"] = [1.0, 1.0, "INF"]
+    blob = json.dumps(header, separators=(",", ":")).replace('"INF"', "1e999").encode()
+    assert len(blob) <= length  # the arrays keep their offsets
+    blob = blob + b" " * (length - len(blob))
+    (tmp_path / "inf.vtex").write_bytes(data[:8] + data[8:12] + blob + struct.pack("<I", zlib.crc32(blob))
+                                        + data[12 + length + 4:])
+    with pytest.raises(TexelFileError, match=r"inf.vtex: .*not finite.*scale.*inf"):
+        vtex.Texel.load(tmp_path / "inf.vtex")
+    t = vtex.Texel(**_fields(texel))
+    t.metadata["scale"] = [1.0, float("inf")]
+    with pytest.raises(ValueError, match=r"metadata\['scale'\]\[1\] is inf"):
+        t.save(tmp_path / "out.vtex")
+    assert not (tmp_path / "out.vtex").exists()
+
+
+def test_load_refuses_what_is_not_a_regular_file_before_opening_it(tmp_path):
+    import os
+    import signal
+
+    fifo = tmp_path / "pipe.vtex"
+    os.mkfifo(fifo)
+    (tmp_path / "zero.vtex").symlink_to("/dev/zero")
+    old = signal.signal(signal.SIGALRM, lambda *a: pytest.fail("the read blocked or ran on"))
+    signal.alarm(10)
+    try:
+        for path, says in (("/dev/zero", "is a device"), ("/dev/urandom", "is a device"), (fifo, "named pipe"),
+                           (tmp_path / "zero.vtex", "is a device"), (tmp_path, "is a directory")):
+            with pytest.raises(TexelFileError, match=says):
+                vtex.Texel.load(path)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_atomic_write_syncs_before_the_rename(tmp_path, monkeypatch):
+    import os
+
+    from vtex import _io
+
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(_io.os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(_io.os, "replace", lambda a, b: (events.append("replace"), real_replace(a, b))[1])
+    _io.atomic_write(tmp_path / "f.bin", lambda tmp: open(tmp, "wb").write(b"data"))
+    assert events[:2] == ["fsync", "replace"]
+    assert (tmp_path / "f.bin").read_bytes() == b"data"
+
+
+def test_sigterm_during_a_save_leaves_no_temporary_file(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import os, signal, sys, time\n"
+            "from pathlib import Path\n"
+            "from vtex._io import atomic_write\n"
+            "def write(tmp):\n"
+            "    Path(tmp).write_bytes(b'x' * 1000)\n"
+            "    print('writing', flush=True)\n"
+            "    time.sleep(30)\n"
+            "atomic_write(Path(sys.argv[1]), write)\n")
+    p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out.exr")], stdout=subprocess.PIPE, text=True)
+    while (line := p.stdout.readline()) and line.strip() != "writing":  # an editable install may print first
+        pass
+    assert line.strip() == "writing"
+    assert len(list(tmp_path.iterdir())) == 1  # the temporary file
+    p.terminate()
+    assert p.wait(20) == 128 + 15
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_next_save_removes_stale_temporaries_of_its_own_naming(tmp_path):
+    import os
+
+    from vtex import _io
+
+    stale = [tmp_path / ".out.exr.0123456789ab.tmp", tmp_path / ".t.vtex.ba9876543210.tmp",
+             tmp_path / ".frame.exr.aaaaaaaaaaaa.tmp.vti"]
+    foreign = [tmp_path / ".out.exr.tmp", tmp_path / "notes.0123456789ab.tmp", tmp_path / "keep.txt"]
+    for p in stale + foreign:
+        p.write_bytes(b"old")
+        os.utime(p, (_io._STARTED - 3600,) * 2)
+    fresh = tmp_path / ".other.exr.cccccccccccc.tmp"  # another live process's, written since this one started
+    fresh.write_bytes(b"live")
+    _io.atomic_write(tmp_path / "new.bin", lambda tmp: open(tmp, "wb").write(b"data"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([p.name for p in foreign] + [fresh.name, "new.bin"])

@@ -1,10 +1,24 @@
-"""File writing shared by images and texels: checks before work, atomic replacement."""
+"""File reading and writing shared by images, texels and meshes: checks before work, atomic
+replacement, temporary files that do not outlive their save, and a memory estimate check."""
 
 from __future__ import annotations
 
 import os
+import re
 import secrets
+import shutil
+import signal
+import stat
+import threading
+import time
 from pathlib import Path
+
+# Temporary names are ".<target>.<12 hex>.tmp<suffix>" (files) and ".<target>.<12 hex>.tmpdir"
+# (library folders): hidden beside their target, and recognisable as vtex's own.
+_TEMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp(dir|\.[A-Za-z0-9]+)?$")
+# Temporary files older than this process were left by a save that did not finish (a writer
+# touches its file as it writes, so a live one in another process is newer).
+_STARTED = time.time()
 
 
 def check_writable(path) -> Path:
@@ -20,23 +34,192 @@ def check_writable(path) -> Path:
     return path
 
 
+def describe(path) -> str | None:
+    """What `path` is when it is not a regular file ("does not exist", "is a directory", ...),
+    or None for a regular file (symlinks are followed)."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "does not exist" if not os.path.islink(path) else "is a broken symbolic link"
+    except NotADirectoryError:
+        return "does not exist (a part of the path is a file, not a folder)"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "is a directory, not a file"
+    kind = ("a named pipe (FIFO)" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+    return f"is {kind}, not a regular file"
+
+
+def check_regular_file(path, what: str = "file", error=ValueError) -> Path:
+    """`path` as a Path if it is a regular file (or a symlink to one), else `error` saying what
+    it is: checked before opening it, so a FIFO or a device never blocks or streams forever."""
+    problem = describe(path)
+    if problem is not None:
+        raise error(f"{what} {path} {problem}")
+    return Path(path)
+
+
+def read_regular_file(path, what: str = "file", error=ValueError) -> bytes:
+    """The bytes of a regular file, refusing anything else before it is opened (see
+    :func:`check_regular_file`); unreadable files raise `error` with the OS's reason."""
+    check_regular_file(path, what, error)
+    try:  # O_NONBLOCK: a FIFO swapped in after the check still cannot block the open
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise error(f"{what} {path} cannot be read ({exc.strerror})") from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise error(f"{what} {path} is not a regular file")
+        try:
+            return fh.read()
+        except OSError as exc:
+            raise error(f"{what} {path} cannot be read ({exc.strerror})") from None
+
+
+def load_npy(path, what: str = "array file"):
+    """A ``.npy`` file's array (data only, never unpickled), or ValueError naming the file:
+    numpy's own message for a file that is not ``.npy`` speaks of pickled data."""
+    import numpy as np
+
+    data = read_regular_file(path, what)
+    if not data.startswith(b"\x93NUMPY"):
+        raise ValueError(f"{what} {path} is not a .npy file (no NumPy header); save it with numpy.save")
+    import io
+
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, EOFError, OSError) as exc:  # object arrays, truncated data, bad header
+        raise ValueError(f"{what} {path} is not a readable .npy file of numbers ({exc})") from None
+
+
+def remove_stale_temporaries(folder) -> None:
+    """Remove the temporary files and folders of vtex's naming in `folder` that saves killed
+    before this process started left behind; anything else is never touched."""
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for e in entries:
+        if not _TEMP.match(e.name):
+            continue
+        try:
+            if e.stat(follow_symlinks=False).st_mtime >= _STARTED:
+                continue
+            if e.is_dir(follow_symlinks=False):
+                shutil.rmtree(e.path, ignore_errors=True)
+            else:
+                os.unlink(e.path)
+        except OSError:  # gone already, or not ours to remove
+            pass
+
+
+def temporary_name(path: Path, suffix: str = "") -> str:
+    """A fresh hidden name beside `path` in vtex's temporary naming (see :data:`_TEMP`)."""
+    parent = path.parent if str(path.parent) else Path(".")
+    return str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp{suffix}")
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived during a save: unwinds it (so its temporary file is removed), then exits."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def _fsync_dir(folder) -> None:
+    try:  # the rename is durable only once its folder is synced; not every OS opens folders
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+class cleanup_on_sigterm:
+    """Context in which SIGTERM raises an exception instead of killing the process at once, so
+    that ``except``/``finally`` blocks remove temporary files; the process then exits as SIGTERM
+    would (status 143). Only in the main thread, and only where SIGTERM has its default action."""
+
+    def __enter__(self):
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+                self.previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        return self
+
+    def __exit__(self, kind, value, tb):
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+        if kind is _Terminated and self.previous is not None:
+            raise SystemExit(128 + signal.SIGTERM) from None
+        return False
+
+
 def atomic_write(path: Path, write, suffix: str = "") -> None:
     """Call ``write(tmp_path)`` on a temporary file beside `path`, then rename it into place;
-    `suffix` ends the temporary name, for writers that pick the format by extension."""
+    `suffix` ends the temporary name, for writers that pick the format by extension.
+
+    The file is synced before the rename (and its folder after), so a crash leaves the old file
+    or the new one, whole. The temporary file is removed on any error, KeyboardInterrupt and
+    SIGTERM; those of earlier saves killed harder (SIGKILL, power loss) are removed here.
+    """
+    path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
-    for _ in range(100):
-        tmp = str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp{suffix}")
-        try:  # mode 0666 less the umask, like any new file (mkstemp would make it 0600)
-            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-            break
-        except FileExistsError:
-            continue
-    else:
-        raise OSError(f"cannot create a temporary file beside {path}")
+    remove_stale_temporaries(parent)
+    with cleanup_on_sigterm():
+        for _ in range(100):
+            tmp = temporary_name(path, suffix)
+            try:  # mode 0666 less the umask, like any new file (mkstemp would make it 0600)
+                os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+                break
+            except FileExistsError:
+                continue
+        else:
+            raise OSError(f"cannot create a temporary file beside {path}")
+        try:
+            write(tmp)
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+    _fsync_dir(parent)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation: MemAvailable from /proc/meminfo, else the
+    physical memory (where the OS says), else 0 (unknown)."""
     try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def check_memory(estimate: float, what: str, fix: str) -> None:
+    """Refuse work whose estimated memory (bytes) exceeds what is available, before it starts,
+    with the estimate in the message; unknown availability lets the work go ahead."""
+    have = available_memory()
+    if have and estimate > have:
+        raise ValueError(f"{what} needs about {estimate / 2**30:.1f} GiB of memory, more than the "
+                         f"{have / 2**30:.1f} GiB available; {fix}")

@@ -22,15 +22,17 @@ corrupted file raises :class:`TexelFileError`, naming the file and the problem.
 from __future__ import annotations
 
 import json
+import math
 import struct
 import zlib
 from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_write, check_writable
+from ._io import atomic_write, check_writable, read_regular_file
 
-__all__ = ["TexelFileError", "save_texel", "load_texel", "texel_to_bytes", "texel_from_bytes", "MAGIC", "VERSION"]
+__all__ = ["TexelFileError", "save_texel", "load_texel", "texel_to_bytes", "texel_from_bytes", "check_texel",
+           "texel_problem", "MAGIC", "VERSION"]
 
 MAGIC = b"VTEX\x00\r\n\x1a"
 VERSION = 1
@@ -44,18 +46,50 @@ class TexelFileError(ValueError):
     """A ``.vtex`` file that cannot be read: truncated, corrupted or not a texel file."""
 
 
+def _nonfinite(value, where: str = "metadata") -> str | None:
+    """Where `value` holds a number that is not finite (JSON has no inf or NaN), or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{where} is {value}"
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return None
+    for k, v in items:
+        found = _nonfinite(v, f"{where}[{k!r}]")
+        if found:
+            return found
+    return None
+
+
 def _jsonable(value):
-    """Metadata must round-trip through JSON: refuse what would not."""
+    """Metadata must round-trip through JSON: refuse what would not, naming the key."""
+    try:
+        bad = _nonfinite(value)
+    except RecursionError:
+        bad = None  # json.dumps below names the problem
+    if bad:
+        raise ValueError(f"texel metadata must hold finite numbers only: {bad}")
     try:
         return json.loads(json.dumps(value, allow_nan=False))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, RecursionError) as exc:
         raise ValueError(f"texel metadata must be plain JSON (str, numbers, lists, dicts): {exc}") from exc
+
+
+def check_texel(texel) -> None:
+    """Refuse, with ValueError, a texel that the loader would refuse: the rules of
+    :func:`texel_problem`, and metadata that JSON holds (finite numbers)."""
+    problem = texel_problem({name: getattr(texel, name) for name in _ARRAYS}, texel.resolution)
+    if problem:
+        raise ValueError(f"invalid texel: {problem}")
+    _jsonable(texel.metadata)
 
 
 def save_texel(texel, path) -> Path:
     """Write `texel` to `path` atomically (a temporary file beside it, then a rename)."""
     path = check_writable(path)
-    _jsonable(texel.metadata)  # refuse before touching the disk
+    check_texel(texel)  # refuse before touching the disk
 
     def write(tmp):
         with open(tmp, "wb") as fh:
@@ -105,19 +139,14 @@ def _fail(path, problem: str):
 def load_texel(path):
     """Read and validate a ``.vtex`` file; returns a :class:`vtex.Texel`."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise TexelFileError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise TexelFileError(f"{path}: cannot read it ({exc.strerror})") from None
-    return texel_from_bytes(data, path)
+    return texel_from_bytes(read_regular_file(path, "texel file", TexelFileError), path)
 
 
 def texel_to_bytes(texel) -> bytes:
     """The ``.vtex`` encoding of a texel, in memory (what :func:`save_texel` writes)."""
     import io
 
+    check_texel(texel)
     buf = io.BytesIO()
     _write(texel, buf)
     return buf.getvalue()
@@ -148,14 +177,18 @@ def texel_from_bytes(data: bytes, path="<bytes>"):
     if version > VERSION:
         _fail(path, f"format version {version} is newer than this vtex reads ({VERSION}); upgrade vtex")
     n, m = header.get("resolution"), header.get("nodes")
-    if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 512 and n & (n - 1) == 0):
-        _fail(path, f"bad resolution {n!r} (a power of two in [1, 512])")
     if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
         _fail(path, f"bad node count {m!r}")
     entries = header.get("arrays")
     meta = header.get("metadata", {})
     if not isinstance(entries, dict) or not isinstance(meta, dict):
         _fail(path, "the header's arrays or metadata are not tables")
+    try:
+        bad = _nonfinite(meta)
+    except RecursionError:
+        bad = "metadata nested too deeply"
+    if bad:  # 1e999 parses as inf, which no save could write back
+        _fail(path, f"metadata with a number that is not finite: {bad}")
     arrays, spans = {}, []
     header_end = len(MAGIC) + 8 + length
     for name, (dt, cols) in _ARRAYS.items():
@@ -182,33 +215,50 @@ def texel_from_bytes(data: bytes, path="<bytes>"):
         if zlib.crc32(raw) != crc:
             _fail(path, f"array {name!r} is corrupted (checksum mismatch)")
         arrays[name] = np.frombuffer(raw, dtype=dt).reshape(shape).copy()
-    _check_values(path, arrays, n, m)
     for a in arrays.values():
         a.setflags(write=False)
-    return Texel(arrays["child"], arrays["density"], arrays["normal"], arrays["albedo"], arrays["level_of"], n,
-                 dict(meta), sggx=arrays["sggx"])
+    try:  # the constructor checks the values and the octree (texel_problem)
+        return Texel(arrays["child"], arrays["density"], arrays["normal"], arrays["albedo"], arrays["level_of"], n,
+                     dict(meta), sggx=arrays["sggx"])
+    except ValueError as exc:
+        _fail(path, str(exc).removeprefix("invalid texel: "))
 
 
-def _check_values(path, a, n, m):
-    """Ranges and octree consistency: what a checksum cannot promise for a hand-made file."""
+def texel_problem(a: dict, n) -> str | None:
+    """The first rule of the format that the arrays `a` (child, density, normal, albedo,
+    level_of, sggx, in their file dtypes and shapes) and resolution `n` break, or None.
+
+    One set of rules for every texel: the loader refuses a file that breaks one, the
+    :class:`~vtex.Texel` constructor and the savers refuse a texel that does.
+    """
+    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 512 and n & (n - 1) == 0):
+        return f"bad resolution {n!r} (a power of two in [1, 512])"
+    m = len(a["child"])
+    if m < 1:
+        return "no nodes (an octree has at least its root)"
+    for name, (dt, cols) in _ARRAYS.items():
+        shape = (m,) if cols is None else (m, cols)
+        if a[name].shape != shape or a[name].dtype != np.dtype(dt):
+            return f"array {name!r} has dtype {a[name].dtype} and shape {a[name].shape}; expected {np.dtype(dt)} and {shape}"
     d, nrm, alb, child, lev = a["density"], a["normal"], a["albedo"], a["child"], a["level_of"]
     if not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
-        _fail(path, "density values outside [0, 1] or not finite")
+        return "density values outside [0, 1] or not finite"
     length = np.sqrt(np.einsum("ij,ij->i", nrm.astype(np.float64), nrm))
     if not np.all(np.isfinite(length)) or np.any((length > 1e-6) & (np.abs(length - 1) > 1e-3)):
-        _fail(path, "normals that are neither unit nor zero")
+        return "normals that are neither unit nor zero"
     if not np.all(np.isfinite(alb)) or alb.min() < 0:
-        _fail(path, "albedo values negative or not finite")
+        return "albedo values negative or not finite"
     S = a["sggx"]
     if not np.all(np.isfinite(S)) or not _psd(S) or np.abs(S[:, :3].sum(1) - 1).max() > 1e-3:
-        _fail(path, "SGGX matrices that are not finite, not positive semi-definite, or not of trace 1")
+        return "SGGX matrices that are not finite, not positive semi-definite, or not of trace 1"
     levels = int(np.log2(n))
     inner = np.flatnonzero(child != -1)
-    if np.any((child < -1)) or np.any(child[inner] <= inner) or np.any(child[inner] + 8 > m):
-        _fail(path, "octree child indices out of range")
+    if np.any((child < -1)) or np.any(child[inner] <= inner) or np.any(child[inner].astype(np.int64) + 8 > m):
+        return "octree child indices out of range"
     # Every node but the root is the child of exactly one inner node, one level below it.
     kids = (child[inner][:, None] + np.arange(8)[None]).ravel()
-    if len(kids) != m - 1 or not np.array_equal(np.sort(kids), np.arange(1, m)):
-        _fail(path, "inconsistent octree (nodes that are not exactly one node's child)")
+    if len(kids) != m - 1 or np.any(np.bincount(kids, minlength=m)[1:] != 1):
+        return "inconsistent octree (nodes that are not exactly one node's child)"
     if lev[0] != 0 or np.any(lev[kids] != np.repeat(lev[inner], 8) + 1) or lev.max() > levels:
-        _fail(path, f"inconsistent octree levels for resolution {n}")
+        return f"inconsistent octree levels for resolution {n}"
+    return None

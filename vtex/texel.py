@@ -90,10 +90,31 @@ class Texel:
     sggx: np.ndarray | None = None  #: (M, 6) float32 SGGX matrices (trace 1); from the normals if not given
 
     def __post_init__(self):
+        from .fileformat import _ARRAYS, texel_problem
+
+        for name, (dt, _) in _ARRAYS.items():
+            value = getattr(self, name)
+            if value is None:  # sggx: from the normals, once they are checked
+                continue
+            a = np.asarray(value)
+            if a.dtype.kind not in ("iu" if np.dtype(dt).kind == "i" else "iuf"):
+                raise TypeError(f"Texel {name} must be an array of {'integers' if np.dtype(dt).kind == 'i' else 'numbers'}, "
+                                f"got dtype {a.dtype}")
+            if np.dtype(dt).kind == "i" and a.size and (a.min() < np.iinfo(dt).min or a.max() > np.iinfo(dt).max):
+                raise ValueError(f"invalid texel: {name} values must fit {np.dtype(dt)}, got [{a.min()}, {a.max()}]")
+            if a.dtype != np.dtype(dt):  # the stored precision, as a file holds it
+                a = np.ascontiguousarray(a, dtype=dt)
+                a.setflags(write=False)
+            object.__setattr__(self, name, a)
         if self.sggx is None:
-            s = sggx_from_normals(self.normal)
+            s = sggx_from_normals(self.normal) if self.normal.ndim == 2 and self.normal.shape[-1] == 3 else \
+                np.zeros((0, 6), np.float32)  # a wrong-shaped normal is refused just below
             s.setflags(write=False)
             object.__setattr__(self, "sggx", s)
+        # One set of rules with the loader: a texel that exists can be saved and read back.
+        problem = texel_problem({name: getattr(self, name) for name in _ARRAYS}, self.resolution)
+        if problem:
+            raise ValueError(f"invalid texel: {problem}")
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
