@@ -138,7 +138,7 @@ def test_damaged_libraries_give_clean_errors(library, tmp_path):
     (folder / "index.json").unlink()
     with pytest.raises(TexelFileError, match="index.json"):
         vtex.TexelLibrary.load(folder)
-    with pytest.raises(TexelFileError, match="no such"):
+    with pytest.raises(TexelFileError, match="does not exist"):
         vtex.TexelLibrary.load(tmp_path / "nothing.vtexlib")
 
 
@@ -200,3 +200,74 @@ def test_composed_turns_and_shifts_are_recorded(lumpy):
     t = rotated(rotated(lumpy, 1), 3)
     assert t.metadata["rotation_quarter_turns"] == 0
     assert shifted(shifted(lumpy, 1, 2), 3, -1).metadata["shift_voxels"] == [4, 1]
+
+
+# -- issue 12: bounded reads, and a folder saved atomically as a whole -----------------------
+def test_compressed_or_oversized_members_are_refused_before_inflating(library, tmp_path):
+    bomb = tmp_path / "bomb.vtexlib"
+    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("index.json", b'{"format": "vtexlib", "version": 1, "texels": []}')
+        z.writestr("x.vtex", b"\0" * (16 << 20))  # 16 MiB that deflate to a few KiB
+    assert bomb.stat().st_size < 1 << 20
+    with pytest.raises(TexelFileError, match="bomb.vtexlib.*compressed"):
+        vtex.TexelLibrary.load(bomb)
+    liar = tmp_path / "liar.vtexlib"
+    library.save(liar)
+    data = bytearray(liar.read_bytes())
+    at = data.index(b"PK\x01\x02")  # the first central directory entry: its uncompressed size, 2 GiB
+    data[at + 24:at + 28] = (1 << 31).to_bytes(4, "little")
+    liar.write_bytes(bytes(data))
+    with pytest.raises(TexelFileError, match="claims 2147483648 bytes"):
+        vtex.TexelLibrary.load(liar)
+
+
+def test_library_load_says_what_a_path_is(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.vtexlib")
+    for path, says in (("/dev/zero", "is a device"), (tmp_path / "pipe.vtexlib", "named pipe"),
+                       (tmp_path / "missing.vtexlib", "does not exist")):
+        with pytest.raises(TexelFileError, match=says):
+            vtex.TexelLibrary.load(path)
+
+
+def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_path, monkeypatch):
+    """Stopped at every rename or replace, the folder loads as the old library or the new one."""
+    import os
+
+    old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
+    for name in ("a", "b", "c"):
+        old.add(name, lumpy)
+        new.add(name, sphere32)
+    new.add("d", sphere32)
+    folder = tmp_path / "lib"
+    real = {"rename": os.rename, "replace": os.replace}
+    outcomes = set()
+    for stop in range(1, 12):
+        old.save(folder)
+        (folder / "notes.txt").write_text("mine")
+        calls = [0]
+
+        def fail_at(kind):
+            def f(a, b):
+                calls[0] += 1
+                if calls[0] == stop:
+                    raise KeyboardInterrupt
+                return real[kind](a, b)
+            return f
+        monkeypatch.setattr(os, "rename", fail_at("rename"))
+        monkeypatch.setattr(os, "replace", fail_at("replace"))
+        try:
+            new.save(folder)
+            finished = True
+        except KeyboardInterrupt:
+            finished = False
+        monkeypatch.undo()
+        back = vtex.TexelLibrary.load(folder)
+        expect = new if finished else old
+        assert back.names() == expect.names()
+        assert all(back[n] == expect[n] for n in expect.names()), f"mixed library after stopping at call {stop}"
+        assert (folder / "notes.txt").read_text() == "mine"
+        assert [p.name for p in tmp_path.iterdir()] == ["lib"]  # no hidden folders left
+        outcomes.add(finished)
+    assert outcomes == {False, True}

@@ -110,7 +110,9 @@ def remove_stale_temporaries(folder) -> None:
             if e.stat(follow_symlinks=False).st_mtime >= _STARTED:
                 continue
             if e.is_dir(follow_symlinks=False):
-                shutil.rmtree(e.path, ignore_errors=True)
+                # a library folder's: removed only while it holds nothing but a library's files
+                if all(f == "index.json" or f.endswith(".vtex") for f in os.listdir(e.path)):
+                    shutil.rmtree(e.path, ignore_errors=True)
             else:
                 os.unlink(e.path)
         except OSError:  # gone already, or not ours to remove

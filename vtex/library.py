@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import shutil
 import re
 import zipfile
 from pathlib import Path
@@ -19,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_int
-from ._io import atomic_write, check_writable
+from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, read_regular_file,
+                  remove_stale_temporaries, temporary_name)
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .texel import Texel, sggx_matrix, sggx_pack
 
@@ -64,6 +67,56 @@ def shifted(texel: Texel, du: int, dv: int) -> Texel:
     fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
     before = texel.metadata.get("shift_voxels", [0, 0])
     return _rebuild(texel, fields, {"shift_voxels": [before[0] + du, before[1] + dv]})
+
+
+def _check_members(archive: zipfile.ZipFile, size: int) -> None:
+    """Refuse, before inflating anything, members that vtex does not write: compressed ones, and
+    ones that claim more bytes than the archive holds (a zip bomb inflates a few bytes to GiB)."""
+    for info in archive.infolist():
+        if info.compress_type != zipfile.ZIP_STORED:
+            raise ValueError(f"member {info.filename!r} is compressed; vtex libraries store their members")
+        if info.file_size > size or info.compress_size != info.file_size:
+            raise ValueError(f"member {info.filename!r} claims {info.file_size} bytes, in an archive of {size}")
+
+
+def _save_folder(path: Path, members: dict) -> None:
+    """Write a library folder atomically as a whole: the members into a new hidden folder beside
+    it, which then takes the old one's place by renames, so a reader (or a save killed at any
+    point) sees the old library or the new one, never a mix. Other files in the old folder move
+    into the new one (a save killed hard may leave them in the hidden folder, never deletes them)."""
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"cannot write the library folder {path}: a file is in the way")
+    path = Path(os.path.realpath(path)) if path.is_symlink() else path  # replace the folder, keep the link
+    parent = path.parent if str(path.parent) else Path(".")
+    parent.mkdir(parents=True, exist_ok=True)
+    new, old = Path(temporary_name(path, "dir")), Path(temporary_name(path, "dir"))
+    check_writable(new)
+    remove_stale_temporaries(parent)
+    with cleanup_on_sigterm():
+        try:
+            new.mkdir()
+            for name, data in members.items():
+                with open(new / name, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())  # whole on disk before the folder is swapped in
+            if path.is_dir():
+                for entry in os.scandir(path):  # what is not the library's own is the user's: keep it
+                    if entry.name != _INDEX and not entry.name.endswith(".vtex"):
+                        os.rename(entry.path, new / entry.name)
+                os.rename(path, old)
+            os.rename(new, path)
+        except BaseException:
+            if old.is_dir() and not path.exists():  # stopped between the two renames: the old library back
+                os.rename(old, path)
+            if new.is_dir():
+                for entry in os.scandir(new):
+                    if entry.name not in members and path.is_dir():
+                        os.rename(entry.path, path / entry.name)
+                shutil.rmtree(new, ignore_errors=True)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(parent)
 
 
 class TexelLibrary:
@@ -163,16 +216,7 @@ class TexelLibrary:
                         z.writestr(name, data)
             atomic_write(path, write)
         else:
-            if path.exists() and not path.is_dir():
-                raise ValueError(f"cannot write the library folder {path}: a file is in the way")
-            path.mkdir(parents=True, exist_ok=True)
-            for name, data in members.items():  # each member atomically, the index last
-                if name != _INDEX:
-                    atomic_write(path / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
-            atomic_write(path / _INDEX, lambda tmp: Path(tmp).write_bytes(members[_INDEX]))
-            for stale in path.glob("*.vtex"):  # members of an earlier save that the index no longer lists
-                if stale.name not in members:
-                    stale.unlink()
+            _save_folder(path, members)
         return path
 
     @classmethod
@@ -191,15 +235,15 @@ class TexelLibrary:
                 index_bytes = read(_INDEX)
             except OSError:
                 raise TexelFileError(f"{path}: not a texel library (no {_INDEX})") from None
-        elif path.is_file():
+        else:
+            data = read_regular_file(path, "texel library", TexelFileError)
             try:
-                archive = zipfile.ZipFile(io.BytesIO(path.read_bytes()))
+                archive = zipfile.ZipFile(io.BytesIO(data))
+                _check_members(archive, len(data))
                 index_bytes = archive.read(_INDEX)
             except damaged as exc:
                 raise TexelFileError(f"{path}: not a texel library or damaged ({exc})") from None
             read = archive.read
-        else:
-            raise TexelFileError(f"{path}: no such file or folder")
         try:
             index = json.loads(index_bytes)
             entries = index["texels"]
