@@ -295,3 +295,66 @@ def test_inside_out_mesh_gets_outward_normals():
     centres = (np.argwhere(has) + 0.5) / 16 - 0.5
     radial = centres / np.linalg.norm(centres, axis=1, keepdims=True)
     assert np.einsum("ij,ij->i", level["normal"][has], radial).min() > 0.5
+
+
+# -- issue 12: builders refuse what the loader would; clear messages for odd paths and meshes --
+def test_builders_refuse_negative_albedo_where_it_is_given(tmp_path):
+    """These were built and saved, then refused by Texel.load (or reported against the shell)."""
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    with pytest.raises(ValueError, match=r"albedo must be non-negative, got \[-1.0, 0.0, 0.0\]"):
+        vtex.Texel.from_mesh(ball, resolution=8, albedo=(-1, 0, 0))
+    curves = vtex.author.tuft(count=3)
+    with pytest.raises(ValueError, match="albedo_root must be non-negative"):
+        vtex.author.strands(curves, resolution=16, albedo_root=(-1, -1, -1))
+    with pytest.raises(ValueError, match="albedo_tip must be non-negative"):
+        vtex.author.strands(curves, resolution=16, albedo_tip=(0, -0.5, 0))
+
+
+def test_mesh_paths_that_are_not_files_say_what_they_are(tmp_path):
+    for path, says in ((tmp_path, "is a directory"), ("/dev/zero", "is a device")):
+        with pytest.raises(ValueError, match=says):
+            vtex.Texel.from_mesh(path, resolution=8)
+        with pytest.raises(ValueError, match=says):
+            vtex.author.load_mesh(path)
+
+
+def test_misleading_mesh_messages(tmp_path):
+    big = trimesh.creation.icosphere(subdivisions=1)
+    big.vertices *= 1e200
+    with pytest.raises(ValueError, match="coordinates too large"):
+        vtex.Texel.from_mesh(big, resolution=8)
+    obj = tmp_path / "nan.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    with pytest.raises(ValueError, match="1 non-finite vertices"):
+        vtex.author.load_mesh(obj)
+    tiny = trimesh.creation.icosphere(subdivisions=2)
+    tiny.vertices *= 1e-9
+    tiny.export(tmp_path / "tiny.stl")  # STL repeats every vertex: loading has to merge them
+    mesh = vtex.author.load_mesh(tmp_path / "tiny.stl")
+    assert len(mesh.vertices) == len(tiny.vertices) and mesh.is_watertight
+    t = vtex.Texel.from_mesh(tmp_path / "tiny.stl", resolution=16)
+    assert t.metadata["mode"] == "volume" and float(t.density[0]) == pytest.approx(np.pi / 6, rel=0.1)
+    far = tiny.copy()
+    far.vertices += 1e3
+    (tmp_path / "far.obj").write_text("".join(f"v {x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in far.vertices)
+                                      + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in far.faces))
+    with pytest.raises(ValueError, match="too small .* for its distance from the origin"):
+        vtex.author.load_mesh(tmp_path / "far.obj")
+
+
+def test_bounds_outside_the_mesh_are_refused_in_volume_mode_too():
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    for mode in ("volume", "surface"):
+        with pytest.raises(ValueError, match="entirely outside the texel box"):
+            vtex.Texel.from_mesh(ball, resolution=8, mode=mode, bounds=[[5, 5, 5], [6, 6, 6]])
+
+
+def test_strands_estimate_their_memory_before_the_work(monkeypatch):
+    from vtex import _io
+
+    curves = vtex.author.tuft(count=50)
+    monkeypatch.setattr(_io, "available_memory", lambda: 2**20)  # 1 MiB
+    with pytest.raises(ValueError, match=r"strands of 50 curves at resolution 64 .* needs about \d+\.\d GiB"):
+        vtex.author.strands(curves, resolution=64)
+    monkeypatch.setattr(_io, "available_memory", lambda: 2**40)
+    assert vtex.author.strands(curves, resolution=64).resolution == 64

@@ -86,3 +86,17 @@ def test_bad_primitive_arguments():
         I.smooth_union(I.sphere(C, 0.1), I.sphere(C, 0.2), 0.0)
     with pytest.raises(TypeError, match="CSG operand"):
         I.translate("sphere", [0, 0, 0])
+
+
+def test_bad_albedo_from_a_shape_is_refused_naming_the_shapes_albedo():
+    """NaN or inf colours built octrees with dangling child indices; -5 rendered RGB -5.5; a
+    wrong shape gave numpy's reshape message."""
+    ball = I.sphere([0.5, 0.5, 0.5], 0.3)
+    for colour, says in ((np.nan, "negative or not finite"), (np.inf, "negative or not finite"),
+                         (-5.0, "negative or not finite")):
+        shape = vtex.implicit.Implicit(ball, albedo=lambda p, c=colour: np.full((len(p), 3), c))
+        with pytest.raises(ValueError, match="the shape's albedo is " + says):
+            vtex.Texel.from_implicit(shape, 16)
+    flat = vtex.implicit.Implicit(ball, albedo=lambda p: np.ones(len(p)))
+    with pytest.raises(ValueError, match=r"the shape's albedo returned shape \(\d+,\) for \d+ points"):
+        vtex.Texel.from_implicit(flat, 16)

@@ -195,3 +195,15 @@ def test_from_implicit_refuses_non_finite_distances_and_negative_albedo():
         vtex.Texel.from_implicit(lambda p: np.zeros((len(p), 2)), 8)
     with pytest.raises(ValueError, match="albedo must be non-negative"):
         vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 8, albedo=(-1, 0, 0))
+
+
+def test_octree_build_refuses_fields_that_are_not_finite():
+    """A NaN spread is never <= tolerance: finest voxels got children past the end of the arrays."""
+    from vtex import _octree
+
+    classes = np.full((4, 4, 4), 2, np.uint8)
+    fields = np.tile(_octree.constant_fields(0.5, (0.8, 0.8, 0.8)), (64, 1))
+    fields[7, 4] = np.nan
+    constants = np.stack([_octree.constant_fields(0, (0.8,) * 3), _octree.constant_fields(1, (0.8,) * 3)])
+    with pytest.raises(ValueError, match="not finite at 1 voxels"):
+        _octree.build(classes, np.arange(64), fields, constants, 1e-6)

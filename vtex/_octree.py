@@ -103,8 +103,14 @@ def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.
     # their final values (the statistics of the level below are dropped as soon as used).
     keys, vals, leaves = [None] * (L + 1), [None] * (L + 1), [None] * (L + 1)
     keys[L] = np.asarray(index, np.int64)
-    stats = _voxel_stats(np.asarray(fields, np.float64))
+    fields = np.asarray(fields, np.float64)
+    if not np.all(np.isfinite(fields)) or not np.all(np.isfinite(constants)):
+        # a NaN spread is never <= tol: a finest voxel would get children past the end
+        raise ValueError(f"the texel's fields are not finite at {int(np.count_nonzero(~np.isfinite(fields).all(1)))} "
+                         "voxels; densities, normals, albedos and SGGX matrices must be finite")
+    stats = _voxel_stats(fields)
     vals[L], leaves[L] = _values(stats, 1.0, tol)
+    leaves[L][:] = True  # finest voxels have no children, whatever their values
     for k in range(L - 1, -1, -1):
         r = 1 << k
         cells_child = float(8 ** (L - k - 1))

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_int, as_number
+from ._io import check_memory, check_regular_file
 from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
 
 __all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
@@ -34,33 +35,63 @@ MODES = ("auto", "volume", "surface")
 
 def load_mesh(mesh_or_path):
     """A `trimesh.Trimesh` from a mesh or a file (OBJ, PLY, STL, OFF, GLB/glTF; scenes are
-    flattened into one mesh), checked: faces present, vertices finite, degenerate faces dropped.
+    flattened into one mesh), checked: faces present, vertices finite, coordinates small enough
+    that face areas do not overflow, degenerate faces dropped. A file's duplicate vertices are
+    merged within 1e-8 of the mesh's size (trimesh's fixed 1e-8 would merge a tiny mesh into a point).
     """
     import trimesh
 
     if isinstance(mesh_or_path, (str, Path)):
-        path = Path(mesh_or_path)
-        if not path.is_file():
-            raise ValueError(f"mesh file {path} does not exist")
+        path = check_regular_file(mesh_or_path, "mesh file")
         try:
-            mesh = trimesh.load(str(path), force="mesh")
+            mesh = trimesh.load(str(path), force="mesh", process=False)
         except Exception as exc:  # trimesh raises many kinds on bad files
             raise ValueError(f"cannot read mesh file {path}: {exc}") from exc
         name = str(path)
+        if isinstance(mesh, trimesh.Trimesh) and len(mesh.faces):
+            _check_vertices(mesh, name)
+            _merge_vertices(mesh, name)
     elif isinstance(mesh_or_path, trimesh.Trimesh):
         mesh, name = mesh_or_path.copy(), "mesh"
     else:
         raise TypeError(f"mesh must be a trimesh.Trimesh or a file path, got {type(mesh_or_path).__name__}")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"{name} has no faces: nothing to voxelize")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise ValueError(f"{name} has non-finite vertex coordinates")
-    keep = mesh.area_faces > 1e-14 * max(mesh.area, 1e-300)
+    _check_vertices(mesh, name)
+    with np.errstate(over="ignore", invalid="ignore"):
+        areas = mesh.area_faces
+    if not np.all(np.isfinite(areas)):
+        big = float(np.abs(mesh.vertices).max())
+        raise ValueError(f"{name} has coordinates too large (up to {big:.3g}): its face areas overflow; "
+                         "scale the mesh down")
+    keep = areas > 1e-14 * max(float(areas.sum()), 1e-300)
     if not keep.all():
         mesh.update_faces(keep)
     if len(mesh.faces) == 0:
         raise ValueError(f"{name} has only degenerate (zero-area) faces")
     return mesh
+
+
+def _check_vertices(mesh, name: str) -> None:
+    bad = ~np.all(np.isfinite(mesh.vertices), axis=1)
+    if bad.any():
+        raise ValueError(f"{name} has {int(bad.sum())} non-finite vertices (the first is vertex "
+                         f"{int(np.flatnonzero(bad)[0])}); vertex coordinates must be finite")
+
+
+def _merge_vertices(mesh, name: str) -> None:
+    """Merge a loaded mesh's duplicate vertices (what trimesh's process does), within 1e-8 of
+    the mesh's size; trimesh rounds ``coordinates * 10**digits`` to 64-bit integers."""
+    used = mesh.vertices[np.unique(mesh.faces)]
+    extent = float(np.ptp(used, axis=0).max())
+    reach = float(np.abs(used).max())
+    if extent == 0:
+        return  # a single point: left to the degenerate-face check
+    digits = 8 - int(np.floor(np.log10(extent)))
+    if reach * 10.0 ** digits > 1e17:  # the integers would overflow: vertices cannot be told apart
+        raise ValueError(f"{name} is too small ({extent:.3g} across) for its distance from the origin "
+                         f"({reach:.3g}): its vertices cannot be told apart; move it near the origin or scale it up")
+    mesh.merge_vertices(digits_vertex=digits)
 
 
 _BOOLEANS = {"union": "__add__", "intersection": "__xor__", "difference": "__sub__"}
@@ -172,6 +203,8 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     subsamples = as_int(subsamples, "subsamples", 1, 16)
     default = as_array(albedo, "albedo", (3,))
+    if np.any(default < 0):
+        raise ValueError(f"albedo must be non-negative, got {default.tolist()}")
     mesh = load_mesh(mesh)
     if mode == "auto":
         mode = "volume" if mesh.is_watertight else "surface"
@@ -180,6 +213,9 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     scale, offset = fit_to_texel(*mesh.bounds, bounds=bounds, keep_aspect=keep_aspect)
     V = np.ascontiguousarray(mesh.vertices * scale + offset)
     F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    if np.any(V.min(axis=0) >= 1) or np.any(V.max(axis=0) < 0):  # both modes, before any work
+        raise ValueError(f"the mesh lies entirely outside the texel box (its bounds {mesh.bounds.tolist()} do not "
+                         f"meet bounds={np.asarray(bounds).tolist()}); check bounds")
 
     # Surface samples, area-weighted, dense enough that every voxel the surface crosses gets
     # several: they give the surface voxels, the normals, the colours and (surface mode) areas.
@@ -399,11 +435,14 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
         raise ValueError(f"resolution must be a power of two, got {n}")
     radius = as_number(radius, "radius", low=0, low_open=True)
     root, tip = as_array(albedo_root, "albedo_root", (3,)), as_array(albedo_tip, "albedo_tip", (3,))
+    for name, colour in (("albedo_root", root), ("albedo_tip", tip)):
+        if np.any(colour < 0):
+            raise ValueError(f"{name} must be non-negative, got {colour.tolist()}")
     curves = list(curves)
     if not curves:
         raise ValueError("curves is empty: give at least one polyline")
     h = 1.0 / n
-    pts, tan, ds, frac = [], [], [], []
+    polylines = []  # (points, segments, lengths, arc length at each point) of each curve
     for i, c in enumerate(curves):
         c = np.asarray(c, dtype=np.float64)
         if c.ndim != 2 or c.shape[1] != 3 or len(c) < 2:
@@ -412,7 +451,14 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
             raise ValueError(f"curves[{i}] has non-finite points")
         seg = np.diff(c, axis=0)
         L = np.linalg.norm(seg, axis=1)
-        cum = np.concatenate([[0], np.cumsum(L)])
+        polylines.append((c, seg, L, np.concatenate([[0], np.cumsum(L)])))
+    samples = sum(max(1, int(np.ceil(p[3][-1] / (0.25 * h)))) for p in polylines if p[3][-1] > 0)
+    # About 400 bytes per sample (its point, tangent, weights, voxel, SGGX terms and their copies)
+    # and a few bytes per voxel (the class grid and the octree's pyramid of it).
+    check_memory(400.0 * samples + 3.0 * n ** 3, f"strands of {len(curves)} curves at resolution {n} "
+                 f"({samples} samples)", "use fewer or shorter curves, or a lower resolution")
+    pts, tan, ds, frac = [], [], [], []
+    for c, seg, L, cum in polylines:
         if cum[-1] <= 0:
             continue
         k = max(1, int(np.ceil(cum[-1] / (0.25 * h))))

@@ -59,7 +59,21 @@ class Implicit:
     def albedo(self, points) -> np.ndarray:
         """Albedo (N, 3) at the points."""
         p = as_points(points, "points")
-        return np.asarray(self._albedo(p), dtype=np.float64).reshape(len(p), 3)
+        try:
+            a = np.asarray(self._albedo(p), dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"the shape's albedo must give numbers, (N, 3) colours for N points: {exc}") from None
+        if a.shape == (3,):  # one colour for every point
+            a = np.broadcast_to(a, (len(p), 3))
+        if a.shape != (len(p), 3):
+            raise ValueError(f"the shape's albedo returned shape {a.shape} for {len(p)} points; "
+                             f"it must return ({len(p)}, 3), one colour per point")
+        bad = ~np.all(np.isfinite(a) & (a >= 0), axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"the shape's albedo is negative or not finite at {int(bad.sum())} of {len(p)} points "
+                             f"(at {p[i].tolist()} it is {a[i].tolist()}); colours must be finite and >= 0")
+        return a
 
     def gradient(self, points, h: float = 1e-4) -> np.ndarray:
         """Central-difference gradient (N, 3): the outward normal direction of the surface."""
