@@ -271,3 +271,36 @@ def test_saved_files_get_the_usual_permissions(tmp_path):
             assert (path.stat().st_mode & 0o777) == 0o644
     finally:
         os.umask(umask)
+
+
+# == issue 12: nothing silently lost on the way to a file ===========================================
+def test_png_refuses_non_finite_pixels_naming_the_count(tmp_path):
+    rgba = np.ones((3, 4, 4), np.float32)
+    rgba[1, 2, 0] = np.nan
+    rgba[2, 3, 3] = np.inf
+    img = vtex.Image(rgba)
+    with pytest.raises(ValueError, match=r"2 pixels have non-finite RGBA values \(the first at x=2, y=1"):
+        img.save(tmp_path / "x.png")
+    assert list(tmp_path.iterdir()) == []
+    img.save(tmp_path / "x.exr")  # EXR holds them as they are
+
+
+def test_exr_names_are_checked_at_construction():
+    rgba = np.zeros((2, 2, 4), np.float32)
+    plane = np.zeros((2, 2), np.float32)
+    vtex.Image(rgba, {"a" * 255: plane}, {"k" * 250: 1})  # the longest names OpenEXR keeps whole
+    for aovs, metadata, says in (({"a" * 256: plane}, {}, "256 bytes"), ({"é" * 128: plane}, {}, "256 bytes"),
+                                 ({"de\0pth": plane}, {}, "NUL"), ({"": plane}, {}, "non-empty"),
+                                 ({}, {"k" * 251: 1}, "metadata key"), ({}, {"a\0b": 1}, "NUL")):
+        with pytest.raises(ValueError, match=says):
+            vtex.Image(rgba, aovs, metadata)
+    with pytest.raises(TypeError, match="AOV name must be a str"):
+        vtex.Image(rgba, {3: plane})
+
+
+def test_metadata_keys_added_after_construction_are_checked_at_save(tmp_path):
+    img = vtex.Image(np.zeros((2, 2, 4), np.float32))
+    img.metadata["x" * 300] = "late"  # metadata is a plain dict: checked again at save
+    with pytest.raises(ValueError, match="metadata key"):
+        img.save(tmp_path / "x.exr")
+    assert list(tmp_path.iterdir()) == []

@@ -30,6 +30,25 @@ def _png_bytes(rgb8: np.ndarray) -> bytes:
             + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
 
 
+# OpenEXR holds attribute and channel names of at most 255 bytes (longer ones it truncates, so
+# two long AOV names could become one channel); metadata keys are written as "vtex_<key>".
+_EXR_NAME_BYTES = 255
+_META_PREFIX = "vtex_"
+
+
+def _check_exr_name(name, what: str, limit: int = _EXR_NAME_BYTES) -> str:
+    """`name` if OpenEXR can hold it unchanged as a name: a non-empty str, no NUL, at most `limit`
+    bytes of UTF-8; else ValueError (TypeError for a non-string) naming it."""
+    if not isinstance(name, str):
+        raise TypeError(f"{what} must be a str, got {type(name).__name__} {name!r}")
+    if not name or "\0" in name:
+        raise ValueError(f"{what} {name[:80]!r} must be non-empty and hold no NUL character")
+    size = len(name.encode("utf-8", "surrogatepass"))
+    if size > limit:
+        raise ValueError(f"{what} {name[:40]!r}... is {size} bytes of UTF-8; OpenEXR names hold at most {limit}")
+    return name
+
+
 class Image:
     """A rendered frame.
 
@@ -65,8 +84,13 @@ class Image:
                 raise ValueError(f"AOV {name!r} must have shape {rgba.shape[:2]}, got {a.shape}")
             if name in ("R", "G", "B", "A"):
                 raise ValueError(f"AOV name {name!r} clashes with a colour channel")
-            self.aovs[name] = a
+            self.aovs[_check_exr_name(name, "AOV name")] = a
         self.metadata = dict(metadata or {})
+        self._check_metadata()
+
+    def _check_metadata(self) -> None:
+        for key in self.metadata:
+            _check_exr_name(key, "metadata key", _EXR_NAME_BYTES - len(_META_PREFIX))
 
     @property
     def width(self) -> int:
@@ -84,9 +108,16 @@ class Image:
         """Write ``.exr`` (float channels R, G, B, A and one per AOV) or ``.png`` (sRGB), atomically."""
         path = _check_writable(path)
         ext = path.suffix.lower()
+        self._check_metadata()  # metadata is a plain dict: it may have changed since construction
         if ext == ".exr":
             _atomic_write(path, self._write_exr)
         elif ext == ".png":
+            bad = ~np.isfinite(self.rgba)
+            if bad.any():  # an 8-bit PNG has no NaN: they would be written as black, silently
+                pixels = int(bad.any(axis=2).sum())
+                y, x = np.argwhere(bad.any(axis=2))[0]
+                raise ValueError(f"cannot write {path}: {pixels} pixels have non-finite RGBA values (the first at "
+                                 f"x={x}, y={y}: {self.rgba[y, x].tolist()}); save as .exr to keep them")
             data = _png_bytes(self.to_srgb8())
             _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
         else:
@@ -100,6 +131,6 @@ class Image:
         channels.update({name: np.ascontiguousarray(a) for name, a in self.aovs.items()})
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         for k, v in self.metadata.items():
-            header[f"vtex_{k}"] = str(v)
+            header[f"{_META_PREFIX}{k}"] = str(v)
         with OpenEXR.File(header, channels) as f:
             f.write(tmp)
