@@ -372,3 +372,13 @@ def test_next_save_removes_stale_temporaries_of_its_own_naming(tmp_path):
     fresh.write_bytes(b"live")
     _io.atomic_write(tmp_path / "new.bin", lambda tmp: open(tmp, "wb").write(b"data"))
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([p.name for p in foreign] + [fresh.name, "new.bin"])
+
+
+def test_vtex_info_on_a_fifo_is_refused_not_blocked(tmp_path, capsys):
+    import os
+
+    from vtex import cli
+
+    os.mkfifo(tmp_path / "pipe.vtex")
+    assert cli.main(["info", str(tmp_path / "pipe.vtex")]) == 2
+    assert "named pipe" in capsys.readouterr().err

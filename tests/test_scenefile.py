@@ -188,3 +188,12 @@ def test_a_height_file_of_the_wrong_length_names_the_key(folder):
     np.save(folder / "heights.npy", np.full(41, 0.1))
     with pytest.raises(SceneFileError, match=r"shells\[0\].*height"):
         load_scene(folder / "meshy.toml")
+
+
+def test_a_height_file_that_is_not_npy_says_so(folder):
+    """numpy's own message spoke of pickled data (issue 12)."""
+    (folder / "meshy.toml").write_text(MESHY)
+    (folder / "heights.npy").write_text("0.1 0.2 0.3\n")
+    with pytest.raises(SceneFileError, match=r"shells\[0\].*is not a .npy file") as err:
+        load_scene(folder / "meshy.toml")
+    assert "pickle" not in str(err.value)

@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import load_npy
+
 __all__ = ["load_scene", "SceneFileError"]
 
 
@@ -381,7 +383,7 @@ def load_scene(path):
         for key in ("height", "density_scale"):
             if isinstance(s.get(key), Path):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
-                               lambda: np.load(s[key], allow_pickle=False))  # data only: never unpickle
+                               lambda: load_npy(s[key], f"{key} file"))  # data only: never unpickle
         if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
             s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
@@ -443,7 +445,7 @@ def _surface(kind: str, o: dict):
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:
-            heights = np.load(o.pop("file"), allow_pickle=False)  # data only: never unpickle
+            heights = load_npy(o.pop("file"), "heightfield file")  # data only: never unpickle
         else:
             nu, nv = o.pop("cells", (64, 64))
             amp, freq = o.pop("amplitude", 0.1), o.pop("frequency", np.array([1.0, 1.0]))
