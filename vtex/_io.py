@@ -19,6 +19,7 @@ _TEMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp(dir|\.[A-Za-z0-9]+)?$")
 # Temporary files older than this process were left by a save that did not finish (a writer
 # touches its file as it writes, so a live one in another process is newer).
 _STARTED = time.time()
+_SWEPT: set[str] = set()  # folders already cleaned by this process: one sweep finds every stale file
 
 
 def check_writable(path) -> Path:
@@ -98,11 +99,16 @@ def load_npy(path, what: str = "array file"):
 
 def remove_stale_temporaries(folder) -> None:
     """Remove the temporary files and folders of vtex's naming in `folder` that saves killed
-    before this process started left behind; anything else is never touched."""
+    before this process started left behind; anything else is never touched. Once per folder
+    and process (saving many frames into one folder stays linear)."""
+    key = os.path.realpath(folder)
+    if key in _SWEPT:
+        return
     try:
         entries = list(os.scandir(folder))
     except OSError:
         return
+    _SWEPT.add(key)
     for e in entries:
         if not _TEMP.match(e.name):
             continue

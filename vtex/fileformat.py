@@ -17,6 +17,10 @@ the format says, its CRC-32, the value ranges (density in [0, 1], unit or zero n
 non-negative finite albedo, positive semi-definite SGGX matrices of trace 1) and the octree's
 consistency (every node but the root is the child of exactly one node, one level below it). A truncated or
 corrupted file raises :class:`TexelFileError`, naming the file and the problem.
+
+The value and octree rules are one function, :func:`texel_problem`, which the
+:class:`~vtex.Texel` constructor and both savers apply too: a texel that exists can be saved and
+read back. Metadata must hold finite numbers (JSON has no inf), on load and on save.
 """
 
 from __future__ import annotations

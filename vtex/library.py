@@ -2,7 +2,10 @@
 
 - one file, ``NAME.vtexlib``: a zip archive (stored, not compressed) of ``<name>.vtex`` members
   and an ``index.json`` listing them with their metadata;
-- a folder: the same members as files, and the same ``index.json``.
+- a folder: the same members as files, and the same ``index.json``, saved atomically as a whole.
+
+Zip members must be stored, as vtex writes them: compressed or oversized ones are refused
+before anything is inflated.
 
 Every member is validated by the ``.vtex`` loader when the library is read; a damaged library
 raises :class:`~vtex.fileformat.TexelFileError` naming the library and the member.
