@@ -453,9 +453,10 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
         L = np.linalg.norm(seg, axis=1)
         polylines.append((c, seg, L, np.concatenate([[0], np.cumsum(L)])))
     samples = sum(max(1, int(np.ceil(p[3][-1] / (0.25 * h)))) for p in polylines if p[3][-1] > 0)
-    # About 400 bytes per sample (its point, tangent, weights, voxel, SGGX terms and their copies)
-    # and a few bytes per voxel (the class grid and the octree's pyramid of it).
-    check_memory(400.0 * samples + 3.0 * n ** 3, f"strands of {len(curves)} curves at resolution {n} "
+    # About 620 bytes per sample (its point, tangent, weights, voxel, SGGX terms and their copies:
+    # the peak measured for 5,000 strands at 256^3) and a few bytes per voxel (the class grid and
+    # the octree's pyramid of it).
+    check_memory(620.0 * samples + 3.0 * n ** 3, f"strands of {len(curves)} curves at resolution {n} "
                  f"({samples} samples)", "use fewer or shorter curves, or a lower resolution")
     pts, tan, ds, frac = [], [], [], []
     for c, seg, L, cum in polylines:
