@@ -358,3 +358,10 @@ def test_strands_estimate_their_memory_before_the_work(monkeypatch):
         vtex.author.strands(curves, resolution=64)
     monkeypatch.setattr(_io, "available_memory", lambda: 2**40)
     assert vtex.author.strands(curves, resolution=64).resolution == 64
+
+
+def test_odd_paths_and_overflowing_curves():
+    with pytest.raises(ValueError, match="NUL"):
+        vtex.author.load_mesh("ball\0.obj")
+    with pytest.raises(ValueError, match=r"curves\[1\] has coordinates too large"):
+        vtex.author.strands([[[0.5, 0.5, 0], [0.5, 0.5, 1]], [[0, 0, 0], [1e200, 1e200, 0]]], resolution=16)

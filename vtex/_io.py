@@ -46,6 +46,8 @@ def describe(path) -> str | None:
         return "does not exist (a part of the path is a file, not a folder)"
     except OSError as exc:
         return f"cannot be read ({exc.strerror})"
+    except ValueError:  # os.stat's "embedded null byte"
+        return "is not a valid path (it holds a NUL character)"
     if stat.S_ISREG(mode):
         return None
     if stat.S_ISDIR(mode):

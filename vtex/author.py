@@ -450,7 +450,10 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
         if not np.all(np.isfinite(c)):
             raise ValueError(f"curves[{i}] has non-finite points")
         seg = np.diff(c, axis=0)
-        L = np.linalg.norm(seg, axis=1)
+        with np.errstate(over="ignore"):
+            L = np.linalg.norm(seg, axis=1)
+        if not np.isfinite(L.sum()):
+            raise ValueError(f"curves[{i}] has coordinates too large: its length overflows")
         polylines.append((c, seg, L, np.concatenate([[0], np.cumsum(L)])))
     samples = sum(max(1, int(np.ceil(p[3][-1] / (0.25 * h)))) for p in polylines if p[3][-1] > 0)
     # About 620 bytes per sample (its point, tangent, weights, voxel, SGGX terms and their copies:
