@@ -197,3 +197,10 @@ def test_a_height_file_that_is_not_npy_says_so(folder):
     with pytest.raises(SceneFileError, match=r"shells\[0\].*is not a .npy file") as err:
         load_scene(folder / "meshy.toml")
     assert "pickle" not in str(err.value)
+
+
+def test_a_texel_file_that_is_a_folder_says_so(folder):
+    (folder / "dot.toml").write_text(MESHY.replace('file = "ball.vtex"', 'file = "."'))
+    np.save(folder / "heights.npy", np.full(42, 0.1))
+    with pytest.raises(SceneFileError, match=r"is a directory.*texels.ball.file|texels.ball.file.*is a directory"):
+        load_scene(folder / "dot.toml")

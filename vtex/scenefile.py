@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import load_npy
+from ._io import describe, load_npy
 
 __all__ = ["load_scene", "SceneFileError"]
 
@@ -278,8 +278,9 @@ def load_scene(path):
 
     def file_at(name, where, tname, index, key):
         f = (base / name).resolve()
-        if not f.is_file():
-            raise src.error(where, f"file {f} does not exist (paths are relative to the scene file)", tname, index, key)
+        problem = describe(f)  # "does not exist", "is a directory", "is a device, not a regular file"...
+        if problem:
+            raise src.error(where, f"file {f} {problem} (paths are relative to the scene file)", tname, index, key)
         return f
 
     # -- check everything first --------------------------------------------------------------
