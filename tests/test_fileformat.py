@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import vtex
-from vtex.fileformat import MAGIC, TexelFileError
+from vtex.fileformat import MAGIC, TexelFileError, texel_to_bytes
 
 
 @pytest.fixture(scope="module")
@@ -279,7 +279,7 @@ def test_save_refuses_a_texel_changed_after_construction(texel, tmp_path):
     with pytest.raises(ValueError, match="density"):
         t.save(tmp_path / "x.vtex")
     with pytest.raises(ValueError, match="density"):
-        vtex.TexelLibrary.save.__globals__["texel_to_bytes"](t)
+        texel_to_bytes(t)  # what a library save encodes
     assert list(tmp_path.iterdir()) == []
 
 
