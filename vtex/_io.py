@@ -75,8 +75,13 @@ def read_regular_file(path, what: str = "file", error=ValueError) -> bytes:
     except OSError as exc:
         raise error(f"{what} {path} cannot be read ({exc.strerror})") from None
     with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
             raise error(f"{what} {path} is not a regular file")
+        have = available_memory()
+        if have and info.st_size > have:  # a bare MemoryError otherwise, after reading for a while
+            raise error(f"{what} {path} is {info.st_size / 2**30:.1f} GiB, more than the {have / 2**30:.1f} GiB "
+                        "of memory available to read it")
         try:
             return fh.read()
         except OSError as exc:
