@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import describe, load_npy
+
 __all__ = ["load_scene", "SceneFileError"]
 
 
@@ -276,8 +278,9 @@ def load_scene(path):
 
     def file_at(name, where, tname, index, key):
         f = (base / name).resolve()
-        if not f.is_file():
-            raise src.error(where, f"file {f} does not exist (paths are relative to the scene file)", tname, index, key)
+        problem = describe(f)  # "does not exist", "is a directory", "is a device, not a regular file"...
+        if problem:
+            raise src.error(where, f"file {f} {problem} (paths are relative to the scene file)", tname, index, key)
         return f
 
     # -- check everything first --------------------------------------------------------------
@@ -381,7 +384,7 @@ def load_scene(path):
         for key in ("height", "density_scale"):
             if isinstance(s.get(key), Path):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
-                               lambda: np.load(s[key], allow_pickle=False))  # data only: never unpickle
+                               lambda: load_npy(s[key], f"{key} file"))  # data only: never unpickle
         if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
             s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
@@ -443,7 +446,7 @@ def _surface(kind: str, o: dict):
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:
-            heights = np.load(o.pop("file"), allow_pickle=False)  # data only: never unpickle
+            heights = load_npy(o.pop("file"), "heightfield file")  # data only: never unpickle
         else:
             nu, nv = o.pop("cells", (64, 64))
             amp, freq = o.pop("amplitude", 0.1), o.pop("frequency", np.array([1.0, 1.0]))
