@@ -116,9 +116,9 @@ def gallery_scenes(tmp_path_factory):
     out = tmp_path_factory.mktemp("leaves")
     gallery = SCENES.parent
     # The script writes the library, then renders; only the library is needed here.
-    code = (Path(gallery / "06_leaves_on_a_sphere.py").read_text().split("# %%\nscene, options")[0])
-    subprocess.run([sys.executable, "-c", code, str(out)], check=True, cwd=gallery, capture_output=True,
-                   timeout=300)
+    code = (Path(gallery / "06_leaves_on_a_sphere.py").read_text().split("# %%\nscene, options")[0]
+            .replace("Path(__file__).resolve().parent", repr(str(gallery))))
+    subprocess.run([sys.executable, "-c", code, str(out)], check=True, cwd=out, capture_output=True, timeout=300)
     paths = sorted(SCENES.glob("*.toml"))
     return [out / p.name if p.name == "leaves_sphere.toml" else p for p in paths]
 
