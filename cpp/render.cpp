@@ -299,12 +299,14 @@ struct CurvedStepper {
         return worst;
     }
 
-    // Whether a crossing of plane (g, c) at tt goes nowhere: the walk stands on that plane
-    // already and tt does not move it off. The crossing wanted is the next one, strictly
-    // ahead (a ray on a prism's side, heading in, that curves back out through the same side
-    // would otherwise solve for the point it stands on, again and again).
-    bool stalls(const Vec3 &g, double c, double tt) const {
-        return std::fabs(dot(g, U) - c) <= kSideSlack && (tt - t) * max_abs(Du) <= kStall;
+    // Whether a crossing of prism side `id` (plane g, c) at tt goes nowhere: the walk stands
+    // on that side already and tt does not move it off. The crossing wanted is the next one,
+    // strictly ahead (a ray on a side, heading in, that curves back out through the same side
+    // would otherwise solve for the point it stands on, again and again). Node faces need no
+    // such test: plane() aims at the face ahead, and a zero-length crossing at a node's corner
+    // is a real one.
+    bool stalls(int id, const Vec3 &g, double c, double tt) const {
+        return id >= 3 && std::fabs(dot(g, U) - c) <= kSideSlack && (tt - t) * max_abs(Du) <= kStall;
     }
 
     // Solve the crossing on the predicted face. If the solution lies outside the node on
@@ -324,7 +326,7 @@ struct CurvedStepper {
             Vec3 g;
             double unused;
             plane(i, n, UU, g, unused);
-            bool ok = reach_slice(g, c, tt, UU, n) && tt >= t && !stalls(g, c, tt);
+            bool ok = reach_slice(g, c, tt, UU, n) && tt >= t && !stalls(i, g, c, tt);
             double excess;
             int worst = ok ? outside(n, UU, i, excess) : -1;
             if (ok && worst < 0) return true;
@@ -397,7 +399,7 @@ struct CurvedStepper {
         plane(i, n, U_out, g, c);
         tt = t_out;
         UU = U_out;
-        if (!reach_slice(g, c, tt, UU, n) || tt < t || stalls(g, c, tt)) {  // keep the bisected point, on the face
+        if (!reach_slice(g, c, tt, UU, n) || tt < t || stalls(i, g, c, tt)) {  // keep the bisected point, on the face
             tt = t_out;
             UU = U_out + (c - dot(g, U_out)) * g;
         }

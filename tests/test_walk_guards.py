@@ -114,11 +114,8 @@ def test_a_healthy_render_warns_of_nothing(ant):
 def gallery_scenes(tmp_path_factory):
     """Every gallery scene file, leaves_sphere with the library its gallery script writes."""
     out = tmp_path_factory.mktemp("leaves")
-    gallery = SCENES.parent
-    # The script writes the library, then renders; only the library is needed here.
-    code = (Path(gallery / "06_leaves_on_a_sphere.py").read_text().split("# %%\nscene, options")[0]
-            .replace("Path(__file__).resolve().parent", repr(str(gallery))))
-    subprocess.run([sys.executable, "-c", code, str(out)], check=True, cwd=out, capture_output=True, timeout=300)
+    subprocess.run([sys.executable, str(SCENES.parent / "06_leaves_on_a_sphere.py"), str(out)], check=True,
+                   cwd=out, capture_output=True, timeout=300)
     paths = sorted(SCENES.glob("*.toml"))
     return [out / p.name if p.name == "leaves_sphere.toml" else p for p in paths]
 
