@@ -188,3 +188,56 @@ def test_a_height_file_of_the_wrong_length_names_the_key(folder):
     np.save(folder / "heights.npy", np.full(41, 0.1))
     with pytest.raises(SceneFileError, match=r"shells\[0\].*height"):
         load_scene(folder / "meshy.toml")
+
+
+SHELL = '[texels.t]\nfile = "ball.vtex"\n\n[[shells]]\nsurface = { type = "plane" }\nheight = 0.1\n'
+
+
+# Every table and array of the format given the wrong TOML type: (file text, line, what is named).
+@pytest.mark.parametrize("text, line, named", [
+    ("meshes = [1, 2]", 1, "meshes[0]"),
+    ("meshes = 5", 1, "meshes"),
+    ('[meshes]\ntype = "plane"', 1, "meshes"),
+    ("[shells]\nheight = 1", 1, "shells"),
+    ("shells = 5", 1, "shells"),
+    ("shells = [1]", 1, "shells[0]"),
+    ("camera = 5", 1, "camera"),
+    ("[[camera]]\nfov = 30", 1, "camera"),
+    ("[[render]]\nsize = [4, 4]", 1, "render"),
+    ("render = [1]", 1, "render"),
+    ("[[animation]]\nfps = 24", 1, "animation"),
+    ("lights = [1]", 1, "lights[0]"),
+    ("lights = 5", 1, "lights"),
+    ('[lights]\ntype = "point"', 1, "lights"),
+    ("[texels]\nt = 5", 2, "texels.t"),
+    ("texels = 5", 1, "texels"),
+    ('[[texels]]\nfile = "ball.vtex"', 1, "texels"),
+    ("[texels.t]\ntuft = 5", 2, "texels.t.tuft"),
+    (SHELL + "texels = 5", 7, "shells[0].texels"),
+    (SHELL + "texels = [1]", 7, "shells[0].texels"),
+    (SHELL + 'texels = [["t"]]', 7, "shells[0].texels"),
+    (SHELL + "texels = []", 7, "shells[0].texels"),
+    (SHELL.replace('{ type = "plane" }', "5") + 'texels = ["t"]', 5, "shells[0].surface"),
+    (SHELL.replace('"plane"', "[1]") + 'texels = ["t"]', 5, "shells[0].surface.type"),
+    (SHELL + 'texels = ["t"]\nwind = 5', 8, "shells[0].wind"),
+    ('x = 1\n[[lights]]\ntype = "point"\n[[lights]]\ntype = 5', 1, "x"),
+    ('[[lights]]\ntype = "point"\n[[lights]]\ntype = 5', 4, "lights[1].type"),
+])
+def test_wrong_toml_types_name_the_file_and_line(folder, text, line, named):
+    (folder / "bad.toml").write_text(text + "\n")
+    with pytest.raises(SceneFileError) as err:
+        load_scene(folder / "bad.toml")
+    assert f"bad.toml, line {line}: {named}:" in str(err.value)
+
+
+def test_deeply_nested_toml_is_a_scene_file_error(folder):
+    (folder / "deep.toml").write_text("a = " + "[" * 2000 + "]" * 2000 + "\n")
+    with pytest.raises(SceneFileError, match="nested too deeply"):
+        load_scene(folder / "deep.toml")
+
+
+@pytest.mark.parametrize("size, words", [("[1.9, 2.9]", "two integers"), ("[16384, 16384]", "Mpixel"),
+                                         ("[0, 4]", "width"), ("[70000, 1]", "width")])
+def test_render_sizes_follow_the_renderers_rule(folder, size, words):
+    message = _broken(folder, "size = [64, 48]", f"size = {size}")
+    assert "line 2: render.size" in message and words in message

@@ -30,11 +30,11 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"size must look like 1024x512, got {text!r}") from None
     if not (1 <= w <= 16384 and 1 <= h <= 16384):
         raise argparse.ArgumentTypeError(f"width and height must be in [1, 16384], got {w}x{h}")
-    from .render import MAX_PIXELS
-    if w * h > MAX_PIXELS:
-        raise argparse.ArgumentTypeError(f"{w}x{h} is {w * h / 2**20:.0f} Mpixel; at most {MAX_PIXELS // 2**20} "
-                                         "Mpixel can be rendered")
-    return w, h
+    from .render import check_size
+    try:
+        return check_size(w, h)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _frames(text: str) -> tuple[int, int]:

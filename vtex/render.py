@@ -20,6 +20,18 @@ MODES = {"curved": 0, "straight": 1}
 SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2}
 
 
+def check_size(width, height) -> tuple[int, int]:
+    """``(width, height)`` as ints if :func:`render` can make an image of that size (at most
+    65536 a side and :data:`MAX_PIXELS` in all), else ValueError; the one place of the rule,
+    for scene files and the command line too."""
+    width = as_int(width, "width", 1, 65536)
+    height = as_int(height, "height", 1, 65536)
+    if width * height > MAX_PIXELS:
+        raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
+                         f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
+    return width, height
+
+
 def _transmittance_density(tex, kappa: float) -> np.ndarray:
     """:func:`vtex._octree.transmittance_density` of a texel for one ``kappa``, kept on the texel."""
     from ._octree import transmittance_density
@@ -188,11 +200,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     >>> img.rgba.shape, float(img.aovs["alpha"][12, 16])
     ((24, 32, 4), 1.0)
     """
-    width = as_int(width, "width", 1, 65536)
-    height = as_int(height, "height", 1, 65536)
-    if width * height > MAX_PIXELS:
-        raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
-                         f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
+    width, height = check_size(width, height)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
     core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed)
     rgba = np.zeros((height, width, 4), np.float32)

@@ -111,6 +111,24 @@ def _frames(v):
     return tuple(v)
 
 
+def _image_size(v):
+    """[w, h] in whole pixels, within what :func:`vtex.render` takes (its own rule, not a copy)."""
+    from .render import check_size
+
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise ValueError("[width, height], two integers (whole pixels)")
+    try:
+        return check_size(*v)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"a size vtex.render takes ({exc})") from None
+
+
+def _names(v):
+    if not (isinstance(v, list) and v and all(isinstance(x, str) for x in v)):
+        raise ValueError("a non-empty list of texel names (strings)")
+    return v
+
+
 def _cells(v):
     if isinstance(v, int) and not isinstance(v, bool):
         return (_int(v, 1, 1 << 14),) * 2
@@ -162,7 +180,7 @@ TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "h
         "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
-    "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
+    "render": {"size": _image_size,
                "ambient": _vec, "background": _vec,
                # how to render (the arguments of vtex.render)
                "shading": lambda v: _str(v, {"normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
@@ -173,7 +191,7 @@ TABLES = {
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _vec, "intensity": lambda v: _num(v, low=0)},
     "texels": {"file": _str, "library": _str, "tuft": dict},
-    "shells": {"surface": dict, "height": _per_vertex, "texels": list,
+    "shells": {"surface": dict, "height": _per_vertex, "texels": _names,
                "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
                "density_scale": _per_vertex,
                "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
@@ -193,19 +211,21 @@ class _Source:
 
     def line(self, table: str, index, key: str | None) -> int | None:
         """1-based line of `key` in the `index`-th `[[table]]` (or in `[table]` / `[table.name]`)."""
-        start = 0
-        if table:
-            if isinstance(index, int):
-                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\[\s*{table}\s*\]\]", l)]
-                if index >= len(headers):
-                    return None
-                start = headers[index]
-            else:
-                name = f"{table}.{index}" if index is not None else table
-                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\s*{re.escape(name)}\s*\]", l)]
-                if not headers:
-                    return None
-                start = headers[0]
+        if not table:  # a top-level table or key
+            return self.top(key) if key else None
+        if isinstance(index, int):
+            headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\[\s*{table}\s*\]\]", l)]
+        else:
+            name = f"{table}.{index}" if index is not None else table
+            headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\s*{re.escape(name)}\s*\]", l)]
+            index = 0
+        if index < len(headers):
+            start = headers[index]
+        else:  # written inline (``lights = [{...}]``, ``camera = {...}``): search from there
+            top = self.top(table)
+            if top is None:
+                return None
+            start = top - 1
         if key is None:
             return start + 1
         for k in range(start, len(self.lines)):
@@ -216,10 +236,51 @@ class _Source:
                 return k + 1
         return start + 1
 
+    def top(self, name: str) -> int | None:
+        """1-based line where the top-level `name` starts: its header (``[name]``, ``[[name]]``,
+        ``[name.x]``) or a key ``name = ...`` before the first header (where top-level keys are)."""
+        header = re.compile(rf"\s*\[\[?\s*{re.escape(name)}\s*[\].]")
+        key = re.compile(rf"\s*{re.escape(name)}\s*[.=]")
+        before_headers = True
+        for k, l in enumerate(self.lines):
+            if header.match(l):
+                return k + 1
+            before_headers = before_headers and not re.match(r"\s*\[", l)
+            if before_headers and key.match(l):
+                return k + 1
+        return None
+
     def error(self, where: str, message: str, table="", index=None, key=None) -> SceneFileError:
         line = self.line(table, index, key)
         at = f", line {line}" if line else ""
         return SceneFileError(f"{self.path}{at}: {where}: {message}")
+
+
+def _got(value) -> str:
+    """What came, short: a TOML value of the wrong type may be a whole table or a long array."""
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list) and any(isinstance(x, dict) for x in value):
+        return "an array of tables"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _table(src: _Source, value, where: str, form: str, tname="", index=None, key=None) -> dict:
+    """`value` if it is a TOML table, else the error saying it must be one (written as `form`)."""
+    if not isinstance(value, dict):
+        raise src.error(where, f"must be a table ({form}), got {_got(value)}", tname, index, key)
+    return value
+
+
+def _tables(src: _Source, data: dict, name: str) -> list:
+    """The array of tables ``[[name]]`` of the file (empty if absent), every element a table."""
+    value = data.get(name, [])
+    if not isinstance(value, list):
+        raise src.error(name, f"must be an array of tables [[{name}]], got {_got(value)}", "", None, name)
+    for i, x in enumerate(value):
+        _table(src, x, f"{name}[{i}]", f"an element of [[{name}]]", "", None, name)
+    return value
 
 
 def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, index) -> dict:
@@ -236,7 +297,7 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
             else:
                 out[key] = kind(value)
         except ValueError as exc:
-            raise src.error(f"{where}.{key}", f"must be {exc}, got {value!r}", tname, index, key) from None
+            raise src.error(f"{where}.{key}", f"must be {exc}, got {_got(value)}", tname, index, key) from None
     return out
 
 
@@ -268,6 +329,8 @@ def load_scene(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneFileError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise SceneFileError(f"{path}: arrays or tables nested too deeply to read") from None
     known = {"camera", "render", "animation", "lights", "texels", "shells", "meshes"}
     for key in data:
         if key not in known:
@@ -281,17 +344,16 @@ def load_scene(path):
         return f
 
     # -- check everything first --------------------------------------------------------------
-    camera = _check(src, data.get("camera", {}), TABLES["camera"], "camera", "camera", None)
-    render_opts = _check(src, data.get("render", {}), TABLES["render"], "render", "render", None)
-    animation = _check(src, data.get("animation", {}), TABLES["animation"], "animation", "animation", None)
-    lights = data.get("lights", [])
-    if not isinstance(lights, list):
-        raise src.error("lights", "must be an array of tables [[lights]]", "", None, "lights")
-    lights = [_check(src, l, TABLES["lights"], f"lights[{i}]", "lights", i) for i, l in enumerate(lights)]
-    texel_specs = data.get("texels", {})
-    if not isinstance(texel_specs, dict):
-        raise src.error("texels", "must be tables [texels.NAME]", "", None, "texels")
-    texel_specs = {n: _check(src, t, TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
+    single = {name: _table(src, data.get(name, {}), name, f"[{name}]", "", None, name)
+              for name in ("camera", "render", "animation")}
+    camera = _check(src, single["camera"], TABLES["camera"], "camera", "camera", None)
+    render_opts = _check(src, single["render"], TABLES["render"], "render", "render", None)
+    animation = _check(src, single["animation"], TABLES["animation"], "animation", "animation", None)
+    lights = [_check(src, l, TABLES["lights"], f"lights[{i}]", "lights", i)
+              for i, l in enumerate(_tables(src, data, "lights"))]
+    texel_specs = _table(src, data.get("texels", {}), "texels", "tables [texels.NAME]", "", None, "texels")
+    texel_specs = {n: _check(src, _table(src, t, f"texels.{n}", f"[texels.{n}]", "texels", None, n),
+                             TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
     for n, t in texel_specs.items():
         given = [k for k in ("file", "library", "tuft") if k in t]
         if len(given) != 1:
@@ -301,15 +363,15 @@ def load_scene(path):
         else:
             k = given[0]
             t[k] = file_at(t[k], f"texels.{n}.{k}", "texels", n, k)
-    shells = data.get("shells", [])
-    shells = [_check(src, s, TABLES["shells"], f"shells[{i}]", "shells", i) for i, s in enumerate(shells)]
+    shells = [_check(src, s, TABLES["shells"], f"shells[{i}]", "shells", i)
+              for i, s in enumerate(_tables(src, data, "shells"))]
     for i, s in enumerate(shells):
         for key in ("surface", "height", "texels"):
             if key not in s:
                 raise src.error(f"shells[{i}]", f"needs {key}", "shells", i, None)
         surf = dict(s["surface"])
         stype = surf.pop("type", None)
-        if stype not in SURFACES:
+        if not isinstance(stype, str) or stype not in SURFACES:
             raise src.error(f"shells[{i}].surface.type", f"must be one of {sorted(SURFACES)}, got {stype!r}", "shells",
                             i, "surface")
         s["surface"] = (stype, _check(src, surf, SURFACES[stype], f"shells[{i}].surface", "shells", i))
@@ -328,8 +390,8 @@ def load_scene(path):
             if name not in texel_specs:
                 raise src.error(f"shells[{i}].texels", f"names texel {name!r}, which no [texels.{name}] defines "
                                 f"(defined: {sorted(texel_specs)})", "shells", i, "texels")
-    meshes = data.get("meshes", [])
-    meshes = [_check(src, m, TABLES["meshes"], f"meshes[{i}]", "meshes", i) for i, m in enumerate(meshes)]
+    meshes = [_check(src, m, TABLES["meshes"], f"meshes[{i}]", "meshes", i)
+              for i, m in enumerate(_tables(src, data, "meshes"))]
     for i, m in enumerate(meshes):
         if ("type" in m) == ("file" in m):
             raise src.error(f"meshes[{i}]", "give exactly one of type = \"plane\" or file", "meshes", i, None)
