@@ -124,3 +124,70 @@ def test_info_on_a_broken_file_is_a_clean_error(tmp_path, capsys):
     bad.write_bytes(b"not a texel")
     assert cli.main(["info", str(bad)]) == 2
     assert "bad.vtex" in capsys.readouterr().err
+
+
+PLANE = '[render]\nsize = [8, 8]\n\n[[meshes]]\ntype = "plane"\n'
+
+
+@pytest.fixture
+def plane_scene(tmp_path):
+    (tmp_path / "plane.toml").write_text(PLANE)
+    return tmp_path / "plane.toml"
+
+
+def _not_built(monkeypatch):
+    """Make building a scene fail the test: the outputs must be checked first."""
+    from vtex import scenefile
+    monkeypatch.setattr(scenefile, "_build", lambda checked: pytest.fail("the scene was built before the check"))
+
+
+@pytest.mark.parametrize("output, frames, words", [
+    ("out.png", None, "out.png: it is a folder"),
+    ("seq/a.png", "0:5", "a_0003.png: it is a folder"),
+    ("missing/a.png", None, "does not exist"),
+    ("/proc/x.png", None, "cannot write into the folder /proc"),
+])
+def test_render_checks_every_output_before_building(plane_scene, monkeypatch, capsys, output, frames, words):
+    if output.startswith("/proc") and not __import__("os").path.isdir("/proc"):
+        pytest.skip("no /proc here")
+    folder = plane_scene.parent
+    (folder / "out.png").mkdir()
+    (folder / "seq" / "a_0003.png").mkdir(parents=True)
+    _not_built(monkeypatch)
+    argv = ["render", str(plane_scene), "-o", str(folder / output)] + (["--frames", frames] if frames else [])
+    assert cli.main(argv) == 2
+    assert words in capsys.readouterr().err
+    assert sorted(p.name for p in (folder / "seq").iterdir()) == ["a_0003.png"]
+
+
+def test_system_errors_are_one_line_and_bugs_keep_their_traceback(plane_scene, monkeypatch, capsys):
+    import errno
+    import os
+    from vtex.image import Image
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    monkeypatch.setattr(Image, "save", full)
+    out = plane_scene.parent / "x.png"
+    assert cli.main(["render", str(plane_scene), "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
+    assert err == f"vtex render: error: {out}: No space left on device"
+    render_module = sys.modules["vtex.render"]
+    for raised, code, words in [(MemoryError("Unable to allocate 8.00 TiB"), 1, "out of memory: Unable to allocate"),
+                                (OverflowError("math range error"), 2, "math range error")]:
+        monkeypatch.setattr(render_module, "render", lambda *a, raised=raised, **k: (_ for _ in ()).throw(raised))
+        assert cli.main(["render", str(plane_scene), "-o", str(out)]) == code
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
+    monkeypatch.setattr(render_module, "render", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("a bug")))
+    with pytest.raises(RuntimeError, match="a bug"):  # unexpected: the traceback stays visible
+        cli.main(["render", str(plane_scene), "-o", str(out)])
+
+
+@pytest.mark.parametrize("scene, words", [(".", "is a directory"), ("/dev/zero", "is not a regular file")])
+def test_a_scene_that_is_not_a_regular_file_says_so(tmp_path, capsys, scene, words):
+    if not __import__("os").path.exists(scene):
+        pytest.skip(f"no {scene} here")
+    assert cli.main(["render", scene, "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "does not exist" not in err

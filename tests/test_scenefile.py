@@ -241,3 +241,31 @@ def test_deeply_nested_toml_is_a_scene_file_error(folder):
 def test_render_sizes_follow_the_renderers_rule(folder, size, words):
     message = _broken(folder, "size = [64, 48]", f"size = {size}")
     assert "line 2: render.size" in message and words in message
+
+
+def test_a_named_file_that_is_a_folder_says_so(folder):
+    message = _broken(folder, 'file = "ball.vtex"', 'file = "."')
+    assert "line 19: texels.ball.file" in message and "is a directory" in message
+
+
+def test_a_mesh_scale_that_overflows_names_the_key(folder):
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.creation.icosphere(subdivisions=1).export(folder / "ico.ply")
+    text = MESHY.replace('example = "ant.ply", scale = 0.05', 'file = "ico.ply", scale = 1e300')
+    (folder / "big.toml").write_text(text)
+    np.save(folder / "heights.npy", np.full(42, 0.1))
+    with pytest.raises(SceneFileError, match=r"line 13: shells\[1\].surface: scale = 1e\+300 put"):
+        load_scene(folder / "big.toml")
+    (folder / "floor.toml").write_text('[[meshes]]\nfile = "ico.ply"\nscale = 1e300\n')
+    with pytest.raises(SceneFileError, match=r"line 1: meshes\[0\]: scale = 1e\+300 put"):
+        load_scene(folder / "floor.toml")
+
+
+def test_a_npy_header_claiming_more_than_the_file_holds_is_refused_before_reading(folder):
+    import io
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (2 ** 40,)})
+    (folder / "heights.npy").write_bytes(header.getvalue() + bytes(64))
+    (folder / "meshy.toml").write_text(MESHY)
+    with pytest.raises(SceneFileError, match=r"line 6: shells\[0\].height: .*claims an array of shape \(1099511627776,\)"):
+        load_scene(folder / "meshy.toml")

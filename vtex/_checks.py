@@ -66,3 +66,28 @@ def as_int(value, name: str, low: int | None = None, high: int | None = None) ->
     if (low is not None and v < low) or (high is not None and v > high):
         raise ValueError(f"{name} must be in [{low}, {high}], got {v}")
     return v
+
+
+# Scene coordinates and cell sizes within which squares, cross products and determinants stay
+# finite and clear of underflow (they are cubed in det J): beyond, checks and intersections fail.
+MAX_COORDINATE = 1e100
+MIN_EXTENT = 1e-100
+
+
+def check_coordinates(points, name: str) -> None:
+    """Refuse `points` (an array of finite coordinates) that reach past :data:`MAX_COORDINATE`."""
+    big = float(np.max(np.abs(points), initial=0.0))
+    if big > MAX_COORDINATE:
+        raise ValueError(f"{name} reach {big:.3g}: coordinates beyond {MAX_COORDINATE:g} overflow in normals, "
+                         "determinants and intersections; scale the scene down")
+
+
+def as_direction(value, name: str) -> np.ndarray:
+    """`value` as a unit (3,) vector, or raise; divided by its largest component first, so that
+    the norm of a tiny or huge vector neither underflows nor overflows."""
+    arr = as_array(value, name, (3,))
+    m = float(np.max(np.abs(arr)))
+    if m == 0:
+        raise ValueError(f"{name} must be a non-zero vector, got {arr.tolist()}")
+    arr = arr / m
+    return arr / np.linalg.norm(arr)

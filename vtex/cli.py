@@ -12,6 +12,10 @@
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
+
+Exit status: 0 done, 2 bad arguments or input (one line saying what and how to fix it), 1 the
+system refused (a file that cannot be written, a full disk, memory); other exceptions are bugs
+and keep their traceback.
 """
 
 from __future__ import annotations
@@ -62,6 +66,7 @@ def _demo(args) -> int:
     from .demo import RENDER, demo_scene
     from .render import render
 
+    _writable([args.output / "demo.png", args.output / "demo.exr"])
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
@@ -88,8 +93,7 @@ def _voxelize(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() != ".vtex":
         raise ValueError(f"the output must be a .vtex file, got {out}")
-    from ._io import check_writable
-    check_writable(out)  # before any work
+    _writable([out])  # before any work
     meshes = [load_mesh(m) for m in args.meshes]
     mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
     t0 = time.perf_counter()
@@ -129,19 +133,42 @@ def _info(args) -> int:
     return 0
 
 
+def _writable(paths) -> None:
+    """Refuse, before any work, output paths that cannot be written: check_writable's checks,
+    then a file actually created in each folder (root passes os.access for /sys and /proc)."""
+    import tempfile
+
+    from ._io import check_writable
+
+    for path in paths:
+        check_writable(path)
+    for folder in dict.fromkeys(Path(p).parent for p in paths):
+        try:
+            fd, probe = tempfile.mkstemp(prefix=".vtex-probe-", dir=folder)
+            os.close(fd)
+            os.unlink(probe)
+        except OSError as exc:
+            raise ValueError(f"cannot write into the folder {folder}: {exc.strerror}") from None
+
+
+def _frame_path(out: Path, k: int) -> Path:
+    return out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+
+
 def _render(args) -> int:
     from .render import render
-    from .scenefile import load_scene
+    from .scenefile import _build, _read
 
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
         raise ValueError(f"-o must end in .png or .exr, got {out}")
-    if not out.parent.exists():
-        raise ValueError(f"the folder of {out} does not exist")
     t0 = time.perf_counter()
-    scene, options = load_scene(args.scene)
+    checked = _read(args.scene)  # the whole file checked, nothing built yet
+    options = checked.options
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
+    _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
+    scene, _ = _build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s", flush=True)
@@ -162,9 +189,9 @@ def _render(args) -> int:
     t0 = time.perf_counter()
     for k in tqdm(range(first, end), desc="frames", unit="frame"):
         image = render(scene.at(k / fps), w, h, threads=args.threads, **how)
-        path = image.save(out.with_name(f"{out.stem}_{k:04d}{out.suffix}"))
+        path = image.save(_frame_path(out, k))
     print(f"render: {end - first} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
-          f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {out.with_name(f'{out.stem}_{first:04d}{out.suffix}').resolve()}"
+          f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {_frame_path(out, first).resolve()}"
           f" and on")
     return 0
 
@@ -175,7 +202,7 @@ def _show(args) -> int:
     # Cheap checks first: the output, the display, the view's arguments.
     if args.screenshot is not None:
         from .viz import _png_path
-        _png_path(args.screenshot)
+        _writable([_png_path(args.screenshot)])
     else:
         from .viz import has_display
         if not has_display():
@@ -287,9 +314,17 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, TypeError, ImportError) as exc:
+    except (ValueError, TypeError, ImportError, OverflowError) as exc:  # bad input: the message says what
         print(f"vtex {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the system refused (disk full, permissions, /proc): errno text and path
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vtex {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:  # numpy's names the size it could not allocate
+        print(f"vtex {args.command}: error: out of memory{f': {exc}' if str(exc) else ''} (lower the image size, "
+              "resolutions or cell counts)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

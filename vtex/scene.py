@@ -7,7 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_number, as_points, as_vector
+from ._checks import (MAX_COORDINATE, MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_vector,
+                      check_coordinates)
 from . import _core
 from .deform import Deformation, Prism, folded_cells
 from .texel import Texel
@@ -142,6 +143,7 @@ class Mesh:
 
     def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
         self.vertices = as_points(vertices, "vertices")
+        check_coordinates(self.vertices, "vertices")
         f = np.asarray(faces)
         if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
             raise ValueError(f"faces must be an integer array of shape (F, 3), got {f.dtype} {f.shape}")

@@ -317,12 +317,32 @@ def load_scene(path):
     >>> len(scene.meshes), options
     (1, {})
     """
-    import vtex
-    from vtex.author import clump, strands, tuft
+    return _build(_read(path))
 
+
+def _not_a_file(path: Path) -> str | None:
+    """Why `path` cannot be read as a file (None if it is a regular file)."""
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "is a directory"
+    return "is not a regular file (a device, FIFO or socket)" if path.exists() else "does not exist"
+
+
+class _Checked:
+    """A scene file read and checked whole, nothing built yet: what :func:`_build` takes;
+    ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built)."""
+
+    def __init__(self, **parts):
+        self.__dict__.update(parts)
+
+
+def _read(path) -> _Checked:
+    """Read and check a scene file (every key, type and file it names), building nothing."""
     path = Path(path)
-    if not path.is_file():
-        raise SceneFileError(f"scene file {path} does not exist")
+    why = _not_a_file(path)
+    if why:
+        raise SceneFileError(f"scene file {path} {why}")
     text = path.read_text(encoding="utf-8", errors="replace")
     src = _Source(path, text)
     try:
@@ -339,8 +359,9 @@ def load_scene(path):
 
     def file_at(name, where, tname, index, key):
         f = (base / name).resolve()
-        if not f.is_file():
-            raise src.error(where, f"file {f} does not exist (paths are relative to the scene file)", tname, index, key)
+        why = _not_a_file(f)
+        if why:
+            raise src.error(where, f"file {f} {why} (paths are relative to the scene file)", tname, index, key)
         return f
 
     # -- check everything first --------------------------------------------------------------
@@ -398,7 +419,24 @@ def load_scene(path):
         if "file" in m:
             m["file"] = file_at(m["file"], f"meshes[{i}].file", "meshes", i, "file")
 
-    # -- build -----------------------------------------------------------------------------------
+    options = {"size": render_opts["size"]} if "size" in render_opts else {}
+    options.update(animation)
+    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
+    if render:
+        options["render"] = render
+    return _Checked(src=src, camera=camera, render_opts=render_opts, lights=lights, texel_specs=texel_specs,
+                    shells=shells, meshes=meshes, options=options)
+
+
+def _build(checked: _Checked):
+    """The ``(scene, options)`` of a checked scene file; errors name the file, key and line."""
+    import vtex
+    from vtex.author import clump, strands, tuft
+
+    c = checked
+    src, camera, render_opts, lights, texel_specs, shells, meshes = (
+        c.src, c.camera, c.render_opts, c.lights, c.texel_specs, c.shells, c.meshes)
+
     def build(where, tname, index, key, make):
         try:
             return make()
@@ -443,7 +481,7 @@ def load_scene(path):
         for key in ("height", "density_scale"):
             if isinstance(s.get(key), Path):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
-                               lambda: np.load(s[key], allow_pickle=False))  # data only: never unpickle
+                               lambda: _load_npy(s[key]))
         if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
             s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
@@ -457,12 +495,25 @@ def load_scene(path):
     scene = build("scene", "", None, None, lambda: vtex.Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
-    options = {"size": render_opts["size"]} if "size" in render_opts else {}
-    options.update(animation)
-    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
-    if render:
-        options["render"] = render
-    return scene, options
+    return scene, c.options
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    """A .npy file's array, data only (never unpickled), refused before reading when its header
+    claims more data than the file holds (np.load would first allocate all of it)."""
+    with open(path, "rb") as f:
+        try:
+            fmt = np.lib.format
+            read = fmt.read_array_header_1_0 if fmt.read_magic(f) == (1, 0) else fmt.read_array_header_2_0
+            shape, _, dtype = read(f)
+        except (ValueError, OSError, SyntaxError, TypeError) as exc:
+            raise ValueError(f"{path} is not a .npy file ({exc})") from None
+        claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        held = path.stat().st_size - f.tell()
+    if claimed > held:
+        raise ValueError(f"{path} claims an array of shape {shape} ({claimed:,} bytes) but holds {held:,} bytes: "
+                         "a truncated or corrupt .npy file")
+    return np.load(path, allow_pickle=False)
 
 
 def _grid_tiling(t):
@@ -495,7 +546,7 @@ def _surface(kind: str, o: dict):
             from scipy.spatial.transform import Rotation
 
             V = Rotation.from_euler("xyz", o["rotate"], degrees=True).apply(V)
-        V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
+        V = _scaled(V, o)
         return surfaces.TriMesh((V, F), uv=uv if o.get("uv", True) and uv is not None else False)
     if kind == "icosphere":
         import trimesh
@@ -505,7 +556,7 @@ def _surface(kind: str, o: dict):
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:
-            heights = np.load(o.pop("file"), allow_pickle=False)  # data only: never unpickle
+            heights = _load_npy(o.pop("file"))
         else:
             nu, nv = o.pop("cells", (64, 64))
             amp, freq = o.pop("amplitude", 0.1), o.pop("frequency", np.array([1.0, 1.0]))
@@ -519,6 +570,20 @@ def _surface(kind: str, o: dict):
     return make(**o)
 
 
+def _scaled(V: np.ndarray, o: dict) -> np.ndarray:
+    """Vertices times the table's ``scale`` plus its ``offset``, refused by key if too large."""
+    from ._checks import MAX_COORDINATE
+
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is what the check below reports
+        V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
+    big = float(np.max(np.abs(V), initial=0.0))
+    if not big <= MAX_COORDINATE:
+        given = " and ".join(f"{k} = {o[k] if k == 'scale' else list(o[k])}" for k in ("scale", "offset") if k in o)
+        raise ValueError(f"{given or 'the file'} put(s) vertices at {big:.3g}: coordinates beyond {MAX_COORDINATE:g} "
+                         "overflow; lower scale")
+    return V
+
+
 def _mesh(m: dict):
     import vtex
 
@@ -527,5 +592,5 @@ def _mesh(m: dict):
         return vtex.Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
                                tiles=m.get("tiles", 1), **({"colors": [m["color"]]} if "color" in m else {}), **kw)
     mesh = vtex.author.load_mesh(m["file"])
-    V = np.asarray(mesh.vertices) * m.get("scale", 1.0) + m.get("offset", np.zeros(3))
+    V = _scaled(np.asarray(mesh.vertices), m)
     return vtex.Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)

@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_number, as_vector
+from ._checks import MIN_EXTENT, as_array, as_int, as_number, as_vector, check_coordinates
 
 __all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus"]
 
@@ -309,13 +309,17 @@ class TriMesh:
             bad = used[~np.isfinite(V[used]).all(1)]
             raise ValueError(f"the mesh has {len(bad)} non-finite vertices (first: {bad[:5].tolist()}): "
                              "remove or repair them before mapping")
+        check_coordinates(V[used], "the mesh's vertices")
+        extent = float(np.ptp(V[used], axis=0).max())
+        if extent < MIN_EXTENT:
+            raise ValueError(f"the mesh spans {extent:.3g}: below {MIN_EXTENT:g}, areas and normals underflow; "
+                             "scale the mesh up")
         welded, inverse = np.unique(V[used], axis=0, return_inverse=True)
         inverse = inverse.reshape(-1)
         Fw = inverse[np.searchsorted(used, F)]
         e1, e2 = welded[Fw[:, 1]] - welded[Fw[:, 0]], welded[Fw[:, 2]] - welded[Fw[:, 0]]
         area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
-        scale = max(float(np.ptp(welded, axis=0).max()), 1e-300)
-        degenerate = np.flatnonzero(area2 <= 1e-12 * scale ** 2)
+        degenerate = np.flatnonzero(area2 <= 1e-12 * extent ** 2)
         if len(degenerate):
             raise ValueError(f"the mesh has {len(degenerate)} degenerate (zero-area) triangles (first: "
                              f"{degenerate[:5].tolist()}): drop them first, e.g. with trimesh "
