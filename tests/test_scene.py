@@ -182,3 +182,70 @@ def test_trilinear_box_refuses_non_positive_size():
 def test_texel_arrays_are_read_only(sphere32):
     with pytest.raises(ValueError):
         sphere32.density[0] = 0.5
+
+
+TRIANGLE = ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda t: vtex.Scene(ambient=[1e300] * 3), "ambient must be at most 1e\\+06"),
+    (lambda t: vtex.Scene(background=[0, 0, 1e7]), "background must be at most"),
+    (lambda t: vtex.DirectionalLight(intensity=1e308), "intensity must be <= 1000000"),
+    (lambda t: vtex.PointLight(color=(1e300, 1, 1)), "color must be at most"),
+    (lambda t: vtex.Mesh(*TRIANGLE, specular=1e300), "specular must be <="),
+    (lambda t: vtex.Mesh(*TRIANGLE, color=[[2e6, 0, 0]]), "color must be at most"),
+    (lambda t: vtex.Shell.from_cells(deform.Affine(), t, specular=1e300), "specular must be <="),
+])
+def test_light_values_that_would_overflow_the_image_are_refused(sphere32, make, words):
+    with pytest.raises(ValueError, match=words):
+        make(sphere32)
+
+
+def test_light_values_at_the_bound_render_finite(sphere32):
+    top = vtex.scene.MAX_LIGHT
+    scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2, 0.5), target=(0.5, 0.5, 0.5)), ambient=[top] * 3,
+                       shells=[vtex.Shell.from_cells(deform.Affine(), sphere32, specular=top)],
+                       meshes=[vtex.Mesh.plane(center=(0, 0, -0.2), specular=top, colors=[(top,) * 3])],
+                       lights=[vtex.DirectionalLight(color=(top,) * 3, intensity=top)] * 64)
+    assert np.all(np.isfinite(vtex.render(scene, 8, 6).rgba))
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(eye=(1e300, 1e300, 1e300)), "coordinates beyond 1e\\+100"),
+    (dict(eye=(1e-300, 0, 0), target=(0, 0, 0)), "only 1e-300 apart"),
+])
+def test_camera_coordinates_out_of_range_say_so(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        vtex.Camera(**kwargs)
+
+
+def test_tiny_and_huge_directions_are_normalised_not_refused():
+    plain = vtex.Camera(eye=(0, -3, 1), target=(0, 0, 0)).frame()
+    for up in ((0, 0, 1e-300), (0, 0, 1e300)):
+        for got, want in zip(vtex.Camera(eye=(0, -3, 1), target=(0, 0, 0), up=up).frame(), plain):
+            np.testing.assert_allclose(got, want)
+    small = vtex.Camera(eye=(0, -3e-60, 1e-60), target=(0, 0, 0)).frame()
+    np.testing.assert_allclose(small[0], plain[0])
+    assert vtex.DirectionalLight(direction=(0, 0, -1e-300)).direction == (0.0, 0.0, -1.0)
+    np.testing.assert_allclose(vtex.DirectionalLight(direction=(0, 1e300, -1e300)).direction,
+                               [0, 2 ** -0.5, -2 ** -0.5])
+    assert vtex.mapping.Wind(direction=(1e-300, 0, 0)).direction == (1.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("size, words", [(1e-200, "underflows"), (1e200, "overflows")])
+def test_cells_too_small_or_large_for_det_j_say_so_not_fold(sphere32, size, words):
+    with pytest.raises(ValueError, match=words) as err:
+        vtex.Shell(deform.Trilinear.box([0, 0, 0], [size] * 3), sphere32)
+    assert "fold (" not in str(err.value)
+    with pytest.raises(ValueError, match=words) as err:
+        vtex.Shell.from_surface(vtex.surfaces.plane(size=size, cells=2), size / 10, sphere32)
+    assert not isinstance(err.value, vtex.mapping.FoldError)
+
+
+def test_meshes_refuse_coordinates_that_overflow():
+    with pytest.raises(ValueError, match="vertices reach 1e\\+300"):
+        vtex.Mesh(np.array(TRIANGLE[0]) * 1e300, TRIANGLE[1])
+    with pytest.raises(ValueError, match="vertices reach 1e\\+300"):
+        vtex.surfaces.TriMesh((np.array(TRIANGLE[0], float) * 1e300, TRIANGLE[1]))
+    with pytest.raises(ValueError, match="spans 1e-200"):
+        vtex.surfaces.TriMesh((np.array(TRIANGLE[0], float) * 1e-200, TRIANGLE[1]))

@@ -269,3 +269,14 @@ def test_a_npy_header_claiming_more_than_the_file_holds_is_refused_before_readin
     (folder / "meshy.toml").write_text(MESHY)
     with pytest.raises(SceneFileError, match=r"line 6: shells\[0\].height: .*claims an array of shape \(1099511627776,\)"):
         load_scene(folder / "meshy.toml")
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("size = [64, 48]", "size = [64, 48]\nambient = [1e300, 1e300, 1e300]", "ambient"),
+    ("intensity = 0.5", "intensity = 1e308", "intensity"),
+    ("size = 6", "size = 6\nspecular = 1e300", "specular"),
+    ("base_color = [0.3, 0.2, 0.1]", "base_color = [0.3, 0.2, 1e300]", "base_color"),
+])
+def test_light_values_past_the_bound_are_refused_by_the_schema(folder, old, new, key):
+    message = _broken(folder, old, new)
+    assert f"line {_line_of((old, new), key + ' =')}" in message and "1e+06" in message

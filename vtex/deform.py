@@ -408,6 +408,20 @@ class Taper(Deformation):
         super().__init__(self._block(matrix, offset, [*as_array(center, "center", (2,)), rate]))
 
 
+def check_cell_size(T: Deformation, label: str) -> None:
+    """Refuse a cell too small, thin or large for its ``det J`` (about the product of the
+    Jacobian's column sizes) to be computed: it would underflow to 0 (read as a fold) or overflow."""
+    sizes = np.max(np.abs(T.jacobian([T.centre])[0]), axis=0)  # per column: no squares to underflow
+    if not np.all(sizes > 0):  # a flat cell: the fold check reports it
+        return
+    volume = float(np.sum(np.log10(sizes)))
+    if not -300 <= volume <= 300:
+        small = volume < -300
+        raise ValueError(f"{label} is {' x '.join(f'{x:.3g}' for x in sizes)} across (dT/du, dT/dv, dT/dw): det J, "
+                         f"about their product, {'underflows' if small else 'overflows'} and folds cannot be told; "
+                         f"scale the scene {'up' if small else 'down'}")
+
+
 def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[tuple[int, float]]:
     """Cells whose Jacobian determinant is ``<= 0`` somewhere on a sampling lattice.
 
@@ -428,6 +442,7 @@ def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[
     for i, T in enumerate(deformations):
         if not isinstance(T, Deformation):
             raise TypeError(f"deformations[{i}] must be a vtex.deform.Deformation, got {type(T).__name__}")
+        check_cell_size(T, f"cell {i}")
         d, _ = T.min_det(samples)
         if not d > 0:
             out.append((i, d))

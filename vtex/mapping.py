@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import as_array, as_int
-from .deform import Prism, Tricubic, Trilinear
+from .deform import Prism, Tricubic, Trilinear, check_cell_size
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
@@ -94,10 +94,9 @@ class Wind:
     gravity: float = 0.0
 
     def __post_init__(self):
-        from ._checks import as_number, as_vector
+        from ._checks import as_direction, as_number
 
-        d = as_vector(self.direction, "direction", nonzero=True)
-        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
         as_number(self.strength, "strength", low=0)
         as_number(self.gust, "gust", low=0, high=1)
         as_number(self.frequency, "frequency", low=0)
@@ -226,6 +225,8 @@ def shell_cells(grid: QuadGrid, top: np.ndarray, kind: str):
 
 
 def _min_dets(cells, samples: int) -> np.ndarray:
+    for c, T in enumerate(cells):  # a det J that underflows would read as a fold
+        check_cell_size(T, f"cell {c}")
     return np.array([T.min_det(samples)[0] for T in cells])
 
 

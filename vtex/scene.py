@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import (MAX_COORDINATE, MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_vector,
+from ._checks import (MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_vector,
                       check_coordinates)
 from . import _core
 from .deform import Deformation, Prism, folded_cells
@@ -16,11 +16,25 @@ from .texel import Texel
 __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
 
 
+# The largest colour component, light intensity, ambient, background or specular strength:
+# shading multiplies them (and sums up to 64 lights), and the products must stay finite in the
+# image's float32 (1e6 leaves room: 1e6^3 * 64 < 1e20).
+MAX_LIGHT = 1e6
+
+
 def _colour(value, name) -> np.ndarray:
     c = as_vector(value, name)
     if np.any(c < 0):
         raise ValueError(f"{name} must be non-negative, got {c.tolist()}")
+    if np.any(c > MAX_LIGHT):
+        raise ValueError(f"{name} must be at most {MAX_LIGHT:g} per component (shading multiplies colours and "
+                         f"intensities), got {c.tolist()}")
     return c
+
+
+def _strength(value, name) -> float:
+    """A light intensity or specular strength: a number in [0, MAX_LIGHT]."""
+    return as_number(value, name, low=0, high=MAX_LIGHT)
 
 
 def _similarity(matrix) -> tuple[np.ndarray, float]:
@@ -40,7 +54,8 @@ class Camera:
     Parameters
     ----------
     eye, target : (3,) points
-        Where the camera is and what it looks at.
+        Where the camera is and what it looks at: coordinates up to ``1e100`` in absolute
+        value, at least ``1e-100`` apart (the range in which the renderer's products stay finite).
     up : (3,) vector
         The up direction of the picture (need not be orthogonal to the view).
     fov : float
@@ -61,11 +76,16 @@ class Camera:
 
     def __post_init__(self):
         eye, target = as_vector(self.eye, "eye"), as_vector(self.target, "target")
-        up = as_vector(self.up, "up", nonzero=True)
-        if not np.linalg.norm(target - eye) > 0:
+        up = as_direction(self.up, "up")
+        check_coordinates(np.concatenate([eye, target]), "eye and target")
+        if np.array_equal(eye, target):
             raise ValueError(f"eye and target must differ, both are {eye.tolist()}")
-        fwd = (target - eye) / np.linalg.norm(target - eye)
-        if np.linalg.norm(np.cross(fwd, up / np.linalg.norm(up))) < 1e-6:
+        apart = float(np.max(np.abs(target - eye)))
+        if apart < MIN_EXTENT:
+            raise ValueError(f"eye and target are only {apart:.3g} apart: below {MIN_EXTENT:g}, directions and "
+                             "intersections underflow; scale the scene up")
+        fwd = as_direction(target - eye, "target - eye")
+        if np.linalg.norm(np.cross(fwd, up)) < 1e-6:
             raise ValueError(f"up {up.tolist()} is parallel to the view direction {fwd.round(6).tolist()}; "
                              "pick another up vector")
         fov = as_number(self.fov, "fov", low=0, low_open=True)
@@ -76,10 +96,8 @@ class Camera:
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame."""
-        eye, target = np.array(self.eye), np.array(self.target)
-        fwd = (target - eye) / np.linalg.norm(target - eye)
-        right = np.cross(fwd, np.array(self.up))
-        right /= np.linalg.norm(right)
+        fwd = as_direction(np.array(self.target) - np.array(self.eye), "target - eye")
+        right = as_direction(np.cross(fwd, as_direction(self.up, "up")), "right")
         return fwd, right, np.cross(right, fwd), float(np.tan(np.radians(self.fov) / 2))
 
     def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
@@ -88,17 +106,17 @@ class Camera:
 
 @dataclass(frozen=True)
 class DirectionalLight:
-    """A light at infinity shining along ``direction`` (from the light into the scene)."""
+    """A light at infinity shining along ``direction`` (from the light into the scene).
+    ``color`` components and ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
 
     direction: tuple = (-0.3, 0.5, -1.0)
     color: tuple = (1.0, 1.0, 1.0)
     intensity: float = 1.0
 
     def __post_init__(self):
-        d = as_vector(self.direction, "direction", nonzero=True)
-        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
         object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
-        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+        object.__setattr__(self, "intensity", _strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
         return np.array([0, *(-np.array(self.direction)), *(self.intensity * np.array(self.color))])
@@ -110,16 +128,19 @@ class DirectionalLight:
 @dataclass(frozen=True)
 class PointLight:
     """A point light. Its light does not fall off with distance (classic Phong lighting), so
-    that a uniformly scaled scene renders the same picture."""
+    that a uniformly scaled scene renders the same picture. ``color`` components and
+    ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
 
     position: tuple = (0.0, 0.0, 3.0)
     color: tuple = (1.0, 1.0, 1.0)
     intensity: float = 1.0
 
     def __post_init__(self):
-        object.__setattr__(self, "position", tuple(as_vector(self.position, "position").tolist()))
+        position = as_vector(self.position, "position")
+        check_coordinates(position, "position")
+        object.__setattr__(self, "position", tuple(position.tolist()))
         object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
-        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+        object.__setattr__(self, "intensity", _strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
         return np.array([1, *self.position, *(self.intensity * np.array(self.color))])
@@ -138,7 +159,7 @@ class Mesh:
     color : (3,) or (F, 3)
         One albedo, or one per face.
     specular, shininess : float
-        Phong highlight strength and exponent.
+        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
     """
 
     def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
@@ -156,7 +177,9 @@ class Mesh:
         self.color = _colour(c, "color") if c.shape == (3,) else as_array(c, "color", (len(f), 3))
         if np.any(self.color < 0):
             raise ValueError("color must be non-negative")
-        self.specular = as_number(specular, "specular", low=0)
+        if np.any(self.color > MAX_LIGHT):
+            raise ValueError(f"color must be at most {MAX_LIGHT:g} per component, got up to {self.color.max():g}")
+        self.specular = _strength(specular, "specular")
         self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod
@@ -218,7 +241,7 @@ class Shell:
         Extinction per unit of texel length at density 1 (texel space: deforming a cell
         does not change how many micro-elements a ray crosses).
     specular, shininess : float
-        Phong highlight strength and exponent.
+        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
     check : bool
         Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
     samples : int
@@ -283,7 +306,7 @@ class Shell:
         self.texels: list[Texel] = texels
         self.texel_ids = ids
         self.kappa = as_number(kappa, "kappa", low=0)
-        self.specular = as_number(specular, "specular", low=0)
+        self.specular = _strength(specular, "specular")
         self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod

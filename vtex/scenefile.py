@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .scene import MAX_LIGHT
+
 __all__ = ["load_scene", "SceneFileError"]
 
 
@@ -55,12 +57,27 @@ class SceneFileError(ValueError):
 
 # Allowed keys of each table, with what a value must be: a checker returning the value or
 # raising ValueError with what was expected.
-def _num(v, low=None, positive=False):
+def _num(v, low=None, positive=False, high=None):
     what = "a positive number" if positive else f"a number >= {low}" if low is not None else "a finite number"
+    if high is not None:
+        what = f"a number in [{low}, {high:g}]"
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or \
-            (positive and v <= 0) or (low is not None and v < low):
+            (positive and v <= 0) or (low is not None and v < low) or (high is not None and v > high):
         raise ValueError(what)
     return float(v)
+
+
+def _strength(v):
+    """A light intensity or specular strength, within the bound the scene's constructors apply."""
+    return _num(v, low=0, high=MAX_LIGHT)
+
+
+def _rgb(v):
+    """A colour: three numbers in [0, MAX_LIGHT], the bound of the scene's constructors."""
+    a = _vec(v)
+    if np.any(a < 0) or np.any(a > MAX_LIGHT):
+        raise ValueError(f"a list of 3 numbers in [0, {MAX_LIGHT:g}]")
+    return a
 
 
 def _vec(v, n=3):
@@ -181,7 +198,7 @@ TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "h
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
     "render": {"size": _image_size,
-               "ambient": _vec, "background": _vec,
+               "ambient": _rgb, "background": _rgb,
                # how to render (the arguments of vtex.render)
                "shading": lambda v: _str(v, {"normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
                "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
@@ -189,16 +206,16 @@ TABLES = {
                "spp": lambda v: _square(v), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
-               "color": _vec, "intensity": lambda v: _num(v, low=0)},
+               "color": _rgb, "intensity": _strength},
     "texels": {"file": _str, "library": _str, "tuft": dict},
     "shells": {"surface": dict, "height": _per_vertex, "texels": _names,
                "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
                "density_scale": _per_vertex,
-               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
+               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": _strength,
                "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp", "ignore"}),
-               "base_color": _vec, "wind": dict},
+               "base_color": _rgb, "wind": dict},
     "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
-               "tiles": lambda v: _int(v, 1, 1024), "color": _vec, "specular": lambda v: _num(v, low=0),
+               "tiles": lambda v: _int(v, 1, 1024), "color": _rgb, "specular": _strength,
                "scale": lambda v: _num(v, positive=True), "offset": _vec},
 }
 
