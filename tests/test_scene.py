@@ -249,3 +249,44 @@ def test_meshes_refuse_coordinates_that_overflow():
         vtex.surfaces.TriMesh((np.array(TRIANGLE[0], float) * 1e300, TRIANGLE[1]))
     with pytest.raises(ValueError, match="spans 1e-200"):
         vtex.surfaces.TriMesh((np.array(TRIANGLE[0], float) * 1e-200, TRIANGLE[1]))
+
+
+@pytest.mark.parametrize("make, name", [
+    (lambda t: vtex.Shell.from_surface(vtex.surfaces.plane(cells=2), 1j, t), "height"),
+    (lambda t: vtex.Shell.from_surface(vtex.surfaces.plane(cells=2), np.full((3, 3), 0.1 + 0j), t), "height"),
+    (lambda t: vtex.Shell.from_surface(vtex.surfaces.TriMesh(TRIANGLE), 0.1j, t), "height"),
+    (lambda t: vtex.Shell.from_surface(vtex.surfaces.plane(cells=2), 0.1, t, comb=[1j, 0, 0]), "comb"),
+    (lambda t: vtex.Shell.from_surface(vtex.surfaces.plane(cells=2), 0.1, t, density_scale=1j), "density_scale"),
+    (lambda t: vtex.surfaces.plane(size=1j), "size"),
+    (lambda t: vtex.surfaces.heightfield(np.full((3, 3), 1j)), "heights"),
+    (lambda t: vtex.surfaces.QuadGrid(np.zeros((2, 2, 3)) + 1j), "points"),
+    (lambda t: vtex.Mesh(np.array(TRIANGLE[0]) + 0j, TRIANGLE[1]), "vertices"),
+    (lambda t: deform.Trilinear(np.zeros((8, 3)) + 1j), "corners"),
+    (lambda t: vtex.Camera(eye=(1j, 0, 0)), "eye"),
+])
+def test_complex_numbers_are_refused_by_name_not_cast(sphere32, make, name):
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's ComplexWarning would mean a silent cast
+        with pytest.raises(TypeError, match=f"{name} must be real numbers"):
+            make(sphere32)
+
+
+def test_a_neighbour_table_that_lies_is_refused(sphere32):
+    boxes = [deform.Trilinear.box([0, 0, 0], [1, 1, 0.5]), deform.Trilinear.box([1, 0, 0], [1, 1, 0.5]),
+             deform.Trilinear.box([0, 1, 0], [1, 1, 0.5])]
+    nb = np.full((3, 6), -1)
+    nb[0, 1], nb[1, 0], nb[0, 3], nb[2, 2] = 1, 0, 2, 0  # +u of 0 is 1, +v of 0 is 2
+    vtex.Shell(boxes, sphere32, neighbors=nb)  # the truth is accepted
+    lie = nb.copy()
+    lie[0, 1], lie[0, 3] = 2, 1  # swapped: cell 2 is not across +u
+    with pytest.raises(ValueError, match=r"neighbors\[0, 1\]: cell 0's face 1 and cell 2 do not meet"):
+        vtex.Shell(boxes, sphere32, neighbors=lie)
+    prisms, pnb = vtex.mapping.prism_cells(vtex.surfaces.TriMesh(([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                                                                   [[0, 1, 2], [0, 2, 3]])), np.array([[0, 0, 0.3]] * 4))
+    vtex.Shell(prisms, sphere32, neighbors=pnb)
+    far = prisms + [prisms[1].transformed(offset=(5, 0, 0))]
+    lie = np.vstack([pnb, np.full((1, 6), -1)])
+    lie[lie == 1] = 2  # cell 0's shared side now names the moved copy
+    with pytest.raises(ValueError, match="cell 0's face .* and cell 2 do not meet"):
+        vtex.Shell(far, sphere32, neighbors=lie)

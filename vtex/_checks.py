@@ -8,8 +8,32 @@ import numbers
 import numpy as np
 
 
+def as_real(value, name: str) -> np.ndarray:
+    """`value` as a float64 array, or TypeError naming `name`: complex numbers are refused
+    (numpy would drop their imaginary part with a mere warning), as is what is not numbers."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be real numbers, got {type(value).__name__}") from exc
+    if np.iscomplexobj(arr):
+        raise TypeError(f"{name} must be real numbers, got complex values ({arr.dtype})")
+    try:
+        return np.asarray(arr, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be real numbers, got {type(value).__name__} of {arr.dtype}") from exc
+
+
+def _is_complex(value) -> bool:
+    try:
+        return np.iscomplexobj(np.asarray(value))
+    except (TypeError, ValueError):  # not an array of numbers: the caller's cast says so
+        return False
+
+
 def as_points(value, name: str, dim: int = 3) -> np.ndarray:
     """Return `value` as a C-contiguous float64 array of shape (N, dim), or raise."""
+    if _is_complex(value):
+        raise TypeError(f"{name} must be real numbers, got complex values")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -26,6 +50,8 @@ def as_points(value, name: str, dim: int = 3) -> np.ndarray:
 
 def as_array(value, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
     """Return `value` as an array of the given shape (-1 matches any length), finite, or raise."""
+    if _is_complex(value) and not np.issubdtype(dtype, np.complexfloating):
+        raise TypeError(f"{name} must be real numbers, got complex values")
     try:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:

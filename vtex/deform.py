@@ -27,7 +27,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from . import _core
-from ._checks import as_array, as_int, as_number, as_points
+from ._checks import as_array, as_int, as_number, as_points, as_real
 
 __all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Prism", "Twist", "Bend", "Taper",
            "InverseResult", "folded_cells"]
@@ -221,7 +221,7 @@ class Affine(Deformation):
 def _lattice(points, m: int, name: str) -> np.ndarray:
     """Control points of an m x m x m lattice as (m^3, 3) in the order ``i + m j + m^2 k``,
     from that layout or from (m, m, m, 3) indexed ``[i, j, k]`` (``i`` along ``u``)."""
-    c = np.asarray(points, dtype=np.float64)
+    c = as_real(points, name)
     if c.shape == (m, m, m, 3):
         c = c.transpose(2, 1, 0, 3).reshape(m ** 3, 3)
     return as_array(c, name, (m ** 3, 3))

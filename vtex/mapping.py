@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import as_array, as_int
+from ._checks import as_array, as_int, as_real
 from .deform import Prism, Tricubic, Trilinear, check_cell_size
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
@@ -112,7 +112,7 @@ class Wind:
 
 
 def _per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
+    a = as_real(value, name)
     if a.ndim == 0:
         a = np.full(shape, float(a))
     a = as_array(a, name, shape)
@@ -148,7 +148,7 @@ def _strand_directions(N: np.ndarray, comb) -> np.ndarray:
     """Unit ``normalize(N + comb_t)``: the normals tilted by the tangential part of `comb`."""
     if comb is None:
         return N
-    c = np.asarray(comb, np.float64)
+    c = as_real(comb, "comb")
     c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
     d = N + c - np.sum(c * N, axis=-1, keepdims=True) * N
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
@@ -376,7 +376,7 @@ def prism_cells(surface: TriMesh, offsets: np.ndarray, tiling=(1.0, 1.0)):
 
 
 def _tiling(tiling) -> np.ndarray:
-    t = np.atleast_1d(np.asarray(tiling, np.float64))
+    t = np.atleast_1d(as_real(tiling, "tiling"))
     if t.shape == (1,):
         t = np.repeat(t, 2)
     t = as_array(t, "tiling", (2,))
@@ -397,8 +397,8 @@ def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: 
     tiling = _tiling(tiling)
     n = len(surface.vertices)
     if welded:
-        h = as_array(np.broadcast_to(np.asarray(height, np.float64), (n,)), "height", (n,))
-        c = None if comb is None else as_array(np.broadcast_to(np.asarray(comb, np.float64), (n, 3)), "comb", (n, 3))
+        h = as_array(np.broadcast_to(as_real(height, "height"), (n,)), "height", (n,))
+        c = None if comb is None else as_array(np.broadcast_to(as_real(comb, "comb"), (n, 3)), "comb", (n, 3))
     else:
         h = surface.at_vertices(height, "height")
         c = None if comb is None else surface.at_vertices(comb, "comb", 3)

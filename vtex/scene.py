@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import (MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_vector,
+from ._checks import (MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_real, as_vector,
                       check_coordinates)
 from . import _core
 from .deform import Deformation, Prism, folded_cells
@@ -173,7 +173,7 @@ class Mesh:
         if f.min() < 0 or f.max() >= len(self.vertices):
             raise ValueError(f"faces index vertices 0..{len(self.vertices) - 1}, got indices in [{f.min()}, {f.max()}]")
         self.faces = np.ascontiguousarray(f, dtype=np.int64)
-        c = np.asarray(color, dtype=np.float64)
+        c = as_real(color, "color")
         self.color = _colour(c, "color") if c.shape == (3,) else as_array(c, "color", (len(f), 3))
         if np.any(self.color < 0):
             raise ValueError("color must be non-negative")
@@ -243,7 +243,8 @@ class Shell:
     specular, shininess : float
         Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
     check : bool
-        Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
+        Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice), and `neighbors`
+        whose faces are not where the table says (see there).
     samples : int
         Lattice size of the fold check.
     density_scale : (C,) array, optional
@@ -251,8 +252,10 @@ class Shell:
     neighbors : (C, 6) int array, optional
         The cell across each face ``2 axis + side`` (``-1``: none), for cells that share faces:
         across face ``2a + s`` the neighbour's face ``2a + 1 - s`` must be the same surface with
-        the same face coordinates. A ray then passes from cell to cell without a new
-        intersection, and only the outer boundary is intersected. :meth:`from_surface` fills it.
+        the same face coordinates (checked on a 3 x 3 lattice of each face, to 1e-6 of the
+        cell's size, with `check`); prisms have neighbours across their sides 0, 1, 2 only, over
+        the same edge. A ray then passes from cell to cell without a new intersection, and only
+        the outer boundary is intersected. :meth:`from_surface` fills it.
     """
 
     def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
@@ -293,6 +296,8 @@ class Shell:
                                  f"{nb.dtype} of shape {nb.shape}")
             if nb.min() < -1 or nb.max() >= len(deformations) or np.any(nb == np.arange(len(nb))[:, None]):
                 raise ValueError("neighbors must hold cell indices of this shell (not the cell itself) or -1")
+            if check:
+                _check_neighbors(deformations, nb)
             neighbors = np.ascontiguousarray(nb, np.int64)
         self.neighbors = neighbors
         if density_scale is not None:
@@ -609,6 +614,44 @@ class Shell:
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)
+
+
+def _check_neighbors(cells: list, nb: np.ndarray) -> None:
+    """Refuse a neighbour table that lies: across face ``2a + s`` of a hexahedral cell, the
+    neighbour's face ``2a + 1 - s`` must pass through the same points (a 3 x 3 lattice of face
+    coordinates); across side ``k`` of a prism, a side of the neighbour must have the same four
+    corners (the core finds which). Tolerance: 1e-6 of the face's size."""
+    g = np.linspace(0, 1, 3)
+    U = np.empty((6, 9, 3))  # the lattice of each face f, at U[f // 2] = f % 2
+    for f in range(6):
+        U[f][:, [a for a in range(3) if a != f // 2]] = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(9, 2)
+        U[f][:, f // 2] = f % 2
+    points = {}
+    for c in np.unique(np.concatenate([np.flatnonzero((nb >= 0).any(1)), nb[nb >= 0]])):
+        T = cells[c]
+        if isinstance(T, Prism):  # (3, 4, 3): side k's corners, base k, k + 1 then top k, k + 1
+            P, H = (T.forward(T.texel_coordinates(np.eye(3), w)) for w in (0.0, 1.0))  # placed: not T.vertices
+            points[c] = np.stack([P, np.roll(P, -1, 0), H, np.roll(H, -1, 0)], 1)
+        else:
+            points[c] = T.forward(U.reshape(-1, 3)).reshape(6, 9, 3)
+    for c, f in zip(*np.nonzero(nb >= 0)):
+        T, n = cells[c], cells[int(nb[c, f])]
+        label = f"neighbors[{c}, {f}]: cell {c}'s face {f} and cell {nb[c, f]}"
+        if isinstance(T, Prism) != isinstance(n, Prism):
+            raise ValueError(f"{label} are of different kinds (prism and hexahedron): they cannot share a face")
+        if isinstance(T, Prism) and f >= 3:
+            raise ValueError(f"{label}: a prism has neighbours across its sides (faces 0, 1, 2) only")
+        mine = points[c][f]
+        if isinstance(T, Prism):
+            theirs = points[int(nb[c, f])]
+            theirs = np.concatenate([theirs, theirs[:, [1, 0, 3, 2]]])  # or along the shared edge backwards
+            gap = np.abs(theirs - mine).max(axis=(1, 2)).min()
+        else:
+            gap = np.abs(points[int(nb[c, f])][f ^ 1] - mine).max()
+        size = np.ptp(mine, axis=0).max()
+        if not gap <= 1e-6 * size + 1e-12 * np.abs(mine).max():
+            raise ValueError(f"{label} do not meet: the faces are {gap:.3g} apart (the face is {size:.3g} across), "
+                             "so rays crossing there would jump; fix the table or pass -1 there")
 
 
 def _add_comb(comb, wind: np.ndarray, shape) -> np.ndarray:

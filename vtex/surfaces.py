@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._checks import MIN_EXTENT, as_array, as_int, as_number, as_vector, check_coordinates
+from ._checks import MIN_EXTENT, as_array, as_int, as_number, as_real, as_vector, check_coordinates
 
 __all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus"]
 
@@ -77,7 +77,7 @@ class QuadGrid:
 
     def __init__(self, points, normals=None, wrap_u: bool = False, wrap_v: bool = False,
                  fn: Callable | None = None):
-        X = np.asarray(points, dtype=np.float64)
+        X = as_real(points, "points")
         if X.ndim != 3 or X.shape[2] != 3 or X.shape[0] < 2 or X.shape[1] < 2:
             raise ValueError(f"points must have shape (nu + 1, nv + 1, 3) with nu, nv >= 1, got {X.shape}")
         X = as_array(X, "points", X.shape)
@@ -157,7 +157,7 @@ def plane(size=1.0, cells=8, center=(0.0, 0.0, 0.0)) -> QuadGrid:
     >>> vtex.surfaces.plane(size=(2, 1), cells=(4, 2)).points[-1, -1].tolist()
     [1.0, 0.5, 0.0]
     """
-    sx, sy = np.broadcast_to(np.asarray(size, np.float64), (2,))
+    sx, sy = np.broadcast_to(as_real(size, "size"), (2,))
     as_number(sx, "size", low=0, low_open=True), as_number(sy, "size", low=0, low_open=True)
     c = as_vector(center, "center")
 
@@ -183,7 +183,7 @@ def heightfield(heights, size=1.0, center=(0.0, 0.0, 0.0)) -> QuadGrid:
     >>> g.cells
     (64, 64)
     """
-    sx, sy = np.broadcast_to(np.asarray(size, np.float64), (2,))
+    sx, sy = np.broadcast_to(as_real(size, "size"), (2,))
     as_number(sx, "size", low=0, low_open=True), as_number(sy, "size", low=0, low_open=True)
     c = as_vector(center, "center")
     if callable(heights):
@@ -191,13 +191,13 @@ def heightfield(heights, size=1.0, center=(0.0, 0.0, 0.0)) -> QuadGrid:
 
         def fn(s, t):
             x, y = c[0] + (s - 0.5) * sx, c[1] + (t - 0.5) * sy
-            z = np.asarray(h(x, y), np.float64) * np.ones_like(x)
+            z = as_real(h(x, y), "heights(x, y)") * np.ones_like(x)
             if not np.all(np.isfinite(z)):
                 raise ValueError("heights returned non-finite values")
             X = np.stack([x, y, c[2] + z], -1)
             return X, _grid_normals(X, False, False)
         return _parametric(fn, 64)
-    H = np.asarray(heights, np.float64)
+    H = as_real(heights, "heights")
     if H.ndim != 2 or H.shape[0] < 2 or H.shape[1] < 2:
         raise ValueError(f"heights must be an (nu + 1, nv + 1) array with nu, nv >= 1, got shape {H.shape}")
     H = as_array(H, "heights", H.shape)
@@ -354,10 +354,10 @@ class TriMesh:
         per vertex of the mesh given, or a function of the (V, 3) welded vertices."""
         n, tail = len(self.vertices), (() if width is None else (width,))
         if callable(value):
-            a = np.asarray(value(self.vertices), np.float64)
+            a = as_real(value(self.vertices), name)
             return as_array(np.broadcast_to(a, (n,) + tail) if a.shape in (tail, (n,) + tail) else a, name,
                             (n,) + tail)
-        a = np.asarray(value, np.float64)
+        a = as_real(value, name)
         if a.shape == tail:
             return as_array(np.broadcast_to(a, (n,) + tail), name, (n,) + tail)
         return as_array(a, name, (self._n_source,) + tail)[self.source_index]
@@ -403,7 +403,7 @@ def _mesh_arrays(mesh):
         if F.size and (F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer)):
             raise ValueError(f"faces must be an integer array of shape (N, 3) (triangles), got {F.dtype} of shape "
                              f"{F.shape}; triangulate quads first")
-        return as_array(np.asarray(V, np.float64), "vertices", (-1, 3)) if np.size(V) else np.zeros((0, 3)), \
+        return as_array(as_real(V, "vertices"), "vertices", (-1, 3)) if np.size(V) else np.zeros((0, 3)), \
             F.astype(np.int64).reshape(-1, 3), None
     try:
         import trimesh
