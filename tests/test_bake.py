@@ -93,3 +93,11 @@ def test_bake_writes_a_vti_file_and_refuses_bad_arguments(ball, tmp_path):
         shell.bake(resolution=1)
     with pytest.raises(ValueError, match="does not exist"):
         shell.bake(resolution=8, path=tmp_path / "nowhere" / "x.vti")
+
+
+def test_a_bake_that_will_not_fit_is_refused_before_the_work(ball, monkeypatch):
+    from vtex import _limits
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2 ** 30)
+    cube = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])], ball)
+    with pytest.raises(ValueError, match=r"baking a \(512, 512, 512\) grid needs about 28\.5 GiB .*lower resolution"):
+        cube.bake(512)

@@ -198,3 +198,27 @@ def test_silhouette_matches_the_explicit_route(kind):
     print(f"{kind}: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from "
           f"the explicit silhouette; voxel footprint {footprint:.2f} px")
     assert gap.max() <= footprint + 1.0, (gap.max(), footprint)
+
+
+@pytest.fixture
+def one_gib(monkeypatch):
+    """Pretend 1 GiB of memory is available, so that the estimates decide the same everywhere."""
+    from vtex import _limits
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2 ** 30)
+
+
+def test_memory_available_is_read():
+    from vtex._limits import memory_available
+    assert memory_available() is None or memory_available() > 0
+
+
+def test_grids_and_shells_that_will_not_fit_are_refused_before_the_work(ball, one_gib):
+    with pytest.raises(ValueError, match=r"a 16384 x 16384 grid .* needs about 26\.0 GiB of memory, more than "
+                                         r"the 1\.0 GiB available: use fewer cells"):
+        surfaces.plane(cells=[16384, 16384])
+    with pytest.raises(ValueError, match=r"a shell of 67,108,864 trilinear cells needs about 64\.0 GiB .* lower the "
+                                         r"tiling"):
+        vtex.Shell.from_surface(surfaces.plane(cells=8), 0.1, ball, tiling=[1024, 1024])
+    with pytest.raises(ValueError, match=r"a 8192 x 8192 grid \(tiling \(1024, 1024\) of a 8 x 8 grid\)"):
+        surfaces.plane(cells=8).refined(1024, 1024)
+    assert len(vtex.Shell.from_surface(surfaces.plane(cells=8), 0.1, ball, tiling=2).deformations) == 256

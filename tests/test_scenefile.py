@@ -280,3 +280,13 @@ def test_a_npy_header_claiming_more_than_the_file_holds_is_refused_before_readin
 def test_light_values_past_the_bound_are_refused_by_the_schema(folder, old, new, key):
     message = _broken(folder, old, new)
     assert f"line {_line_of((old, new), key + ' =')}" in message and "1e+06" in message
+
+
+def test_a_grid_shell_that_will_not_fit_is_refused_before_anything_is_built(folder, monkeypatch):
+    from vtex import _limits
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2 ** 30)
+    monkeypatch.setattr(vtex.Texel, "load", lambda path: pytest.fail("a texel was loaded before the check"))
+    message = _broken(folder, "major = 1.0, minor = 0.35, cells = [12, 6]", "major = 1.0, minor = 0.35, cells = 16384")
+    assert "line 25: shells[0]: a 16384 x 16384 grid" in message and "GiB" in message
+    message = _broken(folder, 'kind = "tricubic"', 'kind = "tricubic"\ntiling = [1024, 1024]')
+    assert "line 29: shells[0]: a shell of 75,497,472 tricubic cells needs about 288.0 GiB" in message

@@ -37,6 +37,16 @@ __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")
 GRID_SAMPLES, PRISM_SAMPLES = 6, 4  # the fold check's det J lattices: (n + 1)^3 points per cell
+# Peak bytes per cell of building a shell, as measured (tracemalloc), with room for packing it.
+BYTES_PER_CELL = {"trilinear": 1024, "tricubic": 4096, "prism": 1280}
+
+
+def check_shell_memory(kind: str, cells: int, fix: str) -> None:
+    """Refuse a shell of `cells` cells of `kind` that will not fit in memory, before building it."""
+    from ._limits import check_memory
+
+    check_memory(cells * BYTES_PER_CELL.get(kind, max(BYTES_PER_CELL.values())), f"a shell of {cells:,} {kind} cells",
+                 fix)
 
 
 class FoldWarning(UserWarning):

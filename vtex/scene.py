@@ -406,7 +406,10 @@ class Shell:
         if kind == "prism":
             raise ValueError("kind='prism' needs a triangle mesh surface; a QuadGrid takes 'trilinear' or "
                              "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
-        grid = surface.refined(*_cells(tiling, "tiling"))
+        a, b = _cells(tiling, "tiling")
+        mapping.check_shell_memory(kind, surface.cells[0] * a * surface.cells[1] * b,
+                                   "lower the tiling (cells per quad) or the surface's cells")
+        grid = surface.refined(a, b)
         at_points = lambda v: v(grid.points) if callable(v) else v
         comb0 = at_points(comb)
 
@@ -449,6 +452,7 @@ class Shell:
             raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
                              "need a vtex.surfaces.QuadGrid)")
         mesh = surface if isinstance(surface, TriMesh) else TriMesh(surface)
+        mapping.check_shell_memory("prism", mesh.cells, "simplify the mesh (fewer triangles)")
         # Per-vertex values are read once, onto the welded vertices; every pose uses those.
         h0 = mesh.at_vertices(height, "height")
         comb0 = None if comb is None else mesh.at_vertices(comb, "comb", 3)
@@ -579,6 +583,10 @@ class Shell:
         dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int) + 1, 1)
         if np.prod(dims) > 512 ** 3:
             raise ValueError(f"a {tuple(dims)} grid is over 512^3 points: lower resolution")
+        from ._limits import check_memory
+
+        check_memory(int(np.prod(dims)) * BAKE_POINT_BYTES, f"baking a {tuple(int(d) for d in dims)} grid",
+                     "lower resolution")
         axes = [lo[a] + h * np.arange(dims[a]) for a in range(3)]
         P = np.ascontiguousarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3))
         # (x runs fastest, as VTK stores image points)
@@ -652,6 +660,9 @@ def _check_neighbors(cells: list, nb: np.ndarray) -> None:
         if not gap <= 1e-6 * size + 1e-12 * np.abs(mine).max():
             raise ValueError(f"{label} do not meet: the faces are {gap:.3g} apart (the face is {size:.3g} across), "
                              "so rays crossing there would jump; fix the table or pass -1 there")
+
+
+BAKE_POINT_BYTES = 228  # Shell.bake's peak per grid point (points, samples, pyvista's copy), measured
 
 
 def _add_comb(comb, wind: np.ndarray, shape) -> np.ndarray:

@@ -424,6 +424,7 @@ def _read(path) -> _Checked:
                 s[key] = file_at(s[key], f"shells[{i}].{key}", "shells", i, key)
         if "wind" in s:
             s["wind"] = _check(src, s["wind"], WIND, f"shells[{i}].wind", "shells", i)
+        _check_size(src, s, i)
         for name in s["texels"]:
             if name not in texel_specs:
                 raise src.error(f"shells[{i}].texels", f"names texel {name!r}, which no [texels.{name}] defines "
@@ -531,6 +532,24 @@ def _load_npy(path: Path) -> np.ndarray:
         raise ValueError(f"{path} claims an array of shape {shape} ({claimed:,} bytes) but holds {held:,} bytes: "
                          "a truncated or corrupt .npy file")
     return np.load(path, allow_pickle=False)
+
+
+def _check_size(src: _Source, s: dict, i: int) -> None:
+    """Refuse a grid shell whose cells (times its tiling) will not fit in memory, before
+    anything is built (the estimate of Shell.from_surface, from the file's numbers)."""
+    from .mapping import check_shell_memory
+    from .surfaces import check_grid_memory
+
+    stype, o = s["surface"]
+    kind = s.get("kind", "trilinear")
+    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism":
+        return
+    (nu, nv), (a, b) = o["cells"], s.get("tiling", (1, 1))
+    try:
+        check_grid_memory(nu, nv, "the surface's cells")
+        check_shell_memory(kind, int(nu * a) * int(nv * b), "lower tiling (cells per quad) or the surface's cells")
+    except ValueError as exc:
+        raise src.error(f"shells[{i}]", str(exc), "shells", i, "tiling" if "tiling" in s else "surface") from None
 
 
 def _grid_tiling(t):

@@ -109,6 +109,7 @@ class QuadGrid:
         if a == b == 1:
             return self
         nu, nv = self.cells
+        check_grid_memory(nu * a, nv * b, f"tiling ({a}, {b}) of a {nu} x {nv} grid")
         s, t = np.linspace(0, 1, nu * a + 1), np.linspace(0, 1, nv * b + 1)
         if self.fn is not None:
             X, N = self.fn(*np.meshgrid(s, t, indexing="ij"))
@@ -123,6 +124,16 @@ class QuadGrid:
     def __repr__(self) -> str:
         wrap = "".join(w for w, on in (("u", self.wrap_u), ("v", self.wrap_v)) if on) or "none"
         return f"vtex.surfaces.QuadGrid(cells={self.cells}, wrap={wrap})"
+
+
+GRID_POINT_BYTES = 104  # a grid's points and normals, with the temporaries of making them (measured)
+
+
+def check_grid_memory(nu: int, nv: int, what: str) -> None:
+    """Refuse an (nu + 1) x (nv + 1) grid that will not fit in memory, before making it."""
+    from ._limits import check_memory
+
+    check_memory((nu + 1) * (nv + 1) * GRID_POINT_BYTES, f"a {nu} x {nv} grid ({what})", "use fewer cells")
 
 
 def grid_faces(nu: int, nv: int) -> np.ndarray:
@@ -143,6 +154,7 @@ def _bilinear_resample(F: np.ndarray, m: int, n: int) -> np.ndarray:
 
 def _parametric(fn, cells, wrap_u=False, wrap_v=False) -> QuadGrid:
     nu, nv = _cells(cells)
+    check_grid_memory(nu, nv, f"cells ({nu}, {nv})")
     s, t = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
     X, N = fn(s, t)
     return QuadGrid(X, N, wrap_u, wrap_v, fn)
