@@ -191,3 +191,14 @@ def test_a_scene_that_is_not_a_regular_file_says_so(tmp_path, capsys, scene, wor
     assert cli.main(["render", scene, "-o", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert words in err and "does not exist" not in err
+
+
+def test_info_and_voxelize_say_what_a_path_that_is_not_a_file_is(tmp_path, capsys):
+    assert cli.main(["info", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    fifo = tmp_path / "fifo"
+    __import__("os").mkfifo(fifo)
+    assert cli.main(["info", str(fifo)]) == 2  # not read: it would block forever
+    assert "is not a regular file" in capsys.readouterr().err
+    assert cli.main(["voxelize", str(tmp_path), "-o", str(tmp_path / "t.vtex")]) == 2
+    assert "mesh file" in capsys.readouterr().err and not (tmp_path / "t.vtex").exists()

@@ -222,3 +222,11 @@ def test_grids_and_shells_that_will_not_fit_are_refused_before_the_work(ball, on
     with pytest.raises(ValueError, match=r"a 8192 x 8192 grid \(tiling \(1024, 1024\) of a 8 x 8 grid\)"):
         surfaces.plane(cells=8).refined(1024, 1024)
     assert len(vtex.Shell.from_surface(surfaces.plane(cells=8), 0.1, ball, tiling=2).deformations) == 256
+
+
+def test_strand_directions_stay_unit_for_huge_combs():
+    grid = surfaces.plane(cells=2)
+    for comb in ([1e300, 0, 0], [0.4, 0, -1e300]):  # a lean to the horizon; a huge pull along the normal
+        top, d = offset(grid, 0.1, comb=comb)
+        np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0)
+    np.testing.assert_allclose(d[0, 0], np.array([0.4, 0, 1]) / np.linalg.norm([0.4, 0, 1]))

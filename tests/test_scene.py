@@ -232,7 +232,7 @@ def test_tiny_and_huge_directions_are_normalised_not_refused():
     assert vtex.mapping.Wind(direction=(1e-300, 0, 0)).direction == (1.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("size, words", [(1e-200, "underflows"), (1e200, "overflows")])
+@pytest.mark.parametrize("size, words", [(1e-200, "underflow"), (1e200, "overflow")])
 def test_cells_too_small_or_large_for_det_j_say_so_not_fold(sphere32, size, words):
     with pytest.raises(ValueError, match=words) as err:
         vtex.Shell(deform.Trilinear.box([0, 0, 0], [size] * 3), sphere32)

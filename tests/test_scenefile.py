@@ -290,3 +290,19 @@ def test_a_grid_shell_that_will_not_fit_is_refused_before_anything_is_built(fold
     assert "line 25: shells[0]: a 16384 x 16384 grid" in message and "GiB" in message
     message = _broken(folder, 'kind = "tricubic"', 'kind = "tricubic"\ntiling = [1024, 1024]')
     assert "line 29: shells[0]: a shell of 75,497,472 tricubic cells needs about 288.0 GiB" in message
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("count = 20,", "count = 20, height = 1e300,", "texels.fur.tuft.height: must be a number in [0, 10]"),
+    ("count = 20,", "count = 20, droop = -2147483648,", "texels.fur.tuft.droop"),
+    ('kind = "tricubic"', 'kind = "tricubic"\ntiling = 1e300', "shells[0].tiling"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "icosphere", radius = 1e300 }',
+     "vertices reach 1e+300"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "icosphere", radius = 1e-300 }',
+     "spans 2e-300"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "heightfield", size = 1e300 }',
+     "points reach 5e+299"),
+])
+def test_huge_values_are_scene_file_errors_not_overflows(folder, old, new, words):
+    message = _broken(folder, old, new.replace('kind = "tricubic"\n', 'kind = "tricubic"\n'))
+    assert words in message and "line" in message

@@ -36,5 +36,6 @@ def check_memory(nbytes: float, what: str, fix: str) -> None:
     the message gives the estimate, what is available, and `fix`."""
     available = memory_available()
     if available is not None and nbytes > available:
+        nbytes = min(nbytes, 1e300)  # an estimate past floats still prints
         raise ValueError(f"{what} needs about {nbytes / 2**30:.1f} GiB of memory, more than the "
                          f"{max(available, 0) / 2**30:.1f} GiB available: {fix}")

@@ -94,6 +94,7 @@ def _voxelize(args) -> int:
     if out.suffix.lower() != ".vtex":
         raise ValueError(f"the output must be a .vtex file, got {out}")
     _writable([out])  # before any work
+    _readable(args.meshes, "mesh file")
     meshes = [load_mesh(m) for m in args.meshes]
     mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
     t0 = time.perf_counter()
@@ -114,6 +115,7 @@ def _info(args) -> int:
 
     from .texel import Texel
 
+    _readable([args.file], "texel file")
     texel = Texel.load(args.file)
     st = texel.stats()
     finest = texel.level(texel.levels)["density"]
@@ -149,6 +151,17 @@ def _writable(paths) -> None:
             os.unlink(probe)
         except OSError as exc:
             raise ValueError(f"cannot write into the folder {folder}: {exc.strerror}") from None
+
+
+def _readable(paths, what: str) -> None:
+    """Refuse input paths that are not regular files, saying what they are (a folder, a device
+    or FIFO, which would block or read forever, or nothing)."""
+    from .scenefile import _not_a_file
+
+    for path in paths:
+        why = _not_a_file(Path(path))
+        if why:
+            raise ValueError(f"{what} {path} {why}")
 
 
 def _frame_path(out: Path, k: int) -> Path:

@@ -192,8 +192,10 @@ SURFACES = {
 WIND = {"direction": _vec, "strength": lambda v: _num(v, low=0), "gust": lambda v: _unit(v),
         "frequency": lambda v: _num(v, low=0), "wavelength": lambda v: _num(v, positive=True),
         "gravity": lambda v: _num(v, low=0)}
-TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "height": _num, "lean": _num,
-        "droop": _num, "curl": _num, "radius": lambda v: _num(v, positive=True),
+# Strand lengths are in texel units (the texel is the unit cube): past 10 they only cost memory.
+TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": lambda v: _num(v, low=0, high=10),
+        "height": lambda v: _num(v, low=0, high=10), "lean": _num, "droop": lambda v: _num(v, low=-10, high=10),
+        "curl": _num, "radius": lambda v: _num(v, positive=True),
         "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
@@ -424,6 +426,11 @@ def _read(path) -> _Checked:
                 s[key] = file_at(s[key], f"shells[{i}].{key}", "shells", i, key)
         if "wind" in s:
             s["wind"] = _check(src, s["wind"], WIND, f"shells[{i}].wind", "shells", i)
+        if "tiling" in s and stype not in ("mesh", "icosphere"):
+            try:
+                s["tiling"] = _grid_tiling(s["tiling"])
+            except ValueError as exc:
+                raise src.error(f"shells[{i}].tiling", str(exc), "shells", i, "tiling") from None
         _check_size(src, s, i)
         for name in s["texels"]:
             if name not in texel_specs:
@@ -458,7 +465,7 @@ def _build(checked: _Checked):
     def build(where, tname, index, key, make):
         try:
             return make()
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
 
     cam = build("camera", "camera", None, None, lambda: vtex.Camera(**{k: tuple(v) if k != "fov" else v
@@ -542,7 +549,8 @@ def _check_size(src: _Source, s: dict, i: int) -> None:
 
     stype, o = s["surface"]
     kind = s.get("kind", "trilinear")
-    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism":
+    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism" or \
+            not all(1 <= x <= 1024 for x in s.get("tiling", (1, 1))):  # the build names a bad tiling
         return
     (nu, nv), (a, b) = o["cells"], s.get("tiling", (1, 1))
     try:
@@ -553,8 +561,8 @@ def _check_size(src: _Source, s: dict, i: int) -> None:
 
 
 def _grid_tiling(t):
-    if any(x != int(x) for x in t):
-        raise ValueError(f"must be whole cells per quad on a grid surface, got {list(t)}")
+    if any(x != int(x) or not 1 <= x <= 1024 for x in t):
+        raise ValueError(f"must be whole cells per quad in [1, 1024] on a grid surface, got {[f'{x:g}' for x in t]}")
     return tuple(int(x) for x in t)
 
 
@@ -587,8 +595,8 @@ def _surface(kind: str, o: dict):
     if kind == "icosphere":
         import trimesh
 
-        m = trimesh.creation.icosphere(o.get("subdivisions", 3), o.get("radius", 1.0))
-        return surfaces.TriMesh((m.vertices + o.get("center", np.zeros(3)), m.faces))
+        m = trimesh.creation.icosphere(o.get("subdivisions", 3), 1.0)  # scaled here: trimesh's norms overflow
+        return surfaces.TriMesh((m.vertices * o.get("radius", 1.0) + o.get("center", np.zeros(3)), m.faces))
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:

@@ -81,6 +81,7 @@ class QuadGrid:
         if X.ndim != 3 or X.shape[2] != 3 or X.shape[0] < 2 or X.shape[1] < 2:
             raise ValueError(f"points must have shape (nu + 1, nv + 1, 3) with nu, nv >= 1, got {X.shape}")
         X = as_array(X, "points", X.shape)
+        check_coordinates(X, "points")
         self.wrap_u, self.wrap_v = bool(wrap_u), bool(wrap_v)
         for wrap, axis, name in ((self.wrap_u, 0, "u"), (self.wrap_v, 1, "v")):
             if wrap:
