@@ -306,3 +306,32 @@ def test_a_grid_shell_that_will_not_fit_is_refused_before_anything_is_built(fold
 def test_huge_values_are_scene_file_errors_not_overflows(folder, old, new, words):
     message = _broken(folder, old, new.replace('kind = "tricubic"\n', 'kind = "tricubic"\n'))
     assert words in message and "line" in message
+
+
+def _every_key():
+    """(table, key) for every key of the format: top-level tables, surfaces, wind and tuft."""
+    from vtex.scenefile import SURFACES, TABLES, TUFT, WIND
+    yield from ((t, k) for t, schema in TABLES.items() for k in schema)
+    yield from ((f"surface.{s}", k) for s, schema in SURFACES.items() for k in schema)
+    yield from (("wind", k) for k in WIND)
+    yield from (("tuft", k) for k in TUFT)
+
+
+SWEEP = {
+    "render": "[render]\nKV\n", "camera": "[camera]\nKV\n", "animation": "[animation]\nKV\n",
+    "lights": "[[lights]]\nKV\n", "texels": "[texels.t]\nKV\n", "meshes": "[[meshes]]\nKV\n",
+    "shells": "[[shells]]\nKV\n", "wind": SHELL + 'texels = ["t"]\nwind = { KV }\n',
+    "tuft": "[texels.t]\ntuft = { KV }\n",
+}
+
+
+@pytest.mark.parametrize("table, key", list(_every_key()))
+@pytest.mark.parametrize("value", ["{ a = 1 }", "[{ a = 1 }]", "1979-05-27"])
+def test_every_key_refuses_a_wrong_toml_type_with_its_line(folder, table, key, value):
+    if table.startswith("surface."):
+        text = SHELL.replace('{ type = "plane" }', f'{{ type = "{table[8:]}", {key} = {value} }}') + 'texels = ["t"]\n'
+    else:
+        text = SWEEP[table].replace("KV", f"{key} = {value}")
+    (folder / "bad.toml").write_text(text)
+    with pytest.raises(SceneFileError, match=r"bad\.toml, line \d+: "):
+        load_scene(folder / "bad.toml")
