@@ -37,7 +37,7 @@ __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")
 GRID_SAMPLES, PRISM_SAMPLES = 6, 4  # the fold check's det J lattices: (n + 1)^3 points per cell
-# Peak bytes per cell of building a shell, as measured (tracemalloc), with room for packing it.
+# Peak bytes per cell of building a shell (tracemalloc, rounded up); rendering adds its own.
 BYTES_PER_CELL = {"trilinear": 1024, "tricubic": 4096, "prism": 1280}
 
 

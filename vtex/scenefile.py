@@ -507,8 +507,6 @@ def _build(checked: _Checked):
             if isinstance(s.get(key), Path):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
                                lambda: _load_npy(s[key]))
-        if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
-            s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
                       lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
         shell_objs.append(shell)
