@@ -145,7 +145,7 @@ def _not_built(monkeypatch):
     ("out.png", None, "out.png: it is a folder"),
     ("seq/a.png", "0:5", "a_0003.png: it is a folder"),
     ("missing/a.png", None, "does not exist"),
-    ("/proc/x.png", None, "cannot write into the folder /proc"),
+    ("/proc/x.png", None, "cannot write"),  # root passes os.access there: the probe file finds it
 ])
 def test_render_checks_every_output_before_building(plane_scene, monkeypatch, capsys, output, frames, words):
     if output.startswith("/proc") and not __import__("os").path.isdir("/proc"):

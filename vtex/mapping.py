@@ -161,7 +161,7 @@ def _strand_directions(N: np.ndarray, comb) -> np.ndarray:
     c = as_real(comb, "comb")
     c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
     d = N + (c - np.sum(c * N, axis=-1, keepdims=True) * N)  # the tangential part first: a huge normal part cancels
-    d = d / np.max(np.abs(d), axis=-1, keepdims=True)  # first: the norm of a huge comb overflows
+    d = d / np.max(np.abs(d), axis=-1, keepdims=True)  # by the largest component: a huge comb's norm overflows
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
