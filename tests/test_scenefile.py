@@ -204,3 +204,150 @@ def test_a_texel_file_that_is_a_folder_says_so(folder):
     np.save(folder / "heights.npy", np.full(42, 0.1))
     with pytest.raises(SceneFileError, match=r"is a directory.*texels.ball.file|texels.ball.file.*is a directory"):
         load_scene(folder / "dot.toml")
+
+
+SHELL = '[texels.t]\nfile = "ball.vtex"\n\n[[shells]]\nsurface = { type = "plane" }\nheight = 0.1\n'
+
+
+# Every table and array of the format given the wrong TOML type: (file text, line, what is named).
+@pytest.mark.parametrize("text, line, named", [
+    ("meshes = [1, 2]", 1, "meshes[0]"),
+    ("meshes = 5", 1, "meshes"),
+    ('[meshes]\ntype = "plane"', 1, "meshes"),
+    ("[shells]\nheight = 1", 1, "shells"),
+    ("shells = 5", 1, "shells"),
+    ("shells = [1]", 1, "shells[0]"),
+    ("camera = 5", 1, "camera"),
+    ("[[camera]]\nfov = 30", 1, "camera"),
+    ("[[render]]\nsize = [4, 4]", 1, "render"),
+    ("render = [1]", 1, "render"),
+    ("[[animation]]\nfps = 24", 1, "animation"),
+    ("lights = [1]", 1, "lights[0]"),
+    ("lights = 5", 1, "lights"),
+    ('[lights]\ntype = "point"', 1, "lights"),
+    ("[texels]\nt = 5", 2, "texels.t"),
+    ("texels = 5", 1, "texels"),
+    ('[[texels]]\nfile = "ball.vtex"', 1, "texels"),
+    ("[texels.t]\ntuft = 5", 2, "texels.t.tuft"),
+    (SHELL + "texels = 5", 7, "shells[0].texels"),
+    (SHELL + "texels = [1]", 7, "shells[0].texels"),
+    (SHELL + 'texels = [["t"]]', 7, "shells[0].texels"),
+    (SHELL + "texels = []", 7, "shells[0].texels"),
+    (SHELL.replace('{ type = "plane" }', "5") + 'texels = ["t"]', 5, "shells[0].surface"),
+    (SHELL.replace('"plane"', "[1]") + 'texels = ["t"]', 5, "shells[0].surface.type"),
+    (SHELL + 'texels = ["t"]\nwind = 5', 8, "shells[0].wind"),
+    ('x = 1\n[[lights]]\ntype = "point"\n[[lights]]\ntype = 5', 1, "x"),
+    ('[[lights]]\ntype = "point"\n[[lights]]\ntype = 5', 4, "lights[1].type"),
+])
+def test_wrong_toml_types_name_the_file_and_line(folder, text, line, named):
+    (folder / "bad.toml").write_text(text + "\n")
+    with pytest.raises(SceneFileError) as err:
+        load_scene(folder / "bad.toml")
+    assert f"bad.toml, line {line}: {named}:" in str(err.value)
+
+
+def test_deeply_nested_toml_is_a_scene_file_error(folder):
+    (folder / "deep.toml").write_text("a = " + "[" * 2000 + "]" * 2000 + "\n")
+    with pytest.raises(SceneFileError, match="nested too deeply"):
+        load_scene(folder / "deep.toml")
+
+
+@pytest.mark.parametrize("size, words", [("[1.9, 2.9]", "two integers"), ("[16384, 16384]", "Mpixel"),
+                                         ("[0, 4]", "width"), ("[70000, 1]", "width")])
+def test_render_sizes_follow_the_renderers_rule(folder, size, words):
+    message = _broken(folder, "size = [64, 48]", f"size = {size}")
+    assert "line 2: render.size" in message and words in message
+
+
+def test_a_named_file_that_is_a_folder_says_so(folder):
+    message = _broken(folder, 'file = "ball.vtex"', 'file = "."')
+    assert "line 19: texels.ball.file" in message and "is a directory" in message
+
+
+def test_a_mesh_scale_that_overflows_names_the_key(folder):
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.creation.icosphere(subdivisions=1).export(folder / "ico.ply")
+    text = MESHY.replace('example = "ant.ply", scale = 0.05', 'file = "ico.ply", scale = 1e300')
+    (folder / "big.toml").write_text(text)
+    np.save(folder / "heights.npy", np.full(42, 0.1))
+    with pytest.raises(SceneFileError, match=r"line 13: shells\[1\].surface: scale = 1e\+300 put"):
+        load_scene(folder / "big.toml")
+    (folder / "floor.toml").write_text('[[meshes]]\nfile = "ico.ply"\nscale = 1e300\n')
+    with pytest.raises(SceneFileError, match=r"line 1: meshes\[0\]: scale = 1e\+300 put"):
+        load_scene(folder / "floor.toml")
+
+
+def test_a_npy_header_claiming_more_than_the_file_holds_is_refused_before_reading(folder):
+    import io
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (2 ** 40,)})
+    (folder / "heights.npy").write_bytes(header.getvalue() + bytes(64))
+    (folder / "meshy.toml").write_text(MESHY)
+    with pytest.raises(SceneFileError, match=r"line 6: shells\[0\].height: .*claims an array of shape \(1099511627776,\)"):
+        load_scene(folder / "meshy.toml")
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("size = [64, 48]", "size = [64, 48]\nambient = [1e300, 1e300, 1e300]", "ambient"),
+    ("intensity = 0.5", "intensity = 1e308", "intensity"),
+    ("size = 6", "size = 6\nspecular = 1e300", "specular"),
+    ("base_color = [0.3, 0.2, 0.1]", "base_color = [0.3, 0.2, 1e300]", "base_color"),
+])
+def test_light_values_past_the_bound_are_refused_by_the_schema(folder, old, new, key):
+    message = _broken(folder, old, new)
+    assert f"line {_line_of((old, new), key + ' =')}" in message and "1e+06" in message
+
+
+def test_a_grid_shell_that_will_not_fit_is_refused_before_anything_is_built(folder, monkeypatch):
+    from vtex import _limits
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2 ** 30)
+    monkeypatch.setattr(vtex.Texel, "load", lambda path: pytest.fail("a texel was loaded before the check"))
+    message = _broken(folder, "major = 1.0, minor = 0.35, cells = [12, 6]", "major = 1.0, minor = 0.35, cells = 16384")
+    assert "line 25: shells[0]: a 16384 x 16384 grid" in message and "GiB" in message
+    message = _broken(folder, 'kind = "tricubic"', 'kind = "tricubic"\ntiling = [1024, 1024]')
+    assert "line 29: shells[0]: a shell of 75,497,472 tricubic cells needs about 288.0 GiB" in message
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("count = 20,", "count = 20, height = 1e300,", "texels.fur.tuft.height: must be a number in [0, 10]"),
+    ("count = 20,", "count = 20, droop = -2147483648,", "texels.fur.tuft.droop"),
+    ('kind = "tricubic"', 'kind = "tricubic"\ntiling = 1e300', "shells[0].tiling"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "icosphere", radius = 1e300 }',
+     "vertices reach 1e+300"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "icosphere", radius = 1e-300 }',
+     "spans 2e-300"),
+    ('{ type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }', '{ type = "heightfield", size = 1e300 }',
+     "points reach 5e+299"),
+])
+def test_huge_values_are_scene_file_errors_not_overflows(folder, old, new, words):
+    message = _broken(folder, old, new.replace('kind = "tricubic"\n', 'kind = "tricubic"\n'))
+    assert words in message and "line" in message
+
+
+def _every_key():
+    """(table, key) for every key of the format: top-level tables, surfaces, wind and tuft."""
+    from vtex.scenefile import SURFACES, TABLES, TUFT, WIND
+    yield from ((t, k) for t, schema in TABLES.items() for k in schema)
+    yield from ((f"surface.{s}", k) for s, schema in SURFACES.items() for k in schema)
+    yield from (("wind", k) for k in WIND)
+    yield from (("tuft", k) for k in TUFT)
+
+
+SWEEP = {
+    "render": "[render]\nKV\n", "camera": "[camera]\nKV\n", "animation": "[animation]\nKV\n",
+    "lights": "[[lights]]\nKV\n", "texels": "[texels.t]\nKV\n", "meshes": "[[meshes]]\nKV\n",
+    "shells": "[[shells]]\nKV\n", "wind": SHELL + 'texels = ["t"]\nwind = { KV }\n',
+    "tuft": "[texels.t]\ntuft = { KV }\n",
+}
+
+
+@pytest.mark.parametrize("table, key", list(_every_key()))
+@pytest.mark.parametrize("value", ["{ a = 1 }", "[{ a = 1 }]", "1979-05-27"])
+def test_every_key_refuses_a_wrong_toml_type_with_its_line(folder, table, key, value):
+    if table.startswith("surface."):
+        text = SHELL.replace('{ type = "plane" }', f'{{ type = "{table[8:]}", {key} = {value} }}') + 'texels = ["t"]\n'
+    else:
+        text = SWEEP[table].replace("KV", f"{key} = {value}")
+    (folder / "bad.toml").write_text(text)
+    with pytest.raises(SceneFileError, match=r"bad\.toml, line \d+: "):
+        load_scene(folder / "bad.toml")

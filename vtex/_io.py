@@ -98,9 +98,21 @@ def load_npy(path, what: str = "array file"):
         raise ValueError(f"{what} {path} is not a .npy file (no NumPy header); save it with numpy.save")
     import io
 
+    stream = io.BytesIO(data)
+    try:
+        fmt = np.lib.format
+        header = fmt.read_array_header_1_0 if fmt.read_magic(stream) == (1, 0) else fmt.read_array_header_2_0
+        shape, _, dtype = header(stream)
+    except (ValueError, OSError, SyntaxError, TypeError) as exc:  # a damaged header
+        raise ValueError(f"{what} {path} is not a readable .npy file ({exc})") from None
+    # np.load allocates the array the header claims before reading it: check the claim first.
+    claimed, held = int(np.prod(shape, dtype=object)) * dtype.itemsize, len(data) - stream.tell()
+    if claimed > held:
+        raise ValueError(f"{what} {path} claims an array of shape {shape} ({claimed:,} bytes) but holds {held:,} "
+                         "bytes: a truncated or corrupt .npy file")
     try:
         return np.load(io.BytesIO(data), allow_pickle=False)
-    except (ValueError, EOFError, OSError) as exc:  # object arrays, truncated data, bad header
+    except (ValueError, EOFError, OSError) as exc:  # object arrays, truncated data
         raise ValueError(f"{what} {path} is not a readable .npy file of numbers ({exc})") from None
 
 

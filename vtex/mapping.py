@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import as_array, as_int
-from .deform import Prism, Tricubic, Trilinear
+from ._checks import as_array, as_int, as_real
+from .deform import Prism, Tricubic, Trilinear, check_cell_size
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
@@ -37,6 +37,16 @@ __all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")
 GRID_SAMPLES, PRISM_SAMPLES = 6, 4  # the fold check's det J lattices: (n + 1)^3 points per cell
+# Peak bytes per cell of building a shell (tracemalloc, rounded up); rendering adds its own.
+BYTES_PER_CELL = {"trilinear": 1024, "tricubic": 4096, "prism": 1280}
+
+
+def check_shell_memory(kind: str, cells: int, fix: str) -> None:
+    """Refuse a shell of `cells` cells of `kind` that will not fit in memory, before building it."""
+    from ._limits import check_memory
+
+    check_memory(cells * BYTES_PER_CELL.get(kind, max(BYTES_PER_CELL.values())), f"a shell of {cells:,} {kind} cells",
+                 fix)
 
 
 class FoldWarning(UserWarning):
@@ -94,10 +104,9 @@ class Wind:
     gravity: float = 0.0
 
     def __post_init__(self):
-        from ._checks import as_number, as_vector
+        from ._checks import as_direction, as_number
 
-        d = as_vector(self.direction, "direction", nonzero=True)
-        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
         as_number(self.strength, "strength", low=0)
         as_number(self.gust, "gust", low=0, high=1)
         as_number(self.frequency, "frequency", low=0)
@@ -113,7 +122,7 @@ class Wind:
 
 
 def _per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
+    a = as_real(value, name)
     if a.ndim == 0:
         a = np.full(shape, float(a))
     a = as_array(a, name, shape)
@@ -149,9 +158,10 @@ def _strand_directions(N: np.ndarray, comb) -> np.ndarray:
     """Unit ``normalize(N + comb_t)``: the normals tilted by the tangential part of `comb`."""
     if comb is None:
         return N
-    c = np.asarray(comb, np.float64)
+    c = as_real(comb, "comb")
     c = as_array(np.broadcast_to(c, N.shape) if c.shape == (3,) else c, "comb", N.shape)
-    d = N + c - np.sum(c * N, axis=-1, keepdims=True) * N
+    d = N + (c - np.sum(c * N, axis=-1, keepdims=True) * N)  # the tangential part first: a huge normal part cancels
+    d = d / np.max(np.abs(d), axis=-1, keepdims=True)  # by the largest component: a huge comb's norm overflows
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
@@ -226,6 +236,8 @@ def shell_cells(grid: QuadGrid, top: np.ndarray, kind: str):
 
 
 def _min_dets(cells, samples: int) -> np.ndarray:
+    for c, T in enumerate(cells):  # a det J that underflows would read as a fold
+        check_cell_size(T, f"cell {c}")
     return np.array([T.min_det(samples)[0] for T in cells])
 
 
@@ -375,7 +387,7 @@ def prism_cells(surface: TriMesh, offsets: np.ndarray, tiling=(1.0, 1.0)):
 
 
 def _tiling(tiling) -> np.ndarray:
-    t = np.atleast_1d(np.asarray(tiling, np.float64))
+    t = np.atleast_1d(as_real(tiling, "tiling"))
     if t.shape == (1,):
         t = np.repeat(t, 2)
     t = as_array(t, "tiling", (2,))
@@ -396,8 +408,8 @@ def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: 
     tiling = _tiling(tiling)
     n = len(surface.vertices)
     if welded:
-        h = as_array(np.broadcast_to(np.asarray(height, np.float64), (n,)), "height", (n,))
-        c = None if comb is None else as_array(np.broadcast_to(np.asarray(comb, np.float64), (n, 3)), "comb", (n, 3))
+        h = as_array(np.broadcast_to(as_real(height, "height"), (n,)), "height", (n,))
+        c = None if comb is None else as_array(np.broadcast_to(as_real(comb, "comb"), (n, 3)), "comb", (n, 3))
     else:
         h = surface.at_vertices(height, "height")
         c = None if comb is None else surface.at_vertices(comb, "comb", 3)

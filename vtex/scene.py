@@ -7,7 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_number, as_points, as_vector
+from ._checks import (MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_real, as_vector,
+                      check_coordinates)
 from . import _core
 from .deform import Deformation, Prism, folded_cells
 from .texel import Texel
@@ -15,11 +16,25 @@ from .texel import Texel
 __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
 
 
+# The largest colour component, light intensity, ambient, background or specular strength:
+# shading multiplies them (and sums up to 64 lights), and the products must stay finite in the
+# image's float32 (1e6 leaves room: 1e6^3 * 64 < 1e20).
+MAX_LIGHT = 1e6
+
+
 def _colour(value, name) -> np.ndarray:
     c = as_vector(value, name)
     if np.any(c < 0):
         raise ValueError(f"{name} must be non-negative, got {c.tolist()}")
+    if np.any(c > MAX_LIGHT):
+        raise ValueError(f"{name} must be at most {MAX_LIGHT:g} per component (shading multiplies colours and "
+                         f"intensities), got {c.tolist()}")
     return c
+
+
+def _strength(value, name) -> float:
+    """A light intensity or specular strength: a number in [0, MAX_LIGHT]."""
+    return as_number(value, name, low=0, high=MAX_LIGHT)
 
 
 def _similarity(matrix) -> tuple[np.ndarray, float]:
@@ -39,7 +54,8 @@ class Camera:
     Parameters
     ----------
     eye, target : (3,) points
-        Where the camera is and what it looks at.
+        Where the camera is and what it looks at: coordinates up to ``1e100`` in absolute
+        value, at least ``1e-100`` apart (the range in which the renderer's products stay finite).
     up : (3,) vector
         The up direction of the picture (need not be orthogonal to the view).
     fov : float
@@ -60,11 +76,16 @@ class Camera:
 
     def __post_init__(self):
         eye, target = as_vector(self.eye, "eye"), as_vector(self.target, "target")
-        up = as_vector(self.up, "up", nonzero=True)
-        if not np.linalg.norm(target - eye) > 0:
+        up = as_direction(self.up, "up")
+        check_coordinates(np.concatenate([eye, target]), "eye and target")
+        if np.array_equal(eye, target):
             raise ValueError(f"eye and target must differ, both are {eye.tolist()}")
-        fwd = (target - eye) / np.linalg.norm(target - eye)
-        if np.linalg.norm(np.cross(fwd, up / np.linalg.norm(up))) < 1e-6:
+        apart = float(np.max(np.abs(target - eye)))
+        if apart < MIN_EXTENT:
+            raise ValueError(f"eye and target are only {apart:.3g} apart: below {MIN_EXTENT:g}, directions and "
+                             "intersections underflow; scale the scene up")
+        fwd = as_direction(target - eye, "target - eye")
+        if np.linalg.norm(np.cross(fwd, up)) < 1e-6:
             raise ValueError(f"up {up.tolist()} is parallel to the view direction {fwd.round(6).tolist()}; "
                              "pick another up vector")
         fov = as_number(self.fov, "fov", low=0, low_open=True)
@@ -75,10 +96,8 @@ class Camera:
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame."""
-        eye, target = np.array(self.eye), np.array(self.target)
-        fwd = (target - eye) / np.linalg.norm(target - eye)
-        right = np.cross(fwd, np.array(self.up))
-        right /= np.linalg.norm(right)
+        fwd = as_direction(np.array(self.target) - np.array(self.eye), "target - eye")
+        right = as_direction(np.cross(fwd, as_direction(self.up, "up")), "right")
         return fwd, right, np.cross(right, fwd), float(np.tan(np.radians(self.fov) / 2))
 
     def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
@@ -87,17 +106,17 @@ class Camera:
 
 @dataclass(frozen=True)
 class DirectionalLight:
-    """A light at infinity shining along ``direction`` (from the light into the scene)."""
+    """A light at infinity shining along ``direction`` (from the light into the scene).
+    ``color`` components and ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
 
     direction: tuple = (-0.3, 0.5, -1.0)
     color: tuple = (1.0, 1.0, 1.0)
     intensity: float = 1.0
 
     def __post_init__(self):
-        d = as_vector(self.direction, "direction", nonzero=True)
-        object.__setattr__(self, "direction", tuple((d / np.linalg.norm(d)).tolist()))
+        object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
         object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
-        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+        object.__setattr__(self, "intensity", _strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
         return np.array([0, *(-np.array(self.direction)), *(self.intensity * np.array(self.color))])
@@ -109,16 +128,19 @@ class DirectionalLight:
 @dataclass(frozen=True)
 class PointLight:
     """A point light. Its light does not fall off with distance (classic Phong lighting), so
-    that a uniformly scaled scene renders the same picture."""
+    that a uniformly scaled scene renders the same picture. ``color`` components and
+    ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
 
     position: tuple = (0.0, 0.0, 3.0)
     color: tuple = (1.0, 1.0, 1.0)
     intensity: float = 1.0
 
     def __post_init__(self):
-        object.__setattr__(self, "position", tuple(as_vector(self.position, "position").tolist()))
+        position = as_vector(self.position, "position")
+        check_coordinates(position, "position")
+        object.__setattr__(self, "position", tuple(position.tolist()))
         object.__setattr__(self, "color", tuple(_colour(self.color, "color").tolist()))
-        object.__setattr__(self, "intensity", as_number(self.intensity, "intensity", low=0))
+        object.__setattr__(self, "intensity", _strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
         return np.array([1, *self.position, *(self.intensity * np.array(self.color))])
@@ -137,11 +159,12 @@ class Mesh:
     color : (3,) or (F, 3)
         One albedo, or one per face.
     specular, shininess : float
-        Phong highlight strength and exponent.
+        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
     """
 
     def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
         self.vertices = as_points(vertices, "vertices")
+        check_coordinates(self.vertices, "vertices")
         f = np.asarray(faces)
         if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
             raise ValueError(f"faces must be an integer array of shape (F, 3), got {f.dtype} {f.shape}")
@@ -150,11 +173,13 @@ class Mesh:
         if f.min() < 0 or f.max() >= len(self.vertices):
             raise ValueError(f"faces index vertices 0..{len(self.vertices) - 1}, got indices in [{f.min()}, {f.max()}]")
         self.faces = np.ascontiguousarray(f, dtype=np.int64)
-        c = np.asarray(color, dtype=np.float64)
+        c = as_real(color, "color")
         self.color = _colour(c, "color") if c.shape == (3,) else as_array(c, "color", (len(f), 3))
         if np.any(self.color < 0):
             raise ValueError("color must be non-negative")
-        self.specular = as_number(specular, "specular", low=0)
+        if np.any(self.color > MAX_LIGHT):
+            raise ValueError(f"color must be at most {MAX_LIGHT:g} per component, got up to {self.color.max():g}")
+        self.specular = _strength(specular, "specular")
         self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod
@@ -216,9 +241,10 @@ class Shell:
         Extinction per unit of texel length at density 1 (texel space: deforming a cell
         does not change how many micro-elements a ray crosses).
     specular, shininess : float
-        Phong highlight strength and exponent.
+        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
     check : bool
-        Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice).
+        Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice), and `neighbors`
+        whose faces are not where the table says (see there).
     samples : int
         Lattice size of the fold check.
     density_scale : (C,) array, optional
@@ -226,8 +252,10 @@ class Shell:
     neighbors : (C, 6) int array, optional
         The cell across each face ``2 axis + side`` (``-1``: none), for cells that share faces:
         across face ``2a + s`` the neighbour's face ``2a + 1 - s`` must be the same surface with
-        the same face coordinates. A ray then passes from cell to cell without a new
-        intersection, and only the outer boundary is intersected. :meth:`from_surface` fills it.
+        the same face coordinates (checked on a 3 x 3 lattice of each face, to 1e-6 of the
+        cell's size, with `check`); prisms have neighbours across their sides 0, 1, 2 only, over
+        the same edge. A ray then passes from cell to cell without a new intersection, and only
+        the outer boundary is intersected. :meth:`from_surface` fills it.
     """
 
     def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
@@ -268,6 +296,8 @@ class Shell:
                                  f"{nb.dtype} of shape {nb.shape}")
             if nb.min() < -1 or nb.max() >= len(deformations) or np.any(nb == np.arange(len(nb))[:, None]):
                 raise ValueError("neighbors must hold cell indices of this shell (not the cell itself) or -1")
+            if check:
+                _check_neighbors(deformations, nb)
             neighbors = np.ascontiguousarray(nb, np.int64)
         self.neighbors = neighbors
         if density_scale is not None:
@@ -281,7 +311,7 @@ class Shell:
         self.texels: list[Texel] = texels
         self.texel_ids = ids
         self.kappa = as_number(kappa, "kappa", low=0)
-        self.specular = as_number(specular, "specular", low=0)
+        self.specular = _strength(specular, "specular")
         self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod
@@ -376,7 +406,10 @@ class Shell:
         if kind == "prism":
             raise ValueError("kind='prism' needs a triangle mesh surface; a QuadGrid takes 'trilinear' or "
                              "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
-        grid = surface.refined(*_cells(tiling, "tiling"))
+        a, b = _cells(tiling, "tiling")
+        mapping.check_shell_memory(kind, surface.cells[0] * a * surface.cells[1] * b,
+                                   "lower the tiling (cells per quad) or the surface's cells")
+        grid = surface.refined(a, b)
         at_points = lambda v: v(grid.points) if callable(v) else v
         comb0 = at_points(comb)
 
@@ -419,6 +452,7 @@ class Shell:
             raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
                              "need a vtex.surfaces.QuadGrid)")
         mesh = surface if isinstance(surface, TriMesh) else TriMesh(surface)
+        mapping.check_shell_memory("prism", mesh.cells, "simplify the mesh (fewer triangles)")
         # Per-vertex values are read once, onto the welded vertices; every pose uses those.
         h0 = mesh.at_vertices(height, "height")
         comb0 = None if comb is None else mesh.at_vertices(comb, "comb", 3)
@@ -549,6 +583,10 @@ class Shell:
         dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int) + 1, 1)
         if np.prod(dims) > 512 ** 3:
             raise ValueError(f"a {tuple(dims)} grid is over 512^3 points: lower resolution")
+        from ._limits import check_memory
+
+        check_memory(int(np.prod(dims)) * BAKE_POINT_BYTES, f"baking a {tuple(int(d) for d in dims)} grid",
+                     "lower resolution")
         axes = [lo[a] + h * np.arange(dims[a]) for a in range(3)]
         P = np.ascontiguousarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3))
         # (x runs fastest, as VTK stores image points)
@@ -584,6 +622,47 @@ class Shell:
         verts = np.concatenate([T.forward(U) for T in self.deformations])
         faces = np.concatenate([quad + k * len(U) for k in range(len(self.deformations))])
         return Mesh(verts, faces, color, **kw)
+
+
+def _check_neighbors(cells: list, nb: np.ndarray) -> None:
+    """Refuse a neighbour table that lies: across face ``2a + s`` of a hexahedral cell, the
+    neighbour's face ``2a + 1 - s`` must pass through the same points (a 3 x 3 lattice of face
+    coordinates); across side ``k`` of a prism, a side of the neighbour must have the same four
+    corners (the core finds which). Tolerance: 1e-6 of the face's size."""
+    g = np.linspace(0, 1, 3)
+    U = np.empty((6, 9, 3))  # the lattice of each face f, at U[f // 2] = f % 2
+    for f in range(6):
+        U[f][:, [a for a in range(3) if a != f // 2]] = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(9, 2)
+        U[f][:, f // 2] = f % 2
+    points = {}
+    for c in np.unique(np.concatenate([np.flatnonzero((nb >= 0).any(1)), nb[nb >= 0]])):
+        T = cells[c]
+        if isinstance(T, Prism):  # (3, 4, 3): side k's corners, base k, k + 1 then top k, k + 1
+            P, H = (T.forward(T.texel_coordinates(np.eye(3), w)) for w in (0.0, 1.0))  # placed: not T.vertices
+            points[c] = np.stack([P, np.roll(P, -1, 0), H, np.roll(H, -1, 0)], 1)
+        else:
+            points[c] = T.forward(U.reshape(-1, 3)).reshape(6, 9, 3)
+    for c, f in zip(*np.nonzero(nb >= 0)):
+        T, n = cells[c], cells[int(nb[c, f])]
+        label = f"neighbors[{c}, {f}]: cell {c}'s face {f} and cell {nb[c, f]}"
+        if isinstance(T, Prism) != isinstance(n, Prism):
+            raise ValueError(f"{label} are of different kinds (prism and hexahedron): they cannot share a face")
+        if isinstance(T, Prism) and f >= 3:
+            raise ValueError(f"{label}: a prism has neighbours across its sides (faces 0, 1, 2) only")
+        mine = points[c][f]
+        if isinstance(T, Prism):
+            theirs = points[int(nb[c, f])]
+            theirs = np.concatenate([theirs, theirs[:, [1, 0, 3, 2]]])  # or along the shared edge backwards
+            gap = np.abs(theirs - mine).max(axis=(1, 2)).min()
+        else:
+            gap = np.abs(points[int(nb[c, f])][f ^ 1] - mine).max()
+        size = np.ptp(mine, axis=0).max()
+        if not gap <= 1e-6 * size + 1e-12 * np.abs(mine).max():
+            raise ValueError(f"{label} do not meet: the faces are {gap:.3g} apart (the face is {size:.3g} across), "
+                             "so rays crossing there would jump; fix the table or pass -1 there")
+
+
+BAKE_POINT_BYTES = 228  # Shell.bake's peak per grid point (points, samples, pyvista's copy), measured
 
 
 def _add_comb(comb, wind: np.ndarray, shape) -> np.ndarray:

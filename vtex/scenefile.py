@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import describe, load_npy
+from .scene import MAX_LIGHT
 
 __all__ = ["load_scene", "SceneFileError"]
 
@@ -57,12 +58,27 @@ class SceneFileError(ValueError):
 
 # Allowed keys of each table, with what a value must be: a checker returning the value or
 # raising ValueError with what was expected.
-def _num(v, low=None, positive=False):
+def _num(v, low=None, positive=False, high=None):
     what = "a positive number" if positive else f"a number >= {low}" if low is not None else "a finite number"
+    if high is not None:
+        what = f"a number in [{low}, {high:g}]"
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or \
-            (positive and v <= 0) or (low is not None and v < low):
+            (positive and v <= 0) or (low is not None and v < low) or (high is not None and v > high):
         raise ValueError(what)
     return float(v)
+
+
+def _strength(v):
+    """A light intensity or specular strength, within the bound the scene's constructors apply."""
+    return _num(v, low=0, high=MAX_LIGHT)
+
+
+def _rgb(v):
+    """A colour: three numbers in [0, MAX_LIGHT], the bound of the scene's constructors."""
+    a = _vec(v)
+    if np.any(a < 0) or np.any(a > MAX_LIGHT):
+        raise ValueError(f"a list of 3 numbers in [0, {MAX_LIGHT:g}]")
+    return a
 
 
 def _vec(v, n=3):
@@ -113,6 +129,24 @@ def _frames(v):
     return tuple(v)
 
 
+def _image_size(v):
+    """[w, h] in whole pixels, within what :func:`vtex.render` takes (its own rule, not a copy)."""
+    from .render import check_size
+
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise ValueError("[width, height], two integers (whole pixels)")
+    try:
+        return check_size(*v)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"a size vtex.render takes ({exc})") from None
+
+
+def _names(v):
+    if not (isinstance(v, list) and v and all(isinstance(x, str) for x in v)):
+        raise ValueError("a non-empty list of texel names (strings)")
+    return v
+
+
 def _cells(v):
     if isinstance(v, int) and not isinstance(v, bool):
         return (_int(v, 1, 1 << 14),) * 2
@@ -159,13 +193,15 @@ SURFACES = {
 WIND = {"direction": _vec, "strength": lambda v: _num(v, low=0), "gust": lambda v: _unit(v),
         "frequency": lambda v: _num(v, low=0), "wavelength": lambda v: _num(v, positive=True),
         "gravity": lambda v: _num(v, low=0)}
-TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": _num, "height": _num, "lean": _num,
-        "droop": _num, "curl": _num, "radius": lambda v: _num(v, positive=True),
+# Strand lengths are in texel units (the texel is the unit cube): past 10 they only cost memory.
+TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": lambda v: _num(v, low=0, high=10),
+        "height": lambda v: _num(v, low=0, high=10), "lean": _num, "droop": lambda v: _num(v, low=-10, high=10),
+        "curl": _num, "radius": lambda v: _num(v, positive=True),
         "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
-    "render": {"size": lambda v: tuple(_int(x, 1, 1 << 14) for x in _vec(v, 2).astype(int).tolist()),
-               "ambient": _vec, "background": _vec,
+    "render": {"size": _image_size,
+               "ambient": _rgb, "background": _rgb,
                # how to render (the arguments of vtex.render)
                "shading": lambda v: _str(v, {"normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
                "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
@@ -173,16 +209,16 @@ TABLES = {
                "spp": lambda v: _square(v), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
-               "color": _vec, "intensity": lambda v: _num(v, low=0)},
+               "color": _rgb, "intensity": _strength},
     "texels": {"file": _str, "library": _str, "tuft": dict},
-    "shells": {"surface": dict, "height": _per_vertex, "texels": list,
+    "shells": {"surface": dict, "height": _per_vertex, "texels": _names,
                "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
                "density_scale": _per_vertex,
-               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": lambda v: _num(v, low=0),
+               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": _strength,
                "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp", "ignore"}),
-               "base_color": _vec, "wind": dict},
+               "base_color": _rgb, "wind": dict},
     "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
-               "tiles": lambda v: _int(v, 1, 1024), "color": _vec, "specular": lambda v: _num(v, low=0),
+               "tiles": lambda v: _int(v, 1, 1024), "color": _rgb, "specular": _strength,
                "scale": lambda v: _num(v, positive=True), "offset": _vec},
 }
 
@@ -195,19 +231,21 @@ class _Source:
 
     def line(self, table: str, index, key: str | None) -> int | None:
         """1-based line of `key` in the `index`-th `[[table]]` (or in `[table]` / `[table.name]`)."""
-        start = 0
-        if table:
-            if isinstance(index, int):
-                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\[\s*{table}\s*\]\]", l)]
-                if index >= len(headers):
-                    return None
-                start = headers[index]
-            else:
-                name = f"{table}.{index}" if index is not None else table
-                headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\s*{re.escape(name)}\s*\]", l)]
-                if not headers:
-                    return None
-                start = headers[0]
+        if not table:  # a top-level table or key
+            return self.top(key) if key else None
+        if isinstance(index, int):
+            headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\[\s*{table}\s*\]\]", l)]
+        else:
+            name = f"{table}.{index}" if index is not None else table
+            headers = [k for k, l in enumerate(self.lines) if re.match(rf"\s*\[\s*{re.escape(name)}\s*\]", l)]
+            index = 0
+        if index < len(headers):
+            start = headers[index]
+        else:  # written inline (``lights = [{...}]``, ``camera = {...}``): search from there
+            top = self.top(table)
+            if top is None:
+                return None
+            start = top - 1
         if key is None:
             return start + 1
         for k in range(start, len(self.lines)):
@@ -218,10 +256,51 @@ class _Source:
                 return k + 1
         return start + 1
 
+    def top(self, name: str) -> int | None:
+        """1-based line where the top-level `name` starts: its header (``[name]``, ``[[name]]``,
+        ``[name.x]``) or a key ``name = ...`` before the first header (where top-level keys are)."""
+        header = re.compile(rf"\s*\[\[?\s*{re.escape(name)}\s*[\].]")
+        key = re.compile(rf"\s*{re.escape(name)}\s*[.=]")
+        before_headers = True
+        for k, l in enumerate(self.lines):
+            if header.match(l):
+                return k + 1
+            before_headers = before_headers and not re.match(r"\s*\[", l)
+            if before_headers and key.match(l):
+                return k + 1
+        return None
+
     def error(self, where: str, message: str, table="", index=None, key=None) -> SceneFileError:
         line = self.line(table, index, key)
         at = f", line {line}" if line else ""
         return SceneFileError(f"{self.path}{at}: {where}: {message}")
+
+
+def _got(value) -> str:
+    """What came, short: a TOML value of the wrong type may be a whole table or a long array."""
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list) and any(isinstance(x, dict) for x in value):
+        return "an array of tables"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _table(src: _Source, value, where: str, form: str, tname="", index=None, key=None) -> dict:
+    """`value` if it is a TOML table, else the error saying it must be one (written as `form`)."""
+    if not isinstance(value, dict):
+        raise src.error(where, f"must be a table ({form}), got {_got(value)}", tname, index, key)
+    return value
+
+
+def _tables(src: _Source, data: dict, name: str) -> list:
+    """The array of tables ``[[name]]`` of the file (empty if absent), every element a table."""
+    value = data.get(name, [])
+    if not isinstance(value, list):
+        raise src.error(name, f"must be an array of tables [[{name}]], got {_got(value)}", "", None, name)
+    for i, x in enumerate(value):
+        _table(src, x, f"{name}[{i}]", f"an element of [[{name}]]", "", None, name)
+    return value
 
 
 def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, index) -> dict:
@@ -238,7 +317,7 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
             else:
                 out[key] = kind(value)
         except ValueError as exc:
-            raise src.error(f"{where}.{key}", f"must be {exc}, got {value!r}", tname, index, key) from None
+            raise src.error(f"{where}.{key}", f"must be {exc}, got {_got(value)}", tname, index, key) from None
     return out
 
 
@@ -258,18 +337,31 @@ def load_scene(path):
     >>> len(scene.meshes), options
     (1, {})
     """
-    import vtex
-    from vtex.author import clump, strands, tuft
+    return _build(_read(path))
 
+
+class _Checked:
+    """A scene file read and checked whole, nothing built yet: what :func:`_build` takes;
+    ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built)."""
+
+    def __init__(self, **parts):
+        self.__dict__.update(parts)
+
+
+def _read(path) -> _Checked:
+    """Read and check a scene file (every key, type and file it names), building nothing."""
     path = Path(path)
-    if not path.is_file():
-        raise SceneFileError(f"scene file {path} does not exist")
+    why = describe(path)
+    if why:
+        raise SceneFileError(f"scene file {path} {why}")
     text = path.read_text(encoding="utf-8", errors="replace")
     src = _Source(path, text)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneFileError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise SceneFileError(f"{path}: arrays or tables nested too deeply to read") from None
     known = {"camera", "render", "animation", "lights", "texels", "shells", "meshes"}
     for key in data:
         if key not in known:
@@ -284,17 +376,16 @@ def load_scene(path):
         return f
 
     # -- check everything first --------------------------------------------------------------
-    camera = _check(src, data.get("camera", {}), TABLES["camera"], "camera", "camera", None)
-    render_opts = _check(src, data.get("render", {}), TABLES["render"], "render", "render", None)
-    animation = _check(src, data.get("animation", {}), TABLES["animation"], "animation", "animation", None)
-    lights = data.get("lights", [])
-    if not isinstance(lights, list):
-        raise src.error("lights", "must be an array of tables [[lights]]", "", None, "lights")
-    lights = [_check(src, l, TABLES["lights"], f"lights[{i}]", "lights", i) for i, l in enumerate(lights)]
-    texel_specs = data.get("texels", {})
-    if not isinstance(texel_specs, dict):
-        raise src.error("texels", "must be tables [texels.NAME]", "", None, "texels")
-    texel_specs = {n: _check(src, t, TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
+    single = {name: _table(src, data.get(name, {}), name, f"[{name}]", "", None, name)
+              for name in ("camera", "render", "animation")}
+    camera = _check(src, single["camera"], TABLES["camera"], "camera", "camera", None)
+    render_opts = _check(src, single["render"], TABLES["render"], "render", "render", None)
+    animation = _check(src, single["animation"], TABLES["animation"], "animation", "animation", None)
+    lights = [_check(src, l, TABLES["lights"], f"lights[{i}]", "lights", i)
+              for i, l in enumerate(_tables(src, data, "lights"))]
+    texel_specs = _table(src, data.get("texels", {}), "texels", "tables [texels.NAME]", "", None, "texels")
+    texel_specs = {n: _check(src, _table(src, t, f"texels.{n}", f"[texels.{n}]", "texels", None, n),
+                             TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
     for n, t in texel_specs.items():
         given = [k for k in ("file", "library", "tuft") if k in t]
         if len(given) != 1:
@@ -304,15 +395,15 @@ def load_scene(path):
         else:
             k = given[0]
             t[k] = file_at(t[k], f"texels.{n}.{k}", "texels", n, k)
-    shells = data.get("shells", [])
-    shells = [_check(src, s, TABLES["shells"], f"shells[{i}]", "shells", i) for i, s in enumerate(shells)]
+    shells = [_check(src, s, TABLES["shells"], f"shells[{i}]", "shells", i)
+              for i, s in enumerate(_tables(src, data, "shells"))]
     for i, s in enumerate(shells):
         for key in ("surface", "height", "texels"):
             if key not in s:
                 raise src.error(f"shells[{i}]", f"needs {key}", "shells", i, None)
         surf = dict(s["surface"])
         stype = surf.pop("type", None)
-        if stype not in SURFACES:
+        if not isinstance(stype, str) or stype not in SURFACES:
             raise src.error(f"shells[{i}].surface.type", f"must be one of {sorted(SURFACES)}, got {stype!r}", "shells",
                             i, "surface")
         s["surface"] = (stype, _check(src, surf, SURFACES[stype], f"shells[{i}].surface", "shells", i))
@@ -327,23 +418,46 @@ def load_scene(path):
                 s[key] = file_at(s[key], f"shells[{i}].{key}", "shells", i, key)
         if "wind" in s:
             s["wind"] = _check(src, s["wind"], WIND, f"shells[{i}].wind", "shells", i)
+        if "tiling" in s and stype not in ("mesh", "icosphere"):
+            try:
+                s["tiling"] = _grid_tiling(s["tiling"])
+            except ValueError as exc:
+                raise src.error(f"shells[{i}].tiling", str(exc), "shells", i, "tiling") from None
+        _check_size(src, s, i)
         for name in s["texels"]:
             if name not in texel_specs:
                 raise src.error(f"shells[{i}].texels", f"names texel {name!r}, which no [texels.{name}] defines "
                                 f"(defined: {sorted(texel_specs)})", "shells", i, "texels")
-    meshes = data.get("meshes", [])
-    meshes = [_check(src, m, TABLES["meshes"], f"meshes[{i}]", "meshes", i) for i, m in enumerate(meshes)]
+    meshes = [_check(src, m, TABLES["meshes"], f"meshes[{i}]", "meshes", i)
+              for i, m in enumerate(_tables(src, data, "meshes"))]
     for i, m in enumerate(meshes):
         if ("type" in m) == ("file" in m):
             raise src.error(f"meshes[{i}]", "give exactly one of type = \"plane\" or file", "meshes", i, None)
         if "file" in m:
             m["file"] = file_at(m["file"], f"meshes[{i}].file", "meshes", i, "file")
 
-    # -- build -----------------------------------------------------------------------------------
+    options = {"size": render_opts["size"]} if "size" in render_opts else {}
+    options.update(animation)
+    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
+    if render:
+        options["render"] = render
+    return _Checked(src=src, camera=camera, render_opts=render_opts, lights=lights, texel_specs=texel_specs,
+                    shells=shells, meshes=meshes, options=options)
+
+
+def _build(checked: _Checked):
+    """The ``(scene, options)`` of a checked scene file; errors name the file, key and line."""
+    import vtex
+    from vtex.author import clump, strands, tuft
+
+    c = checked
+    src, camera, render_opts, lights, texel_specs, shells, meshes = (
+        c.src, c.camera, c.render_opts, c.lights, c.texel_specs, c.shells, c.meshes)
+
     def build(where, tname, index, key, make):
         try:
             return make()
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
 
     cam = build("camera", "camera", None, None, lambda: vtex.Camera(**{k: tuple(v) if k != "fov" else v
@@ -385,8 +499,6 @@ def load_scene(path):
             if isinstance(s.get(key), Path):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
                                lambda: load_npy(s[key], f"{key} file"))  # data only: never unpickle
-        if "tiling" in s and not isinstance(surface, vtex.surfaces.TriMesh):
-            s["tiling"] = build(f"shells[{i}].tiling", "shells", i, "tiling", lambda: _grid_tiling(s["tiling"]))
         shell = build(f"shells[{i}]", "shells", i, None,
                       lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
         shell_objs.append(shell)
@@ -398,17 +510,31 @@ def load_scene(path):
     scene = build("scene", "", None, None, lambda: vtex.Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
-    options = {"size": render_opts["size"]} if "size" in render_opts else {}
-    options.update(animation)
-    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
-    if render:
-        options["render"] = render
-    return scene, options
+    return scene, c.options
+
+
+def _check_size(src: _Source, s: dict, i: int) -> None:
+    """Refuse a grid shell whose cells (times its tiling) will not fit in memory, before
+    anything is built (the estimate of Shell.from_surface, from the file's numbers)."""
+    from .mapping import check_shell_memory
+    from .surfaces import check_grid_memory
+
+    stype, o = s["surface"]
+    kind = s.get("kind", "trilinear")
+    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism" or \
+            not all(1 <= x <= 1024 for x in s.get("tiling", (1, 1))):  # the build names a bad tiling
+        return
+    (nu, nv), (a, b) = o["cells"], s.get("tiling", (1, 1))
+    try:
+        check_grid_memory(nu, nv, "the surface's cells")
+        check_shell_memory(kind, int(nu * a) * int(nv * b), "lower tiling (cells per quad) or the surface's cells")
+    except ValueError as exc:
+        raise src.error(f"shells[{i}]", str(exc), "shells", i, "tiling" if "tiling" in s else "surface") from None
 
 
 def _grid_tiling(t):
-    if any(x != int(x) for x in t):
-        raise ValueError(f"must be whole cells per quad on a grid surface, got {list(t)}")
+    if any(x != int(x) or not 1 <= x <= 1024 for x in t):
+        raise ValueError(f"must be whole cells per quad in [1, 1024] on a grid surface, got {[f'{x:g}' for x in t]}")
     return tuple(int(x) for x in t)
 
 
@@ -436,13 +562,13 @@ def _surface(kind: str, o: dict):
             from scipy.spatial.transform import Rotation
 
             V = Rotation.from_euler("xyz", o["rotate"], degrees=True).apply(V)
-        V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
+        V = _scaled(V, o)
         return surfaces.TriMesh((V, F), uv=uv if o.get("uv", True) and uv is not None else False)
     if kind == "icosphere":
         import trimesh
 
-        m = trimesh.creation.icosphere(o.get("subdivisions", 3), o.get("radius", 1.0))
-        return surfaces.TriMesh((m.vertices + o.get("center", np.zeros(3)), m.faces))
+        m = trimesh.creation.icosphere(o.get("subdivisions", 3), 1.0)  # scaled here: trimesh's norms overflow
+        return surfaces.TriMesh((m.vertices * o.get("radius", 1.0) + o.get("center", np.zeros(3)), m.faces))
     if kind == "heightfield":
         size, center = o.pop("size", 1.0), o.pop("center", (0.0, 0.0, 0.0))
         if "file" in o:
@@ -460,6 +586,20 @@ def _surface(kind: str, o: dict):
     return make(**o)
 
 
+def _scaled(V: np.ndarray, o: dict) -> np.ndarray:
+    """Vertices times the table's ``scale`` plus its ``offset``, refused by key if too large."""
+    from ._checks import MAX_COORDINATE
+
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is what the check below reports
+        V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
+    big = float(np.max(np.abs(V), initial=0.0))
+    if not big <= MAX_COORDINATE:
+        given = " and ".join(f"{k} = {o[k] if k == 'scale' else list(o[k])}" for k in ("scale", "offset") if k in o)
+        raise ValueError(f"{given or 'the file'} put(s) vertices at {big:.3g}: coordinates beyond {MAX_COORDINATE:g} "
+                         "overflow; lower scale")
+    return V
+
+
 def _mesh(m: dict):
     import vtex
 
@@ -468,5 +608,5 @@ def _mesh(m: dict):
         return vtex.Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
                                tiles=m.get("tiles", 1), **({"colors": [m["color"]]} if "color" in m else {}), **kw)
     mesh = vtex.author.load_mesh(m["file"])
-    V = np.asarray(mesh.vertices) * m.get("scale", 1.0) + m.get("offset", np.zeros(3))
+    V = _scaled(np.asarray(mesh.vertices), m)
     return vtex.Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)
