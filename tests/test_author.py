@@ -350,13 +350,13 @@ def test_bounds_outside_the_mesh_are_refused_in_volume_mode_too():
 
 
 def test_strands_estimate_their_memory_before_the_work(monkeypatch):
-    from vtex import _io
+    from vtex import _limits
 
     curves = vtex.author.tuft(count=50)
-    monkeypatch.setattr(_io, "available_memory", lambda: 2**20)  # 1 MiB
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2**20)  # 1 MiB
     with pytest.raises(ValueError, match=r"strands of 50 curves at resolution 64 .* needs about \d+\.\d GiB"):
         vtex.author.strands(curves, resolution=64)
-    monkeypatch.setattr(_io, "available_memory", lambda: 2**40)
+    monkeypatch.setattr(_limits, "memory_available", lambda: 2**40)
     assert vtex.author.strands(curves, resolution=64).resolution == 64
 
 

@@ -385,8 +385,8 @@ def test_vtex_info_on_a_fifo_is_refused_not_blocked(tmp_path, capsys):
 
 
 def test_a_file_larger_than_memory_is_refused_before_reading(saved, monkeypatch):
-    from vtex import _io
+    from vtex import _limits
 
-    monkeypatch.setattr(_io, "available_memory", lambda: 1000)
+    monkeypatch.setattr(_limits, "memory_available", lambda: 1000)
     with pytest.raises(TexelFileError, match=r"t.vtex is [\d.]+ GiB, more than the [\d.]+ GiB of memory available"):
         vtex.Texel.load(saved)

@@ -1,5 +1,5 @@
 """File reading and writing shared by images, texels and meshes: checks before work, atomic
-replacement, temporary files that do not outlive their save, and a memory estimate check."""
+replacement, and temporary files that do not outlive their save."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ import stat
 import threading
 import time
 from pathlib import Path
+
+from . import _limits
 
 # Temporary names are ".<target>.<12 hex>.tmp<suffix>" (files) and ".<target>.<12 hex>.tmpdir"
 # (library folders): hidden beside their target, and recognisable as vtex's own.
@@ -78,7 +80,7 @@ def read_regular_file(path, what: str = "file", error=ValueError) -> bytes:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             raise error(f"{what} {path} is not a regular file")
-        have = available_memory()
+        have = _limits.memory_available()
         if have and info.st_size > have:  # a bare MemoryError otherwise, after reading for a while
             raise error(f"{what} {path} is {info.st_size / 2**30:.1f} GiB, more than the {have / 2**30:.1f} GiB "
                         "of memory available to read it")
@@ -225,28 +227,3 @@ def atomic_write(path: Path, write, suffix: str = "") -> None:
                 os.unlink(tmp)
             raise
     _fsync_dir(parent)
-
-
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation: MemAvailable from /proc/meminfo, else the
-    physical memory (where the OS says), else 0 (unknown)."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 0
-
-
-def check_memory(estimate: float, what: str, fix: str) -> None:
-    """Refuse work whose estimated memory (bytes) exceeds what is available, before it starts,
-    with the estimate in the message; unknown availability lets the work go ahead."""
-    have = available_memory()
-    if have and estimate > have:
-        raise ValueError(f"{what} needs about {estimate / 2**30:.1f} GiB of memory, more than the "
-                         f"{have / 2**30:.1f} GiB available; {fix}")

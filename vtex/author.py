@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_int, as_number
-from ._io import check_memory, check_regular_file
+from ._io import check_regular_file
+from ._limits import check_memory
 from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
 
 __all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
