@@ -385,7 +385,7 @@ struct CurvedStepper {
             else found = true;
         }
         if (!found) return false;
-        for (int k = 0; k < 40 && t_out - t_in > 1e-12 * (1 + std::fabs(t_out)); ++k) {
+        for (int k = 0; k < 40 && (t_out - t_in) * speed > 1e-12; ++k) {  // to 1e-12 texel units
             double tm = 0.5 * (t_in + t_out);
             Vec3 Um;
             if (!follow(tm, Um, Dv)) break;  // the bracket is as tight as the branch allows
@@ -861,7 +861,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
         const Scene::BoundaryPrim &bt = s.boundary_prims[hit.prim];
         bool first_hit = std::find(seen.begin(), seen.end(), bt.cell) == seen.end(), skip = false;
         for (auto &[c, t_exit] : done)
-            if (c == bt.cell && hit.t <= t_exit + 1e-9 * (1 + std::fabs(t_exit))) skip = true;
+            if (c == bt.cell && hit.t <= t_exit + 1e-9 * (s.extent + std::fabs(t_exit))) skip = true;
         if (skip) continue;
         // Faces are oriented outwards (det J > 0): a hit whose face points along the ray is an
         // exit. The first hit of a cell being an exit means the ray starts inside it.
@@ -925,7 +925,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
 
 double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
                             Accum &work, int max_level, double cone0) {
-    double eps = 1e-7 * (1 + max_abs(P));
+    double eps = 1e-7 * (s.extent + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
     Walk w{s, scratch, P, L, false, acc, nullptr};
@@ -956,7 +956,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         const float *m = &s.mesh_material[5 * size_t(prim)];
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
-        P = P + (1e-7 * (1 + max_abs(P))) * N;  // lift off the surface before casting shadow rays
+        P = P + (1e-7 * (s.extent + max_abs(P))) * N;  // lift off the surface before casting shadow rays
         Vec3 c = phong(s, scratch, P, &N, 1, nullptr, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr);
         acc.rgb = acc.rgb + acc.T * c;
         if (acc.T > 0.5) acc.depth = tmax;
@@ -1057,7 +1057,7 @@ void Scene::finalize() {
                         if (d < best) { best = d; cells[ci].neighbor_face[k] = int8_t(k2); cells[ci].neighbor_flip[k] = flip; }
                     }
                 }
-                if (!(best <= 1e-9 * (1 + norm(b - a) + max_abs(a))))
+                if (!(best <= 1e-9 * (norm(b - a) + max_abs(a))))
                     throw std::invalid_argument("cell " + std::to_string(ci) + ": neighbour " + std::to_string(nb) +
                                                 " has no side over the same edge");
             }
@@ -1127,6 +1127,12 @@ void Scene::finalize() {
         cell_box.lo = cell_box.lo - margin;
         cell_box.hi = cell_box.hi + margin;
     }
+    Box all;
+    for (const Box &b : cell_boxes) all.grow(b);
+    if (cells.empty())
+        for (const Triangle &t : mesh_tris)
+            for (const Vec3 &v : {t.a, t.b, t.c}) all.grow(v);
+    extent = all.lo.x <= all.hi.x && norm(all.hi - all.lo) > 0 ? norm(all.hi - all.lo) : 1;
     cell_bvh.build(cell_boxes);
     boundary.build(boxes);
     boxes.clear();

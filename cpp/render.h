@@ -118,6 +118,10 @@ struct Scene {
     };
     std::vector<BoundaryPrim> boundary_prims;
     std::vector<Box> cell_boxes;
+    // The size of the scene (the diagonal of its cells' box, else of its meshes'): the unit of
+    // the offsets that keep shadow rays off the surface they leave, so that a scene shrunk or
+    // grown whole renders the same picture.
+    double extent = 1;
     Bvh boundary, cell_bvh, meshes;
 
     // Builds the boundary primitives (curved faces tessellated adaptively) and the BVHs.
