@@ -86,8 +86,10 @@ def test_a_shell_shadows_the_voxels_of_another(ball):
     seen = (base.aovs["alpha"] > 0.5) & (base.rgba[..., :3].sum(-1) > 1e-3)  # lit voxels in view
     assert seen.mean() > 0.05
     ratio = shaded.rgba[..., :3][seen].sum(1) / base.rgba[..., :3][seen].sum(1)
-    # the upper box is 0.5 thick: half a texel length in z, so tau = kappa * 1 (texel units)
-    np.testing.assert_allclose(ratio, np.exp(-kappa_up), rtol=1e-5)
+    # the upper box is 0.5 thick: half a texel length in z, so tau = kappa * 1 (texel units);
+    # to the bias of the shadow rays' start offset (1e-7 of the scene's size, which the upper
+    # box changes: its lower box's density over it, kappa 80, is a few 1e-5 of tau)
+    np.testing.assert_allclose(ratio, np.exp(-kappa_up), rtol=1e-4)
     # with LOD the shadow rays keep the primary cone's radius and read coarser levels: a full
     # texel is the same at every level, so the same dimming
     base_lod = vtex.render(vtex.Scene(camera=cam, shells=[lower], **dark), 48, 32, volume_shadows=True, lod=4.0)
