@@ -271,3 +271,35 @@ def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_pat
         assert [p.name for p in tmp_path.iterdir()] == ["lib"]  # no hidden folders left
         outcomes.add(finished)
     assert outcomes == {False, True}
+
+
+def test_folder_saves_killed_hard_leave_a_whole_library(lumpy, sphere32, tmp_path):
+    """SIGKILL at random moments of folder saves over an old library: the folder is always there,
+    and loads as one library or the other (the swap is one step where the OS can exchange)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
+    for name in ("a", "b", "c"):
+        old.add(name, lumpy)
+        new.add(name, sphere32)
+    new.add("d", sphere32)
+    folder = tmp_path / "lib"
+    new.save(tmp_path / "new.vtexlib")
+    code = ("import sys, vtex\nlib = vtex.TexelLibrary.load(sys.argv[1])\nprint('ready', flush=True)\n"
+            "while True:\n    lib.save(sys.argv[2])\n")
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        old.save(folder)
+        p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "new.vtexlib"), str(folder)],
+                             stdout=subprocess.PIPE, text=True)
+        while p.stdout.readline().strip() != "ready":  # (an editable install may print its rebuild first)
+            assert p.poll() is None
+        time.sleep(rng.uniform(0, 0.05))
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        back = vtex.TexelLibrary.load(folder)
+        expect = new if back.names() == new.names() else old
+        assert back.names() == expect.names() and all(back[n] == expect[n] for n in expect.names())

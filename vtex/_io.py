@@ -160,6 +160,26 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
+def exchange(a, b) -> bool:
+    """Swap the paths `a` and `b` in one atomic step (Linux's ``renameat2`` with
+    ``RENAME_EXCHANGE``), so that no moment, not even a kill, sees either missing. False, with
+    nothing done, where the OS or file system cannot."""
+    import ctypes
+    import errno
+
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):  # not glibc >= 2.28, or not Linux
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EPERM):
+        return False  # no such call, or a file system without exchange
+    raise OSError(code, os.strerror(code), str(a), None, str(b))
+
+
 def _fsync_dir(folder) -> None:
     try:  # the rename is durable only once its folder is synced; not every OS opens folders
         fd = os.open(folder, os.O_RDONLY)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_int
-from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, read_regular_file,
+from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, exchange, read_regular_file,
                   remove_stale_temporaries, temporary_name)
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .texel import Texel, sggx_matrix, sggx_pack
@@ -84,9 +84,10 @@ def _check_members(archive: zipfile.ZipFile, size: int) -> None:
 
 def _save_folder(path: Path, members: dict) -> None:
     """Write a library folder atomically as a whole: the members into a new hidden folder beside
-    it, which then takes the old one's place by renames, so a reader (or a save killed at any
-    point) sees the old library or the new one, never a mix. Other files in the old folder move
-    into the new one (a save killed hard may leave them in the hidden folder, never deletes them)."""
+    it, which then takes the old one's place (swapped in one step where the OS can, else by two
+    renames), so a reader (or a save killed at any point) sees the old library or the new one,
+    never a mix. Other files in the old folder move into the new one (a save killed hard may
+    leave them in the hidden folder, never deletes them)."""
     if path.exists() and not path.is_dir():
         raise ValueError(f"cannot write the library folder {path}: a file is in the way")
     path = Path(os.path.realpath(path)) if path.is_symlink() else path  # replace the folder, keep the link
@@ -107,8 +108,13 @@ def _save_folder(path: Path, members: dict) -> None:
                 for entry in os.scandir(path):  # what is not the library's own is the user's: keep it
                     if entry.name != _INDEX and not entry.name.endswith(".vtex"):
                         os.rename(entry.path, new / entry.name)
-                os.rename(path, old)
-            os.rename(new, path)
+                if exchange(new, path):  # one step: the path always holds a whole library
+                    new, old = old, new
+                else:  # two renames: a kill between them leaves the old library hidden beside it
+                    os.rename(path, old)
+                    os.rename(new, path)
+            else:
+                os.rename(new, path)
         except BaseException:
             if old.is_dir() and not path.exists():  # stopped between the two renames: the old library back
                 os.rename(old, path)
