@@ -347,7 +347,10 @@ def test_sigterm_during_a_save_leaves_no_temporary_file(tmp_path):
             "    print('writing', flush=True)\n"
             "    time.sleep(30)\n"
             "atomic_write(Path(sys.argv[1]), write)\n")
-    p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out.exr")], stdout=subprocess.PIPE, text=True)
+    # From tmp_path: python -c puts the working folder on sys.path, and the project root's vtex
+    # is the source folder, without the compiled core of an installed vtex.
+    p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out.exr")], stdout=subprocess.PIPE, text=True,
+                         cwd=tmp_path)
     while (line := p.stdout.readline()) and line.strip() != "writing":  # an editable install may print first
         pass
     assert line.strip() == "writing"

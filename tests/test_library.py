@@ -294,7 +294,7 @@ def test_folder_saves_killed_hard_leave_a_whole_library(lumpy, sphere32, tmp_pat
     for _ in range(8):
         old.save(folder)
         p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "new.vtexlib"), str(folder)],
-                             stdout=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, text=True, cwd=tmp_path)  # not the source folder's vtex
         while p.stdout.readline().strip() != "ready":  # (an editable install may print its rebuild first)
             assert p.poll() is None
         time.sleep(rng.uniform(0, 0.05))
