@@ -231,9 +231,13 @@ def test_library_load_says_what_a_path_is(tmp_path):
             vtex.TexelLibrary.load(path)
 
 
-def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_path, monkeypatch):
-    """Stopped at every rename or replace, the folder loads as the old library or the new one."""
+@pytest.mark.parametrize("swap", ["exchange", "two renames"])
+def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_path, monkeypatch, swap):
+    """Stopped at every rename or replace, the folder loads as the old library or the new one,
+    whether the OS swaps folders in one exchange or the save falls back to two renames."""
     import os
+
+    import vtex.library
 
     old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
     for name in ("a", "b", "c"):
@@ -257,6 +261,8 @@ def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_pat
             return f
         monkeypatch.setattr(os, "rename", fail_at("rename"))
         monkeypatch.setattr(os, "replace", fail_at("replace"))
+        if swap == "two renames":
+            monkeypatch.setattr(vtex.library, "exchange", lambda a, b: False)
         try:
             new.save(folder)
             finished = True
@@ -303,3 +309,24 @@ def test_folder_saves_killed_hard_leave_a_whole_library(lumpy, sphere32, tmp_pat
         back = vtex.TexelLibrary.load(folder)
         expect = new if back.names() == new.names() else old
         assert back.names() == expect.names() and all(back[n] == expect[n] for n in expect.names())
+
+
+def test_a_save_killed_between_its_two_renames_is_undone_by_the_next(lumpy, tmp_path):
+    """Where folders cannot be exchanged, a kill between the two renames leaves the old library
+    hidden beside its name: the next save into that folder puts it back, never deletes it."""
+    import subprocess
+    import sys
+
+    from vtex import _io
+
+    lib = vtex.TexelLibrary()
+    lib.add("a", lumpy)
+    lib.save(tmp_path / "kept")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True, cwd=tmp_path)
+    hidden = tmp_path / f".lib.{int(dead.stdout)}-0123456789ab.tmp.old"
+    (tmp_path / "kept").rename(hidden)  # as a killed save leaves it: no folder at its name
+    _io._SWEPT.clear()  # the next save comes from a new process (each sweeps a folder once)
+    _io.atomic_write(tmp_path / "frame.png", lambda tmp: open(tmp, "wb").write(b"png"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame.png", "lib"]
+    assert vtex.TexelLibrary.load(tmp_path / "lib")["a"] == lumpy

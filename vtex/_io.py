@@ -17,9 +17,10 @@ from . import _limits
 
 # Temporary names are ".<target>.<12 hex>.tmp<suffix>" (files) and ".<target>.<12 hex>.tmpdir"
 # (library folders): hidden beside their target, and recognisable as vtex's own.
-_TEMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp(dir|\.[A-Za-z0-9]+)?$")
-# Temporary files older than this process were left by a save that did not finish (a writer
-# touches its file as it writes, so a live one in another process is newer).
+# ".<target>.<pid>-<12 hex>.tmp[suffix]" (names without the writer's pid are of older vtex).
+_TEMP = re.compile(r"^\.(?P<target>.+)\.(?:(?P<pid>\d+)-)?[0-9a-f]{12}\.tmp(?P<kind>dir|\.[A-Za-z0-9]+)?$")
+# A temporary whose writer is no longer running was left by a save that did not finish; for
+# names without a pid, one older than this process (a writer touches its file as it writes).
 _STARTED = time.time()
 _SWEPT: set[str] = set()  # folders already cleaned by this process: one sweep finds every stale file
 
@@ -131,14 +132,23 @@ def remove_stale_temporaries(folder) -> None:
         return
     _SWEPT.add(key)
     for e in entries:
-        if not _TEMP.match(e.name):
+        m = _TEMP.match(e.name)
+        if not m:
             continue
         try:
-            if e.stat(follow_symlinks=False).st_mtime >= _STARTED:
+            if m["pid"] is not None:
+                if _running(int(m["pid"])):
+                    continue  # a save in progress, in this process or another
+            elif e.stat(follow_symlinks=False).st_mtime >= _STARTED:
                 continue
             if e.is_dir(follow_symlinks=False):
-                # a library folder's: removed only while it holds nothing but a library's files
-                if all(f == "index.json" or f.endswith(".vtex") for f in os.listdir(e.path)):
+                # a library folder's: touched only while it holds nothing but a library's files
+                if not all(f == "index.json" or f.endswith(".vtex") for f in os.listdir(e.path)):
+                    continue
+                target = os.path.join(folder, m["target"])
+                if m["kind"] == ".old" and not os.path.lexists(target):
+                    os.rename(e.path, target)  # a save killed between its two renames: the old library back
+                else:
                     shutil.rmtree(e.path, ignore_errors=True)
             else:
                 os.unlink(e.path)
@@ -146,10 +156,23 @@ def remove_stale_temporaries(folder) -> None:
             pass
 
 
+def _running(pid: int) -> bool:
+    """Whether process `pid` is running (this one included; a process of another user too)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
+
+
 def temporary_name(path: Path, suffix: str = "") -> str:
     """A fresh hidden name beside `path` in vtex's temporary naming (see :data:`_TEMP`)."""
     parent = path.parent if str(path.parent) else Path(".")
-    return str(parent / f".{path.name}.{secrets.token_hex(6)}.tmp{suffix}")
+    return str(parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(6)}.tmp{suffix}")
 
 
 class _Terminated(BaseException):

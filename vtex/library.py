@@ -17,6 +17,7 @@ import io
 import json
 import os
 import shutil
+import stat
 import re
 import zipfile
 from pathlib import Path
@@ -90,10 +91,11 @@ def _save_folder(path: Path, members: dict) -> None:
     leave them in the hidden folder, never deletes them)."""
     if path.exists() and not path.is_dir():
         raise ValueError(f"cannot write the library folder {path}: a file is in the way")
-    path = Path(os.path.realpath(path)) if path.is_symlink() else path  # replace the folder, keep the link
+    path = Path(os.path.realpath(path))  # a link's folder is replaced, the link kept; "." is a name too
     parent = path.parent if str(path.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)
-    new, old = Path(temporary_name(path, "dir")), Path(temporary_name(path, "dir"))
+    # ".old": the sweep of a later save puts it back if a kill came between the two renames
+    new, old = Path(temporary_name(path, "dir")), Path(temporary_name(path, ".old"))
     check_writable(new)
     remove_stale_temporaries(parent)
     with cleanup_on_sigterm():
@@ -234,43 +236,55 @@ class TexelLibrary:
         path = Path(path)
         # Anything the zip module or the file system can raise on a damaged library.
         damaged = (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError, ValueError)
-        if path.is_dir():
-            def read(name):
-                member = path / name
-                if not member.is_file() or member.is_symlink():
-                    raise OSError(f"{name} is not a regular file in the library folder")
-                return member.read_bytes()
-            try:
-                index_bytes = read(_INDEX)
-            except OSError:
-                raise TexelFileError(f"{path}: not a texel library (no {_INDEX})") from None
-        else:
-            data = read_regular_file(path, "texel library", TexelFileError)
-            try:
-                archive = zipfile.ZipFile(io.BytesIO(data))
-                _check_members(archive, len(data))
-                index_bytes = archive.read(_INDEX)
-            except damaged as exc:
-                raise TexelFileError(f"{path}: not a texel library or damaged ({exc})") from None
-            read = archive.read
+        folder = None
         try:
-            index = json.loads(index_bytes)
-            entries = index["texels"]
-            assert index.get("format") == "vtexlib" and isinstance(entries, list)
-        except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
-            raise TexelFileError(f"{path}: damaged library index") from None
-        lib = cls()
-        for e in entries:
+            if path.is_dir():
+                # Every member through one handle on the folder: a save swapping a new folder in
+                # meanwhile cannot hand this load the old index and the new members.
+                if os.open in os.supports_dir_fd:
+                    folder = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+
+                def read(name):
+                    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+                    fd = os.open(name, flags, dir_fd=folder) if folder is not None else os.open(path / name, flags)
+                    with os.fdopen(fd, "rb") as fh:
+                        if not stat.S_ISREG(os.fstat(fd).st_mode):
+                            raise OSError(f"{name} is not a regular file in the library folder")
+                        return fh.read()
+                try:
+                    index_bytes = read(_INDEX)
+                except OSError:
+                    raise TexelFileError(f"{path}: not a texel library (no {_INDEX})") from None
+            else:
+                data = read_regular_file(path, "texel library", TexelFileError)
+                try:
+                    archive = zipfile.ZipFile(io.BytesIO(data))
+                    _check_members(archive, len(data))
+                    index_bytes = archive.read(_INDEX)
+                except damaged as exc:
+                    raise TexelFileError(f"{path}: not a texel library or damaged ({exc})") from None
+                read = archive.read
             try:
-                name, member = _check_name(e["name"]), e["file"]
-                if member != f"{name}.vtex":  # never a path of the index's choosing
-                    raise ValueError(f"member {member!r} is not {name}.vtex")
-                data = read(member)
-            except (TypeError, *damaged) as exc:
-                raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
-            texel = texel_from_bytes(data, f"{path}/{member}")
-            lib._texels[name] = texel
-        return lib
+                index = json.loads(index_bytes)
+                entries = index["texels"]
+                assert index.get("format") == "vtexlib" and isinstance(entries, list)
+            except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
+                raise TexelFileError(f"{path}: damaged library index") from None
+            lib = cls()
+            for e in entries:
+                try:
+                    name, member = _check_name(e["name"]), e["file"]
+                    if member != f"{name}.vtex":  # never a path of the index's choosing
+                        raise ValueError(f"member {member!r} is not {name}.vtex")
+                    data = read(member)
+                except (TypeError, *damaged) as exc:
+                    raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
+                texel = texel_from_bytes(data, f"{path}/{member}")
+                lib._texels[name] = texel
+            return lib
+        finally:
+            if folder is not None:
+                os.close(folder)
 
     def __repr__(self) -> str:
         return f"vtex.TexelLibrary({len(self)} texels: {', '.join(self.names()[:8])}{' ...' if len(self) > 8 else ''})"
