@@ -522,7 +522,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     // back), a prism's texel repeating over the cell's uv extent; and spends a few evaluations
     // per crossing. Past either, or stalled in place, the walk gives up, and says so.
     double span = cell.T.is_prism() ? 1 + std::max(cell.T.hi.x - cell.T.lo.x, cell.T.hi.y - cell.T.lo.y) : 1;
-    const int64_t max_crossings = int64_t(6 * std::ldexp(span, tree.depth)) + 64;
+    // A twist or a bend turns the ray in texel space: each half turn may cross the slices again.
+    const double *q = cell.T.p + kPlacementSize;
+    if (cell.T.kind == Kind::Twist) span *= 1 + std::fabs(q[2]) / M_PI;
+    if (cell.T.kind == Kind::Bend)  // bent over the part of [wmin, wmax] inside the cell
+        span *= 1 + std::fabs(q[2]) * std::max(0.0, std::min(q[4], 1.0) - std::max(q[3], 0.0)) / M_PI;
+    const int64_t max_crossings = int64_t(std::min(6 * std::ldexp(span, std::min(tree.depth, 40)), 1e15)) + 64;
     int stalled = 0;
     auto give_up = [&]() {
         w.stuck = true;
@@ -799,18 +804,28 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
         // crossing near a corner may lie just past it. Then invT places it in the neighbour.
         const Vec3 X_ray = w.O + t_exit * w.D;
         const Box &box = s.cell_boxes[ci];
+        bool located = false;  // the walk goes on in a cell found by where the point is
         if (norm(X - X_ray) > kSeam * norm(box.hi - box.lo)) {
             InverseResult r = inv_T(Tn, X_ray, U, kSliceTol, 20, 0.25, false);
             w.acc.evals += r.evals;
-            if (!r.converged || !Tn.contains(r.U, 1e-6)) return;  // not in the neighbour: the walk ends here
-            U = r.U;
-            clamp_into(Tn, U);
-            J = r.J;
+            if (r.converged && Tn.contains(r.U, 1e-6)) {
+                U = r.U;
+                clamp_into(Tn, U);
+                J = r.J;
+            } else {  // not in the neighbour either (a corner of three cells): whichever cell holds it
+                next = locate_cell(w, X_ray, std::vector<int32_t>{ci}, U, J);
+                if (next < 0) {  // on no cell's side: the walk cannot go on, and says so
+                    w.stuck = true;
+                    ++w.acc.stuck;
+                    return;
+                }
+                located = true;
+            }
         }
         Mat3 J_inv;
         if (!inverse(J, J_inv)) return;
         Tn.face_plane(f_in, g, c);
-        if (dot(g, J_inv * w.D) >= 0) return;  // grazing the shared face: no way in
+        if (!located && dot(g, J_inv * w.D) >= 0) return;  // grazing the shared face: no way in
         t = t_exit;
         ci = next;
         if (std::find(seen.begin(), seen.end(), ci) == seen.end()) seen.push_back(ci);
@@ -974,11 +989,14 @@ void Scene::finalize() {
         o.normal = node_normal.data();
         o.albedo = node_albedo.data();
         o.ellipsoid = node_ellipsoid.data();
-        o.depth = 0;  // by a walk over the nodes: the guards of a walk scale with it
+        o.depth = 0;  // by a walk over the nodes, each once: the guards of a walk scale with it
+        std::vector<char> seen_node(node_child.size(), 0);
         std::vector<std::pair<int32_t, int>> stack{{o.root, 0}};
         while (!stack.empty()) {
             auto [node, level] = stack.back();
             stack.pop_back();
+            if (seen_node[node]) continue;
+            seen_node[node] = 1;
             o.depth = std::max(o.depth, level);
             if (o.child[node] >= 0)
                 for (int k = 0; k < 8; ++k) stack.push_back({o.child[node] + k, level + 1});
@@ -1057,7 +1075,9 @@ void Scene::finalize() {
                         if (d < best) { best = d; cells[ci].neighbor_face[k] = int8_t(k2); cells[ci].neighbor_flip[k] = flip; }
                     }
                 }
-                if (!(best <= 1e-9 * (norm(b - a) + max_abs(a))))
+                // Looser than Shell's check of a given table (1e-6 of the face's size per coordinate),
+                // so that what it accepts is found here.
+                if (!(best <= 1e-5 * (norm(b - a) + norm(at - a)) + 1e-11 * max_abs(a)))
                     throw std::invalid_argument("cell " + std::to_string(ci) + ": neighbour " + std::to_string(nb) +
                                                 " has no side over the same edge");
             }

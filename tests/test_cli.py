@@ -38,7 +38,7 @@ def test_demo_writes_png_and_exr(tmp_path, capsys):
     assert str((out / "demo.png").resolve()) in printed and str((out / "demo.exr").resolve()) in printed
 
 
-@pytest.mark.parametrize("size", ["64by32", "0x32", "64x", "x", "64x32x2", "-4x4", "20000x10"])
+@pytest.mark.parametrize("size", ["64by32", "0x32", "64x", "x", "64x32x2", "-4x4", "70000x10"])
 def test_invalid_size_exits_with_usage_error(size, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["demo", "-o", str(tmp_path), "--size", size, "--resolution", "16"])

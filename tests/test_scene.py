@@ -211,7 +211,7 @@ def test_light_values_at_the_bound_render_finite(sphere32):
 
 
 @pytest.mark.parametrize("kwargs, words", [
-    (dict(eye=(1e300, 1e300, 1e300)), "coordinates beyond 1e\\+100"),
+    (dict(eye=(1e300, 1e300, 1e300)), "coordinates beyond 1e\\+75"),
     (dict(eye=(1e-300, 0, 0), target=(0, 0, 0)), "only 1e-300 apart"),
 ])
 def test_camera_coordinates_out_of_range_say_so(kwargs, words):

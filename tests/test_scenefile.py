@@ -259,6 +259,11 @@ def test_render_sizes_follow_the_renderers_rule(folder, size, words):
     assert "line 2: render.size" in message and words in message
 
 
+def test_render_sizes_written_as_whole_floats_are_taken(folder):
+    (folder / "whole.toml").write_text(GOOD.replace("size = [64, 48]", "size = [64.0, 48.0]"))
+    assert load_scene(folder / "whole.toml")[1]["size"] == (64, 48)
+
+
 def test_a_named_file_that_is_a_folder_says_so(folder):
     message = _broken(folder, 'file = "ball.vtex"', 'file = "."')
     assert "line 19: texels.ball.file" in message and "is a directory" in message

@@ -134,3 +134,17 @@ def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
             assert img.metadata["stuck_pixels"] == 0, where
             assert e.sum() / max(c.sum(), 1) < 3, where
             assert e.max() < PIXEL_BUDGET, (where, np.unravel_index(np.argmax(e), e.shape))
+
+
+@pytest.mark.parametrize("turns", [2, 6])
+def test_many_times_twisted_cells_are_walked_whole(turns):
+    # Seen along its axis, a ray through Twist(2 pi turns) circles in texel space, crossing the
+    # slices again each half turn: the guard of a visit scales with the turning, so it does
+    # not cut such walks short (Twist(4 pi) had 485 of 2,304 pixels ended).
+    tex = vtex.Texel.from_grid(np.random.default_rng(0).uniform(0, 0.02, (64, 64, 64)))
+    shell = vtex.Shell.from_cells([vtex.deform.Twist(2 * np.pi * turns)], tex, kappa=5)
+    scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, 0.52, 3.5), target=(0.5, 0.5, 0.5), fov=15), shells=[shell],
+                       lights=[vtex.DirectionalLight()])
+    img = vtex.render(scene, 48, 48)
+    no_stuck(img)
+    assert img.aovs["crossings"].max() > 6 * 64 + 64  # more than an unturned visit's bound

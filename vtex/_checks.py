@@ -94,10 +94,11 @@ def as_int(value, name: str, low: int | None = None, high: int | None = None) ->
     return v
 
 
-# Scene coordinates and cell sizes within which squares, cross products and determinants stay
-# finite and clear of underflow (they are cubed in det J): beyond, checks and intersections fail.
-MAX_COORDINATE = 1e100
-MIN_EXTENT = 1e-100
+# Scene coordinates and cell sizes within which the products of the checks and intersections
+# stay finite and clear of underflow: det J cubes lengths, and the norm of a cross product
+# squares a product of two (a fourth power: (1e75)^4 = 1e300).
+MAX_COORDINATE = 1e75
+MIN_EXTENT = 1e-75
 
 
 def check_coordinates(points, name: str) -> None:

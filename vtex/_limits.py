@@ -25,7 +25,11 @@ def memory_available() -> int | None:
         with open("/sys/fs/cgroup/memory.max") as f, open("/sys/fs/cgroup/memory.current") as g:
             limit, used = f.read().strip(), int(g.read())
         if limit != "max":
-            available = min(available or int(limit), int(limit) - used)
+            # memory.current counts the page cache too, which the kernel gives back on demand
+            with open("/sys/fs/cgroup/memory.stat") as f:
+                stats = dict(line.split() for line in f if line.count(" ") == 1)
+            used -= int(stats.get("inactive_file", 0))
+            available = min(available or int(limit), max(int(limit) - used, 0))
     except (OSError, ValueError):
         pass
     return available

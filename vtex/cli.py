@@ -13,9 +13,9 @@
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
 
-Exit status: 0 done, 2 bad arguments or input (one line saying what and how to fix it), 1 the
-system refused (a file that cannot be written, a full disk, memory); other exceptions are bugs
-and keep their traceback.
+Exit status: 0 done; 2 bad arguments or input, an output found unwritable before the work
+included (one line saying what and how to fix it); 1 the system refused during the work (a
+full disk, a write the OS denied, memory); other exceptions are bugs and keep their traceback.
 """
 
 from __future__ import annotations
@@ -32,8 +32,6 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must look like 1024x512, got {text!r}") from None
-    if not (1 <= w <= 16384 and 1 <= h <= 16384):
-        raise argparse.ArgumentTypeError(f"width and height must be in [1, 16384], got {w}x{h}")
     from .render import check_size
     try:
         return check_size(w, h)

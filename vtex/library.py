@@ -78,7 +78,9 @@ def _check_members(archive: zipfile.ZipFile, size: int) -> None:
     ones that claim more bytes than the archive holds (a zip bomb inflates a few bytes to GiB)."""
     for info in archive.infolist():
         if info.compress_type != zipfile.ZIP_STORED:
-            raise ValueError(f"member {info.filename!r} is compressed; vtex libraries store their members")
+            raise ValueError(f"member {info.filename!r} is compressed; vtex libraries store their members "
+                             "(a library zipped by hand: load its folder, or zip it with `zip -0`, then re-save it "
+                             "with TexelLibrary.save)")
         if info.file_size > size or info.compress_size != info.file_size:
             raise ValueError(f"member {info.filename!r} claims {info.file_size} bytes, in an archive of {size}")
 

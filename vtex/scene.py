@@ -54,8 +54,8 @@ class Camera:
     Parameters
     ----------
     eye, target : (3,) points
-        Where the camera is and what it looks at: coordinates up to ``1e100`` in absolute
-        value, at least ``1e-100`` apart (the range in which the renderer's products stay finite).
+        Where the camera is and what it looks at: coordinates up to ``1e75`` in absolute
+        value, at least ``1e-75`` apart (the range in which the renderer's products stay finite).
     up : (3,) vector
         The up direction of the picture (need not be orthogonal to the view).
     fov : float
@@ -91,7 +91,8 @@ class Camera:
         fov = as_number(self.fov, "fov", low=0, low_open=True)
         if fov >= 180:
             raise ValueError(f"fov must be below 180 degrees, got {fov}")
-        for name, v in (("eye", eye), ("target", target), ("up", up), ("fov", fov)):
+        up_given = as_vector(self.up, "up")  # kept as given; frame() normalises it
+        for name, v in (("eye", eye), ("target", target), ("up", up_given), ("fov", fov)):
             object.__setattr__(self, name, tuple(v.tolist()) if name != "fov" else v)
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

@@ -133,10 +133,13 @@ def _image_size(v):
     """[w, h] in whole pixels, within what :func:`vtex.render` takes (its own rule, not a copy)."""
     from .render import check_size
 
-    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+    def whole(x):  # 640 or 640.0, not 640.5
+        return not isinstance(x, bool) and (isinstance(x, int) or (isinstance(x, float) and x.is_integer()))
+
+    if not (isinstance(v, list) and len(v) == 2 and all(whole(x) for x in v)):
         raise ValueError("[width, height], two integers (whole pixels)")
     try:
-        return check_size(*v)
+        return check_size(*(int(x) for x in v))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"a size vtex.render takes ({exc})") from None
 

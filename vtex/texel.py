@@ -78,6 +78,12 @@ class Texel:
     surface a round ellipsoid, fibres a long thin one along them. ``S`` filters linearly, so an
     inner node holds the density-weighted mean of its children's. :meth:`ellipsoids` gives
     axes and radii.
+
+    The constructor checks the rules a ``.vtex`` file must keep (value ranges, the octree's
+    consistency: :func:`vtex.fileformat.texel_problem`), so that every texel can be saved and
+    read back. Arrays of other dtypes are converted to the stored ones (int32 ``child``, int8
+    ``level_of``, float32 fields) as read-only copies; arrays of the stored dtypes are kept as
+    given.
     """
 
     child: np.ndarray    #: (M,) int32
