@@ -1,5 +1,6 @@
 """No ray walk runs away: the fixed spins of the prism walk, the guards that end any other, and
-a sweep of every gallery scene over many image sizes (issue 12)."""
+a sweep of every gallery scene over many image sizes (issue 12). The sweep is marked
+``sweep`` too: .ci/run's lower-bound job, which tests the dependency versions, skips it."""
 
 import subprocess
 import sys
@@ -121,12 +122,13 @@ def gallery_scenes(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.sweep
 def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
     # Sizes move every pixel's ray across the cells: a walk that spins at one size shows here.
     assert len(gallery_scenes) >= 6
     for path in gallery_scenes:
         scene, options = load_scene(path)
-        for w in range(96, 232, 8):
+        for w in range(96, 328, 8):  # 29 sizes, 256x192 (where fur_ant's walk spun) among them
             h = w * 3 // 4
             img = vtex.render(scene, w, h, **options.get("render", {}))
             e, c = img.aovs["evals"], img.aovs["crossings"]
