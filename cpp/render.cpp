@@ -814,11 +814,9 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
                 J = r.J;
             } else {  // not in the neighbour either (a corner of three cells): whichever cell holds it
                 next = locate_cell(w, X_ray, std::vector<int32_t>{ci}, U, J);
-                if (next < 0) {  // on no cell's side: the walk cannot go on, and says so
-                    w.stuck = true;
-                    ++w.acc.stuck;
-                    return;
-                }
+                // In no cell: the ray left the shell there (past a side near the base or the top,
+                // through an outer face): later boundary hits take it up again, if it comes back.
+                if (next < 0) return;
                 located = true;
             }
         }
