@@ -15,9 +15,9 @@ from pathlib import Path
 
 from . import _limits
 
-# Temporary names are ".<target>.<12 hex>.tmp<suffix>" (files) and ".<target>.<12 hex>.tmpdir"
-# (library folders): hidden beside their target, and recognisable as vtex's own.
-# ".<target>.<pid>-<12 hex>.tmp[suffix]" (names without the writer's pid are of older vtex).
+# Temporary names are ".<target>.<pid>-<12 hex>.tmp<suffix>": hidden beside their target, and
+# recognisable as vtex's own, with the writer's process id (names without one are older vtex's).
+# Library folders end in "dir" (the new folder) or ".old" (the old one, while it is swapped out).
 _TEMP = re.compile(r"^\.(?P<target>.+)\.(?:(?P<pid>\d+)-)?[0-9a-f]{12}\.tmp(?P<kind>dir|\.[A-Za-z0-9]+)?$")
 # A temporary whose writer is no longer running was left by a save that did not finish; for
 # names without a pid, one older than this process (a writer touches its file as it writes).
@@ -120,9 +120,10 @@ def load_npy(path, what: str = "array file"):
 
 
 def remove_stale_temporaries(folder) -> None:
-    """Remove the temporary files and folders of vtex's naming in `folder` that saves killed
-    before this process started left behind; anything else is never touched. Once per folder
-    and process (saving many frames into one folder stays linear)."""
+    """Remove the temporary files and folders of vtex's naming in `folder` that killed saves left
+    behind (their writer no longer runs); anything else is never touched. An old library folder
+    whose name is empty (a save killed between its two renames) is renamed back instead. Once
+    per folder and process (saving many frames into one folder stays linear)."""
     key = os.path.realpath(folder)
     if key in _SWEPT:
         return

@@ -486,7 +486,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
            "total_crossings": int(r["total_crossings"]), "truncated": bool(r["truncated"]),
            "stuck": int(r["stuck"])}
     if rec["truncated"]:
-        warnings.warn(f"the ray made {rec['total_crossings']} crossings; the first {MAX_RECORD} are shown",
+        warnings.warn(f"the ray made more than {MAX_RECORD} crossings; the first {MAX_RECORD} are shown",
                       stacklevel=2)
     if rec["stuck"]:
         warnings.warn(f"{rec['stuck']} walk(s) of this ray got stuck and were ended by the core's guard (the "
