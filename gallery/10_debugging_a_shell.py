@@ -62,7 +62,9 @@ render8 = (np.clip(image.rgba[..., :3], 0, 1) ** (1 / 2.2) * 255).astype(np.uint
 vtex.Image(np.concatenate([np.concatenate([render8, picture], 1) / 255.0,
                            np.ones((240, 960, 1))], -1).astype(np.float32) ** 2.2).save(out / "debug_render.png")
 print(f"folded render: {image.metadata['seconds']} s, {image.aovs['evals'].sum() / image.aovs['crossings'].sum():.2f} "
-      f"evaluations per crossing, at most {image.aovs['evals'].max():.0f} in one pixel")
+      f"evaluations per crossing, at most {image.aovs['evals'].max():.0f} in one pixel; "
+      f"{image.metadata['stuck_pixels']} pixels hold a walk the core's guards ended (the 'stuck' AOV: a folded "
+      "cell's walk may have no way on, and a vtex.StuckRayWarning says where)")
 
 # %%
 # The cells, coloured by the smallest det J over the fold check's lattice: the folded ones are
@@ -110,4 +112,5 @@ render8 = (np.clip(fixed_image.rgba[..., :3], 0, 1) ** (1 / 2.2) * 255).astype(n
 vtex.Image(np.concatenate([np.concatenate([cells_picture, render8], 1) / 255.0, np.ones((240, 640, 1))],
                           -1).astype(np.float32) ** 2.2).save(out / "debug_fixed.png")
 print(f"fixed render: {fixed_image.metadata['seconds']} s, "
-      f"{fixed_image.aovs['evals'].sum() / fixed_image.aovs['crossings'].sum():.2f} evaluations per crossing")
+      f"{fixed_image.aovs['evals'].sum() / fixed_image.aovs['crossings'].sum():.2f} evaluations per crossing, "
+      f"{fixed_image.metadata['stuck_pixels']} stuck pixels")
