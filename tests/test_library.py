@@ -231,6 +231,16 @@ def test_library_load_says_what_a_path_is(tmp_path):
             vtex.TexelLibrary.load(path)
 
 
+def old_and_new(lumpy, sphere32):
+    """Two libraries to save over each other: three texels in common by name, one more in the new."""
+    old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
+    for name in ("a", "b", "c"):
+        old.add(name, lumpy)
+        new.add(name, sphere32)
+    new.add("d", sphere32)
+    return old, new
+
+
 @pytest.mark.parametrize("swap", ["exchange", "two renames"])
 def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_path, monkeypatch, swap):
     """Stopped at every rename or replace, the folder loads as the old library or the new one,
@@ -239,11 +249,7 @@ def test_interrupted_folder_saves_never_mix_old_and_new(lumpy, sphere32, tmp_pat
 
     import vtex.library
 
-    old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
-    for name in ("a", "b", "c"):
-        old.add(name, lumpy)
-        new.add(name, sphere32)
-    new.add("d", sphere32)
+    old, new = old_and_new(lumpy, sphere32)
     folder = tmp_path / "lib"
     real = {"rename": os.rename, "replace": os.replace}
     outcomes = set()
@@ -287,11 +293,7 @@ def test_folder_saves_killed_hard_leave_a_whole_library(lumpy, sphere32, tmp_pat
     import sys
     import time
 
-    old, new = vtex.TexelLibrary(), vtex.TexelLibrary()
-    for name in ("a", "b", "c"):
-        old.add(name, lumpy)
-        new.add(name, sphere32)
-    new.add("d", sphere32)
+    old, new = old_and_new(lumpy, sphere32)
     folder = tmp_path / "lib"
     new.save(tmp_path / "new.vtexlib")
     code = ("import sys, vtex\nlib = vtex.TexelLibrary.load(sys.argv[1])\nprint('ready', flush=True)\n"
