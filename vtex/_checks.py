@@ -71,6 +71,18 @@ def as_vector(value, name: str, dim: int = 3, nonzero: bool = False) -> np.ndarr
     return arr
 
 
+def as_colour(value, name: str, shape: tuple = (3,), high: float = np.inf, why: str = "") -> np.ndarray:
+    """`value` as a finite float64 array of `shape` (a colour, or one per row) with components in
+    ``[0, high]``, or ValueError naming `name` (`why` says why the bound is there)."""
+    c = as_array(value, name, shape)
+    got = c.tolist() if c.size <= 3 else f"values in [{c.min():g}, {c.max():g}]"
+    if np.any(c < 0):
+        raise ValueError(f"{name} must be non-negative, got {got}")
+    if np.any(c > high):
+        raise ValueError(f"{name} must be at most {high:g} per component{why}, got {got}")
+    return c
+
+
 def as_number(value, name: str, low: float | None = None, high: float | None = None,
               low_open: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):

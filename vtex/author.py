@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_number
+from ._checks import as_array, as_colour, as_int, as_number
 from ._io import check_regular_file
 from ._limits import check_memory
 from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
@@ -203,9 +203,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     subsamples = as_int(subsamples, "subsamples", 1, 16)
-    default = as_array(albedo, "albedo", (3,))
-    if np.any(default < 0):
-        raise ValueError(f"albedo must be non-negative, got {default.tolist()}")
+    default = as_colour(albedo, "albedo")
     mesh = load_mesh(mesh)
     if mode == "auto":
         mode = "volume" if mesh.is_watertight else "surface"
@@ -435,10 +433,7 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     if n & (n - 1):
         raise ValueError(f"resolution must be a power of two, got {n}")
     radius = as_number(radius, "radius", low=0, low_open=True)
-    root, tip = as_array(albedo_root, "albedo_root", (3,)), as_array(albedo_tip, "albedo_tip", (3,))
-    for name, colour in (("albedo_root", root), ("albedo_tip", tip)):
-        if np.any(colour < 0):
-            raise ValueError(f"{name} must be non-negative, got {colour.tolist()}")
+    root, tip = as_colour(albedo_root, "albedo_root"), as_colour(albedo_tip, "albedo_tip")
     curves = list(curves)
     if not curves:
         raise ValueError("curves is empty: give at least one polyline")

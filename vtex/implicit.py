@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._checks import as_array, as_number, as_points
+from ._checks import as_array, as_colour, as_number, as_points
 
 __all__ = ["Implicit", "sphere", "box", "rounded_box", "cylinder", "capsule", "cone", "torus", "plane", "union",
            "intersection", "difference", "smooth_union", "translate", "rotate", "scale"]
@@ -44,9 +44,7 @@ class Implicit:
         if callable(albedo):
             self._albedo = albedo
         else:
-            colour = as_array(albedo, "albedo", (3,))
-            if np.any(colour < 0):
-                raise ValueError(f"albedo must be non-negative, got {colour.tolist()}")
+            colour = as_colour(albedo, "albedo")
             self._albedo = lambda p: np.broadcast_to(colour, (len(p), 3))
 
     def __call__(self, points) -> np.ndarray:

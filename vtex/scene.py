@@ -7,8 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import (MIN_EXTENT, as_array, as_direction, as_int, as_number, as_points, as_real, as_vector,
-                      check_coordinates)
+from ._checks import (MIN_EXTENT, as_array, as_colour, as_direction, as_int, as_number, as_points, as_real,
+                      as_vector, check_coordinates)
 from . import _core
 from .deform import Deformation, Prism, folded_cells
 from .texel import Texel
@@ -22,14 +22,8 @@ __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
 MAX_LIGHT = 1e6
 
 
-def _colour(value, name) -> np.ndarray:
-    c = as_vector(value, name)
-    if np.any(c < 0):
-        raise ValueError(f"{name} must be non-negative, got {c.tolist()}")
-    if np.any(c > MAX_LIGHT):
-        raise ValueError(f"{name} must be at most {MAX_LIGHT:g} per component (shading multiplies colours and "
-                         f"intensities), got {c.tolist()}")
-    return c
+def _colour(value, name, shape=(3,)) -> np.ndarray:
+    return as_colour(value, name, shape, high=MAX_LIGHT, why=" (shading multiplies colours and intensities)")
 
 
 def _strength(value, name) -> float:
@@ -175,11 +169,7 @@ class Mesh:
             raise ValueError(f"faces index vertices 0..{len(self.vertices) - 1}, got indices in [{f.min()}, {f.max()}]")
         self.faces = np.ascontiguousarray(f, dtype=np.int64)
         c = as_real(color, "color")
-        self.color = _colour(c, "color") if c.shape == (3,) else as_array(c, "color", (len(f), 3))
-        if np.any(self.color < 0):
-            raise ValueError("color must be non-negative")
-        if np.any(self.color > MAX_LIGHT):
-            raise ValueError(f"color must be at most {MAX_LIGHT:g} per component, got up to {self.color.max():g}")
+        self.color = _colour(c, "color", (3,) if c.shape == (3,) else (len(f), 3))  # one, or one a face
         self.specular = _strength(specular, "specular")
         self.shininess = as_number(shininess, "shininess", low=0)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_number
+from ._checks import as_array, as_colour, as_int, as_number
 from . import _octree
 from .implicit import Implicit
 
@@ -216,9 +216,7 @@ class Texel:
         n = as_int(resolution, "resolution", 1, _MAX_RESOLUTION)
         if n & (n - 1):
             raise ValueError(f"resolution must be a power of two, got {n}")
-        fixed = None if albedo is None else as_array(albedo, "albedo", (3,))
-        if fixed is not None and np.any(fixed < 0):
-            raise ValueError(f"albedo must be non-negative, got {fixed.tolist()}")
+        fixed = None if albedo is None else as_colour(albedo, "albedo")
         h = 1.0 / n
         c = (np.arange(n) + 0.5) * h
         background = np.array([0.8, 0.8, 0.8]) if fixed is None else fixed  # the colour away from the surface
