@@ -113,7 +113,7 @@ def _save_folder(path: Path, members: dict) -> None:
                     if entry.name != _INDEX and not entry.name.endswith(".vtex"):
                         os.rename(entry.path, new / entry.name)
                 if exchange(new, path):  # one step: the path always holds a whole library
-                    new, old = old, new
+                    new, old = old, new  # the old library now lies at new's name: removed below
                 else:  # two renames: a kill between them leaves the old library hidden beside it
                     os.rename(path, old)
                     os.rename(new, path)

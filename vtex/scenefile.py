@@ -43,6 +43,7 @@ from __future__ import annotations
 import re
 import tomllib
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -343,12 +344,18 @@ def load_scene(path):
     return _build(_read(path))
 
 
-class _Checked:
+class _Checked(NamedTuple):
     """A scene file read and checked whole, nothing built yet: what :func:`_build` takes;
     ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built)."""
 
-    def __init__(self, **parts):
-        self.__dict__.update(parts)
+    src: "_Source"
+    camera: dict
+    render_opts: dict
+    lights: list
+    texel_specs: dict
+    shells: list
+    meshes: list
+    options: dict
 
 
 def _read(path) -> _Checked:
@@ -453,9 +460,7 @@ def _build(checked: _Checked):
     import vtex
     from vtex.author import clump, strands, tuft
 
-    c = checked
-    src, camera, render_opts, lights, texel_specs, shells, meshes = (
-        c.src, c.camera, c.render_opts, c.lights, c.texel_specs, c.shells, c.meshes)
+    src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
     def build(where, tname, index, key, make):
         try:
@@ -513,7 +518,7 @@ def _build(checked: _Checked):
     scene = build("scene", "", None, None, lambda: vtex.Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
-    return scene, c.options
+    return scene, options
 
 
 def _check_size(src: _Source, s: dict, i: int) -> None:
@@ -524,13 +529,12 @@ def _check_size(src: _Source, s: dict, i: int) -> None:
 
     stype, o = s["surface"]
     kind = s.get("kind", "trilinear")
-    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism" or \
-            not all(1 <= x <= 1024 for x in s.get("tiling", (1, 1))):  # the build names a bad tiling
+    if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism":
         return
-    (nu, nv), (a, b) = o["cells"], s.get("tiling", (1, 1))
+    (nu, nv), (a, b) = o["cells"], s.get("tiling", (1, 1))  # the tiling is checked whole numbers by now
     try:
         check_grid_memory(nu, nv, "the surface's cells")
-        check_shell_memory(kind, int(nu * a) * int(nv * b), "lower tiling (cells per quad) or the surface's cells")
+        check_shell_memory(kind, nu * a * nv * b, "lower tiling (cells per quad) or the surface's cells")
     except ValueError as exc:
         raise src.error(f"shells[{i}]", str(exc), "shells", i, "tiling" if "tiling" in s else "surface") from None
 
