@@ -503,6 +503,10 @@ struct Walk {
     // The walk's guards: it is stuck when it gave up; its budget counts its own evaluations
     // and crossings, those of the shadow rays it cast being taken out of acc's.
     bool stuck = false;
+    void give_up() {  // a guard ends the walk, and the ray's result counts it
+        stuck = true;
+        ++acc.stuck;
+    }
     int64_t visits = 0, shadow_evals = 0, shadow_crossings = 0;
     bool over_budget(int64_t stepper_evals) const {
         return acc.evals + stepper_evals - shadow_evals >
@@ -530,8 +534,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
     const int64_t max_crossings = int64_t(std::min(6 * std::ldexp(span, std::min(tree.depth, 40)), 1e15)) + 64;
     int stalled = 0;
     auto give_up = [&]() {
-        w.stuck = true;
-        ++w.acc.stuck;
+        w.give_up();
         return st.t;
     };
     Segment seg;
@@ -763,11 +766,7 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
     // A ray visits each cell a few times at most (a curved ray may come back into a cell).
     const size_t max_hops = 4 * s.cells.size() + 16;
     for (size_t hops = 0; ci >= 0; ++hops) {
-        if (hops >= max_hops) {
-            w.stuck = true;
-            ++w.acc.stuck;
-            return;
-        }
+        if (hops >= max_hops) return w.give_up();
         const Cell &cell = s.cells[ci];
         CurvedStepper st{cell.T, w.O, w.D, t};
         st.U = U;
