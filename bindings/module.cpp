@@ -149,7 +149,7 @@ NB_MODULE(_core, m) {
                             Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
                             Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode,
                             int shade_mode, int shade_samples, int shadow_lod, double lod, int spp,
-                            uint32_t seed) {
+                            uint32_t seed, int interpolation) {
             new (s) Scene();
             size_t nc = cell_kind.shape(0), nn = node_child.shape(0), nt = texel_root.shape(0);
             check_rows(nc, cell_params.shape(0), "cell_params");
@@ -160,8 +160,11 @@ NB_MODULE(_core, m) {
             check_rows(nn, node_normal.shape(0), "node_normal");
             check_rows(nn, node_albedo.shape(0), "node_albedo");
             check_rows(nn, node_ellipsoid.shape(0), "node_ellipsoid");
-            if (shade_mode < 0 || shade_mode > 2)
-                throw std::invalid_argument("shade_mode must be 0 (normal), 1 (ellipsoid) or 2 (sggx)");
+            if (shade_mode < 0 || shade_mode > 3)
+                throw std::invalid_argument("shade_mode must be 0 (normal), 1 (ellipsoid), 2 (sggx) or 3 (auto)");
+            if (interpolation != 0 && interpolation != 1)
+                throw std::invalid_argument("interpolation must be 0 (nearest) or 1 (trilinear)");
+            s->interpolation = Interpolation(interpolation);
             if (shade_samples < 2 || shade_samples > kMaxEllipseSamples || shade_samples % 2)
                 throw std::invalid_argument("shade_samples must be even, in [2, " + std::to_string(kMaxEllipseSamples) + "]");
             s->shade = ShadeMode(shade_mode);
@@ -213,10 +216,14 @@ NB_MODULE(_core, m) {
                 s->cells.push_back(c);
             }
             s->node_child.assign(node_child.data(), node_child.data() + nn);
-            s->node_density.assign(node_density.data(), node_density.data() + nn);
-            s->node_normal.assign(node_normal.data(), node_normal.data() + 3 * nn);
-            s->node_albedo.assign(node_albedo.data(), node_albedo.data() + 3 * nn);
-            s->node_ellipsoid.assign(node_ellipsoid.data(), node_ellipsoid.data() + 6 * nn);
+            s->node_record.resize(nn);
+            for (size_t i = 0; i < nn; ++i) {
+                NodeRecord &r = s->node_record[i];
+                r.density = node_density.data()[i];
+                std::copy_n(node_normal.data() + 3 * i, 3, r.normal);
+                std::copy_n(node_albedo.data() + 3 * i, 3, r.albedo);
+                std::copy_n(node_ellipsoid.data() + 6 * i, 6, r.ellipsoid);
+            }
             for (size_t i = 0; i < nt; ++i) {
                 Octree o;
                 o.root = texel_root.data()[i];
@@ -240,7 +247,7 @@ NB_MODULE(_core, m) {
         "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "cell_neighbor"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
         "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "node_ellipsoid"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
         "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a, "shade_mode"_a = 0, "shade_samples"_a = 16, "shadow_lod"_a = -1, "lod"_a = 0.0, "spp"_a = 1,
-        "seed"_a = 0)
+        "seed"_a = 0, "interpolation"_a = 1)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
         .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
 

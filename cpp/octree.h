@@ -7,14 +7,25 @@
 
 namespace vtex {
 
+// What a node holds, in one cache line: a walk reading a voxel's neighbours reads eight nodes at
+// once, and in one record each costs one memory access instead of four.
+struct alignas(64) NodeRecord {
+    float density;
+    float normal[3];  // texel space, may be zero
+    float albedo[3];
+    // the reflectance ellipsoid's P (xx, yy, zz, xy, xz, yz), scaled so that sqrt(w^T P w) is
+    // its projected area along a unit w over its mean projected area
+    float ellipsoid[6];
+};
+
 struct Octree {
     const int32_t *child = nullptr;   // first child, or -1 for a leaf
-    const float *density = nullptr;   // per node
-    const float *normal = nullptr;    // per node, 3 floats (texel space, may be zero)
-    const float *albedo = nullptr;    // per node, 3 floats
-    // per node, 6 floats: the reflectance ellipsoid's P (xx, yy, zz, xy, xz, yz), scaled so that
-    // sqrt(w^T P w) is its projected area along a unit w over its mean projected area
-    const float *ellipsoid = nullptr;
+    const NodeRecord *node = nullptr; // per node: filtered values
+    // per node, for trilinear reconstruction (reconstruct.h: near_masks): which of the 26
+    // neighbours of the node's level hold density, bit dx + 3 dy + 9 dz for the offset
+    // (dx, dy, dz) - 1 (wrapped in u, v); bits 0-26 for the whole neighbour, bits 32-58 for
+    // its finest voxels next to the node
+    const uint64_t *near = nullptr;
     int32_t root = 0;
     int depth = 0;  // levels below the root (set by Scene::finalize)
 };

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "parallel.h"
+#include "reconstruct.h"
 
 namespace vtex {
 
@@ -533,6 +534,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         span *= 1 + std::fabs(q[2]) * std::max(0.0, std::min(q[4], 1.0) - std::max(q[3], 0.0)) / M_PI;
     const int64_t max_crossings = int64_t(std::min(6 * std::ldexp(span, std::min(tree.depth, 40)), 1e15)) + 64;
     int stalled = 0;
+    VoxelMemo &memo = VoxelMemo::of_thread();
+    const uint64_t stamp = memo.new_stamp();  // this visit's entries (the tree is fixed in it)
     auto give_up = [&]() {
         w.give_up();
         return st.t;
@@ -560,6 +563,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         Node node = locate_in(cell.T, tree, st.U, st.Du, max_level);
         int axis = 0;
         int64_t e0 = st.evals;
+        const Vec3 Du0 = st.Du;  // texel-space velocity where the segment starts
         if (!st.next(node, seg, axis)) return give_up();
         ++w.acc.crossings;
         if (w.record && w.record->size() < w.max_record)
@@ -572,48 +576,53 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             stalled = 0;
         }
         double t1 = std::min(seg.t1, tmax);
-        int32_t parent = -1;
+        Node parent{-1, 0, {}, {}};
         if (blend < 1 && node.level == max_level && node.level > 0)
-            parent = locate_in(cell.T, tree, 0.5 * (seg.U0 + seg.U1), st.Du, node.level - 1).index;
-        const double wf = parent >= 0 ? blend : 1, wc = 1 - wf;  // fine and coarse weights
-        auto mix = [&](const float *field, int k, int i) {
-            float v = field[size_t(k) * node.index + i];
-            return parent >= 0 ? wf * v + wc * field[size_t(k) * parent + i] : double(v);
+            parent = locate_in(cell.T, tree, 0.5 * (seg.U0 + seg.U1), st.Du, node.level - 1);
+        const double wf = parent.index >= 0 ? blend : 1, wc = 1 - wf;  // fine and coarse weights
+        auto mix = [&](auto get) {  // a number of the node's record, blended with its parent's
+            const double v = get(tree.node[node.index]);
+            return parent.index >= 0 ? wf * v + wc * get(tree.node[parent.index]) : v;
         };
-        double rho = mix(tree.density, 1, 0);
-        if (rho > 0 && t1 > seg.t0) {
+        // Trilinear reconstruction reads the neighbours too: a node adds nothing only when it and
+        // they are empty (Octree::near).
+        const bool smooth = w.s.interpolation == Interpolation::Trilinear;
+        const int grid = std::min(max_level, tree.depth);  // the level read (reconstruct.h)
+        const bool empty = smooth ? !near_mask(tree, node.index, grid) &&
+                                        (parent.index < 0 || !near_mask(tree, parent.index, grid - 1))
+                                  : !(mix([](const NodeRecord &r) { return r.density; }) > 0);
+        if (!empty && t1 > seg.t0) {
             // Optical depth in texel space: deformation does not change the micro-elements crossed.
             // With ellipsoids, the extinction along the texel-space direction w of the segment
             // is kappa rho sigma(w) / sigma_mean: sqrt(w^T P w) per unit of |w| (anisotropic occlusion).
             double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
             Vec3 dU = seg.U1 - seg.U0;
-            double length = norm(dU);
-            const bool ellipsoid = w.s.shade != ShadeMode::Normal;  // sampled or analytic, the same ellipsoid
-            // Opacity of the segment through one node; between two LOD levels the opacities are
-            // blended (as a mipmap blends filtered values), not the densities under the exp.
-            auto opacity = [&](int32_t k) {
-                double len = ellipsoid ? std::sqrt(std::max(dot(dU, symmetric(tree.ellipsoid + 6 * size_t(k)) * dU), 0.0))
-                                       : length;
-                return 1 - std::exp(-cell.kappa * tree.density[k] * frac * len);
-            };
-            double alpha = wf * opacity(node.index) + (parent >= 0 ? wc * opacity(parent) : 0.0);
-            Mat3 P;
-            if (ellipsoid) {
-                float e[6];
-                for (int i = 0; i < 6; ++i) e[i] = float(mix(tree.ellipsoid, 6, i));
-                P = symmetric(e);
-            }
-            if (w.shading) {
-                Vec3 No{mix(tree.normal, 3, 0), mix(tree.normal, 3, 1), mix(tree.normal, 3, 2)}, d = -w.D;
-                Vec3 albedo{mix(tree.albedo, 3, 0), mix(tree.albedo, 3, 1), mix(tree.albedo, 3, 2)};
-                double tm = 0.5 * (seg.t0 + t1);
+            const Extinction ext = w.s.shade == ShadeMode::Normal ? Extinction::Isotropic
+                                   : w.s.shade == ShadeMode::Auto ? Extinction::Auto : Extinction::Ellipsoid;
+            // Lights and composites one piece of what the segment shows, `weight` its opacity
+            // (within the segment, times its LOD level's weight); `ahead` sums those in front.
+            double ahead = 0;
+            auto shade = [&](const Piece &look, double weight) {
+                if (!(weight > 0)) return;
+                const Vec3 No = look.normal, albedo = look.albedo, d = -w.D;
+                const double tm = seg.t0 + look.s * (seg.t1 - seg.t0);
+                // J^-1 where the piece lies, between the segment's ends (a long segment through a
+                // coarse leaf of a curved cell turns: its start's J would turn the normals wrong).
+                Mat3 Ji;
+                for (int r = 0; r < 3; ++r)
+                    for (int q = 0; q < 3; ++q) Ji.m[r][q] = (1 - look.s) * seg.J_inv.m[r][q] + look.s * st.J_inv.m[r][q];
+                // Auto: the voxel's normal where it has one, else its ellipsoid (fibres have no normal).
+                const ShadeMode model = w.s.shade != ShadeMode::Auto ? w.s.shade
+                                        : dot(No, No) > 1e-12 ? ShadeMode::Normal : ShadeMode::Ellipsoid;
                 Vec3 c;
                 int n_normals = 0;
                 SggxView view;
                 bool analytic = false;
-                if (ellipsoid) {
-                    Mat3 Qs = transpose(seg.J_inv) * P * seg.J_inv;
-                    if (w.s.shade == ShadeMode::Sggx) analytic = sggx_view(Qs, d, view);
+                if (model != ShadeMode::Normal) {
+                    float e[6];
+                    for (int i = 0; i < 6; ++i) e[i] = float(look.ellipsoid[i]);
+                    Mat3 Qs = transpose(Ji) * symmetric(e) * Ji;
+                    if (model == ShadeMode::Sggx) analytic = sggx_view(Qs, d, view);
                     else n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
                 }
                 Vec3 P = w.O + tm * w.D;
@@ -622,7 +631,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     // Curved shadow rays from the voxel, through every shell, at an octree level
                     // shadow_lod coarser than the voxel's; where this segment adds little to the
                     // pixel, the last visibility of the ray is reused.
-                    if (!w.have_vis || w.acc.T * alpha > kShadowWeight) {
+                    if (!w.have_vis || w.acc.T * weight > kShadowWeight) {
                         int level = std::max(0, node.level - w.s.shadow_lod);
                         const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
                         for (size_t k = 0; k < w.s.lights.size(); ++k) {
@@ -634,7 +643,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                             // node would otherwise shadow the surface it belongs to (acne).
                             // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
                             double skip = std::min(std::ldexp(1.0, -level), 0.25) /
-                                          std::max(norm(seg.J_inv * L), 1e-300);
+                                          std::max(norm(Ji * L), 1e-300);
                             // With LOD, the shadow ray also keeps the primary cone's radius at P.
                             w.vis[k] = skip >= dist ? 1.0 : shadow_transmittance(w.s, w.scratch, P + skip * L, L,
                                                                                  dist - skip, w.acc, level,
@@ -650,13 +659,68 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     c = phong(w.s, w.scratch, P, w.normals, n_normals, analytic ? &view : nullptr, d, albedo,
                               cell.specular, cell.shininess, nullptr, vis);
                 } else {
-                    Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(seg.J_inv) * No) : d;
+                    Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(Ji) * No) : d;
                     if (dot(Ns, d) < 0) Ns = -Ns;  // normals are undirected: face the viewer
                     c = phong(w.s, w.scratch, P, &Ns, 1, nullptr, d, albedo, cell.specular, cell.shininess, nullptr,
                               vis);
                 }
-                w.acc.rgb = w.acc.rgb + (w.acc.T * alpha) * c;
-                if (w.acc.T * (1 - alpha) <= 0.5 && w.acc.T > 0.5) w.acc.depth = tm;
+                const double T = w.acc.T * (1 - ahead);  // in front of the piece
+                w.acc.rgb = w.acc.rgb + (w.acc.T * weight) * c;
+                ahead += weight;
+                if (T > 0.5 && w.acc.T * (1 - ahead) <= 0.5) w.acc.depth = tm;
+            };
+            // The segment's opacity, its pieces shaded as they come. Between two LOD levels the
+            // opacities are blended (as a mipmap blends filtered values), not the densities under the exp.
+            double alpha;
+            if (smooth) {
+                // The curved path between the two crossings as the cubic (Hermite) through their
+                // points and velocities, cut into chords that stay within 1/64 of a voxel of it
+                // (the sag of one chord is |Du0 - Du1| dt / 8 for a quadratic path, and k chords
+                // sag k^2 times less): a chord off the path reads the wrong voxels.
+                const double dt = seg.t1 - seg.t0;
+                const double sag = max_abs(st.Du - Du0) * dt / 8, h = std::ldexp(1.0, -grid);
+                const int chords = sag > h / 64 ? int(std::min(256.0, std::ceil(std::sqrt(64 * sag / h)))) : 1;
+                auto path = [&](double s) {  // the Hermite cubic at s in [0, 1]
+                    const double s2 = s * s, s3 = s2 * s;
+                    return (2 * s3 - 3 * s2 + 1) * seg.U0 + (s3 - 2 * s2 + s) * dt * Du0 + (-2 * s3 + 3 * s2) * seg.U1 +
+                           (s3 - s2) * dt * st.Du;
+                };
+                auto opacity = [&](const Node &n, int level, double weight) {
+                    double tau = 0;
+                    for (int k = 0; k < chords; ++k) {
+                        const double a = double(k) / chords, b = double(k + 1) / chords;
+                        if (a >= frac) break;
+                        const Vec3 A = chords == 1 ? seg.U0 : path(a), B = chords == 1 ? seg.U1 : path(b);
+                        const double T_in = std::exp(-cell.kappa * tau);  // through the chords before
+                        auto lit = [&](const Piece &p) {
+                            Piece q = p;
+                            q.s = a + p.s * (b - a);
+                            shade(q, weight * T_in * p.alpha);
+                        };
+                        const double end = std::min(1.0, (frac - a) / (b - a));
+                        tau += w.shading ? integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp, lit)
+                                         : integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp);
+                    }
+                    return weight * (1 - std::exp(-cell.kappa * tau));
+                };
+                alpha = opacity(node, grid, wf);
+                if (parent.index >= 0) alpha += opacity(parent, grid - 1, wc);
+            } else {  // piecewise constant: the node's values throughout
+                const double length = norm(dU);
+                auto opacity = [&](int32_t k) {
+                    return 1 - std::exp(-cell.kappa * frac * voxel_extinction(tree, k, dU, length, ext));
+                };
+                alpha = wf * opacity(node.index) + (parent.index >= 0 ? wc * opacity(parent.index) : 0.0);
+                if (w.shading) {
+                    Piece look;
+                    look.s = 0.5 * frac;
+                    for (int k = 0; k < 3; ++k) {
+                        look.normal[k] = mix([k](const NodeRecord &r) { return r.normal[k]; });
+                        look.albedo[k] = mix([k](const NodeRecord &r) { return r.albedo[k]; });
+                    }
+                    for (int k = 0; k < 6; ++k) look.ellipsoid[k] = mix([k](const NodeRecord &r) { return r.ellipsoid[k]; });
+                    shade(look, alpha);
+                }
             }
             w.acc.T *= 1 - alpha;
             if (w.acc.T < kOpaque) { w.acc.T = 0; return t1; }
@@ -982,10 +1046,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
 void Scene::finalize() {
     for (Octree &o : texels) {
         o.child = node_child.data();
-        o.density = node_density.data();
-        o.normal = node_normal.data();
-        o.albedo = node_albedo.data();
-        o.ellipsoid = node_ellipsoid.data();
+        o.node = node_record.data();
         o.depth = 0;  // by a walk over the nodes, each once: the guards of a walk scale with it
         std::vector<char> seen_node(node_child.size(), 0);
         std::vector<std::pair<int32_t, int>> stack{{o.root, 0}};
@@ -999,6 +1060,12 @@ void Scene::finalize() {
                 for (int k = 0; k < 8; ++k) stack.push_back({o.child[node] + k, level + 1});
         }
     }
+    // Trilinear reconstruction reads the voxels around a node: which of its 26 neighbours hold
+    // density (Octree::near), so that a walk skips the empty ones without reading them.
+    node_near.assign(node_child.size(), ~uint64_t(0));
+    if (interpolation == Interpolation::Trilinear)
+        for (const Octree &o : texels) near_masks(o, node_near);
+    for (Octree &o : texels) o.near = node_near.data();
     pattern = half_disc_pattern(std::max(1, shade_samples / 2));
     boundary_prims.clear();
     cell_boxes.assign(cells.size(), Box{});
@@ -1188,9 +1255,15 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
                 if (found >= 0) {
                     const Cell &c = s.cells[found];
                     const Octree &tree = s.texels[c.texel];
-                    Node node = locate_in(c.T, tree, Ui, Vec3{});
-                    rho = tree.density[node.index];
-                    for (int k = 0; k < 3; ++k) al[k] = tree.albedo[3 * size_t(node.index) + k];
+                    if (s.interpolation == Interpolation::Trilinear) {
+                        Vec3 a;
+                        rho = float(sample_trilinear(tree, Ui, tree.depth, a));
+                        for (int k = 0; k < 3; ++k) al[k] = float(a[k]);
+                    } else {
+                        Node node = locate_in(c.T, tree, Ui, Vec3{});
+                        rho = tree.node[node.index].density;
+                        for (int k = 0; k < 3; ++k) al[k] = tree.node[node.index].albedo[k];
+                    }
                 } else {
                     Ui = Vec3{NAN, NAN, NAN};
                 }

@@ -26,7 +26,12 @@ enum class RayMode : int32_t { Curved = 0, Straight = 1 };
 // isotropic occlusion; or the ellipsoidal model of section 4 (Phong averaged over the visible
 // normals of the deformed ellipsoid) with anisotropic occlusion, its normals sampled
 // (Ellipsoid) or their mean in closed form, read as an SGGX distribution (Sggx).
-enum class ShadeMode : int32_t { Normal = 0, Ellipsoid = 1, Sggx = 2 };
+// Auto: the normal where a voxel has one, the sampled ellipsoid where it has none (fibres).
+enum class ShadeMode : int32_t { Normal = 0, Ellipsoid = 1, Sggx = 2, Auto = 3 };
+
+// How a texel's fields are read between voxel centres: the voxel's own value throughout
+// (Nearest), or trilinearly from the eight centres around (reconstruct.h).
+enum class Interpolation : int32_t { Nearest = 0, Trilinear = 1 };
 
 struct Cell {
     Deformation T;
@@ -78,13 +83,15 @@ struct Crossing {
 struct Scene {
     std::vector<Cell> cells;
     std::vector<int32_t> node_child;
-    std::vector<float> node_density, node_normal, node_albedo, node_ellipsoid;
+    std::vector<NodeRecord> node_record;
+    std::vector<uint64_t> node_near;  // built by finalize() (Octree::near)
     std::vector<Octree> texels;
     std::vector<Light> lights;
     Camera camera;
     Vec3 ambient, background;
     RayMode mode = RayMode::Curved;
     ShadeMode shade = ShadeMode::Normal;
+    Interpolation interpolation = Interpolation::Trilinear;
     int shade_samples = 16;         // visible normals per voxel and ray (Ellipsoid)
     std::vector<double> pattern;    // the half-disc samples, built by finalize()
     // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each

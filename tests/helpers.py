@@ -108,18 +108,24 @@ def closest_approach(O, D, c) -> np.ndarray:
     return np.linalg.norm(O + t[..., None] * D - c, axis=-1)
 
 
-def silhouette_gap(shell: vtex.Shell, camera: vtex.Camera, width: int, height: int, iso: float = 0.5):
+def silhouette_gap(shell: vtex.Shell, camera: vtex.Camera, width: int, height: int, iso: float = 0.5,
+                   interpolation: str = "trilinear"):
     """DESIGN.md invariant 8: the curved-ray silhouette of `shell` against VTK's off-screen
     rendering of its extracted, deformed iso-surface ``density = iso``. Returns ``(ours,
     theirs, gap)``: the two coverage masks and, for every pixel where they differ, its
-    distance in pixels to the explicit silhouette."""
+    distance in pixels to the explicit silhouette.
+
+    An opaque shell's curved-ray silhouette is where any density is: piecewise constant, out to
+    the far side of the last voxel with coverage (a voxel beyond the ``iso = 0.5`` surface);
+    trilinear, out to the next voxel's centre, half a voxel further."""
     import os
 
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     import pyvista as pv
     from scipy import ndimage
 
-    ours = vtex.render(vtex.Scene(camera=camera, shells=[shell]), width, height, threads=2).rgba[..., 3] > 0.5
+    ours = vtex.render(vtex.Scene(camera=camera, shells=[shell]), width, height, threads=2,
+                       interpolation=interpolation).rgba[..., 3] > 0.5
     plotter = pv.Plotter(off_screen=True, window_size=(width, height))
     plotter.add_mesh(pv.wrap(shell.extract_mesh(iso)), color="white", lighting=False)
     plotter.set_background("black")
@@ -138,3 +144,34 @@ def voxel_footprint(corners: np.ndarray, resolution: int, camera: vtex.Camera, h
     edge = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=-1).max()
     near = np.linalg.norm(corners.reshape(-1, 3) - np.array(camera.eye), axis=1).min()
     return edge / resolution / (2 * np.tan(np.radians(camera.fov) / 2) * near) * height
+
+
+def trilinear_density(dens: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The renderer's trilinear reconstruction, independently: a dense (n, n, n) grid read at
+    texel points U (..., 3) by scipy's linear map_coordinates between the voxel centres
+    ((i + 1/2) / n), wrapped in u and v (texel space is periodic) and clamped in w."""
+    from scipy.ndimage import map_coordinates
+
+    n = dens.shape[0]
+    padded = np.pad(np.pad(dens.astype(np.float64), ((1, 1), (1, 1), (0, 0)), mode="wrap"), ((0, 0), (0, 0), (1, 1)),
+                    mode="edge")
+    g = np.asarray(U, np.float64) * n - 0.5
+    g[..., :2] = np.mod(g[..., :2] + 1, n) - 1  # a wrapped index in [-1, n - 1): the pad holds -1
+    g[..., 2] = np.clip(g[..., 2], -1, n)
+    return map_coordinates(padded, np.moveaxis(g + 1, -1, 0), order=1, mode="nearest")
+
+
+def path_optical_depth(T, dens, O, D, kappa, ts, interpolation="nearest") -> float:
+    """kappa times the integral of rho |dU| along the texel-space path U(t) = T^-1(O + t D) at the
+    parameters `ts` (fine: each step is a chord), from T's closed-form inverse; rho read from
+    the dense grid `dens` per voxel (``"nearest"``) or by :func:`trilinear_density`."""
+    Us = T.exact_inverse(O + ts[:, None] * D)
+    mid = 0.5 * (Us[1:] + Us[:-1])
+    inside = np.all((mid > 0) & (mid < 1), axis=1)
+    length = np.linalg.norm(np.diff(Us, axis=0)[inside], axis=1)
+    if interpolation == "nearest":
+        i, j, k = np.floor(mid[inside] * len(dens)).astype(int).T
+        rho = dens[i, j, k]
+    else:
+        rho = trilinear_density(dens, mid[inside])
+    return kappa * float(np.sum(rho * length))

@@ -10,6 +10,7 @@ import pytest
 import vtex
 from vtex import _core, surfaces
 from vtex.render import pack
+from helpers import trilinear_density
 
 pv = pytest.importorskip("pyvista")
 
@@ -27,8 +28,12 @@ def leaf_density(texel, U):
     return d[i[:, 0], i[:, 1], i[:, 2]]
 
 
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
 @pytest.mark.parametrize("kind", ["trilinear", "tricubic", "prism"])
-def test_points_map_back_to_their_texel_voxel(kind, ball, rng):
+def test_points_map_back_to_their_texel_voxel(kind, interpolation, ball, rng):
+    """Scene points taken back to the texel: the cell and U they came from, and the density
+    there: the voxel's (nearest) or trilinear between the voxel centres, wrapped in u, v
+    (helpers.trilinear_density, scipy)."""
     if kind == "prism":
         import trimesh
         shell = vtex.Shell.from_surface(trimesh.creation.icosphere(2, 1.0), 0.2, ball, tiling=3)
@@ -47,10 +52,15 @@ def test_points_map_back_to_their_texel_voxel(kind, ball, rng):
     n = len(X)
     density, albedo, cell, Uo = np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32), \
         np.empty((n, 3))
-    _core.sample_points(pack(vtex.Scene(shells=[shell])), X, 2, density, albedo, cell, Uo)
+    _core.sample_points(pack(vtex.Scene(shells=[shell]), interpolation=interpolation), X, 2, density, albedo, cell, Uo)
     np.testing.assert_array_equal(cell, cells)  # cells do not overlap: the one it came from
     np.testing.assert_allclose(Uo, U, atol=1e-8)
-    np.testing.assert_allclose(density, leaf_density(ball, U), atol=1e-6)
+    if interpolation == "nearest":
+        np.testing.assert_allclose(density, leaf_density(ball, U), atol=1e-6)
+    else:
+        expected = trilinear_density(ball.level(ball.levels)["density"], U)
+        np.testing.assert_allclose(density, expected, atol=1e-5)
+        assert np.ptp(density) > 0.5 and np.mean((expected > 0) & (expected < 1)) > 0.05  # both inside and between
 
 
 def test_the_baked_mass_is_the_integral_of_density_times_det_j(ball, rng):

@@ -177,24 +177,26 @@ def test_bad_surface_arguments_are_refused(ball):
         surfaces.torus(1.0, 1.5)
 
 
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
 @pytest.mark.parametrize("kind", ["trilinear", "tricubic"])
-def test_silhouette_matches_the_explicit_route(kind):
+def test_silhouette_matches_the_explicit_route(kind, interpolation):
     """DESIGN.md invariant 8 (tests/helpers.silhouette_gap). Metric: the largest distance from
     a pixel where the two masks differ to the explicit silhouette, against one voxel's
-    footprint on screen (plus a pixel of quantisation)."""
+    footprint on screen (trilinear: one and a half, see silhouette_gap) plus a pixel of
+    quantisation."""
     pytest.importorskip("pyvista")
     n = 16
     ball = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.35), n)
     shell = vtex.Shell.from_surface(surfaces.torus(1.0, 0.35, cells=(12, 6)), 0.3, ball, kind=kind, kappa=3000,
                                     rotations=False)
     cam = vtex.Camera(eye=(0, -3.5, 2.5), target=(0, 0, 0), fov=35)
-    ours, theirs, gap = silhouette_gap(shell, cam, 256, 192)
+    ours, theirs, gap = silhouette_gap(shell, cam, 256, 192, interpolation=interpolation)
     # the cell's 12 edges: the 4 cycles of corners along u, v and w
     U = np.array([[a, b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], float)
     X = np.array([T.forward(U) for T in shell.deformations])
     corners = np.concatenate([X[:, [0, 1, 3, 2]], X[:, [4, 5, 7, 6]], X[:, [0, 1, 5, 4]], X[:, [2, 3, 7, 6]]])
-    footprint = voxel_footprint(corners, n, cam, 192)
-    assert 0.3 < ours.mean() < 0.5
+    footprint = voxel_footprint(corners, n, cam, 192) * (1.5 if interpolation == "trilinear" else 1.0)
+    assert 0.3 < ours.mean() < 0.55
     print(f"{kind}: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from "
           f"the explicit silhouette; voxel footprint {footprint:.2f} px")
     assert gap.max() <= footprint + 1.0, (gap.max(), footprint)

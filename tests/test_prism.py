@@ -71,33 +71,51 @@ def square(size, h, uv_scale=1.0, shift=(0, 0)):
     return cells, nb
 
 
-def render(shells, eye=(0.9, -1.6, 1.6), target=(0.5, 0.5, 0.1), size=(80, 64)):
+def render(shells, eye=(0.9, -1.6, 1.6), target=(0.5, 0.5, 0.1), size=(80, 64), interpolation="trilinear"):
     scene = vtex.Scene(camera=vtex.Camera(eye=eye, target=target, fov=40), shells=shells,
                        lights=[vtex.DirectionalLight(direction=(0.3, -0.5, 1.0))])
-    return vtex.render(scene, *size, threads=2).rgba
+    return vtex.render(scene, *size, threads=2, interpolation=interpolation).rgba
 
 
-def test_two_prisms_over_a_square_render_as_the_box_cell(ball):
+def assert_same_picture(got, ref, interpolation):
+    """Piecewise constant, the two walks give the same picture to round-off. Trilinear, each
+    piece of a step is lit at its middle, so a walk cut elsewhere (at the diagonal) integrates
+    the colour along the ray with other points: alpha stays exact, colour differs by that
+    quadrature's error (measured: below 1e-4 on average and 0.01 at the worst pixel, where a
+    highlight of the 16^3 ball falls)."""
+    if interpolation == "nearest":
+        np.testing.assert_allclose(got, ref, atol=2e-5)
+        return
+    np.testing.assert_allclose(got[..., 3], ref[..., 3], atol=2e-5)
+    d = np.abs(got - ref)
+    assert d.mean() < 1e-4 and d.max() < 0.02, (d.mean(), d.max())
+
+
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_two_prisms_over_a_square_render_as_the_box_cell(interpolation, ball):
     """Prisms with UVs = xy over a square are the affine map of the box: the same picture as
     one trilinear cell, whether the diagonal is crossed through adjacency or a UV seam."""
     box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 0.4])], ball, kappa=80)
-    ref = render([box])
+    ref = render([box], interpolation=interpolation)
     assert ref[..., 3].mean() > 0.05
     for shift in [(0, 0), (3, -2)]:
         cells, nb = square(1.0, 0.4, shift=shift)
         prisms = vtex.Shell(cells, ball, kappa=80, neighbors=nb)
-        np.testing.assert_allclose(render([prisms]), ref, atol=2e-5)
+        assert_same_picture(render([prisms], interpolation=interpolation), ref, interpolation)
         apart = vtex.Shell(cells, ball, kappa=80)  # no adjacency: every side intersected
-        np.testing.assert_allclose(render([apart]), ref, atol=2e-5)
+        assert_same_picture(render([apart], interpolation=interpolation), ref, interpolation)
 
 
-def test_the_texel_repeats_across_a_prism(ball):
-    """UVs spanning [0, 2]^2: each prism shows parts of four tiles, like four box cells."""
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_the_texel_repeats_across_a_prism(interpolation, ball):
+    """UVs spanning [0, 2]^2: each prism shows parts of four tiles, like four box cells (the
+    texel is read periodically in u, v by both, so the trilinear reads across the tiles agree)."""
     boxes = [vtex.deform.Trilinear.box([i, j, 0], [1, 1, 0.4]) for i in (0, 1) for j in (0, 1)]
-    ref = render([vtex.Shell(boxes, ball, kappa=80)], eye=(1.5, -2.5, 2.8), target=(1, 1, 0.1))
+    view = dict(eye=(1.5, -2.5, 2.8), target=(1, 1, 0.1), interpolation=interpolation)
+    ref = render([vtex.Shell(boxes, ball, kappa=80)], **view)
     cells, nb = square(2.0, 0.4)
-    got = render([vtex.Shell(cells, ball, kappa=80, neighbors=nb)], eye=(1.5, -2.5, 2.8), target=(1, 1, 0.1))
-    np.testing.assert_allclose(got, ref, atol=2e-5)
+    got = render([vtex.Shell(cells, ball, kappa=80, neighbors=nb)], **view)
+    assert_same_picture(got, ref, interpolation)
 
 
 def radial_sphere(subdivisions=3):
@@ -195,7 +213,8 @@ def test_meshes_without_uvs_get_a_box_projection_that_keeps_det_j_positive(ball)
     assert len(shell.deformations) == tm.cells and all(T.min_det(3)[0] > 0 for T in shell.deformations)
 
 
-def test_prism_silhouette_matches_the_explicit_route():
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_prism_silhouette_matches_the_explicit_route(interpolation):
     """DESIGN.md invariant 8 for prisms (tests/helpers.silhouette_gap): a torus mesh without
     UVs (box projection, the texel tiled and cut by the triangles). Metric as for the
     hexahedral shells: the largest distance from a differing pixel to the explicit
@@ -209,11 +228,11 @@ def test_prism_silhouette_matches_the_explicit_route():
     torus = trimesh.creation.torus(1.0, 0.35, major_sections=24, minor_sections=12)
     shell = vtex.Shell.from_surface(torus, 0.3, ball, tiling=8, kappa=3000)
     cam = vtex.Camera(eye=(0, -3.5, 2.5), target=(0, 0, 0), fov=35)
-    ours, theirs, gap = silhouette_gap(shell, cam, 256, 192)
+    ours, theirs, gap = silhouette_gap(shell, cam, 256, 192, interpolation=interpolation)
     J = np.concatenate([T.jacobian([T.centre]) for T in shell.deformations])
     voxel = np.linalg.svd(J, compute_uv=False).max() / n
     near = min(np.linalg.norm(T.vertices - cam.eye, axis=1).min() for T in shell.deformations)
-    footprint = voxel / (2 * np.tan(np.radians(cam.fov) / 2) * near) * 192
+    footprint = voxel / (2 * np.tan(np.radians(cam.fov) / 2) * near) * 192 * (1.5 if interpolation == "trilinear" else 1)
     assert 0.4 < ours.mean() < 0.6
     print(f"prism: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from the "
           f"explicit silhouette; voxel footprint {footprint:.2f} px")

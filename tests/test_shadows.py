@@ -96,8 +96,10 @@ def test_a_shell_shadows_the_voxels_of_another(ball):
     shaded_lod = vtex.render(vtex.Scene(camera=cam, shells=[lower, upper], **dark), 48, 32, volume_shadows=True,
                              lod=4.0)
     seen_lod = (base_lod.aovs["alpha"] > 0.5) & (base_lod.rgba[..., :3].sum(-1) > 1e-3)
+    # (to the same bias: read trilinearly, the ball's coarse levels reach a little further up
+    # the shadow rays, 1e-5 of tau)
     np.testing.assert_allclose(shaded_lod.rgba[..., :3][seen_lod].sum(1) / base_lod.rgba[..., :3][seen_lod].sum(1),
-                               np.exp(-kappa_up), rtol=1e-5)
+                               np.exp(-kappa_up), rtol=3e-5)
     # without volume shadows the voxels are lit as before
     off = vtex.render(vtex.Scene(camera=cam, shells=[lower, upper], **dark), 48, 32)
     alone = vtex.render(vtex.Scene(camera=cam, shells=[lower], **dark), 48, 32)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import vtex
-from helpers import SPHERE_CENTER, SPHERE_RADIUS
+from helpers import SPHERE_CENTER, SPHERE_RADIUS, path_optical_depth
 from vtex import _core, deform
 from vtex.render import pack
 
@@ -134,26 +134,25 @@ def test_beer_lambert_in_texel_units(mode, rng):
         assert trace(core, P - 10 * d, d)[-1] == pytest.approx(np.exp(-0.8 * 0.5 * L), rel=1e-9)
 
 
-def test_optical_depth_follows_the_curved_texel_path(rng):
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_optical_depth_follows_the_curved_texel_path(interpolation, rng):
     """Twisted cell, density varying per voxel: -log(transmittance) = kappa * integral of
     rho(U(t)) |dU/dt| dt along the curved texel-space path U(t) = T^-1(O + t D), computed
-    from Barr's closed-form inverse sampled every 1/2000 voxel. The walker sums kappa rho |dU|
-    over chords between crossings; inside a 1/16 voxel the chord and the arc differ by a
-    relative (curvature x length)^2 / 24 < 1e-4, so we allow 1e-3."""
+    from Barr's closed-form inverse sampled every 1/2000 voxel, rho per voxel or trilinear
+    between the voxel centres (helpers.trilinear_density, scipy). The walker integrates along
+    chords between crossings (trilinear: exactly, by Simpson on each piece between the centres'
+    planes; the chords follow the path's cubic through the crossings); inside a 1/16 voxel the
+    chord and the arc differ by a relative (curvature x length)^2 / 24 < 1e-4, so we allow 1e-3."""
     d = np.random.default_rng(11).uniform(0.2, 1.0, (16, 16, 16))
     texel = vtex.Texel.from_grid(d, tolerance=0.0)
     T = deform.Twist(1.2, center=(0.5, 0.5))
     kappa = 0.3
-    core = core_scene(T, texel, kappa=kappa)
+    core = pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, texel, kappa=kappa)]), interpolation=interpolation)
     O, D = rays_through_cell(T, rng, 20)
     for o, dd in zip(O, D):
         t, *_, transmittance = trace(core, o, dd)
         ts = np.arange(t[0] - 2.0, t[-1] + 2.0, 1 / 16 / 2000)
-        Us = T.exact_inverse(o + ts[:, None] * dd)
-        mid = 0.5 * (Us[1:] + Us[:-1])
-        inside = np.all((mid > 0) & (mid < 1), axis=1)
-        i, j, k = np.floor(mid[inside] * 16).astype(int).T
-        tau = kappa * np.sum(d[i, j, k] * np.linalg.norm(np.diff(Us, axis=0)[inside], axis=1))
+        tau = path_optical_depth(T, d, o, dd, kappa, ts, interpolation)
         assert -np.log(transmittance) == pytest.approx(tau, rel=1e-3)
 
 
@@ -249,18 +248,9 @@ def random_density_texel():
     return dens, vtex.Texel.from_grid(dens, tolerance=0.0)
 
 
-def _oracle_tau(T, dens, O, D, kappa, t_end=12.0, dt=1e-5):
-    """Optical depth along the ray in texel units, from the closed-form inverse sampled densely."""
-    ts = np.arange(0, t_end, dt)
-    Uo = T.exact_inverse(O + ts[:, None] * D)
-    mid = 0.5 * (Uo[1:] + Uo[:-1])
-    inside = np.all((mid > 0) & (mid < 1), axis=1)
-    i, j, k = np.floor(mid[inside] * len(dens)).astype(int).T
-    return kappa * np.sum(dens[i, j, k] * np.linalg.norm(np.diff(Uo, axis=0)[inside], axis=1))
-
-
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
 @pytest.mark.parametrize("name", sorted(WALK_CELLS))
-def test_semi_transparent_walks_reach_the_cell_boundary(name, random_density_texel, rng):
+def test_semi_transparent_walks_reach_the_cell_boundary(name, interpolation, random_density_texel, rng):
     """Regression: the walker used to give up inside the cell (a kink of the bend's Jacobian,
     a path tangent to a slice), silently dropping the rest of the cell's optical depth. Every
     walk of a transparent ray must end on the boundary of the unit cube, and its optical depth
@@ -268,7 +258,7 @@ def test_semi_transparent_walks_reach_the_cell_boundary(name, random_density_tex
     dens, tex = random_density_texel
     T = WALK_CELLS[name]
     kappa = 0.3
-    core = pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, tex, kappa=kappa)]))
+    core = pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, tex, kappa=kappa)]), interpolation=interpolation)
     centre = T.forward([[0.5, 0.5, 0.5]])[0]
     stuck, rays = [], []
     for _ in range(300):
@@ -286,4 +276,5 @@ def test_semi_transparent_walks_reach_the_cell_boundary(name, random_density_tex
     assert len(rays) > 100
     assert not stuck, f"{len(stuck)} of {len(rays)} walks ended inside the cell, e.g. {stuck[0]}"
     for O, D, transmittance in rays[:8]:
-        assert -np.log(transmittance) == pytest.approx(_oracle_tau(T, dens, O, D, kappa), rel=2e-3, abs=1e-4)
+        tau = path_optical_depth(T, dens, O, D, kappa, np.arange(0, 12.0, 1e-5), interpolation)
+        assert -np.log(transmittance) == pytest.approx(tau, rel=2e-3, abs=1e-4)

@@ -24,7 +24,8 @@ class StuckRayWarning(RuntimeWarning):
     """Some ray walks of a render got stuck and were ended by the core's guards (see ``render``)."""
 
 
-SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2}
+SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2, "auto": 3}
+INTERPOLATIONS = {"nearest": 0, "trilinear": 1}
 
 
 def check_size(width, height) -> tuple[int, int]:
@@ -49,9 +50,9 @@ def _transmittance_density(tex, kappa: float) -> np.ndarray:
     return cache[kappa]
 
 
-def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: int = 16,
+def pack(scene: Scene, mode: str = "curved", shading: str = "auto", samples: int = 16,
          mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1, lod: float = 0.0, spp: int = 1,
-         seed: int = 0) -> "_core.Scene":
+         seed: int = 0, interpolation: str = "trilinear") -> "_core.Scene":
     """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
     :func:`render`)."""
     from . import shading as _shading
@@ -62,6 +63,8 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
     if shading not in SHADINGS:
         raise ValueError(f"shading must be one of {sorted(SHADINGS)}, got {shading!r}")
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {sorted(INTERPOLATIONS)}, got {interpolation!r}")
     samples = as_int(samples, "samples", 2, 256)
     if samples % 2:
         raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
@@ -133,13 +136,14 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "normal", samples: i
         camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
         shading=np.array([*scene.ambient, *scene.background], np.float64),
         mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples,
-        shadow_lod=shadow_lod if volume_shadows else -1, lod=lod, spp=spp, seed=seed)
+        shadow_lod=shadow_lod if volume_shadows else -1, lod=lod, spp=spp, seed=seed,
+        interpolation=INTERPOLATIONS[interpolation])
 
 
-def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "normal",
+def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "auto",
            samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1,
-           lod: float = 0.0, spp: int = 1, seed: int = 0, threads: int | None = None,
-           progress: bool = False) -> Image:
+           lod: float = 0.0, spp: int = 1, seed: int = 0, interpolation: str = "trilinear",
+           threads: int | None = None, progress: bool = False) -> Image:
     """Render a scene.
 
     Parameters
@@ -151,8 +155,10 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         ``"curved"`` walks rays through each cell's texel space with Newton crossings (the
         paper's method); ``"straight"`` is the reference path for affine cells only: the same
         octree walk with exact linear crossings and no Newton.
-    shading : {"normal", "ellipsoid", "sggx"}
-        ``"normal"``: Phong with each voxel's normal carried by ``J^-T`` (the paper's section 3),
+    shading : {"auto", "normal", "ellipsoid", "sggx"}
+        ``"auto"`` (the default): ``"normal"`` for the voxels that have a normal (surfaces) and
+        ``"ellipsoid"`` for those that have none (fibres, such as :func:`vtex.author.strands`
+        makes), their extinction included. ``"normal"``: Phong with each voxel's normal carried by ``J^-T`` (the paper's section 3),
         isotropic occlusion. ``"ellipsoid"``: the paper's section 4 (see :mod:`vtex.shading`):
         Phong averaged over the visible normals of each voxel's reflectance ellipsoid carried
         into the scene by ``J``, and extinction proportional to the ellipsoid's apparent area
@@ -186,6 +192,13 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         of the pixel, the sample and `seed` (the same image whatever the thread count).
     seed : int
         Seed of that jitter.
+    interpolation : {"trilinear", "nearest"}
+        How the texel is read between voxel centres. ``"trilinear"`` (the default): density,
+        normal, albedo and ellipsoid trilinearly from the eight centres around each point (the
+        colours weighted by density), as VTK and Mitsuba read grids, with the optical depth of
+        each step integrated exactly along its chord; no voxel facets however close the camera
+        comes. ``"nearest"``: each voxel's values throughout it (piecewise constant; facets
+        show once a voxel covers more than a pixel).
     threads : int, optional
         Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
     progress : bool
@@ -213,7 +226,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     """
     width, height = check_size(width, height)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
-    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed)
+    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed, interpolation)
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, _core.AOVS), np.float32)
     start = time.perf_counter()
@@ -235,5 +248,5 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
                       "one of them shows where its walk stopped. Folded cells (folds='ignore') are a known cause; "
                       "otherwise, please report the scene.", StuckRayWarning,
                       stacklevel=2)
-    return Image(rgba, aovs, {"mode": mode, "shading": shading, "seconds": f"{seconds:.3f}", "threads": threads,
+    return Image(rgba, aovs, {"mode": mode, "shading": shading, "interpolation": interpolation, "seconds": f"{seconds:.3f}", "threads": threads,
                               "stuck_pixels": stuck})
