@@ -163,9 +163,14 @@ def trilinear_density(dens: np.ndarray, U: np.ndarray) -> np.ndarray:
 
 def path_optical_depth(T, dens, O, D, kappa, ts, interpolation="nearest") -> float:
     """kappa times the integral of rho |dU| along the texel-space path U(t) = T^-1(O + t D) at the
-    parameters `ts` (fine: each step is a chord), from T's closed-form inverse; rho read from
-    the dense grid `dens` per voxel (``"nearest"``) or by :func:`trilinear_density`."""
-    Us = T.exact_inverse(O + ts[:, None] * D)
+    parameters `ts` (fine: each step is a chord), from T's closed-form inverse (Newton's for the
+    kinds without one); rho read from the dense grid `dens` per voxel (``"nearest"``) or by
+    :func:`trilinear_density`."""
+    X = O + ts[:, None] * D
+    try:
+        Us = T.exact_inverse(X)
+    except NotImplementedError:
+        Us = T.inverse(X).U
     mid = 0.5 * (Us[1:] + Us[:-1])
     inside = np.all((mid > 0) & (mid < 1), axis=1)
     length = np.linalg.norm(np.diff(Us, axis=0)[inside], axis=1)
