@@ -523,12 +523,14 @@ class Shell:
         pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
         return lo - pad, hi + pad
 
-    def bake(self, resolution: int = 128, path=None, threads: int | None = None):
+    def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
         """The explicit route's other half: the deformed shell resampled on a scene-space grid.
 
-        Every grid point takes the density and albedo of the texel voxel it falls in (its
-        cell found through the core's cell BVH, its texel coordinates by Newton's ``invT``),
-        at the texel's finest level; points outside the shell get density 0 and cell -1.
+        Every grid point takes the density and albedo the renderer reads at its texel point
+        (its cell found through the core's cell BVH, its texel coordinates by Newton's
+        ``invT``), at the texel's finest level: trilinear between the voxel centres (the
+        albedo weighted by density), or the voxel's own with ``interpolation="nearest"``;
+        points outside the shell get density 0 and cell -1.
 
         Parameters
         ----------
@@ -538,6 +540,8 @@ class Shell:
             Also write the grid there (``.vti``, VTK's image format).
         threads : int, optional
             Worker threads (default: all cores).
+        interpolation : {"trilinear", "nearest"}
+            How the texel is read between voxel centres, as :func:`vtex.render` reads it.
 
         Returns
         -------
@@ -555,12 +559,14 @@ class Shell:
         """
         import os
 
-        from .render import pack
+        from .render import INTERPOLATIONS, pack
 
         try:
             import pyvista as pv
         except ImportError as exc:
             raise ImportError("Shell.bake needs pyvista: pip install 'vtex[viz]'") from exc
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation must be one of {sorted(INTERPOLATIONS)}, got {interpolation!r}")
         n = as_int(resolution, "resolution", 2, 2048)
         threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
         if path is not None:
@@ -585,7 +591,8 @@ class Shell:
         albedo = np.empty((len(P), 3), np.float32)
         cell = np.empty(len(P), np.int32)
         U = np.empty((len(P), 3))
-        _core.sample_points(pack(Scene(shells=[self])), P, threads, density, albedo, cell, U)
+        _core.sample_points(pack(Scene(shells=[self]), interpolation=interpolation), P, threads, density, albedo, cell,
+                            U)
         grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
         grid.point_data["density"] = density
         grid.point_data["albedo"] = albedo
