@@ -149,7 +149,7 @@ NB_MODULE(_core, m) {
                             Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
                             Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode,
                             int shade_mode, int shade_samples, int shadow_lod, double lod, int spp,
-                            uint32_t seed, int interpolation) {
+                            uint32_t seed, int interpolation, double refine) {
             new (s) Scene();
             size_t nc = cell_kind.shape(0), nn = node_child.shape(0), nt = texel_root.shape(0);
             check_rows(nc, cell_params.shape(0), "cell_params");
@@ -176,6 +176,8 @@ NB_MODULE(_core, m) {
             if (spp < 1 || spp > 1024 || k * k != spp) throw std::invalid_argument("spp must be a square in [1, 1024]");
             s->lod = lod;
             s->spp = spp;
+            if (!(refine >= 0) || !std::isfinite(refine)) throw std::invalid_argument("refine must be finite and >= 0");
+            s->refine = refine;
             s->seed = seed;
             if (lights.shape(0) > size_t(kMaxLights))
                 throw std::invalid_argument("at most " + std::to_string(kMaxLights) + " lights");
@@ -247,7 +249,7 @@ NB_MODULE(_core, m) {
         "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "cell_neighbor"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
         "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "node_ellipsoid"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
         "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a, "shade_mode"_a = 0, "shade_samples"_a = 16, "shadow_lod"_a = -1, "lod"_a = 0.0, "spp"_a = 1,
-        "seed"_a = 0, "interpolation"_a = 1)
+        "seed"_a = 0, "interpolation"_a = 1, "refine"_a = 0.0)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
         .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
 

@@ -1293,56 +1293,108 @@ inline double jitter(uint32_t x, uint32_t y, uint32_t k, uint32_t seed, uint32_t
     return (h >> 8) * (1.0 / 16777216.0);
 }
 
-void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
-    constexpr int kTile = 16;
-    int tiles_x = (width + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
-    int n_tiles = tiles_x * tiles_y;
-    std::atomic<int> next{0};
+namespace {
+
+// What a pixel's samples add up to.
+struct PixelSum {
+    Vec3 rgb;
+    double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1, stuck = 0;
+    int samples = 0;
+
+    void write(size_t p, float *rgba, float *aov) const {
+        const double inv = 1.0 / samples;
+        rgba[4 * p + 0] = float(inv * rgb.x);
+        rgba[4 * p + 1] = float(inv * rgb.y);
+        rgba[4 * p + 2] = float(inv * rgb.z);
+        rgba[4 * p + 3] = float(inv * alpha);
+        float *out = aov + kAovs * p;
+        out[0] = float(depth);
+        out[1] = float(evals);
+        out[2] = float(crossings);
+        out[3] = float(first);
+        out[4] = float(stuck);
+    }
+};
+
+// Traces pixel (x, y) with k x k samples: the pixel's centre when k = 1, else stratified and
+// jittered by a hash of the pixel, the sample and the seed. Row 0 is the top. Each ray's cone
+// is half a sample wide (lod times half a pixel over k, per unit of distance).
+PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k,
+                     std::vector<BoundaryHit> &scratch) {
     const Camera &cam = s.camera;
-    double aspect = double(width) / height;
-    int k = std::max(1, int(std::lround(std::sqrt(double(s.spp)))));  // k x k strata
-    // Half a pixel per unit of distance, shrunk with the strata: the cone of one sample.
-    double cone = s.lod * cam.tan_half_fov / height / k;
-    auto worker = [&]() {
-        std::vector<BoundaryHit> scratch;
-        for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
-            int tx = tile % tiles_x, ty = tile / tiles_x;
-            for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
-                for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) {
-                    Vec3 sum;
-                    double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1, stuck = 0;
-                    for (int j = 0; j < k; ++j)
-                        for (int i = 0; i < k; ++i) {
-                            // Pixel centres at 1 spp; stratified jitter otherwise. Row 0 is the top.
-                            double ox = k == 1 ? 0.5 : (i + jitter(x, y, j * k + i, s.seed, 0)) / k;
-                            double oy = k == 1 ? 0.5 : (j + jitter(x, y, j * k + i, s.seed, 1)) / k;
-                            double sx = (2 * (x + ox) / width - 1) * cam.tan_half_fov * aspect;
-                            double sy = (1 - 2 * (y + oy) / height) * cam.tan_half_fov;
-                            Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
-                            Accum a = trace(s, cam.eye, D, scratch, nullptr, cone);
-                            sum = sum + a.rgb + a.T * s.background;
-                            alpha += 1 - a.T;
-                            evals += a.evals;
-                            crossings += a.crossings;
-                            stuck += a.stuck;
-                            if (i == 0 && j == 0) { depth = a.depth; first = a.first_cell; }
-                        }
-                    double inv = 1.0 / (k * k);
-                    size_t p = size_t(y) * width + x;
-                    rgba[4 * p + 0] = float(inv * sum.x);
-                    rgba[4 * p + 1] = float(inv * sum.y);
-                    rgba[4 * p + 2] = float(inv * sum.z);
-                    rgba[4 * p + 3] = float(inv * alpha);
-                    float *out = aov + kAovs * p;
-                    out[0] = float(depth);
-                    out[1] = float(evals);
-                    out[2] = float(crossings);
-                    out[3] = float(first);
-                    out[4] = float(stuck);
-                }
+    const double aspect = double(width) / height, cone = s.lod * cam.tan_half_fov / height / k;
+    PixelSum sum;
+    for (int j = 0; j < k; ++j)
+        for (int i = 0; i < k; ++i) {
+            double ox = k == 1 ? 0.5 : (i + jitter(x, y, j * k + i, s.seed, 0)) / k;
+            double oy = k == 1 ? 0.5 : (j + jitter(x, y, j * k + i, s.seed, 1)) / k;
+            double sx = (2 * (x + ox) / width - 1) * cam.tan_half_fov * aspect;
+            double sy = (1 - 2 * (y + oy) / height) * cam.tan_half_fov;
+            Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
+            Accum a = trace(s, cam.eye, D, scratch, nullptr, cone);
+            sum.rgb = sum.rgb + a.rgb + a.T * s.background;
+            sum.alpha += 1 - a.T;
+            sum.evals += a.evals;
+            sum.crossings += a.crossings;
+            sum.stuck += a.stuck;
+            if (i == 0 && j == 0) { sum.depth = a.depth; sum.first = a.first_cell; }
         }
+    sum.samples = k * k;
+    return sum;
+}
+
+// Runs pixel(x, y) over rows [y0, y1) of a width-wide image on `threads` workers, 16 x 16 tiles.
+template <class F> void over_tiles(int width, int y0, int y1, int threads, F &&pixel) {
+    constexpr int kTile = 16;
+    const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
+    std::atomic<int> next{0};
+    run_workers(threads, (long long)tiles_x * tiles_y, [&]() {
+        std::vector<BoundaryHit> scratch;
+        for (int tile; (tile = next.fetch_add(1)) < tiles_x * tiles_y;) {
+            const int tx = tile % tiles_x, ty = tile / tiles_x;
+            for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
+                for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) pixel(x, y, scratch);
+        }
+    });
+}
+
+}  // namespace
+
+void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
+    const int k = std::max(1, int(std::lround(std::sqrt(double(s.spp)))));  // k x k strata
+    if (s.refine <= 0 || k == 1) {  // every pixel gets its k x k samples
+        over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+            trace_pixel(s, width, height, x, y, k, scratch).write(size_t(y) * width + x, rgba, aov);
+        });
+        return;
+    }
+    // Adaptive: one sample at each pixel's centre, over the rows and one more above and below
+    // (so that a band of rows decides as the whole image does); then k x k samples where a
+    // pixel differs from one of its four neighbours by more than `refine` in a channel.
+    const int ya = std::max(0, y0 - 1), yb = std::min(height, y1 + 1);
+    std::vector<PixelSum> first(size_t(yb - ya) * width);
+    over_tiles(width, ya, yb, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+        first[size_t(y - ya) * width + x] = trace_pixel(s, width, height, x, y, 1, scratch);
+    });
+    auto differs = [&](const PixelSum &a, int x, int y) {
+        if (x < 0 || x >= width || y < ya || y >= yb) return false;
+        const PixelSum &b = first[size_t(y - ya) * width + x];
+        return std::fabs(a.rgb.x - b.rgb.x) > s.refine || std::fabs(a.rgb.y - b.rgb.y) > s.refine ||
+               std::fabs(a.rgb.z - b.rgb.z) > s.refine || std::fabs(a.alpha - b.alpha) > s.refine;
     };
-    run_workers(threads, n_tiles, worker);
+    over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+        const PixelSum &c = first[size_t(y - ya) * width + x];
+        PixelSum out = c;
+        if (differs(c, x - 1, y) || differs(c, x + 1, y) || differs(c, x, y - 1) || differs(c, x, y + 1)) {
+            out = trace_pixel(s, width, height, x, y, k, scratch);
+            out.evals += c.evals;  // the work of the centre's sample counts too
+            out.crossings += c.crossings;
+            out.stuck += c.stuck;
+            out.depth = c.depth;
+            out.first = c.first;
+        }
+        out.write(size_t(y) * width + x, rgba, aov);
+    });
 }
 
 }  // namespace vtex

@@ -104,6 +104,10 @@ struct Scene {
     double lod = 0;
     int spp = 1;            // samples per pixel: stratified k x k jittered (spp = k^2), seeded
     uint32_t seed = 0;
+    // Adaptive supersampling: > 0, a pixel gets its spp samples only where its centre's sample
+    // differs from a neighbour's by more than this in a channel (colour or alpha); the others
+    // keep that one sample. 0: every pixel gets spp samples.
+    double refine = 0;
 
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess

@@ -253,3 +253,35 @@ def test_render_refuses_bad_options(small_scene):
         vtex.render(small_scene, 8, 8, threads=0)
     with pytest.raises(TypeError):
         vtex.render("scene", 8, 8)
+
+
+# == adaptive supersampling =======================================================================
+def test_adaptive_supersampling_refines_edges_only_and_does_not_depend_on_bands_or_threads(sphere64):
+    """refine > 0: pixels that differ from a neighbour get the spp samples, the others keep the
+    centre's one. The result does not depend on how the rows are split into bands (each band
+    traces a row of apron above and below) nor on the threads; unrefined pixels equal the
+    1 spp picture; refined ones equal the full-spp picture; the refined set is the edges."""
+    scene = make_scene(deform.Affine(), sphere64, camera=SPHERE_CAMERA, kappa=2000.0)
+    one = vtex.render(scene, W, H)
+    full = vtex.render(scene, W, H, spp=4)
+    adaptive = vtex.render(scene, W, H, spp=4, refine=0.1, threads=1)
+    banded = vtex.render(scene, W, H, spp=4, refine=0.1, threads=2, progress=True)  # bands of 32 rows
+    np.testing.assert_array_equal(adaptive.rgba, banded.rgba)
+    same_as_one = np.all(adaptive.rgba == one.rgba, axis=-1)
+    same_as_full = np.all(adaptive.rgba == full.rgba, axis=-1)
+    assert np.all(same_as_one | same_as_full)
+    # what the rule refines, recomputed here from the 1 spp picture
+    c = one.rgba.astype(np.float64)
+    jump = np.zeros((H, W), bool)
+    for axis in (0, 1):
+        d = np.abs(np.diff(c, axis=axis)).max(-1) > 0.1
+        if axis == 0:
+            jump[1:] |= d
+            jump[:-1] |= d
+        else:
+            jump[:, 1:] |= d
+            jump[:, :-1] |= d
+    changed = ~np.all(full.rgba == one.rgba, axis=-1)  # where refining makes a difference at all
+    assert np.array_equal(same_as_full & changed, jump & changed)
+    assert 0.02 < jump.mean() < 0.5  # the silhouette and the floor's edges, not the whole picture
+    assert (adaptive.aovs["evals"] >= one.aovs["evals"]).all()

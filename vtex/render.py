@@ -52,7 +52,7 @@ def _transmittance_density(tex, kappa: float) -> np.ndarray:
 
 def pack(scene: Scene, mode: str = "curved", shading: str = "auto", samples: int = 16,
          mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1, lod: float = 0.0, spp: int = 1,
-         seed: int = 0, interpolation: str = "trilinear") -> "_core.Scene":
+         seed: int = 0, interpolation: str = "trilinear", refine: float = 0.0) -> "_core.Scene":
     """Flatten a scene into the arrays the core takes, and build its BVHs (arguments as for
     :func:`render`)."""
     from . import shading as _shading
@@ -78,6 +78,7 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "auto", samples: int
     if round(spp ** 0.5) ** 2 != spp:
         raise ValueError(f"spp must be a square (k x k strata per pixel): 1, 4, 9, 16, ..., got {spp}")
     seed = as_int(seed, "seed", 0, 2 ** 32 - 1)
+    refine = as_number(refine, "refine", low=0)
     if len(scene.lights) > 64:
         raise ValueError(f"at most 64 lights, got {len(scene.lights)}")
     kinds, params, cell_texel, material, neighbor = [], [], [], [], []
@@ -137,13 +138,13 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "auto", samples: int
         shading=np.array([*scene.ambient, *scene.background], np.float64),
         mode=MODES[mode], shade_mode=SHADINGS[shading], shade_samples=samples,
         shadow_lod=shadow_lod if volume_shadows else -1, lod=lod, spp=spp, seed=seed,
-        interpolation=INTERPOLATIONS[interpolation])
+        interpolation=INTERPOLATIONS[interpolation], refine=refine)
 
 
 def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shading: str = "auto",
            samples: int = 16, mean: str = "exact", volume_shadows: bool = False, shadow_lod: int = 1,
            lod: float = 0.0, spp: int = 1, seed: int = 0, interpolation: str = "trilinear",
-           threads: int | None = None, progress: bool = False) -> Image:
+           refine: float = 0.0, threads: int | None = None, progress: bool = False) -> Image:
     """Render a scene.
 
     Parameters
@@ -192,6 +193,12 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
         of the pixel, the sample and `seed` (the same image whatever the thread count).
     seed : int
         Seed of that jitter.
+    refine : float
+        Adaptive supersampling: with ``refine > 0`` every pixel is first traced once through its
+        centre, and only the pixels whose sample differs from one of their four neighbours' by
+        more than `refine` in a channel (red, green, blue or alpha) get the `spp` stratified
+        samples: silhouettes and edges are antialiased at a fraction of the cost. ``0`` (the
+        default): every pixel gets `spp` samples. The same image whatever the bands or threads.
     interpolation : {"trilinear", "nearest"}
         How the texel is read between voxel centres. ``"trilinear"`` (the default): density,
         normal, albedo and ellipsoid trilinearly from the eight centres around each point (the
@@ -226,7 +233,7 @@ def render(scene: Scene, width: int, height: int, *, mode: str = "curved", shadi
     """
     width, height = check_size(width, height)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
-    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed, interpolation)
+    core = pack(scene, mode, shading, samples, mean, volume_shadows, shadow_lod, lod, spp, seed, interpolation, refine)
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, _core.AOVS), np.float32)
     start = time.perf_counter()
