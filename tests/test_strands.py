@@ -101,3 +101,59 @@ def test_clump_refuses_options_it_sets_itself():
 
     with pytest.raises(TypeError, match="clump sets"):
         clump(tufts=2, seed=1, center=(0.5, 0.5))
+
+
+def _length_in_slab(c: np.ndarray) -> float:
+    """Length of a polyline with 0 <= w < 1, each segment clipped in closed form (w linear)."""
+    total = 0.0
+    for a, b in zip(c[:-1], c[1:]):
+        L = np.linalg.norm(b - a)
+        if b[2] == a[2]:
+            total += L * (0 <= a[2] < 1)
+            continue
+        t0, t1 = sorted(((0 - a[2]) / (b[2] - a[2]), (1 - a[2]) / (b[2] - a[2])))
+        total += L * max(0.0, min(t1, 1.0) - max(t0, 0.0))
+    return total
+
+
+def test_strands_wrap_through_the_side_walls_and_keep_their_length():
+    """Oracle: total density x h^3 = pi r^2 x (length inside 0 <= w < 1), clipped in closed form,
+    for curves through side walls and corners (kept whole: u, v wrap) and through the base and
+    the top (cut there). Samples straddling w = 0 or 1 count whole or not at all: at most half
+    a sample (h / 8) of error per crossing."""
+    rng = np.random.default_rng(7)
+    n, r = 32, 0.002
+    h = 1.0 / n
+    walls = [np.array([[0.9, 0.5, 0.3], [1.4, 0.5, 0.4]]),        # through u = 1
+             np.array([[0.1, 0.2, 0.2], [-0.3, -0.4, 0.7]]),       # through u = 0, v = 0 and the corner's
+             np.array([[0.95, 0.97, 0.1], [1.05, 1.02, 0.15], [0.9, 1.3, 0.6], [2.6, -1.7, 0.9]])]  # many tiles
+    through_w = [np.concatenate([rng.uniform(-0.5, 1.5, (1, 2)), [[-0.3]]], 1) + np.cumsum(
+        rng.normal(0, 0.25, (6, 3)) + [0, 0, 0.25], axis=0) for _ in range(8)]
+    only_walls = strands(walls, radius=r, resolution=n)
+    assert float(only_walls.level(only_walls.levels)["density"].max()) < 1  # unsaturated: volumes add up
+    expected = np.pi * r ** 2 * sum(_length_in_slab(c) for c in walls)
+    assert float(only_walls.density[0]) == pytest.approx(expected, rel=1e-6)
+    assert sum(_length_in_slab(c) for c in walls) == pytest.approx(sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()
+                                                                       for c in walls))
+    curves = walls + through_w
+    texel = strands(curves, radius=r, resolution=n)
+    crossings = sum(int(np.sum(np.diff(np.floor(c[:, 2])) != 0)) for c in through_w) + 2 * len(through_w)
+    expected = np.pi * r ** 2 * sum(_length_in_slab(c) for c in curves)
+    assert abs(float(texel.density[0]) - expected) <= crossings * np.pi * r ** 2 * h / 8
+    # where the first fibre went: voxels u in [0.9, 1) and [0, 0.4) of its row, each holding pi r^2 h / h^3
+    # times its length per unit of u
+    row = strands(walls[:1], radius=r, resolution=n).level(5)["density"][:, n // 2]
+    filled = np.flatnonzero(row.max(axis=1) > 0)
+    assert set(filled) == set(range(int(0.9 * n), n)) | set(range(0, int(np.ceil(0.4 * n))))
+
+
+def test_no_fibre_is_lost_at_the_side_walls_of_a_leaning_tuft():
+    """A wide leaning tuft whose strands leave through the walls: every strand stays inside
+    0 < w < 1, so the texel holds pi r^2 x their whole length."""
+    curves = tuft(count=80, seed=3, spread=0.5, lean=0.9, droop=0.0, height=0.8)
+    assert all(np.all((c[:, 2] >= 0) & (c[:, 2] < 1)) for c in curves)
+    assert sum(np.any((c[:, :2] < 0) | (c[:, :2] >= 1)) for c in curves) > 20
+    r = 0.001
+    texel = strands(curves, radius=r, resolution=32)
+    length = sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in curves)
+    assert float(texel.density[0]) == pytest.approx(np.pi * r ** 2 * length, rel=1e-6)

@@ -165,3 +165,20 @@ def test_512_cubed_voxelizes_within_memory():
     assert texel.resolution == 512
     assert float(texel.density[0]) / texel.metadata["scale"][0] ** 3 == pytest.approx(mesh.volume, rel=1e-3)
     assert texel.stats()["ratio"] < 0.05
+
+
+def test_every_wall_voxel_of_a_unit_box_has_an_outward_normal():
+    """The default fit puts a unit box exactly on the texel's walls, the upper ones (u, v, w = 1)
+    included: every voxel on every wall holds surface samples, so a non-zero normal, and it
+    points out of the box (positive along each wall's outward axis, the mean of the faces at
+    edges and corners)."""
+    n = 32
+    texel = vtex.Texel.from_mesh(trimesh.creation.box(extents=[1, 1, 1]), resolution=n)
+    N = texel.level(texel.levels)["normal"]
+    for axis in range(3):
+        for index, outward in ((0, -1.0), (n - 1, 1.0)):
+            wall = np.take(N, index, axis=axis)  # (n, n, 3)
+            assert np.all(np.linalg.norm(wall, axis=-1) > 0.99), (axis, index)
+            assert np.all(outward * wall[..., axis] > 0.5), (axis, index)
+    inner = N[1:-1, 1:-1, 1:-1]
+    assert not np.any(inner), "only the voxels on the walls hold the surface"

@@ -228,12 +228,16 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     tri = texel_mesh.triangles
     if np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) < 0:
         fn = -fn  # wound inside out (negative signed volume): normals point inwards, turn them
-    inside = np.all((points >= 0) & (points < 1), axis=1)  # samples outside the texel box count nowhere
+    # Samples outside the texel box count nowhere; those on its walls count in the voxel beside
+    # the wall (the default fit puts a mesh's extreme faces exactly on w = 0 and on the upper
+    # walls u = 1 or v = 1 or w = 1, within rounding).
+    tol = 1e-9
+    inside = np.all((points >= -tol) & (points <= 1 + tol), axis=1)
     points, faces, bary, sample_area, fn = points[inside], faces[inside], bary[inside], sample_area[inside], fn[inside]
     if len(points) == 0 and mode == "surface":
         raise ValueError("the mesh's surface lies entirely outside the texel box (check bounds)")
     colours = _colour_samples(mesh, faces, bary, default)
-    idx = np.floor(points * n).astype(np.int64)
+    idx = np.clip(np.floor(points * n).astype(np.int64), 0, n - 1)
     # Means per surface voxel: the normal, the SGGX matrix E[n n^T] of the samples' normals (the
     # voxel's reflectance ellipsoid) and the colour.
     occupied, inverse, hits = np.unique(np.ravel_multi_index(idx.T, (n, n, n)), return_inverse=True,
@@ -418,7 +422,12 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     The SGGX matrix of a voxel is the length-weighted mean of ``(I - t t^T) / 2`` over the
     tangents ``t`` in it: a long thin ellipsoid along the fibres. Fibres have no single normal,
     so the normal is left zero. The albedo goes from `albedo_root` to `albedo_tip` along each
-    strand. Parts of a curve outside the unit cube are dropped.
+    strand.
+
+    Texel space is periodic in ``u`` and ``v`` (a shell repeats the texel across the surface):
+    a curve leaving through a side wall enters the texel again through the opposite wall, so
+    no fibre length is lost there and a tile of fur shows no cut at its walls. Only the parts
+    of a curve below ``w = 0`` or at or above ``w = 1`` (through the base or the top) are dropped.
 
     Examples
     --------
@@ -427,6 +436,9 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     >>> line = np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]])   # one vertical fibre
     >>> t = strands([line], radius=0.01, resolution=16)
     >>> bool(abs(float(t.density[0]) - np.pi * 0.01 ** 2) < 1e-5)  # its volume, pi r^2 x 1
+    True
+    >>> across = np.array([[0.75, 0.5, 0.5], [1.25, 0.5, 0.5]])   # through the u = 1 wall: wraps
+    >>> bool(abs(float(strands([across], radius=0.01, resolution=16).density[0]) - np.pi * 0.01 ** 2 / 2) < 1e-5)
     True
     """
     n = as_int(resolution, "resolution", 1, 512)
@@ -472,9 +484,14 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     if not pts:
         raise ValueError("every curve has zero length")
     P, T, dS, F = (np.concatenate(x) for x in (pts, tan, ds, frac))
-    inside = np.all((P >= 0) & (P < 1), axis=1)
+    # Texel space is periodic across the surface: a strand leaving through a side wall enters the
+    # same texel through the opposite one (u, v wrap; n is a power of two, so floor(P n) mod n is
+    # exact). Only what leaves through the bottom or the top (w < 0 or w >= 1) is dropped.
+    inside = (P[:, 2] >= 0) & (P[:, 2] < 1)
     P, T, dS, F = P[inside], T[inside], dS[inside], F[inside]
-    flat = np.ravel_multi_index(np.floor(P * n).astype(np.int64).T, (n, n, n))
+    voxel = np.floor(P * n).astype(np.int64)
+    voxel[:, :2] %= n
+    flat = np.ravel_multi_index(voxel.T, (n, n, n))
     occupied, inverse = np.unique(flat, return_inverse=True)
     length = np.bincount(inverse, weights=dS, minlength=len(occupied))
     outer = (np.eye(3)[None] - T[:, :, None] * T[:, None, :]) / 2
