@@ -157,3 +157,100 @@ def test_no_fibre_is_lost_at_the_side_walls_of_a_leaning_tuft():
     texel = strands(curves, radius=r, resolution=32)
     length = sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in curves)
     assert float(texel.density[0]) == pytest.approx(np.pi * r ** 2 * length, rel=1e-6)
+
+
+def _periodic_gaps(p):
+    d = p[:, None] - p[None]
+    d -= np.round(d)
+    return np.sqrt((d ** 2).sum(-1) + np.eye(len(p)) * 9)
+
+
+@pytest.mark.parametrize("count", [1, 7, 400, 2500])
+def test_blue_noise_is_a_periodic_poisson_disc(count):
+    """No two points closer than the radius measured on the torus (wrapping, the oracle an
+    all-pairs distance); and no crowding at the walls (which distances that do not wrap would
+    give): the strips within 0.05 of the walls hold their share of the points, 19 %, within
+    three binomial standard deviations."""
+    p = vtex.author.blue_noise(count, seed=3)
+    assert p.shape == (count, 2) and np.all((p >= 0) & (p < 1))
+    assert np.array_equal(p, vtex.author.blue_noise(count, seed=3))
+    if count > 1:
+        assert _periodic_gaps(p).min() >= 0.75 / np.sqrt(count) * 0.95 ** 2
+    if count >= 400:
+        strips = np.count_nonzero(np.any((p < 0.05) | (p >= 0.95), axis=1))
+        share = 1 - 0.9 ** 2
+        assert abs(strips - share * count) <= 3 * np.sqrt(count * share * (1 - share))
+
+
+def test_blue_noise_refuses_a_radius_that_cannot_pack():
+    with pytest.raises(ValueError, match=r"radius=0.5 is too large for 100 points"):
+        vtex.author.blue_noise(100, radius=0.5)
+    with pytest.raises(ValueError, match="count must be"):
+        vtex.author.blue_noise(0)
+
+
+def test_pelt_is_seeded_and_its_strands_have_their_lengths_and_leans():
+    """With no droop or curl every strand is straight: its length is length x (1 - variation x)
+    within [length (1 - variation), length], its tilt from w within [0.6, 1] x lean, and its
+    azimuth the given direction (no spread)."""
+    a = vtex.author.pelt(count=200, seed=4, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    b = vtex.author.pelt(count=200, seed=4, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    c = vtex.author.pelt(count=200, seed=5, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0])
+    P = np.array(a)
+    assert np.all(P[:, 0, 2] == 0) and np.all((P[:, 0, :2] >= 0) & (P[:, 0, :2] < 1))
+    span = P[:, -1] - P[:, 0]
+    L = np.linalg.norm(span, axis=1)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=2).sum(1), L, rtol=1e-12)  # straight
+    assert np.all((L >= 0.8 * 0.75 - 1e-12) & (L <= 0.8 + 1e-12)) and np.ptp(L) > 0.15
+    tilt = np.arctan2(np.linalg.norm(span[:, :2], axis=1), span[:, 2])
+    assert np.all((tilt >= 0.6 * 0.5 - 1e-9) & (tilt <= 0.5 + 1e-9))
+    np.testing.assert_allclose(np.arctan2(span[:, 1], span[:, 0]), 1.0, atol=1e-9)
+
+
+def test_pelt_clumping_draws_tips_to_the_nearest_clump_centre():
+    """Upright straight strands: a tip moves from above its root towards the nearest image of
+    its clump's centre by the fraction `clumping`, so the horizontal distance of tips to their
+    centres is (1 - clumping) x that of the roots (oracle: a periodic nearest-centre search by
+    brute force over the blue-noise centres, which pelt draws with its own seed)."""
+    kw = dict(count=500, seed=9, lean=0.0, droop=0.0, length_variation=0.0)
+    free = np.array(vtex.author.pelt(**kw))
+    tight = np.array(vtex.author.pelt(**kw, clumps=10, clumping=0.75))
+    roots = free[:, 0, :2]
+    np.testing.assert_array_equal(tight[:, 0], free[:, 0])  # the same roots
+    seeds = np.random.default_rng(9).integers(2 ** 63, size=2)
+    centres = vtex.author.blue_noise(10, int(seeds[1]))
+    d = centres[None] - roots[:, None]
+    d -= np.round(d)
+    near = d[np.arange(len(roots)), np.argmin((d ** 2).sum(-1), axis=1)]
+    np.testing.assert_allclose(tight[:, -1, :2] - roots, 0.75 * near, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pelt_texel_has_the_same_density_next_to_the_walls(seed):
+    """A leaning, clumped, curled pelt: the mean density of the voxel slabs along the four side
+    walls (u or v index 0 or n - 1) matches the interior slabs' within 4 standard errors of a
+    slab (observed: 1-2 %); cutting the strands at the walls instead halves it."""
+    n = 32
+    curves = vtex.author.pelt(count=3000, seed=seed, lean=0.6, direction=0.3, clumps=30, clumping=0.4, curl=1.0)
+    D = strands(curves, radius=0.002, resolution=n).level(5)["density"]
+    assert D.max() < 1
+    columns = D.mean(axis=2)
+    slabs = np.concatenate([columns.mean(axis=1), columns.mean(axis=0)])  # u slabs, then v slabs
+    walls = slabs[[0, n - 1, n, 2 * n - 1]]
+    interior = np.concatenate([slabs[2:n - 2], slabs[n + 2:2 * n - 2]])
+    spread = interior.std() / interior.mean()
+    assert spread < 0.06
+    assert abs(walls.mean() / interior.mean() - 1) < 4 * spread / 2
+
+
+def test_pelt_refuses_bad_input_naming_the_argument():
+    for kw, match in [({"count": 0}, "count must be"), ({"lean": 2.0}, "lean must be <="),
+                      ({"length_variation": 1.5}, "length_variation must be <="),
+                      ({"clumping": -0.1}, "clumping must be >="), ({"clumps": 5, "count": 3}, r"clumps must be in \[0, 3\]"),
+                      ({"length": 0}, "length must be >"), ({"direction": float("nan")}, "direction must be finite")]:
+        with pytest.raises(ValueError, match=match):
+            vtex.author.pelt(**kw)
+    with pytest.raises(TypeError, match="segments must be"):
+        vtex.author.pelt(segments=2.5)

@@ -29,7 +29,8 @@ from ._io import check_regular_file
 from ._limits import check_memory
 from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
 
-__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "strands"]
+__all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "blue_noise", "pelt",
+           "strands"]
 
 MODES = ("auto", "volume", "surface")
 
@@ -411,6 +412,167 @@ def clump(tufts: int = 5, count: int = 60, seed: int = 0, spread: float = 0.35, 
         options = {"spread": 0.08, "height": 0.7 + 0.25 * rng.uniform(), **tuft_options}
         curves += tuft(count=count, seed=int(rng.integers(2**31)), center=centre, **options)
     return curves
+
+
+def _wrapped(d: np.ndarray) -> np.ndarray:
+    """Differences on the periodic unit square: the nearest image, in [-1/2, 1/2)."""
+    return d - np.floor(d + 0.5)
+
+
+def blue_noise(count: int, seed: int = 0, radius: float | None = None) -> np.ndarray:
+    """`count` points on the periodic unit square (a torus: distances wrap around) with blue-noise
+    spacing: no two closer than `radius` (Poisson disc), seeded.
+
+    Dart throwing in rounds, vectorised: each round throws a batch of uniform candidates, drops
+    those within `radius` of a point already kept (a periodic k-d tree) and, of candidates
+    within `radius` of each other, keeps only the first thrown; rounds go on until `count`
+    points are kept. The default radius, ``0.75 / sqrt(count)``, is about 90 % of what a
+    maximal random packing reaches, so the rounds end quickly; if they stall, the radius
+    shrinks by 5 %.
+
+    Returns a ``(count, 2)`` array in ``[0, 1)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vtex.author import blue_noise
+    >>> p = blue_noise(200, seed=1)
+    >>> d = p[:, None] - p[None]; d -= np.round(d)                     # nearest images
+    >>> gap = np.sqrt((d ** 2).sum(-1) + np.eye(200)).min()             # the closest pair, wrapping
+    >>> p.shape, bool(gap >= 0.75 / np.sqrt(200) * 0.95 ** 3)
+    ((200, 2), True)
+    """
+    from scipy.spatial import cKDTree
+
+    count = as_int(count, "count", 1, 10_000_000)
+    r = 0.75 / np.sqrt(count) if radius is None else as_number(radius, "radius", low=0, low_open=True)
+    if radius is not None and count * np.pi * r * r / 4 > 0.9069:  # discs of radius r/2 cannot pack
+        raise ValueError(f"radius={r:g} is too large for {count} points on the unit square (discs of radius "
+                         f"radius/2 would cover more than a hexagonal packing can); use at most "
+                         f"{np.sqrt(0.9069 * 4 / (np.pi * count)):.4g}, or leave radius out")
+    rng = np.random.default_rng(seed)
+    kept = np.empty((0, 2))
+    stalled = 0
+    while len(kept) < count:
+        cand = rng.uniform(0, 1, (max(256, 4 * (count - len(kept))), 2))
+        if len(kept):
+            near, _ = cKDTree(kept, boxsize=1.0).query(cand, distance_upper_bound=r)
+            cand = cand[~np.isfinite(near)]
+        if len(cand) > 1:
+            pairs = cKDTree(cand, boxsize=1.0).query_pairs(r, output_type="ndarray")
+            first = np.ones(len(cand), bool)
+            first[pairs.max(axis=1)] = False  # of two candidates too close, the later thrown goes
+            cand = cand[first]
+        kept = np.concatenate([kept, cand[:count - len(kept)]])
+        stalled = stalled + 1 if len(cand) < max(1, (count - len(kept)) // 100) else 0
+        if stalled >= 3:
+            r, stalled = 0.95 * r, 0
+    return np.minimum(kept, np.nextafter(1.0, 0.0))
+
+
+def pelt(count: int = 2000, seed: int = 0, length: float = 0.8, length_variation: float = 0.25,
+         lean: float = 0.35, direction: float | None = None, direction_spread: float = 0.5, droop: float = 0.1,
+         curl: float = 0.0, curl_radius: float = 0.02, clumps: int = 0, clumping: float = 0.5,
+         segments: int = 16) -> list[np.ndarray]:
+    """Polylines of a tileable pelt: `count` strands rooted over the whole tile, for :func:`strands`.
+
+    Unlike :func:`tuft` (one tuft in the middle of the tile), the roots cover the periodic unit
+    square evenly with blue-noise spacing (:func:`blue_noise`, distances wrapping around), and
+    strands may lean through the side walls (:func:`strands` wraps them into the opposite
+    side), so a pelt tiled over a surface has the same density next to the cell walls as
+    between them: no cell grid shows.
+
+    Parameters
+    ----------
+    count : int
+        Strands, one per root.
+    seed : int
+        Everything random is drawn from it: the same seed gives the same pelt.
+    length, length_variation : float
+        Strand length, in texel units (the texel is the unit cube), and its relative spread:
+        each strand is ``length * (1 - length_variation * x)``, ``x`` uniform in [0, 1].
+        What rises to ``w >= 1`` is cut by :func:`strands`; keep ``length`` below 1.
+    lean : float
+        Tilt of the strands from ``w``, in radians: each strand tilts by `lean` times a
+        seeded factor in [0.6, 1].
+    direction : float, optional
+        Azimuth of the lean in the ``(u, v)`` plane, in radians (0: towards ``+u``), each
+        strand's own drawn from a normal law of spread `direction_spread` about it; ``None``
+        (the default): every strand leans its own random way (fur standing up, leaning a little;
+        comb it on the surface with ``Shell.from_surface(..., comb=...)``).
+    droop : float
+        Sag towards the tip, along the lean: the strand's point at arc parameter ``s`` drops
+        by ``droop * length * s^2`` and moves out by as much.
+    curl, curl_radius : float
+        Turns of a helix about each strand's axis (0: straight) and its radius in texel units
+        (reached a quarter of the way up; each strand its own phase).
+    clumps, clumping : int, float
+        ``clumps > 0`` groups the roots around that many blue-noise clump centres (each root
+        joins its nearest, periodically) and draws the strands' tips towards their centre by
+        the fraction `clumping` in [0, 1] (quadratically along the strand): wet or matted fur,
+        grass tussocks.
+    segments : int
+        Segments per polyline.
+
+    Returns
+    -------
+    list of (segments + 1, 3) arrays
+        Roots on ``w = 0``, in ``[0, 1)^2``; the rest may leave through the side walls.
+
+    Examples
+    --------
+    >>> from vtex.author import pelt, strands
+    >>> curves = pelt(count=300, seed=2, lean=0.6, direction=0.0, clumps=12, clumping=0.6)
+    >>> len(curves), curves[0].shape, bool(all(c[0, 2] == 0 for c in curves))
+    (300, (17, 3), True)
+    >>> texel = strands(curves, radius=0.006, resolution=32)
+    >>> texel.metadata["source"]
+    'strands'
+    """
+    count = as_int(count, "count", 1, 1_000_000)
+    segments = as_int(segments, "segments", 1, 1000)
+    length = as_number(length, "length", low=0, low_open=True, high=10)
+    length_variation = as_number(length_variation, "length_variation", low=0, high=1)
+    lean = as_number(lean, "lean", low=0, high=np.pi / 2)
+    if direction is not None:
+        direction = as_number(direction, "direction")
+    direction_spread = as_number(direction_spread, "direction_spread", low=0)
+    droop = as_number(droop, "droop", low=-10, high=10)
+    curl = as_number(curl, "curl", low=0, high=1000)
+    curl_radius = as_number(curl_radius, "curl_radius", low=0, high=1)
+    clumps = as_int(clumps, "clumps", 0, count)
+    clumping = as_number(clumping, "clumping", low=0, high=1)
+    rng = np.random.default_rng(seed)
+    seeds = rng.integers(2 ** 63, size=2)
+    roots = blue_noise(count, int(seeds[0]))
+    L = length * (1 - length_variation * rng.uniform(0, 1, count))
+    tilt = lean * rng.uniform(0.6, 1.0, count)
+    if direction is None:
+        phi = rng.uniform(0, 2 * np.pi, count)
+    else:
+        phi = direction + rng.normal(0, 1, count) * direction_spread
+    side = np.stack([np.cos(phi), np.sin(phi), np.zeros(count)], 1)  # the lean's horizontal direction
+    d = np.stack([np.sin(tilt) * np.cos(phi), np.sin(tilt) * np.sin(phi), np.cos(tilt)], 1)
+    s = np.linspace(0, 1, segments + 1)
+    P = np.zeros((count, segments + 1, 3))
+    P[..., :2] = roots[:, None]
+    P += L[:, None, None] * (s[None, :, None] * d[:, None] + droop * (s ** 2)[None, :, None]
+                             * (side - [0.0, 0.0, 1.0])[:, None])
+    if curl > 0 and curl_radius > 0:
+        a = 2 * np.pi * curl * s[None] + rng.uniform(0, 2 * np.pi, count)[:, None]
+        # an orthonormal frame about each strand's axis d: e1 horizontal, e2 = d x e1
+        e1 = np.stack([-np.sin(phi), np.cos(phi), np.zeros(count)], 1)
+        e2 = np.cross(d, e1)
+        ring = curl_radius * np.minimum(1.0, 4 * s)[None]
+        P += (ring * np.cos(a))[..., None] * e1[:, None] + (ring * np.sin(a))[..., None] * e2[:, None]
+    if clumps > 0 and clumping > 0:
+        from scipy.spatial import cKDTree
+
+        centres = blue_noise(clumps, int(seeds[1]))
+        _, which = cKDTree(centres, boxsize=1.0).query(roots)
+        pull = _wrapped(centres[which] - roots)  # towards the nearest image of the root's centre
+        P[..., :2] += clumping * (s ** 2)[None, :, None] * pull[:, None]
+    return list(P)
 
 
 def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.35, 0.22, 0.12),
