@@ -230,3 +230,75 @@ def test_strand_directions_stay_unit_for_huge_combs():
         top, d = offset(grid, 0.1, comb=comb)
         np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0)
     np.testing.assert_allclose(d[0, 0], np.array([0.4, 0, 1]) / np.linalg.norm([0.4, 0, 1]))
+
+
+@pytest.fixture(scope="module")
+def lopsided():
+    """Two small texels without any symmetry (a ball off-centre, and a box), so that every turn
+    and shift of them differs."""
+    a = vtex.Texel.from_implicit(vtex.implicit.sphere([0.3, 0.6, 0.4], 0.2), 16)
+    b = vtex.Texel.from_implicit(vtex.implicit.box([0.7, 0.25, 0.3], [0.1, 0.2, 0.15]), 16)
+    return [a, b]
+
+
+def test_offsets_give_each_cell_a_turned_and_shifted_copy_of_a_texel(lopsided):
+    """Every texel a shell shows is one of the given texels turned by q quarter turns and
+    rolled by (du, dv) voxels (oracle: numpy's rot90 and roll of the original's densities); at
+    most len(texels) x variants copies; the looks cover several turns and offsets; seeded."""
+    grid = surfaces.plane(size=2, cells=12)
+    shell = vtex.Shell.from_surface(grid, 0.2, lopsided, offsets=True, variants=5, seed=3)
+    again = vtex.Shell.from_surface(grid, 0.2, lopsided, offsets=True, variants=5, seed=3)
+    other = vtex.Shell.from_surface(grid, 0.2, lopsided, offsets=True, variants=5, seed=4)
+    assert np.array_equal(shell.texel_ids, again.texel_ids)
+    assert all(x == y for x, y in zip(shell.texels, again.texels))
+    assert not np.array_equal(shell.texel_ids, other.texel_ids) or shell.texels != other.texels
+    assert len(shell.texels) <= 2 * 5 and len(shell.texels) >= 6  # 144 cells use nearly all 10 looks
+    assert set(shell.texel_ids.tolist()) == set(range(len(shell.texels)))
+    originals = [t.level(4)["density"] for t in lopsided]
+    looks = set()
+    for t in shell.texels:
+        q = t.metadata.get("rotation_quarter_turns", 0)
+        du, dv = t.metadata.get("shift_voxels", [0, 0])
+        made = [np.roll(np.rot90(d, q, axes=(0, 1)), (du, dv), axis=(0, 1)) for d in originals]
+        assert sum(np.array_equal(t.level(4)["density"], m) for m in made) == 1
+        looks.add((q, du % 16, dv % 16))
+    assert len({q for q, _, _ in looks}) >= 2 and len({(du, dv) for _, du, dv in looks}) >= 5
+
+
+def test_without_offsets_the_texel_choice_is_unchanged(lopsided):
+    """Quarter turns only (the default) draw exactly what they drew before offsets existed:
+    texel and turn per cell from the seed, each turn made once (oracle: the same draws by hand)."""
+    grid = surfaces.plane(size=2, cells=6)
+    shell = vtex.Shell.from_surface(grid, 0.2, lopsided, seed=5)
+    rng = np.random.default_rng(5)
+    pick, turns = rng.integers(2, size=36), rng.integers(4, size=36)
+    used, ids = np.unique(pick * 4 + turns, return_inverse=True)
+    assert np.array_equal(shell.texel_ids, ids)
+    assert [t.metadata.get("rotation_quarter_turns", 0) for t in shell.texels] == [int(k % 4) for k in used]
+
+
+def test_variants_without_offsets_pick_distinct_turns(lopsided):
+    shell = vtex.Shell.from_surface(surfaces.plane(size=2, cells=8), 0.2, lopsided[:1], variants=2, seed=1)
+    turns = [t.metadata.get("rotation_quarter_turns", 0) for t in shell.texels]
+    assert len(turns) == 2 and len(set(turns)) == 2
+    assert all(t.metadata.get("shift_voxels", [0, 0]) == [0, 0] for t in shell.texels)
+
+
+def test_bad_variation_is_refused_before_the_work(lopsided, monkeypatch):
+    grid = surfaces.plane(size=2, cells=4)
+    monkeypatch.setattr(vtex.mapping, "build", lambda *a, **k: pytest.fail("built cells before checking"))
+    for kw, error, match in [
+            ({"offsets": "yes"}, TypeError, r"offsets must be True or False, got str 'yes'"),
+            ({"rotations": 1}, TypeError, "rotations must be True or False"),
+            ({"offsets": True, "variants": 0}, ValueError, r"variants must be"),
+            ({"offsets": True, "variants": 65}, ValueError, r"variants must be"),
+            ({"offsets": True, "variants": 2.5}, TypeError, r"variants must be"),
+            ({"variants": 5}, ValueError, r"variants=5 asks for more distinct looks than texels\[0\] has \(4"),
+            ({"variants": 2, "rotations": False}, ValueError, r"has \(1: no turns")]:
+        with pytest.raises(error, match=match):
+            vtex.Shell.from_surface(grid, 0.2, lopsided, **kw)
+    monkeypatch.undo()
+    mesh = surfaces.TriMesh(grid.triangles())
+    for kw in ({"offsets": True}, {"variants": 3}):
+        with pytest.raises(ValueError, match="offsets and variants apply to shells over a QuadGrid, not to prisms"):
+            vtex.Shell.from_surface(mesh, 0.2, lopsided, **kw)

@@ -30,7 +30,7 @@ from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, 
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .texel import Texel, sggx_matrix, sggx_pack
 
-__all__ = ["TexelLibrary", "rotated", "shifted"]
+__all__ = ["TexelLibrary", "rotated", "shifted", "varied"]
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
 _INDEX = "index.json"
@@ -49,18 +49,46 @@ def _rebuild(texel: Texel, fields: dict, note: dict) -> Texel:
     return out
 
 
+def _turned(f: dict, q: int) -> dict:
+    """Finest-level fields turned about ``w`` by `q` quarter turns (q in 0..3)."""
+    if q == 0:
+        return f
+    R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
+    packed = sggx_pack(R @ sggx_matrix(f["sggx"]) @ R.T)
+    turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
+    return {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
+            "sggx": turn(packed)}
+
+
 def rotated(texel: Texel, quarter_turns: int) -> Texel:
     """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees (exact on the grid:
     densities move, normals and ellipsoids turn with them)."""
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
-    f = texel.level(texel.levels)
-    R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
-    packed = sggx_pack(R @ sggx_matrix(f["sggx"]) @ R.T)
-    turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
-    fields = {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
-              "sggx": turn(packed)}
-    return _rebuild(texel, fields, {"rotation_quarter_turns": total})
+    return _rebuild(texel, _turned(texel.level(texel.levels), q), {"rotation_quarter_turns": total})
+
+
+def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
+    """The texel turned by `quarter_turns` about ``w``, then moved by whole voxels ``(du, dv)``
+    wrapping around: ``shifted(rotated(texel, q), du, dv)`` in one rebuild (what a shell's
+    per-cell variation makes once per look).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> from vtex.library import rotated, shifted, varied
+    >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.3, 0.6, 0.4], 0.2), 16)
+    >>> a, b = varied(t, 1, 3, -2), shifted(rotated(t, 1), 3, -2)
+    >>> bool((a.level(4)["density"] == b.level(4)["density"]).all()), a.metadata["shift_voxels"]
+    (True, [3, -2])
+    """
+    q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
+    du, dv = as_int(du, "du"), as_int(dv, "dv")
+    f = _turned(texel.level(texel.levels), q)
+    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
+    before = texel.metadata.get("shift_voxels", [0, 0])
+    return _rebuild(texel, fields, {"rotation_quarter_turns": (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4,
+                                    "shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 def shifted(texel: Texel, du: int, dv: int) -> Texel:

@@ -334,27 +334,87 @@ def warn_folds(cells, stacklevel: int) -> None:
                       stacklevel=stacklevel + 1)
 
 
-def choose_texels(texels, count: int, seed: int, rotations: bool):
-    """Per-cell texel choice: ``(texels, ids)`` with `texels` the distinct texels used."""
-    from .library import TexelLibrary, rotated
+MAX_VARIANTS = 64
+
+
+def check_variation(texels, rotations, offsets, variants):
+    """The texels as a list, and the number of looks per texel (``None``: quarter turns only,
+    as without variation), after checking the per-cell variation's arguments (before any work)."""
+    from .library import TexelLibrary
 
     if isinstance(texels, TexelLibrary):
         pool = texels.texels()
     elif isinstance(texels, Texel):
         pool = [texels]
     else:
-        pool = list(texels)
+        try:
+            pool = list(texels)
+        except TypeError:
+            raise TypeError(f"texels must be a vtex.Texel, a list of them or a vtex.TexelLibrary, got "
+                            f"{type(texels).__name__}") from None
     if not pool:
         raise ValueError("texels is empty: give a Texel, a list of them or a TexelLibrary")
     for i, t in enumerate(pool):
         if not isinstance(t, Texel):
             raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
+    for name, value in (("rotations", rotations), ("offsets", offsets)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
+    if not offsets and variants is None:
+        return pool, None
+    k = 8 if variants is None else as_int(variants, "variants", 1, MAX_VARIANTS)
+    for i, t in enumerate(pool):  # the looks a texel has: turns x shifts
+        space = (4 if rotations else 1) * (t.resolution ** 2 if offsets else 1)
+        if k > space:
+            raise ValueError(f"variants={k} asks for more distinct looks than texels[{i}] has ({space}: "
+                             f"{'4 quarter turns' if rotations else 'no turns (rotations=False)'}"
+                             f"{f' x {t.resolution}^2 offsets' if offsets else ', no offsets'}); "
+                             f"lower variants, or pass offsets=True or rotations=True")
+    return pool, k
+
+
+def choose_texels(texels, count: int, seed: int, rotations: bool, offsets: bool = False, variants=None):
+    """Per-cell texel choice: ``(texels, ids)`` with `texels` the distinct texels used.
+
+    Each cell picks one of the given texels at random (seeded), then one of its looks: with
+    neither `offsets` nor `variants`, a random quarter turn about ``w`` if `rotations` (each
+    turn made once per texel); with ``offsets=True``, `variants` (default 8) distinct looks per
+    texel, each a seeded quarter turn (if `rotations`) and a shift by whole voxels in ``u, v``
+    (wrapping: the texel is periodic), so at most ``len(texels) x variants`` texels are rebuilt.
+    ``variants`` without `offsets` chooses that many distinct quarter turns.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.3, 0.5, 0.5], 0.2), 16)
+    >>> used, ids = vtex.mapping.choose_texels(tex, 100, seed=1, rotations=True, offsets=True, variants=3)
+    >>> len(used), ids.shape, sorted(set(ids.tolist()))
+    (3, (100,), [0, 1, 2])
+    """
+    from .library import rotated, varied
+
+    pool, k = check_variation(texels, rotations, offsets, variants)
     rng = np.random.default_rng(seed)
+    if k is None:  # quarter turns only: every turn made once per texel
+        pick = rng.integers(len(pool), size=count)
+        turns = rng.integers(4, size=count) if rotations else np.zeros(count, np.int64)
+        key = pick * 4 + turns
+        used, ids = np.unique(key, return_inverse=True)
+        out = [pool[k // 4] if k % 4 == 0 else rotated(pool[k // 4], int(k % 4)) for k in used]
+        return out, ids.astype(np.int32)
+    looks = []  # per texel, k distinct (turn, du, dv)
+    for t in pool:
+        n2 = t.resolution ** 2 if offsets else 1
+        drawn = rng.choice((4 if rotations else 1) * n2, size=k, replace=False)
+        looks.append([(int(d // n2), int(d % n2 // t.resolution if offsets else 0),
+                       int(d % t.resolution if offsets else 0)) for d in drawn])
     pick = rng.integers(len(pool), size=count)
-    turns = rng.integers(4, size=count) if rotations else np.zeros(count, np.int64)
-    key = pick * 4 + turns
-    used, ids = np.unique(key, return_inverse=True)
-    out = [pool[k // 4] if k % 4 == 0 else rotated(pool[k // 4], int(k % 4)) for k in used]
+    look = rng.integers(k, size=count)
+    used, ids = np.unique(pick * k + look, return_inverse=True)
+    out = []
+    for key in used:
+        t, (q, du, dv) = pool[key // k], looks[key // k][key % k]
+        out.append(t if (q, du, dv) == (0, 0, 0) else varied(t, q, du, dv))
     return out, ids.astype(np.int32)
 
 

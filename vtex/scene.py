@@ -334,8 +334,9 @@ class Shell:
 
     @classmethod
     def from_surface(cls, surface, height, texels, *, kind: str | None = None, tiling=(1, 1), comb=None,
-                     seed: int = 0, rotations: bool | None = None, density_scale=None, folds: str = "raise",
-                     motion=None, kappa: float = 400.0, specular: float = 0.3, shininess: float = 32.0) -> "Shell":
+                     seed: int = 0, rotations: bool | None = None, offsets: bool = False, variants: int | None = None,
+                     density_scale=None, folds: str = "raise", motion=None, kappa: float = 400.0,
+                     specular: float = 0.3, shininess: float = 32.0) -> "Shell":
         """A shell of texels laid over a base surface (see :mod:`vtex.mapping`).
 
         Parameters
@@ -360,6 +361,17 @@ class Shell:
             Seed of the texel choice, and whether each cell also turns its texel by a random
             quarter turn about ``w`` (default: yes on grids; no on meshes, where a cell is a
             piece of a periodic texel and turning it would cut strands at triangle edges).
+        offsets, variants : bool, int, optional
+            Per-cell variation over grids, against a visible cell grid and repetition: with
+            ``offsets=True`` every texel gets `variants` (default 8, at most 64) distinct seeded
+            looks, each a random quarter turn (if `rotations`) and a random shift by whole voxels
+            in ``u, v`` (wrapping: texel space is periodic, as :func:`vtex.author.pelt` texels
+            are), and each cell shows one look of one texel. At most ``len(texels) x variants``
+            copies are rebuilt (each a copy in the renderer, built in about a second for a 64^3
+            pelt). `variants` without `offsets` picks that many distinct quarter turns. Neither
+            applies to prism shells over meshes: a prism is a piece of one UV-periodic texel,
+            and turning or shifting it per triangle would cut strands at every triangle edge
+            (give several texels instead; they change at triangle edges).
         density_scale : float, array or callable, optional
             Per-vertex factor on `kappa`; a cell takes the mean of its corners.
         folds : {"raise", "clamp", "ignore"}
@@ -387,6 +399,11 @@ class Shell:
             raise TypeError(f"motion must be callable as motion(time, points), such as vtex.mapping.Wind(), got "
                             f"{type(motion).__name__}")
         if not isinstance(surface, QuadGrid):
+            if offsets is not False or variants is not None:
+                raise ValueError(f"offsets and variants apply to shells over a QuadGrid, not to prisms over a triangle "
+                                 f"mesh (got offsets={offsets!r}, variants={variants!r}): a prism is a piece of one "
+                                 "UV-periodic texel, and turning or shifting it per triangle would cut strands at every "
+                                 "triangle edge; leave them out, and give several texels for variety")
             shell = cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
                                    density_scale, folds, motion, kappa, specular, shininess)
             if folds == "ignore":
@@ -394,6 +411,7 @@ class Shell:
             return shell
         kind = kind or "trilinear"
         rotations = True if rotations is None else rotations
+        mapping.check_variation(texels, rotations, offsets, variants)  # before any work
         if kind == "prism":
             raise ValueError("kind='prism' needs a triangle mesh surface; a QuadGrid takes 'trilinear' or "
                              "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
@@ -417,16 +435,16 @@ class Shell:
         if folds == "ignore":
             mapping.warn_folds(cells, stacklevel=2)
         return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
-                         kappa, specular, shininess)
+                         kappa, specular, shininess, offsets, variants)
 
     @classmethod
     def _laid(cls, cells, nb, surface, h, pose, texels, seed, rotations, scale, kappa, specular,
-              shininess) -> "Shell":
+              shininess, offsets=False, variants=None) -> "Shell":
         """The shell of `cells` over `surface` (heights `h`), its texels chosen, and posed at
         other times by ``pose(h, time)`` when given."""
         from . import mapping
 
-        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations)
+        chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations, offsets, variants)
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
         shell.surface, shell.heights = surface, h
         if pose is not None:

@@ -354,20 +354,25 @@ class Texel:
         r = 2 ** k
         out = {"density": np.zeros((r, r, r), np.float32), "normal": np.zeros((r, r, r, 3), np.float32),
                "albedo": np.zeros((r, r, r, 3), np.float32), "sggx": np.zeros((r, r, r, 6), np.float32)}
-        stack = [(0, 0, 0, 0, 0)]  # node, level, integer corner at that level
-        while stack:
-            node, lv, x, y, z = stack.pop()
-            if lv == k or self.child[node] < 0:
+        # Level by level, vectorised: the nodes of a level with their integer corners; those that
+        # stop there (leaves, or level k) fill the block they cover, the others open their children.
+        node, corner = np.zeros(1, np.int64), np.zeros((1, 3), np.int64)
+        bits = np.array([[b & 1, b >> 1 & 1, b >> 2 & 1] for b in range(8)], np.int64)
+        for lv in range(k + 1):
+            stop = np.ones(len(node), bool) if lv == k else self.child[node] < 0
+            if stop.any():
                 s = 2 ** (k - lv)
-                sl = (slice(x * s, (x + 1) * s), slice(y * s, (y + 1) * s), slice(z * s, (z + 1) * s))
-                out["density"][sl] = self.density[node]
-                out["normal"][sl] = self.normal[node]
-                out["albedo"][sl] = self.albedo[node]
-                out["sggx"][sl] = self.sggx[node]
-                continue
-            c = self.child[node]
-            for b in range(8):
-                stack.append((c + b, lv + 1, 2 * x + (b & 1), 2 * y + (b >> 1 & 1), 2 * z + (b >> 2 & 1)))
+                g = np.arange(s)
+                block = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+                at = (corner[stop][:, None] * s + block[None]).reshape(-1, 3)
+                src = np.repeat(node[stop], len(block))
+                for name in out:
+                    out[name][at[:, 0], at[:, 1], at[:, 2]] = getattr(self, name)[src]
+            node, corner = node[~stop], corner[~stop]
+            if not len(node):
+                break
+            node = (self.child[node][:, None] + np.arange(8)[None]).ravel()
+            corner = (2 * corner[:, None] + bits[None]).reshape(-1, 3)
         return out
 
     def ellipsoids(self, k: int | None = None) -> dict[str, np.ndarray]:
