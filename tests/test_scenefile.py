@@ -356,3 +356,60 @@ def test_every_key_refuses_a_wrong_toml_type_with_its_line(folder, table, key, v
     (folder / "bad.toml").write_text(text)
     with pytest.raises(SceneFileError, match=r"bad\.toml, line \d+: "):
         load_scene(folder / "bad.toml")
+
+
+PELTED = GOOD.replace('tuft = { count = 20, seed = 1, radius = 0.02, resolution = 16 }',
+                      'pelt = { count = 60, seed = 7, lean = 0.5, clumps = 4, radius = 0.02, resolution = 16, '
+                      'copies = 2 }').replace('kind = "tricubic"', 'kind = "tricubic"\noffsets = true\nvariants = 3')
+
+
+def test_a_pelt_recipe_builds_its_copies_and_the_shell_varies_per_cell(folder):
+    """A pelt = {...} texel with copies = 2 is the pelts of seeds 7 and 8 voxelized (oracle: the
+    same calls made here); the shell's offsets and variants reach Shell.from_surface: at most
+    (1 ball + 2 pelts) x 3 looks, the same as built by hand."""
+    (folder / "pelt.toml").write_text(PELTED)
+    scene, _ = load_scene(folder / "pelt.toml")
+    (shell,) = scene.shells
+    pelts = [vtex.author.strands(vtex.author.pelt(count=60, seed=s, lean=0.5, clumps=4), radius=0.02, resolution=16)
+             for s in (7, 8)]
+    ball = vtex.Texel.load(folder / "ball.vtex")
+    by_hand = vtex.Shell.from_surface(vtex.surfaces.torus(1.0, 0.35, cells=(12, 6)), 0.1, [ball] + pelts,
+                                      kind="tricubic", offsets=True, variants=3)
+    assert len(shell.texels) <= 9
+    assert np.array_equal(shell.texel_ids, by_hand.texel_ids)
+    assert all(a == b for a, b in zip(shell.texels, by_hand.texels))
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("copies = 2", "copies = 0", "texels.fur.pelt.copies: must be an integer in [1, 16]"),
+    ("lean = 0.5", "lean = 2.0", "texels.fur.pelt.lean: must be a number in [0, 1.5708]"),
+    ("lean = 0.5", "lean = \"steep\"", "texels.fur.pelt.lean: must be a number in [0, 1.5708]"),
+    ("clumps = 4", "clumps = 61", "texels.fur.pelt.clumps: must be at most count (60), got 61"),
+    ("clumps = 4", "clumsp = 4", "texels.fur.pelt.clumsp: unknown key"),
+    ("lean = 0.5", "clumping = 1.5", "texels.fur.pelt.clumping: must be a number in [0, 1]"),
+    ("offsets = true", "offsets = 1", "shells[0].offsets: must be true or false, got 1"),
+    ("variants = 3", "variants = 0", "shells[0].variants: must be an integer in [1, 64]"),
+    ("variants = 3", "variants = 3.0", "shells[0].variants: must be an integer in [1, 64]"),
+    ("resolution = 16,", "resolution = 16, tuft = 3,", "texels.fur.pelt.tuft: unknown key"),
+])
+def test_bad_pelt_and_variation_keys_name_the_file_key_and_line(folder, old, new, words):
+    (folder / "bad.toml").write_text(PELTED.replace(old, new))
+    with pytest.raises(SceneFileError) as error:
+        load_scene(folder / "bad.toml")
+    message = str(error.value)
+    key = words.split(":")[0].rsplit(".", 1)[-1].split("]")[-1].lstrip(".")
+    assert words in message and "bad.toml" in message
+    assert f"line {_line(PELTED.replace(old, new), key)}" in message
+
+
+def _line(text, key):
+    return next(k + 1 for k, line in enumerate(text.splitlines()) if f"{key} =" in line)
+
+
+def test_offsets_over_a_mesh_are_refused_with_the_key(folder):
+    text = PELTED.replace('surface = { type = "torus", major = 1.0, minor = 0.35, cells = [12, 6] }',
+                          'surface = { type = "icosphere", radius = 1.0, subdivisions = 1 }')
+    text = text.replace('kind = "tricubic"', 'kind = "prism"')
+    (folder / "bad.toml").write_text(text)
+    with pytest.raises(SceneFileError, match=r"bad.toml, line \d+: shells\[0\].offsets: applies to shells over grids"):
+        load_scene(folder / "bad.toml")

@@ -15,7 +15,8 @@ file, the key and its line, and says what was expected::
     intensity = 1.0
 
     [texels.fur]
-    file = "fur.vtex"             # or library = "x.vtexlib", or tuft = { ... } (strands, built here)
+    file = "fur.vtex"             # or library = "x.vtexlib", or tuft = { ... } or pelt = { ... }
+                                  # (strands built here: vtex.author.tuft or vtex.author.pelt)
 
     [[shells]]
     surface = { type = "torus", major = 1.0, minor = 0.35, cells = [48, 16] }
@@ -36,6 +37,14 @@ may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0
 frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
 ``[animation]`` table sets ``fps`` (default 24) and the default ``frames = [first, end]`` of
 ``vtex render --frames``.
+
+A ``pelt = { ... }`` texel takes the arguments of :func:`vtex.author.pelt` (``count``, ``seed``,
+``length``, ``length_variation``, ``lean``, ``direction``, ``direction_spread``, ``droop``,
+``curl``, ``curl_radius``, ``clumps``, ``clumping``, ``segments``) and of
+:func:`vtex.author.strands` (``radius``, ``resolution``, ``albedo_root``, ``albedo_tip``), and
+``copies = k`` makes ``k`` pelts of seeds ``seed``, ``seed + 1``, ... for the cells to choose
+among. A shell over a grid takes ``offsets = true`` and ``variants = k``, the per-cell
+variation of :meth:`vtex.Shell.from_surface` (not over meshes).
 """
 
 from __future__ import annotations
@@ -202,6 +211,15 @@ TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": lambda v
         "height": lambda v: _num(v, low=0, high=10), "lean": _num, "droop": lambda v: _num(v, low=-10, high=10),
         "curl": _num, "radius": lambda v: _num(v, positive=True),
         "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
+# A pelt (vtex.author.pelt): strands over the whole tile, periodic; `copies` pelts of seeds
+# seed, seed + 1, ... (texel variants that the cells choose among).
+PELT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "length": lambda v: _num(v, positive=True, high=10),
+        "length_variation": _unit, "lean": lambda v: _num(v, low=0, high=np.pi / 2), "direction": _num,
+        "direction_spread": lambda v: _num(v, low=0, high=100), "droop": lambda v: _num(v, low=-10, high=10),
+        "curl": lambda v: _num(v, low=0, high=1000), "curl_radius": _unit,
+        "clumps": lambda v: _int(v, 0, 100_000), "clumping": _unit, "segments": lambda v: _int(v, 1, 1000),
+        "radius": lambda v: _num(v, positive=True), "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec,
+        "albedo_tip": _vec, "copies": lambda v: _int(v, 1, 16)}
 TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
     "render": {"size": _image_size,
@@ -214,11 +232,12 @@ TABLES = {
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _rgb, "intensity": _strength},
-    "texels": {"file": _str, "library": _str, "tuft": dict},
+    "texels": {"file": _str, "library": _str, "tuft": dict, "pelt": dict},
     "shells": {"surface": dict, "height": _per_vertex, "texels": _names,
                "kind": lambda v: _str(v, {"trilinear", "tricubic", "prism"}), "tiling": _tiling, "comb": _vec,
                "density_scale": _per_vertex,
-               "seed": _int, "rotations": bool, "kappa": lambda v: _num(v, low=0), "specular": _strength,
+               "seed": _int, "rotations": bool, "offsets": bool, "variants": lambda v: _int(v, 1, 64),
+               "kappa": lambda v: _num(v, low=0), "specular": _strength,
                "shininess": lambda v: _num(v, low=0), "folds": lambda v: _str(v, {"raise", "clamp", "ignore"}),
                "base_color": _rgb, "wind": dict},
     "meshes": {"type": lambda v: _str(v, {"plane"}), "file": _str, "center": _vec, "size": _num,
@@ -397,11 +416,16 @@ def _read(path) -> _Checked:
     texel_specs = {n: _check(src, _table(src, t, f"texels.{n}", f"[texels.{n}]", "texels", None, n),
                              TABLES["texels"], f"texels.{n}", "texels", n) for n, t in texel_specs.items()}
     for n, t in texel_specs.items():
-        given = [k for k in ("file", "library", "tuft") if k in t]
+        given = [k for k in ("file", "library", "tuft", "pelt") if k in t]
         if len(given) != 1:
-            raise src.error(f"texels.{n}", "give exactly one of file, library or tuft", "texels", n, None)
+            raise src.error(f"texels.{n}", "give exactly one of file, library, tuft or pelt", "texels", n, None)
         if "tuft" in t:
             t["tuft"] = _check(src, t["tuft"], TUFT, f"texels.{n}.tuft", "texels", n)
+        elif "pelt" in t:
+            t["pelt"] = _check(src, t["pelt"], PELT, f"texels.{n}.pelt", "texels", n)
+            if t["pelt"].get("clumps", 0) > t["pelt"].get("count", 2000):
+                raise src.error(f"texels.{n}.pelt.clumps", f"must be at most count ({t['pelt'].get('count', 2000)}), "
+                                f"got {t['pelt']['clumps']}", "texels", n, "clumps")
         else:
             k = given[0]
             t[k] = file_at(t[k], f"texels.{n}.{k}", "texels", n, k)
@@ -428,6 +452,11 @@ def _read(path) -> _Checked:
                 s[key] = file_at(s[key], f"shells[{i}].{key}", "shells", i, key)
         if "wind" in s:
             s["wind"] = _check(src, s["wind"], WIND, f"shells[{i}].wind", "shells", i)
+        if stype in ("mesh", "icosphere") and ("offsets" in s or "variants" in s):
+            key = "offsets" if "offsets" in s else "variants"
+            raise src.error(f"shells[{i}].{key}", "applies to shells over grids, not to prisms over a mesh (a prism "
+                            "is a piece of one UV-periodic texel: turning or shifting it per triangle cuts strands at "
+                            "every triangle edge); leave it out", "shells", i, key)
         if "tiling" in s and stype not in ("mesh", "icosphere"):
             try:
                 s["tiling"] = _grid_tiling(s["tiling"])
@@ -458,7 +487,7 @@ def _read(path) -> _Checked:
 def _build(checked: _Checked):
     """The ``(scene, options)`` of a checked scene file; errors name the file, key and line."""
     import vtex
-    from vtex.author import clump, strands, tuft
+    from vtex.author import clump, pelt, strands, tuft
 
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
@@ -486,12 +515,18 @@ def _build(checked: _Checked):
         elif "library" in t:
             texels[n] = build(f"texels.{n}.library", "texels", n, "library",
                               lambda: vtex.TexelLibrary.load(t["library"]).texels())
-        else:
+        elif "tuft" in t:
             o = dict(t["tuft"])
             opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
             curves = build(f"texels.{n}.tuft", "texels", n, "tuft",
                            lambda: clump(**o) if "tufts" in o else tuft(**o))
             texels[n] = [build(f"texels.{n}.tuft", "texels", n, "tuft", lambda: strands(curves, **opts))]
+        else:
+            o = dict(t["pelt"])
+            opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
+            copies, first = o.pop("copies", 1), o.pop("seed", 0)
+            texels[n] = [build(f"texels.{n}.pelt", "texels", n, "pelt",
+                               lambda: strands(pelt(**o, seed=first + c), **opts)) for c in range(copies)]
     shell_objs, mesh_objs = [], []
     for i, s in enumerate(shells):
         stype, sopts = s.pop("surface")
