@@ -4,7 +4,9 @@ Leaves on a sphere
 
 A texel of leaves built from implicit shapes (each leaf the intersection of four spheres: a
 thin lens cut to an almond), three seeded variants in a :class:`vtex.TexelLibrary`, laid over
-a sphere as tricubic cells with random choices and quarter turns. The script writes the
+a sphere as tricubic cells, each showing one of four seeded looks (a quarter turn and a shift
+in ``u, v``) of one of the texels. The leaves are laid out periodically (a leaf leaving the tile
+through a wall comes back through the opposite one), so no gap follows the cell walls. The script writes the
 library and a copy of ``gallery/scenes/leaves_sphere.toml`` beside it, then renders the
 scene file, so the same picture renders from the command line:
 ``vtex render OUT_DIR/leaves_sphere.toml -o leaves.png``.
@@ -43,14 +45,22 @@ def leaf(center, length, width, tilt, turn, colour):
     return implicit.translate(implicit.rotate(lens & almond, R, center=(0, 0, 0)), center)
 
 
+# The leaves of a texel lie anywhere on the tile (blue-noise centres on the periodic square), and
+# a leaf reaching past a side wall comes back through the opposite one (its copy moved by a whole
+# tile): the texel is periodic, like a pelt, so the shell may turn and shift it per cell
+# (offsets = true in the scene file) without a gap along the cell walls.
 def leaves(seed):
     rng = np.random.default_rng(seed)
     parts = []
-    for k in range(8):
-        centre = [rng.uniform(0.25, 0.75), rng.uniform(0.25, 0.75), 0.2 + 0.6 * k / 7]
+    for k, (x, y) in enumerate(vtex.author.blue_noise(8, seed=seed)):
+        length, width = rng.uniform(0.35, 0.5), rng.uniform(0.14, 0.2)
+        tilt, turn = rng.uniform(0.3, 0.9), rng.uniform(0, 2 * np.pi)
         green = np.array([0.18, 0.42, 0.12]) * rng.uniform(0.7, 1.3) + [0.05 * k, 0.02 * k, 0]
-        parts.append(leaf(centre, rng.uniform(0.35, 0.5), rng.uniform(0.14, 0.2), rng.uniform(0.3, 0.9),
-                          rng.uniform(0, 2 * np.pi), green))
+        reach = length / 2 + 0.02
+        for du in (-1, 0, 1):  # the copies that reach into the tile
+            for dv in (-1, 0, 1):
+                if -reach < x + du < 1 + reach and -reach < y + dv < 1 + reach:
+                    parts.append(leaf([x + du, y + dv, 0.2 + 0.6 * k / 7], length, width, tilt, turn, green))
     return implicit.union(*parts)
 
 
