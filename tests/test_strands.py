@@ -101,3 +101,156 @@ def test_clump_refuses_options_it_sets_itself():
 
     with pytest.raises(TypeError, match="clump sets"):
         clump(tufts=2, seed=1, center=(0.5, 0.5))
+
+
+def _length_in_slab(c: np.ndarray) -> float:
+    """Length of a polyline with 0 <= w < 1, each segment clipped in closed form (w linear)."""
+    total = 0.0
+    for a, b in zip(c[:-1], c[1:]):
+        L = np.linalg.norm(b - a)
+        if b[2] == a[2]:
+            total += L * (0 <= a[2] < 1)
+            continue
+        t0, t1 = sorted(((0 - a[2]) / (b[2] - a[2]), (1 - a[2]) / (b[2] - a[2])))
+        total += L * max(0.0, min(t1, 1.0) - max(t0, 0.0))
+    return total
+
+
+def test_strands_wrap_through_the_side_walls_and_keep_their_length():
+    """Oracle: total density x h^3 = pi r^2 x (length inside 0 <= w < 1), clipped in closed form,
+    for curves through side walls and corners (kept whole: u, v wrap) and through the base and
+    the top (cut there). Samples straddling w = 0 or 1 count whole or not at all: at most half
+    a sample (h / 8) of error per crossing."""
+    rng = np.random.default_rng(7)
+    n, r = 32, 0.002
+    h = 1.0 / n
+    walls = [np.array([[0.9, 0.5, 0.3], [1.4, 0.5, 0.4]]),        # through u = 1
+             np.array([[0.1, 0.2, 0.2], [-0.3, -0.4, 0.7]]),       # through u = 0, v = 0 and the corner's
+             np.array([[0.95, 0.97, 0.1], [1.05, 1.02, 0.15], [0.9, 1.3, 0.6], [2.6, -1.7, 0.9]])]  # many tiles
+    through_w = [np.concatenate([rng.uniform(-0.5, 1.5, (1, 2)), [[-0.3]]], 1) + np.cumsum(
+        rng.normal(0, 0.25, (6, 3)) + [0, 0, 0.25], axis=0) for _ in range(8)]
+    only_walls = strands(walls, radius=r, resolution=n)
+    assert float(only_walls.level(only_walls.levels)["density"].max()) < 1  # unsaturated: volumes add up
+    expected = np.pi * r ** 2 * sum(_length_in_slab(c) for c in walls)
+    assert float(only_walls.density[0]) == pytest.approx(expected, rel=1e-6)
+    assert sum(_length_in_slab(c) for c in walls) == pytest.approx(sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()
+                                                                       for c in walls))
+    curves = walls + through_w
+    texel = strands(curves, radius=r, resolution=n)
+    crossings = sum(int(np.sum(np.diff(np.floor(c[:, 2])) != 0)) for c in through_w) + 2 * len(through_w)
+    expected = np.pi * r ** 2 * sum(_length_in_slab(c) for c in curves)
+    assert abs(float(texel.density[0]) - expected) <= crossings * np.pi * r ** 2 * h / 8
+    # where the first fibre went: voxels u in [0.9, 1) and [0, 0.4) of its row, each holding pi r^2 h / h^3
+    # times its length per unit of u
+    row = strands(walls[:1], radius=r, resolution=n).level(5)["density"][:, n // 2]
+    filled = np.flatnonzero(row.max(axis=1) > 0)
+    assert set(filled) == set(range(int(0.9 * n), n)) | set(range(0, int(np.ceil(0.4 * n))))
+
+
+def test_no_fibre_is_lost_at_the_side_walls_of_a_leaning_tuft():
+    """A wide leaning tuft whose strands leave through the walls: every strand stays inside
+    0 < w < 1, so the texel holds pi r^2 x their whole length."""
+    curves = tuft(count=80, seed=3, spread=0.5, lean=0.9, droop=0.0, height=0.8)
+    assert all(np.all((c[:, 2] >= 0) & (c[:, 2] < 1)) for c in curves)
+    assert sum(np.any((c[:, :2] < 0) | (c[:, :2] >= 1)) for c in curves) > 20
+    r = 0.001
+    texel = strands(curves, radius=r, resolution=32)
+    length = sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in curves)
+    assert float(texel.density[0]) == pytest.approx(np.pi * r ** 2 * length, rel=1e-6)
+
+
+def _periodic_gaps(p):
+    d = p[:, None] - p[None]
+    d -= np.round(d)
+    return np.sqrt((d ** 2).sum(-1) + np.eye(len(p)) * 9)
+
+
+@pytest.mark.parametrize("count", [1, 7, 400, 2500])
+def test_blue_noise_is_a_periodic_poisson_disc(count):
+    """No two points closer than the radius measured on the torus (wrapping, the oracle an
+    all-pairs distance); and no crowding at the walls (which distances that do not wrap would
+    give): the strips within 0.05 of the walls hold their share of the points, 19 %, within
+    three binomial standard deviations."""
+    p = vtex.author.blue_noise(count, seed=3)
+    assert p.shape == (count, 2) and np.all((p >= 0) & (p < 1))
+    assert np.array_equal(p, vtex.author.blue_noise(count, seed=3))
+    if count > 1:
+        assert _periodic_gaps(p).min() >= 0.75 / np.sqrt(count) * 0.95 ** 2
+    if count >= 400:
+        strips = np.count_nonzero(np.any((p < 0.05) | (p >= 0.95), axis=1))
+        share = 1 - 0.9 ** 2
+        assert abs(strips - share * count) <= 3 * np.sqrt(count * share * (1 - share))
+
+
+def test_blue_noise_refuses_a_radius_that_cannot_pack():
+    with pytest.raises(ValueError, match=r"radius=0.5 is too large for 100 points"):
+        vtex.author.blue_noise(100, radius=0.5)
+    with pytest.raises(ValueError, match="count must be"):
+        vtex.author.blue_noise(0)
+
+
+def test_pelt_is_seeded_and_its_strands_have_their_lengths_and_leans():
+    """With no droop or curl every strand is straight: its length is length x (1 - variation x)
+    within [length (1 - variation), length], its tilt from w within [0.6, 1] x lean, and its
+    azimuth the given direction (no spread)."""
+    a = vtex.author.pelt(count=200, seed=4, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    b = vtex.author.pelt(count=200, seed=4, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    c = vtex.author.pelt(count=200, seed=5, lean=0.5, direction=1.0, direction_spread=0.0, droop=0.0)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0])
+    P = np.array(a)
+    assert np.all(P[:, 0, 2] == 0) and np.all((P[:, 0, :2] >= 0) & (P[:, 0, :2] < 1))
+    span = P[:, -1] - P[:, 0]
+    L = np.linalg.norm(span, axis=1)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=2).sum(1), L, rtol=1e-12)  # straight
+    assert np.all((L >= 0.8 * 0.75 - 1e-12) & (L <= 0.8 + 1e-12)) and np.ptp(L) > 0.15
+    tilt = np.arctan2(np.linalg.norm(span[:, :2], axis=1), span[:, 2])
+    assert np.all((tilt >= 0.6 * 0.5 - 1e-9) & (tilt <= 0.5 + 1e-9))
+    np.testing.assert_allclose(np.arctan2(span[:, 1], span[:, 0]), 1.0, atol=1e-9)
+
+
+def test_pelt_clumping_draws_tips_to_the_nearest_clump_centre():
+    """Upright straight strands: a tip moves from above its root towards the nearest image of
+    its clump's centre by the fraction `clumping`, so the horizontal distance of tips to their
+    centres is (1 - clumping) x that of the roots (oracle: a periodic nearest-centre search by
+    brute force over the blue-noise centres, which pelt draws with its own seed)."""
+    kw = dict(count=500, seed=9, lean=0.0, droop=0.0, length_variation=0.0)
+    free = np.array(vtex.author.pelt(**kw))
+    tight = np.array(vtex.author.pelt(**kw, clumps=10, clumping=0.75))
+    roots = free[:, 0, :2]
+    np.testing.assert_array_equal(tight[:, 0], free[:, 0])  # the same roots
+    seeds = np.random.default_rng(9).integers(2 ** 63, size=2)
+    centres = vtex.author.blue_noise(10, int(seeds[1]))
+    d = centres[None] - roots[:, None]
+    d -= np.round(d)
+    near = d[np.arange(len(roots)), np.argmin((d ** 2).sum(-1), axis=1)]
+    np.testing.assert_allclose(tight[:, -1, :2] - roots, 0.75 * near, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pelt_texel_has_the_same_density_next_to_the_walls(seed):
+    """A leaning, clumped, curled pelt: the mean density of the voxel slabs along the four side
+    walls (u or v index 0 or n - 1) matches the interior slabs' within 4 standard errors of a
+    slab (observed: 1-2 %); cutting the strands at the walls instead halves it."""
+    n = 32
+    curves = vtex.author.pelt(count=3000, seed=seed, lean=0.6, direction=0.3, clumps=30, clumping=0.4, curl=1.0)
+    D = strands(curves, radius=0.002, resolution=n).level(5)["density"]
+    assert D.max() < 1
+    columns = D.mean(axis=2)
+    slabs = np.concatenate([columns.mean(axis=1), columns.mean(axis=0)])  # u slabs, then v slabs
+    walls = slabs[[0, n - 1, n, 2 * n - 1]]
+    interior = np.concatenate([slabs[2:n - 2], slabs[n + 2:2 * n - 2]])
+    spread = interior.std() / interior.mean()
+    assert spread < 0.06
+    assert abs(walls.mean() / interior.mean() - 1) < 4 * spread / 2
+
+
+def test_pelt_refuses_bad_input_naming_the_argument():
+    for kw, match in [({"count": 0}, "count must be"), ({"lean": 2.0}, "lean must be <="),
+                      ({"length_variation": 1.5}, "length_variation must be <="),
+                      ({"clumping": -0.1}, "clumping must be >="), ({"clumps": 5, "count": 3}, r"clumps must be in \[0, 3\]"),
+                      ({"length": 0}, "length must be >"), ({"direction": float("nan")}, "direction must be finite")]:
+        with pytest.raises(ValueError, match=match):
+            vtex.author.pelt(**kw)
+    with pytest.raises(TypeError, match="segments must be"):
+        vtex.author.pelt(segments=2.5)
