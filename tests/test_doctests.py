@@ -8,13 +8,16 @@ import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
            "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
-           "vtex.shading", "vtex.viz"]
+           "vtex.shading", "vtex.viz", "vtex.crosscheck"]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
     if name == "vtex.viz":
         pytest.importorskip("pyvista")  # an optional dependency (vtex[viz])
+    if name == "vtex.crosscheck":
+        pytest.importorskip("pyvista", reason="Shell.bake needs pyvista (vtex[test])")
+        pytest.importorskip("mitsuba", reason="the cross-check renders with Mitsuba 3 (vtex[test])")
     module = importlib.import_module(name)
     result = doctest.testmod(module, extraglobs={"np": np}, optionflags=doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.attempted > 0, f"{name} has no docstring example"
