@@ -34,6 +34,12 @@ viz                 vtex.viz views of a 10,000-cell shell (100 x 100 cells over 
                     trilinear and tricubic: building the cells dataset (det J on the 9^3 fold
                     lattice of every cell) and its 1024x768 off-screen screenshot, then a pixel's
                     ray view and one cell's leaves.
+mitsuba             the fur-torus scene (gallery/scenes/fur_torus.toml) against Mitsuba 3: the
+                    shell baked (Shell.bake) into a grid of scene-space extinction, the camera's
+                    |J^-1 D| and the isotropic det(J)^(-1/3), rendered by Mitsuba's volpath
+                    (albedo 0, constant emitter), against vtex's alpha (shading="normal"): mean
+                    and 99th percentile |alpha difference| over the pixels either covers, and
+                    both times.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -63,7 +69,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "viz")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "viz", "mitsuba")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,7 +141,7 @@ class Frame:
         self.core = pack(scene, mode, **options)
         self.pack_seconds = time.perf_counter() - t0
         self.rgba = np.zeros((size, size, 4), np.float32)
-        self.aov = np.zeros((size, size, 4), np.float32)
+        self.aov = np.zeros((size, size, _core.AOVS), np.float32)
 
     def render(self, threads: int) -> "Frame":
         _core.render_rows(self.core, 0, self.size, threads, self.rgba, self.aov)
@@ -930,6 +936,68 @@ class Bench:
         self.out["viz"] = out
         table(f"viz: a {n * n:,}-cell shell over a terrain, off screen (target: a view in under 5 s)   "
               f"[{self.reproduce('viz')}]", rows)
+
+
+    # -- 11 -----------------------------------------------------------------------------------
+    def mitsuba(self):
+        from pathlib import Path
+
+        try:
+            import mitsuba  # noqa: F401
+        except ImportError as exc:
+            print(f"\nmitsuba: skipped ({exc}; pip install 'vtex[bench]')")
+            return
+        from vtex.crosscheck import MITSUBA_VARIANT, extinction_grid, mitsuba_alpha
+        from vtex.scenefile import load_scene
+
+        a = self.args
+        scene, _ = load_scene(Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "fur_torus.toml")
+        shell = scene.shells[0]
+        camera = scene.camera
+        # Mitsuba's delta tracking steps at the grid's largest extinction (kappa 70 / a cell of ~0.1:
+        # ~1000 per unit) through the whole box: ~250 us a sample here, so small sizes.
+        size = 32 if a.quick else min(self.size, 64)
+        spp = 64
+        res = 96 if a.quick else 256
+        alone = vtex.Scene(camera=camera, shells=[shell], background=scene.background)  # no floor, no lights
+        frame = Frame(alone, size, shading="normal", spp=16, seed=1)
+        t_vtex = frame.time(a.threads, a.repeat)
+        ours = frame.alpha.astype(np.float64)
+        out, rows = {"size": size, "mitsuba_spp": spp, "vtex_spp": 16, "bake_resolution": res,
+                     "variant": MITSUBA_VARIANT}, []
+        noise = 0.5 / spp ** 0.5
+        rows.append(("vtex render, 16 spp", f"{fmt_s(t_vtex['best'])}   (best of {a.repeat}; curved rays, "
+                                            f"shading='normal')"))
+        for label, eye in (("camera's |J^-1 D|", camera.eye), ("isotropic det(J)^-1/3", None)):
+            t0 = time.perf_counter()
+            grid = extinction_grid(shell, resolution=res, eye=eye, threads=a.threads)
+            t_bake = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            theirs = mitsuba_alpha(grid, camera, size, size, spp=spp, seed=1)
+            t_mi = time.perf_counter() - t0
+            covered = np.maximum(ours, theirs) > 0.01
+            diff = ours - theirs
+            err = np.abs(diff[covered])
+            key = "view" if eye is not None else "isotropic"
+            out[key] = {"mean_abs": float(err.mean()), "p99_abs": float(np.percentile(err, 99)),
+                        "mean_signed": float(diff[covered].mean()), "covered_pixels": int(covered.sum()),
+                        "bake_seconds": t_bake, "mitsuba_seconds": t_mi, "grid": list(grid.sigma.shape[::-1]),
+                        "spacing": grid.spacing}
+            rows += [(f"{label}: |alpha diff|", f"mean {err.mean():.4f}, p99 {np.percentile(err, 99):.4f}, signed "
+                      f"mean {diff[covered].mean():+.4f} over {covered.sum()} pixels"),
+                     (f"  bake, Mitsuba render", f"{fmt_s(t_bake)} bake ({'x'.join(map(str, grid.sigma.shape[::-1]))}"
+                      f", spacing {grid.spacing:.4f}), {fmt_s(t_mi).strip()} Mitsuba at {spp} spp "
+                      f"({t_mi / t_vtex['best']:.0f}x vtex's time)")]
+            if a.save:
+                vtex.Image(np.repeat(theirs[..., None], 4, 2).astype(np.float32)).save(
+                    os.path.join(a.save, f"mitsuba_{key}.png"))
+        rows.append(("Mitsuba noise", f"binomial: sd <= 0.5 / sqrt({spp}) = {noise:.4f} a pixel (mean |.| <= "
+                                      f"{0.8 * noise:.4f}, p99 <= {2.58 * noise:.4f})"))
+        if a.save:
+            vtex.Image(np.repeat(ours[..., None], 4, 2).astype(np.float32)).save(os.path.join(a.save, "mitsuba_vtex.png"))
+        self.out["mitsuba"] = out
+        table(f"mitsuba: fur_torus.toml's shell, alpha at {size}x{size}, Mitsuba {MITSUBA_VARIANT} volpath against "
+              f"vtex, bake at {res}   [{self.reproduce('mitsuba')}]", rows)
 
 
 def run_child(code: str) -> tuple[dict | None, str | None]:
