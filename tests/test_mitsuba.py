@@ -120,6 +120,8 @@ def test_shell_alpha_matches_mitsuba():
     assert np.percentile(alpha, 5) < 0.1 and np.percentile(alpha, 95) > 0.6 and alpha.max() < 0.95  # not saturated
     diff = ours.astype(np.float64) - theirs
     err = np.abs(diff[covered])
+    print(f"mean |alpha difference| {err.mean():.4f}, p99 {np.percentile(err, 99):.4f}, signed mean "
+          f"{diff[covered].mean():+.4f} over {covered.sum()} pixels")
     assert err.mean() < 0.01, f"mean |alpha difference| {err.mean():.4f}"
     assert np.percentile(err, 99) < 0.05, f"99th percentile {np.percentile(err, 99):.4f}"
     assert abs(diff[covered].mean()) < 0.004, f"mean signed difference {diff[covered].mean():.4f}"
