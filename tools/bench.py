@@ -129,16 +129,17 @@ def timed_together(fns: dict, repeat: int) -> dict:
 class Frame:
     """A scene packed once, with its buffers: render() runs the core only."""
 
-    def __init__(self, scene: vtex.Scene, size: int, mode: str = "curved", **options):
+    def __init__(self, scene: vtex.Scene, size: int, mode: str = "curved", height: int | None = None, **options):
         self.scene, self.size, self.mode = scene, size, mode
+        self.height = size if height is None else height  # size is the width (square unless height is given)
         t0 = time.perf_counter()
         self.core = pack(scene, mode, **options)
         self.pack_seconds = time.perf_counter() - t0
-        self.rgba = np.zeros((size, size, 4), np.float32)
-        self.aov = np.zeros((size, size, 4), np.float32)
+        self.rgba = np.zeros((self.height, size, 4), np.float32)
+        self.aov = np.zeros((self.height, size, _core.AOVS), np.float32)
 
     def render(self, threads: int) -> "Frame":
-        _core.render_rows(self.core, 0, self.size, threads, self.rgba, self.aov)
+        _core.render_rows(self.core, 0, self.height, threads, self.rgba, self.aov)
         return self
 
     def time(self, threads: int, repeat: int) -> dict:
