@@ -8,7 +8,7 @@ import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
            "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
-           "vtex.shading", "vtex.viz"]
+           "vtex.shading", "vtex.viz", "vtex.antialias"]
 
 
 @pytest.mark.parametrize("name", MODULES)

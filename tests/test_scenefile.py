@@ -59,7 +59,7 @@ def folder(tmp_path):
 
 def test_a_valid_scene_builds_what_it_describes(folder):
     scene, options = load_scene(folder / "scene.toml")
-    assert options == {"size": (64, 48)}
+    assert options == {"size": (64, 48), "render": vtex.antialias.DEFAULT}  # [render] sets no spp or lod
     assert scene.camera.fov == 35 and scene.camera.eye == (0.0, -3.0, 2.0)
     assert [type(l).__name__ for l in scene.lights] == ["DirectionalLight", "PointLight"]
     (shell,) = scene.shells

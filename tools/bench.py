@@ -30,6 +30,12 @@ shading             the fur-torus scene (gallery/scenes/fur_torus.toml) before a
                     them; same view, side by side.
 lod                 a distant furry plane: 1 spp with LOD against 64 spp without, and 1 spp
                     without: time and mean error per pixel against the 64 spp picture.
+crawl               antialiasing candidates (spp in {1, 4, 9} x lod in {0, 0.5, 1}) on the demo and
+                    the gallery's fur_torus, grass_terrain and fur_closeup scenes: time over
+                    today's default (spp 1, lod 0), crawl under a half-pixel yaw and pitch of the
+                    camera (vtex.antialias.crawl_between) beside the floor of a 64 spp reference,
+                    and mean error against that reference. Width min(--size, 256) unless
+                    --crawl-width is given.
 viz                 vtex.viz views of a 10,000-cell shell (100 x 100 cells over a wavy terrain),
                     trilinear and tricubic: building the cells dataset (det J on the 9^3 fold
                     lattice of every cell) and its 1024x768 off-screen screenshot, then a pixel's
@@ -48,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import platform
@@ -63,7 +70,9 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np
 
-SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "viz")
+CRAWL_SCENES = ("demo", "fur_torus", "grass_terrain", "fur_closeup")
+SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "crawl",
+            "viz")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,6 +108,7 @@ def _quiet_build():
 
 with _quiet_build():
     import vtex
+    import vtex.antialias
     import vtex.demo
     from vtex import _core
     from vtex.render import pack
@@ -383,6 +393,11 @@ class Bench:
                "--threads", str(a.threads)]
         if a.quick:
             cmd.append("--quick")
+        if "crawl" in sections:
+            if a.crawl_width:
+                cmd += ["--crawl-width", str(a.crawl_width)]
+            if list(a.crawl_scenes) != list(CRAWL_SCENES):
+                cmd += ["--crawl-scenes", *a.crawl_scenes]
         for name in sections:
             cmd += ["--only", name]
         return shlex.join(cmd)
@@ -892,6 +907,80 @@ class Bench:
         table(f"lod: a distant furry plane, ellipsoid shading, {size}x{size}   [{self.reproduce('lod')}]", rows)
 
     # -- 10 -----------------------------------------------------------------------------------
+    def crawl(self):
+        """Each candidate and the reference rendered from the camera, then turned half a pixel in
+        yaw and in pitch; the three renders of all of them taken in turn (round robin), each
+        candidate's time the best of its three (the same work, a half-pixel apart)."""
+        from pathlib import Path
+
+        from vtex.antialias import crawl_between, turned
+        from vtex.scenefile import load_scene
+
+        a = self.args
+        ref_spp = 16 if a.quick else 64
+        scenes = [("demo", (vtex.demo.demo_scene(self.res, texel=self.texel), {"size": (1024, 512),
+                                                                                "render": vtex.demo.RENDER}))]
+        folder = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
+        scenes += [(n, load_scene(folder / f"{n}.toml")) for n in a.crawl_scenes if n != "demo"]
+        scenes = [(n, x) for n, x in scenes if n in a.crawl_scenes]
+        candidates = [(spp, lod) for spp in (1, 4, 9) for lod in (0.0, 0.5, 1.0)]
+        out = {"reference_spp": ref_spp, "default": dict(vtex.antialias.DEFAULT), "scenes": {}}
+        for name, (scene, options) in scenes:
+            how = {k: v for k, v in options.get("render", {}).items() if k not in ("spp", "lod")}
+            fw, fh = options.get("size", (512, 512))
+            w = a.crawl_width or (96 if a.quick else min(self.size, 256))
+            h = max(16, round(w * fh / fw))
+            views = {"base": scene.camera, "yaw": turned(scene.camera, w, h, "yaw"),
+                     "pitch": turned(scene.camera, w, h, "pitch")}
+            runs = {("ref", ref_spp, 0.0): dict(spp=ref_spp, lod=0.0)}
+            runs.update({("cand", spp, lod): dict(spp=spp, lod=lod) for spp, lod in candidates})
+            pictures, times = {}, {}
+            for view, cam in views.items():
+                posed = dataclasses.replace(scene, camera=cam)
+                for key, opts in runs.items():
+                    f = Frame(posed, w, height=h, **how, **opts)
+                    t0 = time.perf_counter()
+                    f.render(a.threads)
+                    times.setdefault(key, []).append(time.perf_counter() - t0)
+                    pictures[key, view] = f.rgba.copy()
+                    if view == "base":
+                        f.save(a.save, f"crawl_{name}_spp{opts['spp']}_lod{opts['lod']:g}")
+            ref = ("ref", ref_spp, 0.0)
+            floor = {ax: crawl_between(pictures[ref, "base"], pictures[ref, ax], ax) for ax in ("yaw", "pitch")}
+            base = min(times["cand", 1, 0.0])
+            res, rows = {}, []
+            rows.append((f"{ref_spp} spp, lod 0 (reference)", f"{fmt_s(min(times[ref]))}  {min(times[ref]) / base:5.1f}x"
+                         f"   crawl yaw {floor['yaw']:.4f} pitch {floor['pitch']:.4f}   (the floor)"))
+            first = None
+            for spp, lod in candidates:
+                key = ("cand", spp, lod)
+                c = {ax: crawl_between(pictures[key, "base"], pictures[key, ax], ax) for ax in ("yaw", "pitch")}
+                if first is None:
+                    first = c
+                err = float(np.abs(np.clip(pictures[key, "base"][..., :3], 0, 1) -
+                                   np.clip(pictures[ref, "base"][..., :3], 0, 1)).mean())
+                left = {ax: (c[ax] - floor[ax]) / max(first[ax] - floor[ax], 1e-12) for ax in c}
+                t = min(times[key])
+                res[f"spp{spp}_lod{lod:g}"] = {"spp": spp, "lod": lod, "seconds": t, "time_ratio": t / base,
+                                               "crawl_yaw": c["yaw"], "crawl_pitch": c["pitch"],
+                                               "crawl_yaw_over_floor": c["yaw"] / floor["yaw"],
+                                               "crawl_pitch_over_floor": c["pitch"] / floor["pitch"],
+                                               "excess_left_yaw": left["yaw"], "excess_left_pitch": left["pitch"],
+                                               "mean_abs_error": err}
+                chosen = "  <- default" if dict(spp=spp, lod=lod) == vtex.antialias.DEFAULT else ""
+                rows.append((f"spp {spp}, lod {lod:g}",
+                             f"{fmt_s(t)}  {t / base:5.2f}x   crawl yaw {c['yaw']:.4f} ({c['yaw'] / floor['yaw']:4.2f}x "
+                             f"floor) pitch {c['pitch']:.4f} ({c['pitch'] / floor['pitch']:4.2f}x)   excess left "
+                             f"{max(left.values()):6.1%}   error {err:.4f}{chosen}"))
+            out["scenes"][name] = {"size": [w, h], "render": how, "floor_yaw": floor["yaw"],
+                                   "floor_pitch": floor["pitch"], "reference_seconds": min(times[ref]),
+                                   "candidates": res}
+            table(f"crawl: {name} at {w}x{h}, {how or 'default shading'}, {a.threads} thread(s); time over spp 1 "
+                  f"lod 0, crawl (half-pixel turn; x the {ref_spp} spp floor), excess crawl left (of spp 1 lod 0's, "
+                  f"over the floor), error against the reference   [{self.reproduce('crawl')}]", rows)
+        self.out["crawl"] = out
+
+    # -- 11 -----------------------------------------------------------------------------------
     def viz(self):
         try:
             from vtex import viz
@@ -966,6 +1055,10 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="worker threads (default: all cores)")
     p.add_argument("--quick", action="store_true", help="small sizes: a smoke test of every section")
     p.add_argument("--only", choices=SECTIONS, action="append", help="run this section only (repeatable)")
+    p.add_argument("--crawl-width", type=int, default=None, help="picture width of the crawl section (default "
+                                                                 "min(--size, 256); 96 with --quick)")
+    p.add_argument("--crawl-scenes", nargs="+", default=list(CRAWL_SCENES), choices=CRAWL_SCENES,
+                   help="scenes of the crawl section (default: all of them)")
     p.add_argument("--json", metavar="PATH", help="write every figure to this JSON file")
     p.add_argument("--save", metavar="DIR", help="write the rendered pictures as PNG into this folder")
     args = p.parse_args(argv)

@@ -15,7 +15,7 @@ except ImportError as exc:  # the source folder shadows the installed package
         "installed package. Install with `pip install .` and run from another folder (use `pytest`, not "
         "`python -m pytest`, in the project root).") from exc
 
-from . import author, deform, implicit, mapping, surfaces
+from . import antialias, author, deform, implicit, mapping, surfaces
 from .image import Image
 from .library import TexelLibrary
 from .render import StuckRayWarning, render
@@ -23,5 +23,5 @@ from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
 __version__ = "0.1.0"
-__all__ = ["author", "deform", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
+__all__ = ["antialias", "author", "deform", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
            "Scene", "render", "StuckRayWarning", "Image"]

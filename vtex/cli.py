@@ -1,12 +1,16 @@
 """The ``vtex`` command line.
 
-- ``vtex demo [-o DIR] [--size WxH] [--threads N]``: the paper's figure.
+- ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
-- ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END]``: a scene
-  file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
-  renders an animation (shells with ``wind``) frame by frame.
+- ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
+  [--lod X]``: a scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts;
+  ``--frames`` renders an animation (shells with ``wind``) frame by frame.
+
+``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
+file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
+``--spp 1 --lod 0`` turns antialiasing off.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
   [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N]``: the debugging views of
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
@@ -49,6 +53,36 @@ def _frames(text: str) -> tuple[int, int]:
     return a, b
 
 
+def _spp(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 1024 or round(n ** 0.5) ** 2 != n:
+        raise argparse.ArgumentTypeError(f"spp must be a square number of samples per pixel in [1, 1024] (1, 4, 9, "
+                                         f"16, ...), got {text!r}")
+    return n
+
+
+def _lod(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not 0 <= x < float("inf"):
+        raise argparse.ArgumentTypeError(f"lod must be a finite number >= 0 (0: no ray cones), got {text!r}")
+    return x
+
+
+def _antialiasing(how: dict, args) -> dict:
+    """The render options `how` with --spp and --lod, where given, in place of theirs."""
+    return {**how, **{k: getattr(args, k) for k in ("spp", "lod") if getattr(args, k) is not None}}
+
+
+def _aa_text(how: dict) -> str:
+    return f"{how.get('spp', 1)} spp, lod {how.get('lod', 0.0):g}"
+
+
 def _out_dir(text: str) -> Path:
     path = Path(text)
     try:
@@ -69,8 +103,10 @@ def _demo(args) -> int:
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
     w, h = args.size
-    print(f"rendering {w}x{h} with curved rays, the ellipsoidal model and shadows on the voxels ...", flush=True)
-    image = render(scene, w, h, threads=args.threads, progress=True, **RENDER)
+    how = _antialiasing(RENDER, args)
+    print(f"rendering {w}x{h} with curved rays, the ellipsoidal model and shadows on the voxels, "
+          f"{_aa_text(how)} ...", flush=True)
+    image = render(scene, w, h, threads=args.threads, progress=True, **how)
     ev, cr = image.aovs["evals"].sum(), image.aovs["crossings"].sum()
     png = image.save(args.output / "demo.png")
     exr = image.save(args.output / "demo.exr")
@@ -179,9 +215,10 @@ def _render(args) -> int:
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
     scene, _ = _build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
+    how = _antialiasing(options.get("render", {}), args)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
-          f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s", flush=True)
-    how = options.get("render", {})
+          f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s; rendering {w}x{h}, "
+          f"{_aa_text(how)}", flush=True)
     if frames is None:
         image = render(scene, w, h, threads=args.threads, progress=True, **how)
         path = image.save(out)
@@ -265,6 +302,17 @@ def _show(args) -> int:
     return 0
 
 
+def _aa_arguments(parser, where: str) -> None:
+    from .antialias import DEFAULT
+
+    parser.add_argument("--spp", type=_spp, default=None,
+                        help=f"samples per pixel, a square: k x k jittered strata (default: {where}, "
+                             f"{DEFAULT['spp']}); --spp 1 --lod 0 turns antialiasing off")
+    parser.add_argument("--lod", type=_lod, default=None,
+                        help=f"ray cones of this many half pixels (per sample) that read prefiltered octree "
+                             f"levels; 0 walks the finest (default: {where}, {DEFAULT['lod']:g})")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -274,6 +322,7 @@ def main(argv=None) -> int:
     demo.add_argument("--resolution", type=int, default=128, choices=[16, 32, 64, 128, 256],
                       help="texel resolution (default 128)")
     demo.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    _aa_arguments(demo, "vtex.antialias.DEFAULT's")
     demo.set_defaults(run=_demo)
     vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
     vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF)")
@@ -296,6 +345,7 @@ def main(argv=None) -> int:
     ren.add_argument("--frames", type=_frames, default=None, metavar="FIRST:END",
                      help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ... (default: the "
                           "scene's [animation] frames, else one still)")
+    _aa_arguments(ren, "the scene file's, else vtex.antialias.DEFAULT's")
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")

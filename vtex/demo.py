@@ -2,19 +2,21 @@
 CSG cube (a box with a spherical hole) on a slightly anisotropic floor of its own, shown
 before and after a trilinear distortion, side by side over a checkered floor, lit by a
 directional light that casts shadows. ``RENDER`` holds the options it is rendered with: the
-ellipsoidal model of the paper's section 4 and shadows on the voxels."""
+ellipsoidal model of the paper's section 4, shadows on the voxels, and antialiasing's default
+(:data:`vtex.antialias.DEFAULT`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import deform, implicit
+from . import antialias, deform, implicit
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
 __all__ = ["demo_texel", "demo_distortion", "demo_scene", "RENDER"]
 
-RENDER = {"shading": "ellipsoid", "volume_shadows": True}  #: how `vtex demo` renders the scene
+#: how `vtex demo` renders the scene
+RENDER = antialias.with_default({"shading": "ellipsoid", "volume_shadows": True})
 
 # The texel's floor: a slab whose micro-surface is brushed along u (normals spread along u
 # more than along v), the "slightly anisotropic" floor of the paper's figure.

@@ -31,7 +31,9 @@ file, the key and its line, and says what was expected::
 
 The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``, and how to
 render: ``shading = "ellipsoid"`` (or ``"sggx"``), ``samples``, ``mean``, ``volume_shadows = true``,
-``shadow_lod``, ``lod``, ``spp`` and ``seed`` (the arguments of :func:`vtex.render`). A shell
+``shadow_lod``, ``lod``, ``spp`` and ``seed`` (the arguments of :func:`vtex.render`); where it
+does not set ``spp`` or ``lod``, they are antialiasing's defaults, :data:`vtex.antialias.DEFAULT`
+(``spp = 1`` and ``lod = 0`` turn it off). A shell
 may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0.5,
 frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
 ``[animation]`` table sets ``fps`` (default 24) and the default ``frames = [first, end]`` of
@@ -48,6 +50,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._io import describe, load_npy
+from .antialias import with_default
 from .scene import MAX_LIGHT
 
 __all__ = ["load_scene", "SceneFileError"]
@@ -329,7 +332,8 @@ def load_scene(path):
     """Read a scene file; returns ``(scene, options)``, options holding what the file sets of
     ``size`` ([render]), ``fps`` and ``frames`` ([animation]), and ``render``: the keyword
     arguments of :func:`vtex.render` that [render] sets (``shading``, ``samples``, ``mean``,
-    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``seed``).
+    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``seed``), with ``spp`` and ``lod``
+    from :data:`vtex.antialias.DEFAULT` where the file does not set them.
 
     Examples
     --------
@@ -338,8 +342,8 @@ def load_scene(path):
     >>> f = pathlib.Path(tempfile.mkdtemp()) / "s.toml"
     >>> _ = f.write_text('[camera]\\neye = [0, -3, 1]\\n[[meshes]]\\ntype = "plane"\\n')
     >>> scene, options = load_scene(f)
-    >>> len(scene.meshes), options
-    (1, {})
+    >>> len(scene.meshes), options == {"render": vtex.antialias.DEFAULT}
+    (1, True)
     """
     return _build(_read(path))
 
@@ -448,9 +452,9 @@ def _read(path) -> _Checked:
 
     options = {"size": render_opts["size"]} if "size" in render_opts else {}
     options.update(animation)
-    render = {k: v for k, v in render_opts.items() if k not in ("size", "ambient", "background")}
-    if render:
-        options["render"] = render
+    # How to render: what the file says, antialiased by default where it does not say.
+    options["render"] = with_default({k: v for k, v in render_opts.items()
+                                      if k not in ("size", "ambient", "background")})
     return _Checked(src=src, camera=camera, render_opts=render_opts, lights=lights, texel_specs=texel_specs,
                     shells=shells, meshes=meshes, options=options)
 

@@ -1,0 +1,158 @@
+"""Antialiasing by default where people render, and the crawl measure it is judged by.
+
+The measure is checked against an independent pinhole model (tests/helpers.pixel_rays) and
+closed forms on synthetic pictures; the default against spp = 1, lod = 0 and a many-sample
+reference (the crawl floor) on a small fur scene and on a silhouette scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vtex
+from helpers import pixel_rays
+import vtex.demo
+from vtex import antialias, cli
+from vtex.antialias import DEFAULT, crawl, crawl_between, turned
+from vtex.scenefile import load_scene
+
+
+# -- the turn and the measure ---------------------------------------------------------------
+@pytest.mark.parametrize("axis, shift", [("yaw", (0.5, 0.0)), ("pitch", (0.0, -0.5))])
+@pytest.mark.parametrize("size", [(64, 48), (33, 80)])
+def test_a_turn_moves_the_central_rays_by_half_a_pixel(axis, shift, size):
+    """The turned camera's ray through the central pixel is the first camera's ray through the
+    point half a pixel over (right for yaw, up for pitch), by the pinhole written out in helpers."""
+    cam = vtex.Camera(eye=(0.3, -2.0, 1.2), target=(0.5, 0.5, 0.4), fov=38)
+    w, h = size
+    _, D1 = pixel_rays(turned(cam, w, h, axis), w, h)
+    x, y = w // 2, h // 2
+    fwd, right, up, th = cam.frame()
+    px, py = x + 0.5 + shift[0], y + 0.5 + shift[1]  # the first camera's picture coordinates
+    d = fwd + (2 * px / w - 1) * th * w / h * right + (1 - 2 * py / h) * th * up
+    d /= np.linalg.norm(d)
+    pixel_angle = 2 * th / h
+    assert np.arccos(min(1.0, d @ D1[y, x])) < 1e-3 * pixel_angle
+    # and the turn is a rotation: the turned frame is orthonormal, the eye unmoved
+    t = turned(cam, w, h, axis)
+    F = np.array(t.frame()[:3])
+    np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-12)
+    assert t.eye == cam.eye and t.fov == cam.fov
+
+
+def test_crawl_of_a_picture_that_moves_as_the_turn_says_is_zero():
+    """A smooth picture (linear in x and y) shifted half a pixel is its neighbours' mean: the
+    turned render of an unaliased scene; anything else is crawl."""
+    h, w = 40, 60
+    y, x = np.mgrid[0:h, 0:w].astype(float)
+    first = np.stack([x / w, y / h, 0.5 + 0 * x], -1) * 0.8
+    yawed = np.stack([(x + 0.5) / w, y / h, 0.5 + 0 * x], -1) * 0.8
+    pitched = np.stack([x / w, (y - 0.5) / h, 0.5 + 0 * x], -1) * 0.8
+    assert crawl_between(first, yawed, "yaw") == pytest.approx(0, abs=1e-12)
+    assert crawl_between(first, pitched, "pitch") == pytest.approx(0, abs=1e-12)
+    # the wrong way round: one pixel of the ramp's gradient, in one of three channels
+    assert crawl_between(first, pitched, "yaw") == pytest.approx((0.8 / w * 0.5 + 0.8 / h * 0.5) / 3)
+
+
+def test_an_aliased_picture_crawls_by_its_contrast():
+    """Noise of contrast c that is re-drawn when the camera turns (what one ray per pixel does
+    to sub-pixel detail) crawls by about E|X - (Y + Z)/2| for independent draws: c * 0.5
+    for a two-valued noise (0 or c with even odds: the difference is c/2 or c with odds 1/2 and 1/4)."""
+    rng = np.random.default_rng(3)
+    c = 0.6
+    a, b = (c * rng.integers(0, 2, (200, 200, 3)).astype(float) for _ in range(2))
+    assert crawl_between(a, b, "yaw") == pytest.approx(c * 0.5, rel=0.03)
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: turned("camera", 10, 10), "camera must be a vtex.Camera"),
+    (lambda: turned(vtex.Camera(), 10, 10, "roll"), "axis must be 'yaw'"),
+    (lambda: turned(vtex.Camera(), 0, 10), "width"),
+    (lambda: crawl_between(np.zeros((8, 8, 3)), np.zeros((8, 9, 3))), "same size"),
+    (lambda: crawl_between(np.zeros((8, 8)), np.zeros((8, 8))), "first must be an Image"),
+    (lambda: crawl_between(np.zeros((8, 8, 3)), np.zeros((8, 8, 3)), border=4), "border"),
+    (lambda: antialias.with_default(4), "options must be a dict"),
+])
+def test_bad_input_is_refused_by_name(call, words):
+    with pytest.raises((TypeError, ValueError), match=words):
+        call()
+
+
+# -- where the default applies --------------------------------------------------------------
+SCENE = """\
+[camera]
+eye = [0, -3, 1]
+[[meshes]]
+type = "plane"
+"""
+
+
+def test_a_scene_file_without_spp_or_lod_gets_the_default(tmp_path):
+    (tmp_path / "s.toml").write_text("[render]\nshading = \"sggx\"\n" + SCENE)
+    _, options = load_scene(tmp_path / "s.toml")
+    assert options["render"] == {"shading": "sggx", **DEFAULT}
+    (tmp_path / "bare.toml").write_text(SCENE)
+    assert load_scene(tmp_path / "bare.toml")[1]["render"] == DEFAULT
+
+
+@pytest.mark.parametrize("given, expected", [("spp = 9\nlod = 0.25", {"spp": 9, "lod": 0.25}),
+                                             ("spp = 1\nlod = 0", {"spp": 1, "lod": 0.0}),
+                                             ("spp = 16", {"spp": 16, "lod": DEFAULT["lod"]}),
+                                             ("lod = 0", {"spp": DEFAULT["spp"], "lod": 0.0})])
+def test_a_scene_file_that_sets_spp_or_lod_keeps_them(tmp_path, given, expected):
+    (tmp_path / "s.toml").write_text(f"[render]\n{given}\n" + SCENE)
+    _, options = load_scene(tmp_path / "s.toml")
+    assert options["render"] == expected
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """vtex.render replaced by a recorder of its keyword arguments (and a tiny picture)."""
+    import importlib
+
+    render_module = importlib.import_module("vtex.render")
+
+    calls = []
+
+    def fake(scene, w, h, **kw):
+        calls.append(kw)
+        return vtex.Image(np.zeros((h, w, 4), np.float32), {"evals": np.zeros((h, w)), "crossings": np.zeros((h, w)),
+                                                             "alpha": np.zeros((h, w))}, {"seconds": "0"})
+    monkeypatch.setattr(render_module, "render", fake)
+    return calls
+
+
+@pytest.mark.parametrize("extra, expected", [([], DEFAULT), (["--spp", "1", "--lod", "0"], {"spp": 1, "lod": 0.0}),
+                                             (["--spp", "16"], {"spp": 16, "lod": DEFAULT["lod"]})])
+def test_vtex_render_antialiases_unless_told(tmp_path, captured, capsys, extra, expected):
+    (tmp_path / "s.toml").write_text(SCENE)
+    assert cli.main(["render", str(tmp_path / "s.toml"), "-o", str(tmp_path / "x.png"), "--size", "8x8", *extra]) == 0
+    (kw,) = captured
+    assert {k: kw[k] for k in ("spp", "lod")} == expected
+    assert f"{expected['spp']} spp, lod {expected['lod']:g}" in capsys.readouterr().out
+
+
+def test_the_command_line_overrides_what_the_scene_file_sets(tmp_path, captured, capsys):
+    (tmp_path / "s.toml").write_text("[render]\nspp = 9\nlod = 0.5\n" + SCENE)
+    assert cli.main(["render", str(tmp_path / "s.toml"), "-o", str(tmp_path / "x.png"), "--size", "8x8"]) == 0
+    assert cli.main(["render", str(tmp_path / "s.toml"), "-o", str(tmp_path / "x.png"), "--size", "8x8",
+                     "--lod", "0"]) == 0
+    assert [(kw["spp"], kw["lod"]) for kw in captured] == [(9, 0.5), (9, 0.0)]
+
+
+def test_vtex_demo_antialiases_unless_told(tmp_path, captured, capsys):
+    assert vtex.demo.RENDER == {"shading": "ellipsoid", "volume_shadows": True, **DEFAULT}
+    assert cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16"]) == 0
+    assert cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16", "--spp", "1",
+                     "--lod", "0"]) == 0
+    assert [(kw["spp"], kw["lod"]) for kw in captured] == [(DEFAULT["spp"], DEFAULT["lod"]), (1, 0.0)]
+
+
+@pytest.mark.parametrize("argv", [["--spp", "3"], ["--spp", "0"], ["--spp", "four"], ["--lod", "-1"],
+                                  ["--lod", "nan"], ["--lod", "inf"]])
+def test_bad_spp_or_lod_is_a_usage_error(tmp_path, capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16", *argv])
+    assert exc.value.code == 2
+    assert argv[0] in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
