@@ -53,7 +53,7 @@ scene = vtex.Scene(
     lights=[vtex.DirectionalLight((0.6, -0.4, -0.9), intensity=0.9),
             vtex.PointLight((-3.0, -3.0, 3.0), intensity=0.25)],
 )
-image = vtex.render(scene, 1024, 448, progress=True)
+image = vtex.render(scene, 1024, 448, progress=True, **vtex.antialias.DEFAULT)  # antialiased: docs/core.md
 image.save(out / "barr.png")
 image.save(out / "barr.exr")
 

@@ -41,6 +41,6 @@ scene = vtex.Scene(
     meshes=[vtex.Mesh.plane(center=(0, 0.5, 0), size=6, tiles=12, specular=0.05)],
     lights=[vtex.DirectionalLight((0.5, -0.3, -1.0), intensity=0.9), vtex.PointLight((-2, -2, 3), intensity=0.3)],
 )
-image = vtex.render(scene, 768, 384, progress=True)
+image = vtex.render(scene, 768, 384, progress=True, **vtex.antialias.DEFAULT)  # antialiased: docs/core.md
 image.save(out / "ant.png")
 print(f"wrote {out / 'ant.png'} ({image.metadata['seconds']} s)")

@@ -44,6 +44,6 @@ scene = vtex.Scene(
     meshes=[vtex.Mesh.plane(center=(0, 0.5, 0), size=6, tiles=12)],
     lights=[vtex.DirectionalLight((0.5, -0.3, -1.0))],
 )
-image = vtex.render(scene, 768, 384, progress=True)
+image = vtex.render(scene, 768, 384, progress=True, **vtex.antialias.DEFAULT)  # antialiased: docs/core.md
 image.save(out / "tuft.png")
 print(f"wrote {out / 'tuft.png'} ({image.metadata['seconds']} s)")

@@ -51,6 +51,6 @@ scene = vtex.Scene(
     meshes=[vtex.Mesh.plane(center=(-0.5, 0.5, 0), size=10, tiles=20, specular=0.05)],
     lights=[vtex.DirectionalLight((0.5, -0.4, -1.0), intensity=0.9), vtex.PointLight((-3, -3, 3), intensity=0.3)],
 )
-image = vtex.render(scene, 1024, 384, progress=True)
+image = vtex.render(scene, 1024, 384, progress=True, **vtex.antialias.DEFAULT)  # antialiased: docs/core.md
 image.save(out / "library.png")
 print(f"wrote {out / 'library.png'} ({image.metadata['seconds']} s)")

@@ -30,7 +30,8 @@ scene, options = load_scene(Path(__file__).resolve().parent / "scenes" / "fur_cl
 w, h = options["size"]
 
 # %%
-normal = vtex.render(scene, w, h, progress=True)                               # section 3: one normal per voxel
+# Both antialiased alike (options["render"] holds vtex.antialias.DEFAULT's spp and lod, the file setting none).
+normal = vtex.render(scene, w, h, progress=True, **vtex.antialias.DEFAULT)     # section 3: one normal per voxel
 ellipsoid = vtex.render(scene, w, h, progress=True, **options["render"])       # section 4, with shadows
 both = np.concatenate([normal.rgba, ellipsoid.rgba], axis=1)
 Image(both, {}, {}).save(out / "fur_closeup.png")

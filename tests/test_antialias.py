@@ -156,3 +156,61 @@ def test_bad_spp_or_lod_is_a_usage_error(tmp_path, capsys, argv):
     assert exc.value.code == 2
     assert argv[0] in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- what the default does to crawl ---------------------------------------------------------
+def _fur_scene():
+    """Fibres thinner than a pixel: 120 strands a texel over a 3 x 3 plane of 6 x 6 cells."""
+    fur = vtex.author.strands(vtex.author.tuft(count=120, seed=1, spread=0.45), radius=0.012, resolution=32)
+    shell = vtex.Shell.from_surface(vtex.surfaces.plane(size=3, cells=6), 0.3, fur, kappa=80)
+    return vtex.Scene(camera=vtex.Camera(eye=(0, -3.5, 2.2), target=(0, 0, 0), fov=40), shells=[shell],
+                      lights=[vtex.DirectionalLight()])
+
+
+def _silhouette_scene():
+    """An opaque twisted ball against a light background: nothing but silhouettes crawl."""
+    tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 32)
+    shell = vtex.Shell.from_cells([vtex.deform.Twist(rate=1.0)], tex, kappa=400)
+    return vtex.Scene(camera=vtex.Camera(eye=(0.5, -2.2, 0.9), target=(0.5, 0.5, 0.5), fov=40), shells=[shell],
+                      lights=[vtex.DirectionalLight()], background=(0.9, 0.9, 0.9))
+
+
+def _figures(scene, w, h, **options):
+    """(crawl yaw, crawl pitch, the unturned picture) of a scene rendered with `options`."""
+    first = vtex.render(scene, w, h, **options)
+    return (*(crawl(scene, w, h, axis, first=first, **options) for axis in ("yaw", "pitch")), first.rgba[..., :3])
+
+
+@pytest.mark.slow
+def test_the_default_removes_the_crawl_of_fur():
+    """Sub-pixel strands at 1 spp without cones crawl at over 3 times the floor (the crawl of a
+    16 spp reference: the resampling's blur, the perspective and the reference's own noise);
+    the default brings both axes within 1.5 times the floor, a third of 1 spp's crawl or less,
+    and its picture is nearer the reference than 1 spp's (a blur alone would crawl little but
+    stray from the reference)."""
+    scene, w, h = _fur_scene(), 96, 64
+    *floor, ref = _figures(scene, w, h, shading="ellipsoid", spp=16)
+    *raw, raw_pic = _figures(scene, w, h, shading="ellipsoid", spp=1, lod=0.0)
+    *aa, aa_pic = _figures(scene, w, h, shading="ellipsoid", **DEFAULT)
+    for f, r, a in zip(floor, raw, aa):
+        assert r > 3 * f  # there is crawl to remove
+        assert a < 1.5 * f and a < r / 3, (f, r, a)
+    err = lambda pic: float(np.abs(np.clip(pic, 0, 1) - np.clip(ref, 0, 1)).mean())
+    assert err(aa_pic) < err(raw_pic)
+
+
+@pytest.mark.slow
+def test_silhouettes_need_samples_not_cones():
+    """The trade-off the default makes (docs/core.md, "Antialiasing"): ray cones filter what is
+    inside the texels, not the edge between a texel and what is behind it. On a silhouette
+    scene the default crawls no more than 1 spp does (within 10%), and it is ``spp = 4`` (about
+    four times the time) that takes at least half of the crawl above the floor (64 spp) away."""
+    scene, w, h = _silhouette_scene(), 64, 64
+    *floor, _ = _figures(scene, w, h, spp=64)
+    *raw, _ = _figures(scene, w, h, spp=1, lod=0.0)
+    *aa, _ = _figures(scene, w, h, **DEFAULT)
+    *four, _ = _figures(scene, w, h, **{**DEFAULT, "spp": 4})
+    for f, r, a, s in zip(floor, raw, aa, four):
+        assert r > 2 * f  # jagged: there is crawl to remove
+        assert a < 1.1 * r, (f, r, a)
+        assert s - f < 0.5 * (r - f), (f, r, s)

@@ -29,7 +29,7 @@ __all__ = ["DEFAULT", "with_default", "turned", "crawl_between", "crawl", "AXES"
 
 #: Options added to :func:`vtex.render`'s where people render (chosen by measuring crawl, time
 #: and error of candidates on the gallery scenes and the demo: ``docs/core.md``, "Antialiasing").
-DEFAULT = {"spp": 4, "lod": 1.0}
+DEFAULT = {"spp": 1, "lod": 1.0}
 
 AXES = ("yaw", "pitch")
 
