@@ -30,7 +30,8 @@ shading             the fur-torus scene (gallery/scenes/fur_torus.toml) before a
                     them; same view, side by side.
 lod                 a distant furry plane: 1 spp with LOD against 64 spp without, and 1 spp
                     without: time and mean error per pixel against the 64 spp picture.
-crawl               antialiasing candidates (spp in {1, 4, 9} x lod in {0, 0.5, 1}) on the demo and
+crawl               antialiasing candidates (spp, lod and refine: 1 spp with lod 0, 0.5 and 1; 4 spp
+                    with lod 0 and 1; 4 spp adaptive, refine 0.1 and 0.05; 9 spp adaptive) on the demo and
                     the gallery's fur_torus, grass_terrain and fur_closeup scenes: time over
                     today's default (spp 1, lod 0), crawl under a half-pixel yaw and pitch of the
                     camera (vtex.antialias.crawl_between) beside the floor of a 64 spp reference,
@@ -929,17 +930,20 @@ class Bench:
         folder = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
         scenes += [(n, load_scene(folder / f"{n}.toml")) for n in a.crawl_scenes if n != "demo"]
         scenes = [(n, x) for n, x in scenes if n in a.crawl_scenes]
-        candidates = [(spp, lod) for spp in (1, 4, 9) for lod in (0.0, 0.5, 1.0)]
+        # (spp, lod, refine): today's 1 spp, cones alone, samples alone, both, and the adaptive
+        # samples of the default (and a tighter and a denser variant of it)
+        candidates = [(1, 0.0, 0.0), (1, 0.5, 0.0), (1, 1.0, 0.0), (4, 0.0, 0.0), (4, 1.0, 0.0), (4, 1.0, 0.1),
+                      (4, 1.0, 0.05), (9, 1.0, 0.1)]
         out = {"reference_spp": ref_spp, "default": dict(vtex.antialias.DEFAULT), "scenes": {}}
         for name, (scene, options) in scenes:
-            how = {k: v for k, v in options.get("render", {}).items() if k not in ("spp", "lod")}
+            how = {k: v for k, v in options.get("render", {}).items() if k not in ("spp", "lod", "refine")}
             fw, fh = options.get("size", (512, 512))
             w = a.crawl_width or (96 if a.quick else min(self.size, 256))
             h = max(16, round(w * fh / fw))
             views = {"base": scene.camera, "yaw": turned(scene.camera, w, h, "yaw"),
                      "pitch": turned(scene.camera, w, h, "pitch")}
-            runs = {("ref", ref_spp, 0.0): dict(spp=ref_spp, lod=0.0)}
-            runs.update({("cand", spp, lod): dict(spp=spp, lod=lod) for spp, lod in candidates})
+            runs = {("ref", ref_spp, 0.0, 0.0): dict(spp=ref_spp, lod=0.0)}
+            runs.update({("cand", spp, lod, r): dict(spp=spp, lod=lod, refine=r) for spp, lod, r in candidates})
             pictures, times = {}, {}
             for view, cam in views.items():
                 posed = dataclasses.replace(scene, camera=cam)
@@ -950,16 +954,17 @@ class Bench:
                     times.setdefault(key, []).append(time.perf_counter() - t0)
                     pictures[key, view] = f.rgba.copy()
                     if view == "base":
-                        f.save(a.save, f"crawl_{name}_spp{opts['spp']}_lod{opts['lod']:g}")
-            ref = ("ref", ref_spp, 0.0)
+                        f.save(a.save, f"crawl_{name}_spp{opts['spp']}_lod{opts['lod']:g}_refine"
+                                       f"{opts.get('refine', 0.0):g}")
+            ref = ("ref", ref_spp, 0.0, 0.0)
             floor = {ax: crawl_between(pictures[ref, "base"], pictures[ref, ax], ax) for ax in ("yaw", "pitch")}
-            base = min(times["cand", 1, 0.0])
+            base = min(times["cand", 1, 0.0, 0.0])
             res, rows = {}, []
             rows.append((f"{ref_spp} spp, lod 0 (reference)", f"{fmt_s(min(times[ref]))}  {min(times[ref]) / base:5.1f}x"
                          f"   crawl yaw {floor['yaw']:.4f} pitch {floor['pitch']:.4f}   (the floor)"))
             first = None
-            for spp, lod in candidates:
-                key = ("cand", spp, lod)
+            for spp, lod, refine in candidates:
+                key = ("cand", spp, lod, refine)
                 c = {ax: crawl_between(pictures[key, "base"], pictures[key, ax], ax) for ax in ("yaw", "pitch")}
                 if first is None:
                     first = c
@@ -967,14 +972,15 @@ class Bench:
                                    np.clip(pictures[ref, "base"][..., :3], 0, 1)).mean())
                 left = {ax: (c[ax] - floor[ax]) / max(first[ax] - floor[ax], 1e-12) for ax in c}
                 t = min(times[key])
-                res[f"spp{spp}_lod{lod:g}"] = {"spp": spp, "lod": lod, "seconds": t, "time_ratio": t / base,
+                res[f"spp{spp}_lod{lod:g}_refine{refine:g}"] = {"spp": spp, "lod": lod, "refine": refine, "seconds": t,
+                                                               "time_ratio": t / base,
                                                "crawl_yaw": c["yaw"], "crawl_pitch": c["pitch"],
                                                "crawl_yaw_over_floor": c["yaw"] / floor["yaw"],
                                                "crawl_pitch_over_floor": c["pitch"] / floor["pitch"],
                                                "excess_left_yaw": left["yaw"], "excess_left_pitch": left["pitch"],
                                                "mean_abs_error": err}
-                chosen = "  <- default" if dict(spp=spp, lod=lod) == vtex.antialias.DEFAULT else ""
-                rows.append((f"spp {spp}, lod {lod:g}",
+                chosen = "  <- default" if dict(spp=spp, lod=lod, refine=refine) == vtex.antialias.DEFAULT else ""
+                rows.append((f"spp {spp}, lod {lod:g}" + (f", refine {refine:g}" if refine else ""),
                              f"{fmt_s(t)}  {t / base:5.2f}x   crawl yaw {c['yaw']:.4f} ({c['yaw'] / floor['yaw']:4.2f}x "
                              f"floor) pitch {c['pitch']:.4f} ({c['pitch'] / floor['pitch']:4.2f}x)   excess left "
                              f"{max(left.values()):6.1%}   error {err:.4f}{chosen}"))

@@ -28,15 +28,20 @@ from .scene import Camera, Scene
 __all__ = ["DEFAULT", "with_default", "turned", "crawl_between", "crawl", "AXES"]
 
 #: Options added to :func:`vtex.render`'s where people render (chosen by measuring crawl, time
-#: and error of candidates on the gallery scenes and the demo: ``docs/core.md``, "Antialiasing").
-DEFAULT = {"spp": 1, "lod": 1.0}
+#: and error of candidates on the gallery scenes and the demo: ``docs/core.md``, "Antialiasing"):
+#: ray cones of a pixel's footprint reading prefiltered octree levels (fur and grass), and 4
+#: stratified samples where a pixel differs from a neighbour by more than 0.1 (edges and
+#: silhouettes), one elsewhere.
+DEFAULT = {"spp": 4, "lod": 1.0, "refine": 0.1}
 
 AXES = ("yaw", "pitch")
 
 
 def with_default(options: dict | None = None) -> dict:
     """``options`` (keyword arguments of :func:`vtex.render`) with :data:`DEFAULT` filled in
-    where they do not say: an ``spp`` or ``lod`` given is kept.
+    where they do not say: an ``spp``, ``lod`` or ``refine`` given is kept. An ``spp`` given
+    without ``refine`` means that many samples in every pixel (``refine = 0``): the adaptive
+    rule belongs to the default's own samples.
 
     Examples
     --------
@@ -44,11 +49,16 @@ def with_default(options: dict | None = None) -> dict:
     >>> with_default({"shading": "ellipsoid"}) == {"shading": "ellipsoid", **DEFAULT}
     True
     >>> with_default({"spp": 1, "lod": 0.0})
-    {'spp': 1, 'lod': 0.0}
+    {'spp': 1, 'lod': 0.0, 'refine': 0.0}
+    >>> with_default({"spp": 16})["refine"], with_default({"spp": 16, "refine": 0.05})["refine"]
+    (0.0, 0.05)
     """
     if options is not None and not isinstance(options, dict):
         raise TypeError(f"options must be a dict of vtex.render's keyword arguments, got {type(options).__name__}")
-    return {**DEFAULT, **(options or {})}
+    options = dict(options or {})
+    if "spp" in options and "refine" not in options:
+        options["refine"] = 0.0
+    return {**DEFAULT, **options}
 
 
 def _size(width, height) -> tuple[int, int]:

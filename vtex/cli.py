@@ -1,11 +1,11 @@
 """The ``vtex`` command line.
 
-- ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X]``: the paper's figure.
+- ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
-  [--lod X]``: a scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts;
+  [--lod X] [--refine X]``: a scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts;
   ``--frames`` renders an animation (shells with ``wind``) frame by frame.
 
 ``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
@@ -74,13 +74,30 @@ def _lod(text: str) -> float:
     return x
 
 
+def _refine(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not 0 <= x < float("inf"):
+        raise argparse.ArgumentTypeError(f"refine must be a finite number >= 0 (0: spp samples in every pixel), "
+                                         f"got {text!r}")
+    return x
+
+
 def _antialiasing(how: dict, args) -> dict:
-    """The render options `how` with --spp and --lod, where given, in place of theirs."""
-    return {**how, **{k: getattr(args, k) for k in ("spp", "lod") if getattr(args, k) is not None}}
+    """The render options `how` with --spp, --lod and --refine, where given, in place of theirs
+    (an --spp without --refine: that many samples in every pixel)."""
+    given = {k: getattr(args, k) for k in ("spp", "lod", "refine") if getattr(args, k) is not None}
+    if "spp" in given and "refine" not in given:
+        given["refine"] = 0.0
+    return {**how, **given}
 
 
 def _aa_text(how: dict) -> str:
-    return f"{how.get('spp', 1)} spp, lod {how.get('lod', 0.0):g}"
+    spp, refine = how.get("spp", 1), how.get("refine", 0.0)
+    where = f" where a neighbour differs by > {refine:g}" if refine > 0 and spp > 1 else ""
+    return f"{spp} spp{where}, lod {how.get('lod', 0.0):g}"
 
 
 def _out_dir(text: str) -> Path:
@@ -311,6 +328,10 @@ def _aa_arguments(parser, where: str) -> None:
     parser.add_argument("--lod", type=_lod, default=None,
                         help=f"ray cones of this many half pixels (per sample) that read prefiltered octree "
                              f"levels; 0 walks the finest (default: {where}, {DEFAULT['lod']:g})")
+    parser.add_argument("--refine", type=_refine, default=None,
+                        help=f"adaptive supersampling: the spp samples only where a pixel differs from a "
+                             f"neighbour by more than this, one elsewhere; 0: spp everywhere (default: {where}, "
+                             f"{DEFAULT['refine']:g}; 0 when --spp is given alone)")
 
 
 def main(argv=None) -> int:

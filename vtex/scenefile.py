@@ -31,10 +31,12 @@ file, the key and its line, and says what was expected::
     size = 8
 
 The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``, and how to
-render: ``shading = "ellipsoid"`` (or ``"sggx"``), ``samples``, ``mean``, ``volume_shadows = true``,
-``shadow_lod``, ``lod``, ``spp`` and ``seed`` (the arguments of :func:`vtex.render`); where it
-does not set ``spp`` or ``lod``, they are antialiasing's defaults, :data:`vtex.antialias.DEFAULT`
-(``spp = 1`` and ``lod = 0`` turn it off). A shell
+render: ``shading = "ellipsoid"`` (or ``"sggx"``, ``"normal"``; ``"auto"`` by default),
+``samples``, ``mean``, ``volume_shadows = true``, ``shadow_lod``, ``lod``, ``spp``, ``refine``,
+``interpolation = "nearest"`` (``"trilinear"`` by default) and ``seed`` (the arguments of
+:func:`vtex.render`); where it does not set ``spp``, ``lod`` or ``refine``, they are
+antialiasing's defaults, :data:`vtex.antialias.DEFAULT` (``spp = 1`` and ``lod = 0`` turn it
+off; an ``spp`` set alone puts that many samples in every pixel). A shell
 may blow in the wind (``wind = { direction = [1, 0, 0], strength = 0.4, gust = 0.5,
 frequency = 0.5, wavelength = 2.0, gravity = 0.0 }``, see :class:`vtex.mapping.Wind`); the
 ``[animation]`` table sets ``fps`` (default 24) and the default ``frames = [first, end]`` of
@@ -228,10 +230,11 @@ TABLES = {
     "render": {"size": _image_size,
                "ambient": _rgb, "background": _rgb,
                # how to render (the arguments of vtex.render)
-               "shading": lambda v: _str(v, {"normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
+               "shading": lambda v: _str(v, {"auto", "normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
                "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
                "shadow_lod": lambda v: _int(v, 0, 16), "lod": lambda v: _num(v, low=0),
-               "spp": lambda v: _square(v), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
+               "spp": lambda v: _square(v), "refine": lambda v: _num(v, low=0),
+               "interpolation": lambda v: _str(v, {"trilinear", "nearest"}), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _rgb, "intensity": _strength},
@@ -351,8 +354,9 @@ def load_scene(path):
     """Read a scene file; returns ``(scene, options)``, options holding what the file sets of
     ``size`` ([render]), ``fps`` and ``frames`` ([animation]), and ``render``: the keyword
     arguments of :func:`vtex.render` that [render] sets (``shading``, ``samples``, ``mean``,
-    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``seed``), with ``spp`` and ``lod``
-    from :data:`vtex.antialias.DEFAULT` where the file does not set them.
+    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``refine``, ``interpolation``,
+    ``seed``), with antialiasing's from :data:`vtex.antialias.DEFAULT` where the file does not
+    set them (:func:`vtex.antialias.with_default`).
 
     Examples
     --------
