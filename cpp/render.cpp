@@ -602,6 +602,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             // Lights and composites one piece of what the segment shows, `weight` its opacity
             // (within the segment, times its LOD level's weight); `ahead` sums those in front.
             double ahead = 0;
+            bool cast = false;  // a step casts its shadow rays once: its pieces lie within a voxel
             auto shade = [&](const Piece &look, double weight) {
                 if (!(weight > 0)) return;
                 const Vec3 No = look.normal, albedo = look.albedo, d = -w.D;
@@ -630,8 +631,9 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 if (w.s.shadow_lod >= 0 && w.vis) {
                     // Curved shadow rays from the voxel, through every shell, at an octree level
                     // shadow_lod coarser than the voxel's; where this segment adds little to the
-                    // pixel, the last visibility of the ray is reused.
-                    if (!w.have_vis || w.acc.T * weight > kShadowWeight) {
+                    // pixel, or has cast them already, the last visibility of the ray is reused.
+                    if (!w.have_vis || (!cast && w.acc.T * weight > kShadowWeight)) {
+                        cast = true;
                         int level = std::max(0, node.level - w.s.shadow_lod);
                         const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
                         for (size_t k = 0; k < w.s.lights.size(); ++k) {
