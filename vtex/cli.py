@@ -64,25 +64,21 @@ def _spp(text: str) -> int:
     return n
 
 
-def _lod(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        x = float("nan")
-    if not 0 <= x < float("inf"):
-        raise argparse.ArgumentTypeError(f"lod must be a finite number >= 0 (0: no ray cones), got {text!r}")
-    return x
+def _non_negative(name: str, meaning: str):
+    """An argparse type: a finite number >= 0, refused naming `name` and what 0 means."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            x = float("nan")
+        if not 0 <= x < float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0 ({meaning}), got {text!r}")
+        return x
+    return parse
 
 
-def _refine(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        x = float("nan")
-    if not 0 <= x < float("inf"):
-        raise argparse.ArgumentTypeError(f"refine must be a finite number >= 0 (0: spp samples in every pixel), "
-                                         f"got {text!r}")
-    return x
+_lod = _non_negative("lod", "0: no ray cones")
+_refine = _non_negative("refine", "0: spp samples in every pixel")
 
 
 def _antialiasing(how: dict, args) -> dict:
