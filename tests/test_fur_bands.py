@@ -69,6 +69,7 @@ def test_pelt_fur_on_a_plane_from_above_shows_no_cell_walls():
     ratio = plane_band_ratio(pelts, offsets=True, variants=8)
     assert abs(ratio - 1) < 0.03, f"the cell walls' bands differ from their neighbours by {ratio - 1:+.1%}"
     tufted = plane_band_ratio([strands(tuft(count=300, seed=1, spread=0.5), radius=0.012, resolution=32)])
+    print(f"plane from above: walls against beside {ratio - 1:+.2%} (one tuft a cell: {tufted - 1:+.2%})")
     assert abs(tufted - 1) > 0.03, f"the measure misses the grid of tufts ({tufted - 1:+.1%})"
 
 
@@ -128,5 +129,6 @@ def test_the_fur_torus_shows_no_cell_walls():
     (about 10,000) within 3 % of the pixels beside them (observed: +1.7 %; lines through the
     cells' middles, u or v = 1/2, measure +0.7 %, and at 1/4 +1.9 %: the measure's own bias)."""
     ratio, count = torus_band_ratio(SCENES / "fur_torus.toml")
+    print(f"fur torus: walls against beside {ratio - 1:+.2%} over {count} wall pixels")
     assert count > 5000
     assert abs(ratio - 1) < 0.03, f"the cell walls' bands differ from their neighbours by {ratio - 1:+.1%}"
