@@ -58,11 +58,14 @@ image.save(out / "barr.png")
 image.save(out / "barr.exr")
 
 # %%
-# The evaluations AOV as a heat map (black: none; white: the most), written as a PNG.
-evals = image.aovs["evals"]
+# The evaluations AOV as a heat map (black: none; white: the most), written as a PNG. It comes
+# from one ray a pixel: the antialiased picture's adaptive samples would add their own map (the
+# edges of the floor's tiles) to the walk's.
+work = vtex.render(scene, 1024, 448, progress=True, spp=1, lod=vtex.antialias.DEFAULT["lod"])
+evals = work.aovs["evals"]
 heat = np.sqrt(evals / max(evals.max(), 1))
 rgba = np.stack([heat, heat ** 2, 0.3 * heat, np.ones_like(heat)], axis=-1).astype(np.float32)
 vtex.Image(rgba ** 2.2).save(out / "barr_evals.png")  # undo the sRGB curve: show the map as computed
-crossings = image.aovs["crossings"].sum()
+crossings = work.aovs["crossings"].sum()
 print(f"{evals.sum() / crossings:.2f} T/J evaluations per slice crossing over the image, "
       f"{image.metadata['seconds']} s")
