@@ -18,11 +18,20 @@ def far_fur():
 
 
 @pytest.mark.slow
-def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur):
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur, interpolation):
     """The reference is 64 stratified samples per pixel at the finest level. One sample per
     pixel at the finest level aliases (strands much thinner than a pixel); with LOD each ray
-    reads the filtered level of its footprint: less error for fewer crossings."""
-    kw = dict(shading="ellipsoid")
+    reads the filtered level of its footprint: less error for fewer crossings.
+
+    The coarse levels keep the mean transmittance of their children read as boxes (nearest).
+    Read trilinearly, the finest level spreads each strand over the voxels around it, and the
+    same optical depth spread wider lets less light through (exp is convex): the trilinear
+    reference is 5 % more opaque than the nearest one on this fur (alpha 0.666 against 0.637)
+    and 6 % brighter, so LOD's picture, near the nearest reference (within 12 % of its mean,
+    alpha within 3 %), sits 15 % below the trilinear one's mean and 6 % below its alpha."""
+    kw = dict(shading="ellipsoid", interpolation=interpolation)
+    mean_tol, alpha_tol = (0.12, 0.03) if interpolation == "nearest" else (0.2, 0.08)
     ref = vtex.render(far_fur, 128, 96, spp=64, **kw)
     plain = vtex.render(far_fur, 128, 96, **kw)
     lod = vtex.render(far_fur, 128, 96, lod=1.0, **kw)
@@ -32,9 +41,9 @@ def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur):
           f"crossings {plain.aovs['crossings'].sum():.3g} -> {lod.aovs['crossings'].sum():.3g}")
     assert err(lod) < 0.6 * err(plain)
     assert err(lod) < 0.25 * mean
-    assert abs(float(lod.rgba[..., :3].mean()) - mean) < 0.12 * mean  # filtered levels shift the mean a little
-    # coarse nodes keep their children's transmittance, so the coverage is the reference's
-    assert abs(float(lod.aovs["alpha"].mean()) - float(ref.aovs["alpha"].mean())) < 0.03 * float(ref.aovs["alpha"].mean())
+    assert abs(float(lod.rgba[..., :3].mean()) - mean) < mean_tol * mean  # filtered levels shift the mean a little
+    # coarse nodes keep their children's transmittance, so the coverage is the (nearest) reference's
+    assert abs(float(lod.aovs["alpha"].mean()) - float(ref.aovs["alpha"].mean())) < alpha_tol * float(ref.aovs["alpha"].mean())
     assert lod.aovs["crossings"].sum() < 0.7 * plain.aovs["crossings"].sum()
 
 
