@@ -19,6 +19,7 @@ SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"], "01_barr_deformations.py": ["
 
 
 @pytest.mark.slow
+@pytest.mark.sweep  # the whole gallery at full size: once in CI, in the newest-release run
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 def test_gallery_script_runs(script, tmp_path):
     run = subprocess.run([sys.executable, str(GALLERY / script), str(tmp_path)], cwd=tmp_path,
