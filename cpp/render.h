@@ -146,8 +146,10 @@ constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cel
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba,
                  float *aov);
 
-// What the shells hold at scene points P[0..n): the finest-level density and albedo of the
-// texel voxel there (0 outside every cell), the cell (or -1) and the point's texel-space U.
+// What the shells hold at scene points P[0..n): the finest level's density and albedo there,
+// read as the walk reads them (trilinear between the voxel centres, the albedo weighted by
+// density, or the voxel's own with Interpolation::Nearest; 0 outside every cell), the cell (or
+// -1) and the point's texel-space U.
 // The first cell found holds a point where cells overlap. Rows of points over `threads` workers.
 void sample_points(const Scene &scene, const double *P, size_t n, int threads, float *density, float *albedo,
                    int32_t *cell, double *U);
