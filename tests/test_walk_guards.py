@@ -126,23 +126,22 @@ def gallery_scenes(tmp_path_factory):
 def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
     # Sizes move every pixel's ray across the cells: a walk that spins at one size shows here.
     assert len(gallery_scenes) >= 6
-    # Each size as the scene renders (antialiased: ray cones, adaptive samples); and, every
-    # fourth size, one ray a pixel without cones for the evaluations per crossing (a cone's
-    # coarse walk makes few crossings a visit, and each visit's entry costs a few evaluations).
+    # Each size with the scene's options but one ray a pixel (the adaptive samples move rays
+    # inside their pixels, which the sizes do already, and would cost the sweep five times), its
+    # ray cones kept; and, every fourth size, without cones for the evaluations per crossing (a
+    # cone's coarse walk makes few crossings a visit, each visit's entry costing a few).
     for path in gallery_scenes:
         scene, options = load_scene(path)
         for w in range(96, 328, 8):  # 29 sizes, 256x192 (where fur_ant's walk spun) among them
             h = w * 3 // 4
             where = f"{path.name} at {w}x{h}"
-            runs = [options.get("render", {})]
-            if w % 32 == 0:
-                runs.append({**options.get("render", {}), "spp": 1, "lod": 0.0, "refine": 0.0})
+            one_ray = {**options.get("render", {}), "spp": 1, "refine": 0.0}
+            runs = [one_ray] + ([{**one_ray, "lod": 0.0}] if w % 32 == 0 else [])
             for k, how in enumerate(runs):
                 img = vtex.render(scene, w, h, **how)
                 e, c = img.aovs["evals"], img.aovs["crossings"]
                 assert img.metadata["stuck_pixels"] == 0, where
-                # a pixel traces spp rays, and its centre too where the adaptive samples refine it
-                assert e.max() < PIXEL_BUDGET * (how.get("spp", 1) + 1), (where, np.unravel_index(np.argmax(e), e.shape))
+                assert e.max() < PIXEL_BUDGET, (where, np.unravel_index(np.argmax(e), e.shape))
                 if k == 1:
                     assert e.sum() / max(c.sum(), 1) < 3, where
 
