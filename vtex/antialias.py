@@ -3,7 +3,8 @@
 :func:`vtex.render` keeps its explicit options (1 sample per pixel, no ray cones). Where
 pictures are made for people to look at, the scene files of ``vtex render``, ``vtex demo``
 and the gallery scripts, the options :data:`DEFAULT` are added unless they say otherwise:
-stratified supersampling (``spp``) and ray cones reading prefiltered octree levels (``lod``).
+ray cones reading prefiltered octree levels (``lod``), and stratified supersampling (``spp``)
+in the pixels that differ from a neighbour (``refine``, adaptive).
 
 Crawl is what aliasing looks like when the camera moves: details thinner than a pixel (fur
 strands, grass blades, silhouettes) are hit or missed by the one ray of a pixel, and turn on
