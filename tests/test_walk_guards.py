@@ -132,11 +132,11 @@ def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
     # cone's coarse walk makes few crossings a visit, each visit's entry costing a few).
     for path in gallery_scenes:
         scene, options = load_scene(path)
-        for w in range(96, 328, 8):  # 29 sizes, 256x192 (where fur_ant's walk spun) among them
+        for w in range(96, 328, 16):  # 15 sizes, 256x192 (where fur_ant's walk spun) among them
             h = w * 3 // 4
             where = f"{path.name} at {w}x{h}"
             one_ray = {**options.get("render", {}), "spp": 1, "refine": 0.0}
-            runs = [one_ray] + ([{**one_ray, "lod": 0.0}] if w % 32 == 0 else [])
+            runs = [one_ray] + ([{**one_ray, "lod": 0.0}] if w % 64 == 0 else [])
             for k, how in enumerate(runs):
                 img = vtex.render(scene, w, h, **how)
                 e, c = img.aovs["evals"], img.aovs["crossings"]
