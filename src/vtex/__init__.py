@@ -6,14 +6,7 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 :class:`Image` (EXR with AOVs, or PNG).
 """
 
-try:
-    from . import _core
-except ImportError as exc:  # the source folder shadows the installed package
-    import os as _os
-    raise ImportError(
-        f"vtex's compiled core is missing from {_os.path.dirname(__file__)}: this is the source folder, not the "
-        "installed package. Install with `pip install .` and run from another folder (use `pytest`, not "
-        "`python -m pytest`, in the project root).") from exc
+from . import _core  # the compiled core first: a broken build says so at once
 
 from . import antialias, author, deform, implicit, mapping, surfaces
 from .image import Image
