@@ -22,15 +22,14 @@ template <class T, int... S> using Out = nb::ndarray<T, nb::shape<S...>, nb::c_c
 
 namespace {
 
-Deformation make_deformation(int kind, Arr<double, -1> params) {
-    int n = param_count(Kind(kind));
-    if (n < 0) throw std::invalid_argument("unknown deformation kind " + std::to_string(kind));
+Deformation make_deformation(Kind kind, Arr<double, -1> params) {
+    int n = param_count(kind);
     if (int(params.shape(0)) != n)
-        throw std::invalid_argument("kind " + std::to_string(kind) + " takes " + std::to_string(n) +
+        throw std::invalid_argument("kind " + std::to_string(int(kind)) + " takes " + std::to_string(n) +
                                     " parameters, got " + std::to_string(params.shape(0)));
     Deformation T;
-    if (!T.init(Kind(kind), params.data()))
-        throw std::invalid_argument(Kind(kind) == Kind::Prism ? "the prism's UV triangle is flat or mirrored"
+    if (!T.init(kind, params.data()))
+        throw std::invalid_argument(kind == Kind::Prism ? "the prism's UV triangle is flat or mirrored"
                                                               : "the placement matrix A is singular");
     return T;
 }
@@ -56,12 +55,40 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
 
 NB_MODULE(_core, m) {
     m.doc() = "vtex C++ core: deformations, inversion and the curved-ray renderer";
+    // The core's limits, for Python to check against rather than copy.
     m.attr("MAX_PARAMS") = kMaxParams;
     m.attr("AOVS") = kAovs;
+    m.attr("MAX_LIGHTS") = kMaxLights;
+    m.attr("MAX_ELLIPSE_SAMPLES") = kMaxEllipseSamples;
 
-    m.def("param_count", [](int kind) { return param_count(Kind(kind)); }, "kind"_a);
+    nb::enum_<Kind>(m, "Kind", nb::is_arithmetic(), "The kind of a cell's deformation (cpp/deform.h).")
+        .value("Affine", Kind::Affine).value("Trilinear", Kind::Trilinear).value("Tricubic", Kind::Tricubic)
+        .value("Twist", Kind::Twist).value("Bend", Kind::Bend).value("Taper", Kind::Taper)
+        .value("Prism", Kind::Prism);
+    nb::enum_<RayMode>(m, "RayMode", "Curved rays through texel space, or straight ones (affine cells only).")
+        .value("Curved", RayMode::Curved).value("Straight", RayMode::Straight);
+    nb::enum_<ShadeMode>(m, "ShadeMode", "How voxels are lit (vtex.RenderSettings.shading).")
+        .value("Normal", ShadeMode::Normal).value("Ellipsoid", ShadeMode::Ellipsoid).value("Sggx", ShadeMode::Sggx)
+        .value("Auto", ShadeMode::Auto);
+    nb::enum_<Interpolation>(m, "Interpolation", "How a texel is read between voxel centres.")
+        .value("Nearest", Interpolation::Nearest).value("Trilinear", Interpolation::Trilinear);
 
-    m.def("forward", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3> X) {
+    nb::class_<Settings>(m, "Settings", "How to render, as the core reads it (built from vtex.RenderSettings, "
+                                        "which checks the policy).")
+        .def(nb::init<>())
+        .def_rw("mode", &Settings::mode)
+        .def_rw("shade", &Settings::shade)
+        .def_rw("interpolation", &Settings::interpolation)
+        .def_rw("shade_samples", &Settings::shade_samples)
+        .def_rw("shadow_lod", &Settings::shadow_lod, "-1: no shadows on voxels")
+        .def_rw("lod", &Settings::lod)
+        .def_rw("spp", &Settings::spp)
+        .def_rw("seed", &Settings::seed)
+        .def_rw("refine", &Settings::refine);
+
+    m.def("param_count", [](Kind kind) { return param_count(kind); }, "kind"_a);
+
+    m.def("forward", [](Kind kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3> X) {
         Deformation T = make_deformation(kind, params);
         check_rows(U.shape(0), X.shape(0), "forward");
         const double *u = U.data();
@@ -75,7 +102,7 @@ NB_MODULE(_core, m) {
         }
     }, "kind"_a, "params"_a.noconvert(), "U"_a.noconvert(), "X"_a.noconvert());
 
-    m.def("jacobian", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3, 3> J) {
+    m.def("jacobian", [](Kind kind, Arr<double, -1> params, Arr<double, -1, 3> U, Out<double, -1, 3, 3> J) {
         Deformation T = make_deformation(kind, params);
         check_rows(U.shape(0), J.shape(0), "jacobian");
         const double *u = U.data();
@@ -90,7 +117,7 @@ NB_MODULE(_core, m) {
         }
     }, "kind"_a, "params"_a.noconvert(), "U"_a.noconvert(), "J"_a.noconvert());
 
-    m.def("inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Arr<double, -1, 3> U0,
+    m.def("inverse", [](Kind kind, Arr<double, -1> params, Arr<double, -1, 3> X, Arr<double, -1, 3> U0,
                         double tol, int max_iter, Out<double, -1, 3> U, Out<int32_t, -1> iters,
                         Out<bool, -1> converged) {
         Deformation T = make_deformation(kind, params);
@@ -112,10 +139,10 @@ NB_MODULE(_core, m) {
         }
     }, "kind"_a, "params"_a.noconvert(), "X"_a.noconvert(), "U0"_a.noconvert(), "tol"_a, "max_iter"_a, "U"_a.noconvert(), "iterations"_a.noconvert(), "converged"_a.noconvert());
 
-    m.def("exact_inverse", [](int kind, Arr<double, -1> params, Arr<double, -1, 3> X, Out<double, -1, 3> U) {
+    m.def("exact_inverse", [](Kind kind, Arr<double, -1> params, Arr<double, -1, 3> X, Out<double, -1, 3> U) {
         Deformation T = make_deformation(kind, params);
         check_rows(X.shape(0), U.shape(0), "exact_inverse");
-        if (Kind(kind) == Kind::Trilinear || Kind(kind) == Kind::Tricubic || Kind(kind) == Kind::Prism)
+        if (kind == Kind::Trilinear || kind == Kind::Tricubic || kind == Kind::Prism)
             throw std::invalid_argument("no closed-form inverse for trilinear, tricubic or prism cells");
         const double *x = X.data();
         double *u = U.data();
@@ -128,7 +155,7 @@ NB_MODULE(_core, m) {
         }
     }, "kind"_a, "params"_a.noconvert(), "X"_a.noconvert(), "U"_a.noconvert());
 
-    m.def("min_det", [](int kind, Arr<double, -1> params, int n) {
+    m.def("min_det", [](Kind kind, Arr<double, -1> params, int n) {
         if (n < 1 || n > 256) throw std::invalid_argument("min_det: lattice size must be in [1, 256]");
         Deformation T = make_deformation(kind, params);
         Vec3 where;
@@ -147,9 +174,8 @@ NB_MODULE(_core, m) {
                             Arr<int32_t, -1> node_child, Arr<float, -1> node_density, Arr<float, -1, 3> node_normal,
                             Arr<float, -1, 3> node_albedo, Arr<float, -1, 6> node_ellipsoid, Arr<int32_t, -1> texel_root,
                             Arr<double, -1, 3, 3> mesh_tris, Arr<float, -1, 5> mesh_material,
-                            Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading, int mode,
-                            int shade_mode, int shade_samples, int shadow_lod, double lod, int spp,
-                            uint32_t seed, int interpolation, double refine) {
+                            Arr<double, -1, 7> lights, Arr<double, 13> camera, Arr<double, 6> shading,
+                            const Settings &settings) {
             new (s) Scene();
             size_t nc = cell_kind.shape(0), nn = node_child.shape(0), nt = texel_root.shape(0);
             check_rows(nc, cell_params.shape(0), "cell_params");
@@ -160,30 +186,19 @@ NB_MODULE(_core, m) {
             check_rows(nn, node_normal.shape(0), "node_normal");
             check_rows(nn, node_albedo.shape(0), "node_albedo");
             check_rows(nn, node_ellipsoid.shape(0), "node_ellipsoid");
-            if (shade_mode < 0 || shade_mode > 3)
-                throw std::invalid_argument("shade_mode must be 0 (normal), 1 (ellipsoid), 2 (sggx) or 3 (auto)");
-            if (interpolation != 0 && interpolation != 1)
-                throw std::invalid_argument("interpolation must be 0 (nearest) or 1 (trilinear)");
-            s->interpolation = Interpolation(interpolation);
-            if (shade_samples < 2 || shade_samples > kMaxEllipseSamples || shade_samples % 2)
+            // What memory safety needs of the settings (their policy is vtex.RenderSettings'):
+            // the half-disc pattern's size, a level offset and finite cone and threshold.
+            const Settings &g = settings;
+            if (g.shade_samples < 2 || g.shade_samples > kMaxEllipseSamples || g.shade_samples % 2)
                 throw std::invalid_argument("shade_samples must be even, in [2, " + std::to_string(kMaxEllipseSamples) + "]");
-            s->shade = ShadeMode(shade_mode);
-            s->shade_samples = shade_samples;
-            if (shadow_lod < -1 || shadow_lod > 16) throw std::invalid_argument("shadow_lod must be -1 (off) or in [0, 16]");
-            s->shadow_lod = shadow_lod;
-            if (!(lod >= 0) || !std::isfinite(lod)) throw std::invalid_argument("lod must be finite and >= 0");
-            int k = int(std::lround(std::sqrt(double(spp))));
-            if (spp < 1 || spp > 1024 || k * k != spp) throw std::invalid_argument("spp must be a square in [1, 1024]");
-            s->lod = lod;
-            s->spp = spp;
-            if (!(refine >= 0) || !std::isfinite(refine)) throw std::invalid_argument("refine must be finite and >= 0");
-            s->refine = refine;
-            s->seed = seed;
+            if (g.shadow_lod < -1) throw std::invalid_argument("shadow_lod must be -1 (off) or >= 0");
+            if (!(g.lod >= 0) || !std::isfinite(g.lod)) throw std::invalid_argument("lod must be finite and >= 0");
+            if (g.spp < 1) throw std::invalid_argument("spp must be >= 1");
+            if (!(g.refine >= 0) || !std::isfinite(g.refine)) throw std::invalid_argument("refine must be finite and >= 0");
+            s->settings = g;
             if (lights.shape(0) > size_t(kMaxLights))
                 throw std::invalid_argument("at most " + std::to_string(kMaxLights) + " lights");
             check_rows(mesh_tris.shape(0), mesh_material.shape(0), "mesh_material");
-            if (mode != 0 && mode != 1) throw std::invalid_argument("mode must be 0 (curved) or 1 (straight)");
-            s->mode = RayMode(mode);
             for (size_t i = 0; i < nn; ++i) {
                 int32_t c = node_child.data()[i];
                 if (c != -1 && (c <= int32_t(i) || size_t(c) + 8 > nn))
@@ -203,7 +218,7 @@ NB_MODULE(_core, m) {
                 c.texel = cell_texel.data()[i];
                 if (c.texel < 0 || size_t(c.texel) >= nt)
                     throw std::invalid_argument("cell_texel[" + std::to_string(i) + "] is out of range");
-                if (s->mode == RayMode::Straight && c.T.kind != Kind::Affine)
+                if (g.mode == RayMode::Straight && c.T.kind != Kind::Affine)
                     throw std::invalid_argument("straight rays need affine cells; cell " + std::to_string(i) +
                                                 " is not affine");
                 c.kappa = cell_material.data()[3 * i];
@@ -248,8 +263,7 @@ NB_MODULE(_core, m) {
         },
         "cell_kind"_a.noconvert(), "cell_params"_a.noconvert(), "cell_texel"_a.noconvert(), "cell_material"_a.noconvert(), "cell_neighbor"_a.noconvert(), "node_child"_a.noconvert(), "node_density"_a.noconvert(),
         "node_normal"_a.noconvert(), "node_albedo"_a.noconvert(), "node_ellipsoid"_a.noconvert(), "texel_root"_a.noconvert(), "mesh_tris"_a.noconvert(), "mesh_material"_a.noconvert(), "lights"_a.noconvert(),
-        "camera"_a.noconvert(), "shading"_a.noconvert(), "mode"_a, "shade_mode"_a = 0, "shade_samples"_a = 16, "shadow_lod"_a = -1, "lod"_a = 0.0, "spp"_a = 1,
-        "seed"_a = 0, "interpolation"_a = 1, "refine"_a = 0.0)
+        "camera"_a.noconvert(), "shading"_a.noconvert(), "settings"_a)
         .def_prop_ro("n_cells", [](const Scene &s) { return s.cells.size(); })
         .def_prop_ro("n_boundary_prims", [](const Scene &s) { return s.boundary_prims.size(); });
 

@@ -586,7 +586,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
         };
         // Trilinear reconstruction reads the neighbours too: a node adds nothing only when it and
         // they are empty (Octree::near).
-        const bool smooth = w.s.interpolation == Interpolation::Trilinear;
+        const bool smooth = w.s.settings.interpolation == Interpolation::Trilinear;
         const int grid = std::min(max_level, tree.depth);  // the level read (reconstruct.h)
         const bool empty = smooth ? !near_mask(tree, node.index, grid) &&
                                         (parent.index < 0 || !near_mask(tree, parent.index, grid - 1))
@@ -597,8 +597,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             // is kappa rho sigma(w) / sigma_mean: sqrt(w^T P w) per unit of |w| (anisotropic occlusion).
             double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
             Vec3 dU = seg.U1 - seg.U0;
-            const Extinction ext = w.s.shade == ShadeMode::Normal ? Extinction::Isotropic
-                                   : w.s.shade == ShadeMode::Auto ? Extinction::Auto : Extinction::Ellipsoid;
+            const Extinction ext = w.s.settings.shade == ShadeMode::Normal ? Extinction::Isotropic
+                                   : w.s.settings.shade == ShadeMode::Auto ? Extinction::Auto : Extinction::Ellipsoid;
             // Lights and composites one piece of what the segment shows, `weight` its opacity
             // (within the segment, times its LOD level's weight); `ahead` sums those in front.
             double ahead = 0;
@@ -613,7 +613,7 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 for (int r = 0; r < 3; ++r)
                     for (int q = 0; q < 3; ++q) Ji.m[r][q] = (1 - look.s) * seg.J_inv.m[r][q] + look.s * st.J_inv.m[r][q];
                 // Auto: the voxel's normal where it has one, else its ellipsoid (fibres have no normal).
-                const ShadeMode model = w.s.shade != ShadeMode::Auto ? w.s.shade
+                const ShadeMode model = w.s.settings.shade != ShadeMode::Auto ? w.s.settings.shade
                                         : dot(No, No) > 1e-12 ? ShadeMode::Normal : ShadeMode::Ellipsoid;
                 Vec3 c;
                 int n_normals = 0;
@@ -628,13 +628,13 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 }
                 Vec3 P = w.O + tm * w.D;
                 const double *vis = nullptr;
-                if (w.s.shadow_lod >= 0 && w.vis) {
+                if (w.s.settings.shadow_lod >= 0 && w.vis) {
                     // Curved shadow rays from the voxel, through every shell, at an octree level
                     // shadow_lod coarser than the voxel's; where this segment adds little to the
                     // pixel, or has cast them already, the last visibility of the ray is reused.
                     if (!w.have_vis || (!cast && w.acc.T * weight > kShadowWeight)) {
                         cast = true;
-                        int level = std::max(0, node.level - w.s.shadow_lod);
+                        int level = std::max(0, node.level - w.s.settings.shadow_lod);
                         const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
                         for (size_t k = 0; k < w.s.lights.size(); ++k) {
                             const Light &l = w.s.lights[k];
@@ -898,7 +898,7 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
 // All cells along the ray in (tmin, tmax), front to back, composited into w.acc.
 void march_cells(Walk &w, double tmin, double tmax) {
     const Scene &s = w.s;
-    if (s.mode == RayMode::Straight) {
+    if (s.settings.mode == RayMode::Straight) {
         // Reference path: slab test in texel space, then an exact linear walk.
         std::vector<std::pair<double, int>> order;
         for (size_t ci = 0; ci < s.cells.size(); ++ci) {
@@ -1065,10 +1065,10 @@ void Scene::finalize() {
     // Trilinear reconstruction reads the voxels around a node: which of its 26 neighbours hold
     // density (Octree::near), so that a walk skips the empty ones without reading them.
     node_near.assign(node_child.size(), ~uint64_t(0));
-    if (interpolation == Interpolation::Trilinear)
+    if (settings.interpolation == Interpolation::Trilinear)
         for (const Octree &o : texels) near_masks(o, node_near);
     for (Octree &o : texels) o.near = node_near.data();
-    pattern = half_disc_pattern(std::max(1, shade_samples / 2));
+    pattern = half_disc_pattern(std::max(1, settings.shade_samples / 2));
     boundary_prims.clear();
     cell_boxes.assign(cells.size(), Box{});
     std::vector<Box> boxes;
@@ -1257,7 +1257,7 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
                 if (found >= 0) {
                     const Cell &c = s.cells[found];
                     const Octree &tree = s.texels[c.texel];
-                    if (s.interpolation == Interpolation::Trilinear) {
+                    if (s.settings.interpolation == Interpolation::Trilinear) {
                         Vec3 a;
                         rho = float(sample_trilinear(tree, Ui, tree.depth, a));
                         for (int k = 0; k < 3; ++k) al[k] = float(a[k]);
@@ -1324,12 +1324,12 @@ struct PixelSum {
 PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k,
                      std::vector<BoundaryHit> &scratch) {
     const Camera &cam = s.camera;
-    const double aspect = double(width) / height, cone = s.lod * cam.tan_half_fov / height / k;
+    const double aspect = double(width) / height, cone = s.settings.lod * cam.tan_half_fov / height / k;
     PixelSum sum;
     for (int j = 0; j < k; ++j)
         for (int i = 0; i < k; ++i) {
-            double ox = k == 1 ? 0.5 : (i + jitter(x, y, j * k + i, s.seed, 0)) / k;
-            double oy = k == 1 ? 0.5 : (j + jitter(x, y, j * k + i, s.seed, 1)) / k;
+            double ox = k == 1 ? 0.5 : (i + jitter(x, y, j * k + i, s.settings.seed, 0)) / k;
+            double oy = k == 1 ? 0.5 : (j + jitter(x, y, j * k + i, s.settings.seed, 1)) / k;
             double sx = (2 * (x + ox) / width - 1) * cam.tan_half_fov * aspect;
             double sy = (1 - 2 * (y + oy) / height) * cam.tan_half_fov;
             Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
@@ -1363,8 +1363,8 @@ template <class F> void over_tiles(int width, int y0, int y1, int threads, F &&p
 }  // namespace
 
 void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
-    const int k = std::max(1, int(std::lround(std::sqrt(double(s.spp)))));  // k x k strata
-    if (s.refine <= 0 || k == 1) {  // every pixel gets its k x k samples
+    const int k = std::max(1, int(std::lround(std::sqrt(double(s.settings.spp)))));  // k x k strata
+    if (s.settings.refine <= 0 || k == 1) {  // every pixel gets its k x k samples
         over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
             trace_pixel(s, width, height, x, y, k, scratch).write(size_t(y) * width + x, rgba, aov);
         });
@@ -1378,11 +1378,12 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
     over_tiles(width, ya, yb, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
         first[size_t(y - ya) * width + x] = trace_pixel(s, width, height, x, y, 1, scratch);
     });
+    const double refine = s.settings.refine;
     auto differs = [&](const PixelSum &a, int x, int y) {
         if (x < 0 || x >= width || y < ya || y >= yb) return false;
         const PixelSum &b = first[size_t(y - ya) * width + x];
-        return std::fabs(a.rgb.x - b.rgb.x) > s.refine || std::fabs(a.rgb.y - b.rgb.y) > s.refine ||
-               std::fabs(a.rgb.z - b.rgb.z) > s.refine || std::fabs(a.alpha - b.alpha) > s.refine;
+        return std::fabs(a.rgb.x - b.rgb.x) > refine || std::fabs(a.rgb.y - b.rgb.y) > refine ||
+               std::fabs(a.rgb.z - b.rgb.z) > refine || std::fabs(a.alpha - b.alpha) > refine;
     };
     over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
         const PixelSum &c = first[size_t(y - ya) * width + x];

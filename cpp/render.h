@@ -80,6 +80,29 @@ struct Crossing {
     Vec3 U;
 };
 
+// How to render: vtex.RenderSettings as the core reads it (its policy is checked there, once;
+// the binding checks only what memory safety needs).
+struct Settings {
+    RayMode mode = RayMode::Curved;
+    ShadeMode shade = ShadeMode::Normal;
+    Interpolation interpolation = Interpolation::Trilinear;
+    int shade_samples = 16;  // visible normals per voxel and ray (Ellipsoid)
+    // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each
+    // lit voxel, walked shadow_lod octree levels coarser than the voxel.
+    int shadow_lod = -1;
+    // Level of detail: each primary ray is a cone of radius lod * (half a pixel) per unit of
+    // distance (over sqrt(spp) with supersampling); the walk stops at the octree level whose
+    // voxel matches the cone's diameter in texel space (the radius times the largest singular
+    // value of J^-1). 0: always the finest level.
+    double lod = 0;
+    int spp = 1;  // samples per pixel: stratified k x k jittered (spp = k^2), seeded
+    uint32_t seed = 0;
+    // Adaptive supersampling: > 0, a pixel gets its spp samples only where its centre's sample
+    // differs from a neighbour's by more than this in a channel (colour or alpha); the others
+    // keep that one sample. 0: every pixel gets spp samples.
+    double refine = 0;
+};
+
 struct Scene {
     std::vector<Cell> cells;
     std::vector<int32_t> node_child;
@@ -89,25 +112,8 @@ struct Scene {
     std::vector<Light> lights;
     Camera camera;
     Vec3 ambient, background;
-    RayMode mode = RayMode::Curved;
-    ShadeMode shade = ShadeMode::Normal;
-    Interpolation interpolation = Interpolation::Trilinear;
-    int shade_samples = 16;         // visible normals per voxel and ray (Ellipsoid)
-    std::vector<double> pattern;    // the half-disc samples, built by finalize()
-    // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each
-    // lit voxel, walked shadow_lod octree levels coarser than the voxel.
-    int shadow_lod = -1;
-    // Level of detail: each primary ray is a cone of radius lod * (half a pixel) per unit of
-    // distance (over sqrt(spp) with supersampling); the walk stops at the octree level whose
-    // voxel matches the cone's diameter in texel space (the radius times the largest singular
-    // value of J^-1). 0: always the finest level.
-    double lod = 0;
-    int spp = 1;            // samples per pixel: stratified k x k jittered (spp = k^2), seeded
-    uint32_t seed = 0;
-    // Adaptive supersampling: > 0, a pixel gets its spp samples only where its centre's sample
-    // differs from a neighbour's by more than this in a channel (colour or alpha); the others
-    // keep that one sample. 0: every pixel gets spp samples.
-    double refine = 0;
+    Settings settings;
+    std::vector<double> pattern;  // the half-disc samples of settings.shade_samples, built by finalize()
 
     std::vector<Triangle> mesh_tris;
     std::vector<float> mesh_material;  // per triangle: r, g, b, specular, shininess

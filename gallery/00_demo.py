@@ -50,7 +50,7 @@ scene = vtex.Scene(
 # into the scene by J, its visible normals averaged through Phong) and curved shadow rays
 # from the voxels (the texel's floor receives the sphere's shadow inside each cell); save.
 # The EXR holds the AOVs as extra channels.
-image = vtex.render(scene, 1024, 512, progress=True, **RENDER)  # shading="ellipsoid", volume_shadows=True
+image = vtex.render(scene, 1024, 512, RENDER, progress=True)  # shading="ellipsoid", volume_shadows=True
 image.save(out / "demo.png")
 image.save(out / "demo.exr")
 evals, crossings = image.aovs["evals"].sum(), image.aovs["crossings"].sum()

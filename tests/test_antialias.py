@@ -117,8 +117,8 @@ def captured(monkeypatch):
 
     calls = []
 
-    def fake(scene, w, h, **kw):
-        calls.append(kw)
+    def fake(scene, w, h, settings=None, *, threads=None, progress=False, **kw):
+        calls.append(vtex.RenderSettings.of(settings, **kw).options())
         return vtex.Image(np.zeros((h, w, 4), np.float32), {"evals": np.zeros((h, w)), "crossings": np.zeros((h, w)),
                                                              "alpha": np.zeros((h, w))}, {"seconds": "0"})
     monkeypatch.setattr(render_module, "render", fake)
@@ -148,7 +148,7 @@ def test_the_command_line_overrides_what_the_scene_file_sets(tmp_path, captured,
 
 
 def test_vtex_demo_antialiases_unless_told(tmp_path, captured, capsys):
-    assert vtex.demo.RENDER == {"shading": "ellipsoid", "volume_shadows": True, **DEFAULT}
+    assert vtex.demo.RENDER == vtex.RenderSettings(shading="ellipsoid", volume_shadows=True, **DEFAULT)
     assert cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16"]) == 0
     assert cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--resolution", "16", "--spp", "1",
                      "--lod", "0"]) == 0

@@ -9,7 +9,7 @@ import pytest
 
 import vtex
 from vtex import _core, surfaces
-from vtex.render import pack
+from vtex._pack import pack
 from helpers import trilinear_density
 
 pv = pytest.importorskip("pyvista")

@@ -14,7 +14,7 @@ import pytest
 
 import vtex
 from vtex import _core, deform
-from vtex.render import pack
+from vtex._pack import pack
 
 TWIST = deform.Twist(1.0)
 KIND, PARAMS = TWIST.kind, np.array(TWIST.params)
@@ -58,10 +58,15 @@ def test_inverse_fills_its_outputs(U):
 
 
 def test_param_count_and_max_params():
-    counts = {k: _core.param_count(k) for k in range(7)}
+    counts = {int(k): _core.param_count(k) for k in _core.Kind}
     assert counts == {0: 12, 1: 12 + 24, 2: 12 + 192, 3: 15, 4: 17, 5: 15, 6: 12 + 24}
     assert _core.MAX_PARAMS == max(counts.values())
-    assert _core.param_count(7) == -1 and _core.param_count(-1) == -1
+    assert [d.kind for d in (deform.Affine(), TWIST)] == [_core.Kind.Affine, _core.Kind.Twist]
+
+
+def test_the_core_exports_its_limits():
+    """Python checks against the core's own constants (cpp/render.h, shading.h), not copies."""
+    assert (_core.MAX_LIGHTS, _core.MAX_ELLIPSE_SAMPLES, _core.AOVS) == (64, 256, 5)
 
 
 # == wrong shapes and layouts: TypeError ===========================================================
@@ -131,11 +136,14 @@ def test_wrong_parameter_count_raises_value_error(U):
 
 
 @pytest.mark.parametrize("kind", [7, -1, 99])
-def test_unknown_kind_raises_value_error(kind, U):
-    with pytest.raises(ValueError, match="unknown"):
+def test_unknown_kind_is_refused_by_type(kind, U):
+    """Kinds cross as the bound enum: an int names a member or is refused before any work."""
+    with pytest.raises(TypeError):
         _core.forward(kind, PARAMS, U, np.empty_like(U))
-    with pytest.raises(ValueError, match="unknown"):
+    with pytest.raises(TypeError):
         _core.min_det(kind, PARAMS, 4)
+    with pytest.raises(TypeError):
+        _core.param_count(kind)
 
 
 def test_singular_placement_raises_value_error(U):
@@ -188,7 +196,15 @@ def scene_arrays() -> dict:
                 node_ellipsoid=np.zeros((9, 6), np.float32), texel_root=np.array([0], np.int32),
                 mesh_tris=np.zeros((0, 3, 3)), mesh_material=np.zeros((0, 5), np.float32),
                 lights=np.zeros((0, 7)), camera=np.array([0.5, -2, 0.5, 0, 1, 0, 1, 0, 0, 0, 0, 1, 0.4]),
-                shading=np.array([0.1, 0.1, 0.1, 0.0, 0.0, 0.0]), mode=0)
+                shading=np.array([0.1, 0.1, 0.1, 0.0, 0.0, 0.0]), settings=core_settings())
+
+
+def core_settings(**fields) -> "_core.Settings":
+    """The core's settings struct with `fields` set (defaults: curved rays, normal shading)."""
+    s = _core.Settings()
+    for name, value in fields.items():
+        setattr(s, name, value)
+    return s
 
 
 def test_scene_arrays_are_valid():
@@ -209,8 +225,14 @@ def test_scene_arrays_are_valid():
     (dict(cell_texel=np.array([1], np.int32)), "cell_texel"),
     (dict(cell_texel=np.array([-1], np.int32)), "cell_texel"),
     (dict(cell_kind=np.array([7], np.int32)), "kind"),
-    (dict(cell_kind=np.array([3], np.int32), mode=1), "straight"),
-    (dict(mode=2), "mode"),
+    (dict(cell_kind=np.array([3], np.int32), settings=core_settings(mode=_core.RayMode.Straight)), "straight"),
+    # what memory safety needs of the settings (their policy is RenderSettings', test_settings.py)
+    (dict(settings=core_settings(shade_samples=3)), "shade_samples"),
+    (dict(settings=core_settings(shade_samples=2 * _core.MAX_ELLIPSE_SAMPLES)), "shade_samples"),
+    (dict(settings=core_settings(shadow_lod=-2)), "shadow_lod"),
+    (dict(settings=core_settings(lod=float("nan"))), "lod"),
+    (dict(settings=core_settings(spp=0)), "spp"),
+    (dict(settings=core_settings(refine=float("inf"))), "refine"),
     (dict(cell_params=np.zeros((1, _core.MAX_PARAMS))), "singular"),
     (dict(node_density=np.zeros(8, np.float32)), "node_density"),
     (dict(node_normal=np.zeros((10, 3), np.float32)), "node_normal"),
@@ -233,6 +255,12 @@ def test_scene_refuses_inconsistent_arrays(change, match):
 def test_scene_refuses_wrong_shapes(change):
     with pytest.raises(TypeError):
         _core.Scene(**dict(scene_arrays(), **change))
+
+
+@pytest.mark.parametrize("name, value", [("mode", 2), ("shade", 7), ("interpolation", "trilinear")])
+def test_settings_modes_are_the_bound_enums(name, value):
+    with pytest.raises(TypeError):
+        setattr(_core.Settings(), name, value)
 
 
 def test_scene_refuses_int64_indices():

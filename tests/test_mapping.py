@@ -11,7 +11,7 @@ import pytest
 import vtex
 from vtex import _core, surfaces
 from vtex.mapping import FoldError, offset
-from vtex.render import pack
+from vtex._pack import pack
 
 from helpers import silhouette_gap, voxel_footprint
 

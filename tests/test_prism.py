@@ -13,7 +13,7 @@ import vtex
 from vtex import _core, surfaces
 from vtex.deform import Prism
 from vtex.mapping import FoldError
-from vtex.render import pack
+from vtex._pack import pack
 
 
 @pytest.fixture(scope="module")

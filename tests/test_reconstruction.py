@@ -13,7 +13,7 @@ import pytest
 import vtex
 from helpers import path_optical_depth, trilinear_density
 from vtex import _core, deform
-from vtex.render import pack
+from vtex._pack import pack
 
 
 def trace(core, O, D):

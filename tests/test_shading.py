@@ -11,7 +11,7 @@ import pytest
 import vtex
 from vtex import _core
 from vtex import shading as sh
-from vtex.render import pack
+from vtex._pack import pack
 from vtex.texel import sggx_matrix
 
 

@@ -15,11 +15,11 @@ import pytest
 import vtex
 from helpers import SPHERE_CENTER, SPHERE_RADIUS, path_optical_depth
 from vtex import _core, deform
-from vtex.render import pack
+from vtex._pack import pack
 
 
 def core_scene(T, texel, kappa, mode="curved"):
-    return pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, texel, kappa=kappa)]), mode)
+    return pack(vtex.Scene(shells=[vtex.Shell.from_cells(T, texel, kappa=kappa)]), mode=mode)
 
 
 def trace(core, O, D):

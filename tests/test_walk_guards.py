@@ -12,7 +12,7 @@ import pytest
 
 import vtex
 from vtex import _core, implicit, viz
-from vtex.render import pack
+from vtex._pack import pack
 from vtex.scenefile import load_scene
 
 SCENES = Path(__file__).resolve().parent.parent / "gallery" / "scenes"

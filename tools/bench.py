@@ -118,7 +118,7 @@ with _quiet_build():
     import vtex.antialias
     import vtex.demo
     from vtex import _core
-    from vtex.render import pack
+    from vtex._pack import pack
 
 
 # ---------------------------------------------------------------------------------------------
@@ -150,7 +150,8 @@ class Frame:
         self.scene, self.size, self.mode = scene, size, mode
         self.height = size if height is None else height  # size is the width (square unless height is given)
         t0 = time.perf_counter()
-        self.core = pack(scene, mode, **options)
+        self.settings = vtex.RenderSettings(mode=mode, **options)  # checked once, as render() checks it
+        self.core = pack(scene, self.settings)
         self.pack_seconds = time.perf_counter() - t0
         self.rgba = np.zeros((self.height, size, 4), np.float32)
         self.aov = np.zeros((self.height, size, _core.AOVS), np.float32)
@@ -926,7 +927,7 @@ class Bench:
         a = self.args
         ref_spp = 16 if a.quick else 64
         scenes = [("demo", (vtex.demo.demo_scene(self.res, texel=self.texel), {"size": (1024, 512),
-                                                                                "render": vtex.demo.RENDER}))]
+                                                                                "render": vtex.demo.RENDER.options()}))]
         folder = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
         scenes += [(n, load_scene(folder / f"{n}.toml")) for n in a.crawl_scenes if n != "demo"]
         scenes = [(n, x) for n, x in scenes if n in a.crawl_scenes]

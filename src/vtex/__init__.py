@@ -12,9 +12,10 @@ from . import antialias, author, deform, implicit, mapping, surfaces
 from .image import Image
 from .library import TexelLibrary
 from .render import StuckRayWarning, render
+from .settings import RenderSettings
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .texel import Texel
 
 __version__ = "0.1.0"
 __all__ = ["antialias", "author", "deform", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
-           "Scene", "render", "StuckRayWarning", "Image"]
+           "Scene", "render", "RenderSettings", "StuckRayWarning", "Image"]

@@ -24,7 +24,9 @@ import dataclasses
 import numpy as np
 
 from ._checks import as_int, as_number
+from .render import render
 from .scene import Camera, Scene
+from .settings import RenderSettings, check_size
 
 __all__ = ["DEFAULT", "with_default", "turned", "crawl_between", "crawl", "AXES"]
 
@@ -62,12 +64,6 @@ def with_default(options: dict | None = None) -> dict:
     return {**DEFAULT, **options}
 
 
-def _size(width, height) -> tuple[int, int]:
-    from .render import check_size
-
-    return check_size(width, height)
-
-
 def _axis(axis) -> str:
     if axis not in AXES:
         raise ValueError(f"axis must be 'yaw' (turn about the camera's up) or 'pitch' (about its right), got {axis!r}")
@@ -98,7 +94,7 @@ def turned(camera: Camera, width: int, height: int, axis: str = "yaw", pixels: f
     """
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
-    width, height = _size(width, height)
+    width, height = check_size(width, height)
     _axis(axis)
     pixels = as_number(pixels, "pixels", low=-height / 2, high=height / 2)
     fwd, right, up, tan_half = camera.frame()
@@ -178,14 +174,13 @@ def crawl(scene: Scene, width: int, height: int, axis: str = "yaw", border: int 
     >>> bool(filtered < aliased)
     True
     """
-    from .render import render
-
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
-    width, height = _size(width, height)
+    width, height = check_size(width, height)
     _axis(axis)
     cam = turned(scene.camera, width, height, axis)
+    settings = RenderSettings.of(**options)  # checked before the first render
     if first is None:
-        first = render(scene, width, height, **options)
-    second = render(dataclasses.replace(scene, camera=cam), width, height, **options)
+        first = render(scene, width, height, settings)
+    second = render(dataclasses.replace(scene, camera=cam), width, height, settings)
     return crawl_between(first, second, axis, border)

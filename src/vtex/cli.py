@@ -36,7 +36,7 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must look like 1024x512, got {text!r}") from None
-    from .render import check_size
+    from .settings import check_size
     try:
         return check_size(w, h)
     except ValueError as exc:
@@ -53,47 +53,39 @@ def _frames(text: str) -> tuple[int, int]:
     return a, b
 
 
-def _spp(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 1024 or round(n ** 0.5) ** 2 != n:
-        raise argparse.ArgumentTypeError(f"spp must be a square number of samples per pixel in [1, 1024] (1, 4, 9, "
-                                         f"16, ...), got {text!r}")
-    return n
+def _setting(name: str, parse):
+    """An argparse type: a render option, refused with :class:`vtex.RenderSettings`' own
+    message (the one place of the rules)."""
+    def check(text: str):
+        from .settings import RenderSettings
 
-
-def _non_negative(name: str, meaning: str):
-    """An argparse type: a finite number >= 0, refused naming `name` and what 0 means."""
-    def parse(text: str) -> float:
+        value = text  # what does not parse goes to RenderSettings as it came, to be refused there
+        for read in (parse, float):
+            try:
+                value = read(text)
+                break
+            except ValueError:
+                pass
         try:
-            x = float(text)
-        except ValueError:
-            x = float("nan")
-        if not 0 <= x < float("inf"):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0 ({meaning}), got {text!r}")
-        return x
-    return parse
+            return getattr(RenderSettings(**{name: value}), name)
+        except (TypeError, ValueError) as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return check
 
 
-_lod = _non_negative("lod", "0: no ray cones")
-_refine = _non_negative("refine", "0: spp samples in every pixel")
-
-
-def _antialiasing(how: dict, args) -> dict:
-    """The render options `how` with --spp, --lod and --refine, where given, in place of theirs
-    (an --spp without --refine: that many samples in every pixel)."""
+def _antialiasing(settings, args):
+    """`settings` (a :class:`vtex.RenderSettings`) with --spp, --lod and --refine, where given,
+    in place of theirs (an --spp without --refine: that many samples in every pixel)."""
     given = {k: getattr(args, k) for k in ("spp", "lod", "refine") if getattr(args, k) is not None}
     if "spp" in given and "refine" not in given:
         given["refine"] = 0.0
-    return {**how, **given}
+    return settings.replace(**given)
 
 
-def _aa_text(how: dict) -> str:
-    spp, refine = how.get("spp", 1), how.get("refine", 0.0)
+def _aa_text(settings) -> str:
+    spp, refine = settings.spp, settings.refine
     where = f" where a neighbour differs by > {refine:g}" if refine > 0 and spp > 1 else ""
-    return f"{spp} spp{where}, lod {how.get('lod', 0.0):g}"
+    return f"{spp} spp{where}, lod {settings.lod:g}"
 
 
 def _out_dir(text: str) -> Path:
@@ -112,14 +104,14 @@ def _demo(args) -> int:
     from .render import render
 
     _writable([args.output / "demo.png", args.output / "demo.exr"])
+    settings = _antialiasing(RENDER, args)
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
     w, h = args.size
-    how = _antialiasing(RENDER, args)
     print(f"rendering {w}x{h} with curved rays, the ellipsoidal model and shadows on the voxels, "
-          f"{_aa_text(how)} ...", flush=True)
-    image = render(scene, w, h, threads=args.threads, progress=True, **how)
+          f"{_aa_text(settings)} ...", flush=True)
+    image = render(scene, w, h, settings, threads=args.threads, progress=True)
     ev, cr = image.aovs["evals"].sum(), image.aovs["crossings"].sum()
     png = image.save(args.output / "demo.png")
     exr = image.save(args.output / "demo.exr")
@@ -216,6 +208,7 @@ def _frame_path(out: Path, k: int) -> Path:
 def _render(args) -> int:
     from .render import render
     from .scenefile import _build, _read
+    from .settings import RenderSettings
 
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
@@ -226,14 +219,14 @@ def _render(args) -> int:
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
+    settings = _antialiasing(RenderSettings(**options.get("render", {})), args)
     scene, _ = _build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
-    how = _antialiasing(options.get("render", {}), args)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s; rendering {w}x{h}, "
-          f"{_aa_text(how)}", flush=True)
+          f"{_aa_text(settings)}", flush=True)
     if frames is None:
-        image = render(scene, w, h, threads=args.threads, progress=True, **how)
+        image = render(scene, w, h, settings, threads=args.threads, progress=True)
         path = image.save(out)
         print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
         return 0
@@ -247,7 +240,7 @@ def _render(args) -> int:
         print("note: no shell of this scene moves (none has wind): every frame is the same picture", flush=True)
     t0 = time.perf_counter()
     for k in tqdm(range(first, end), desc="frames", unit="frame"):
-        image = render(scene.at(k / fps), w, h, threads=args.threads, **how)
+        image = render(scene.at(k / fps), w, h, settings, threads=args.threads)
         path = image.save(_frame_path(out, k))
     print(f"render: {end - first} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
           f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {_frame_path(out, first).resolve()}"
@@ -300,8 +293,9 @@ def _show(args) -> int:
         views.append(viz.leaves(shell, local, args.level))
     if args.aov is not None:
         from .render import render
+        from .settings import RenderSettings
 
-        image = render(scene, w, h, threads=args.threads, **options.get("render", {}))
+        image = render(scene, w, h, RenderSettings(**options.get("render", {})), threads=args.threads)
         views.append(viz.aov(image, args.aov))
         notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
     camera = None if (args.ray is not None and not args.cells) or (args.leaves is not None and not args.cells) \
@@ -318,13 +312,13 @@ def _show(args) -> int:
 def _aa_arguments(parser, where: str) -> None:
     from .antialias import DEFAULT
 
-    parser.add_argument("--spp", type=_spp, default=None,
+    parser.add_argument("--spp", type=_setting("spp", int), default=None,
                         help=f"samples per pixel, a square: k x k jittered strata (default: {where}, "
                              f"{DEFAULT['spp']}); --spp 1 --lod 0 turns antialiasing off")
-    parser.add_argument("--lod", type=_lod, default=None,
+    parser.add_argument("--lod", type=_setting("lod", float), default=None,
                         help=f"ray cones of this many half pixels (per sample) that read prefiltered octree "
                              f"levels; 0 walks the finest (default: {where}, {DEFAULT['lod']:g})")
-    parser.add_argument("--refine", type=_refine, default=None,
+    parser.add_argument("--refine", type=_setting("refine", float), default=None,
                         help=f"adaptive supersampling: the spp samples only where a pixel differs from a "
                              f"neighbour by more than this, one elsewhere; 0: spp everywhere (default: {where}, "
                              f"{DEFAULT['refine']:g}; 0 when --spp is given alone)")

@@ -48,7 +48,7 @@ class Deformation:
     parameters are one flat block shared with the core. Instances are immutable.
     """
 
-    kind: int = -1
+    kind: "_core.Kind | None" = None  # each subclass names its own
 
     def __init__(self, params: np.ndarray):
         params = np.ascontiguousarray(params, dtype=np.float64)
@@ -204,7 +204,7 @@ class Affine(Deformation):
     array([[2., 2., 1.]])
     """
 
-    kind = 0
+    kind = _core.Kind.Affine
 
     def __init__(self, matrix=None, offset=None):
         super().__init__(self._block(matrix, offset, []))
@@ -243,7 +243,7 @@ class Trilinear(Deformation):
     array([[0.25, 0.5 , 0.75]])
     """
 
-    kind = 1
+    kind = _core.Kind.Trilinear
 
     def __init__(self, corners):
         super().__init__(self._block(None, None, _lattice(corners, 2, "corners")))
@@ -272,7 +272,7 @@ class Tricubic(Deformation):
         (64, 3) in the order ``i + 4 j + 16 k``.
     """
 
-    kind = 2
+    kind = _core.Kind.Tricubic
 
     def __init__(self, control):
         super().__init__(self._block(None, None, _lattice(control, 4, "control")))
@@ -317,7 +317,7 @@ class Prism(Deformation):
     array([[0.5, 0.5, 0.5]])
     """
 
-    kind = 6
+    kind = _core.Kind.Prism
 
     def __init__(self, vertices, offsets, uvs):
         P = as_array(vertices, "vertices", (3, 3))
@@ -367,7 +367,7 @@ class Twist(Deformation):
     matrix, offset : placement after the twist.
     """
 
-    kind = 3
+    kind = _core.Kind.Twist
 
     def __init__(self, rate: float, center=(0.5, 0.5), matrix=None, offset=None):
         rate = as_number(rate, "rate")
@@ -381,7 +381,7 @@ class Bend(Deformation):
     Folds where ``curvature * (u - u0) >= 1`` (the bend radius is smaller than the cell).
     """
 
-    kind = 4
+    kind = _core.Kind.Bend
 
     def __init__(self, curvature: float, u0: float = 0.5, w0: float = 0.0, wmin: float = 0.0,
                  wmax: float = 1.0, matrix=None, offset=None):
@@ -399,7 +399,7 @@ class Bend(Deformation):
 class Taper(Deformation):
     """Barr's taper along ``w``: ``(u, v)`` scaled by ``1 + rate * w`` about ``center``."""
 
-    kind = 5
+    kind = _core.Kind.Taper
 
     def __init__(self, rate: float, center=(0.5, 0.5), matrix=None, offset=None):
         rate = as_number(rate, "rate")

@@ -11,12 +11,13 @@ import numpy as np
 
 from . import antialias, deform, implicit
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
+from .settings import RenderSettings
 from .texel import Texel
 
 __all__ = ["demo_texel", "demo_distortion", "demo_scene", "RENDER"]
 
 #: how `vtex demo` renders the scene
-RENDER = antialias.with_default({"shading": "ellipsoid", "volume_shadows": True})
+RENDER = RenderSettings(**antialias.with_default({"shading": "ellipsoid", "volume_shadows": True}))
 
 # The texel's floor: a slab whose micro-surface is brushed along u (normals spread along u
 # more than along v), the "slightly anisotropic" floor of the paper's figure.

@@ -577,14 +577,14 @@ class Shell:
         """
         import os
 
-        from .render import INTERPOLATIONS, pack
+        from ._pack import pack
+        from .settings import RenderSettings
 
         try:
             import pyvista as pv
         except ImportError as exc:
             raise ImportError("Shell.bake needs pyvista: pip install 'vtex[viz]'") from exc
-        if interpolation not in INTERPOLATIONS:
-            raise ValueError(f"interpolation must be one of {sorted(INTERPOLATIONS)}, got {interpolation!r}")
+        settings = RenderSettings(interpolation=interpolation)
         n = as_int(resolution, "resolution", 2, 2048)
         threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
         if path is not None:
@@ -609,8 +609,7 @@ class Shell:
         albedo = np.empty((len(P), 3), np.float32)
         cell = np.empty(len(P), np.int32)
         U = np.empty((len(P), 3))
-        _core.sample_points(pack(Scene(shells=[self]), interpolation=interpolation), P, threads, density, albedo, cell,
-                            U)
+        _core.sample_points(pack(Scene(shells=[self]), settings), P, threads, density, albedo, cell, U)
         grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
         grid.point_data["density"] = density
         grid.point_data["albedo"] = albedo

@@ -63,6 +63,7 @@ import numpy as np
 from ._io import describe, load_npy
 from .antialias import with_default
 from .scene import MAX_LIGHT
+from .settings import RenderSettings, check_size
 
 __all__ = ["load_scene", "SceneFileError"]
 
@@ -125,16 +126,11 @@ def _str(v, choices=None):
     return v
 
 
-def _even(v):
-    if _int(v, 2, 256) % 2:
-        raise ValueError("an even integer in [2, 256]")
-    return v
-
-
-def _square(v):
-    if round(_int(v, 1, 1024) ** 0.5) ** 2 != v:
-        raise ValueError("a square number of samples per pixel (1, 4, 9, 16, ...)")
-    return v
+# The [render] options a scene file may set: those of vtex.RenderSettings but the mode (a
+# file's shells are curved; straight rays take affine cells only). Their values are checked
+# by RenderSettings itself, so that a file, vtex.render and the command line say the same.
+RENDER_OPTIONS = tuple(n for n in RenderSettings.names() if n != "mode")
+_SETTING = object()
 
 
 def _frames(v):
@@ -146,7 +142,6 @@ def _frames(v):
 
 def _image_size(v):
     """[w, h] in whole pixels, within what :func:`vtex.render` takes (its own rule, not a copy)."""
-    from .render import check_size
 
     def whole(x):  # 640 or 640.0, not 640.5
         return not isinstance(x, bool) and (isinstance(x, int) or (isinstance(x, float) and x.is_integer()))
@@ -229,12 +224,8 @@ TABLES = {
     "camera": {"eye": _vec, "target": _vec, "up": _vec, "fov": lambda v: _num(v, positive=True)},
     "render": {"size": _image_size,
                "ambient": _rgb, "background": _rgb,
-               # how to render (the arguments of vtex.render)
-               "shading": lambda v: _str(v, {"auto", "normal", "ellipsoid", "sggx"}), "samples": lambda v: _even(v),
-               "mean": lambda v: _str(v, {"exact", "paper"}), "volume_shadows": bool,
-               "shadow_lod": lambda v: _int(v, 0, 16), "lod": lambda v: _num(v, low=0),
-               "spp": lambda v: _square(v), "refine": lambda v: _num(v, low=0),
-               "interpolation": lambda v: _str(v, {"trilinear", "nearest"}), "seed": lambda v: _int(v, 0, 2 ** 32 - 1)},
+               # how to render: the options of vtex.RenderSettings, checked by it (its messages)
+               **{name: _SETTING for name in RENDER_OPTIONS}},
     "animation": {"fps": lambda v: _num(v, positive=True), "frames": lambda v: _frames(v)},
     "lights": {"type": lambda v: _str(v, {"directional", "point"}), "direction": _vec, "position": _vec,
                "color": _rgb, "intensity": _strength},
@@ -338,6 +329,12 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
         if key not in schema:
             raise src.error(f"{where}.{key}", f"unknown key; expected one of {sorted(schema)}", tname, index, key)
         kind = schema[key]
+        if kind is _SETTING:
+            try:
+                out[key] = getattr(RenderSettings(**{key: value}), key)
+            except (TypeError, ValueError) as exc:
+                raise src.error(f"{where}.{key}", str(exc), tname, index, key) from None
+            continue
         try:
             if kind in (dict, list, bool):
                 if not isinstance(value, kind):

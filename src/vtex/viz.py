@@ -476,7 +476,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     if not scene.shells:
         raise ValueError("the scene has no shell: there is no curved walk to show")
     pv = _pv()
-    from .render import pack
+    from ._pack import pack
 
     r = _core.trace_ray(pack(scene), O, D, max_record=MAX_RECORD)
     rec = {"t": np.asarray(r["t"], np.float64), "U": np.asarray(r["U"], np.float64).reshape(-1, 3),

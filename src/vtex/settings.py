@@ -1,0 +1,191 @@
+"""``RenderSettings``: how to render, checked once for :func:`vtex.render`, scene files, the
+command line and the benchmarks; and :func:`check_size`, the rule for image sizes."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _core
+from ._checks import as_int, as_number
+from .shading import MEANS
+
+__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MODES", "SHADINGS", "INTERPOLATIONS", "MEANS"]
+
+MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
+MAX_SHADOW_LOD = 16  # coarser than 16 levels above a voxel is above any texel's root
+MODES = ("curved", "straight")
+SHADINGS = ("auto", "normal", "ellipsoid", "sggx")
+INTERPOLATIONS = ("trilinear", "nearest")
+
+
+def check_size(width, height) -> tuple[int, int]:
+    """``(width, height)`` as ints if :func:`vtex.render` can make an image of that size (at
+    most 65536 a side and :data:`MAX_PIXELS` in all), else ValueError; the one place of the
+    rule, for scene files and the command line too.
+
+    Examples
+    --------
+    >>> from vtex.settings import check_size
+    >>> check_size(640, 480)
+    (640, 480)
+    """
+    width = as_int(width, "width", 1, 65536)
+    height = as_int(height, "height", 1, 65536)
+    if width * height > MAX_PIXELS:
+        raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
+                         f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
+    return width, height
+
+
+def _choice(value, name: str, choices: tuple) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How to render: every option of :func:`vtex.render` but the image size, the threads and
+    the progress bar, checked when it is made (the one place of these rules).
+
+    Parameters
+    ----------
+    mode : {"curved", "straight"}
+        ``"curved"`` walks rays through each cell's texel space with Newton crossings (the
+        paper's method); ``"straight"`` is the reference path for affine cells only: the same
+        octree walk with exact linear crossings and no Newton.
+    shading : {"auto", "normal", "ellipsoid", "sggx"}
+        ``"auto"`` (the default): ``"normal"`` for the voxels that have a normal (surfaces) and
+        ``"ellipsoid"`` for those that have none (fibres, such as :func:`vtex.author.strands`
+        makes), their extinction included. ``"normal"``: Phong with each voxel's normal carried
+        by ``J^-T`` (the paper's section 3), isotropic occlusion. ``"ellipsoid"``: the paper's
+        section 4 (see :mod:`vtex.shading`): Phong averaged over the visible normals of each
+        voxel's reflectance ellipsoid carried into the scene by ``J``, and extinction
+        proportional to the ellipsoid's apparent area along the ray (fur is more transparent
+        along its strands than across them). ``"sggx"``: the same ellipsoids, occlusion and
+        shadows, with the sampled mean replaced by closed forms (the SGGX microflake form,
+        :func:`vtex.shading.illumination_sggx`): no samples; against the paper's integral its
+        diffuse term errs about a third as much as 16 samples do, its highlight by about a
+        quarter of the highlight's mean (``docs/core.md``).
+    samples : int
+        Visible normals per voxel and ray for ``shading="ellipsoid"`` (even: half the apparent
+        ellipse is sampled, each sample with its mirror).
+    mean : {"exact", "paper"}
+        The mean apparent area that normalises the extinction: a quarter of the ellipsoid's
+        surface area (Cauchy), or the paper's ``pi/3 (r1 r2 + r2 r3 + r1 r3)``.
+    volume_shadows : bool
+        Shadows on the voxels themselves (fur shadowing itself, one shell on another): a
+        curved shadow ray towards each light from every voxel that adds to its pixel, through
+        every shell and mesh. Off, only meshes receive shadows (from shells and meshes).
+    shadow_lod : int
+        Those shadow rays walk the octree this many levels coarser than the voxel they start
+        from (filtered densities and ellipsoids): fewer crossings, softer shadows. With `lod`,
+        they also keep the primary ray's cone radius where they start, and read the level it
+        matches when that is coarser.
+    lod : float
+        Level of detail by ray cones: each ray is a cone of radius ``lod`` times half a pixel
+        (per sample, with supersampling), and the walk stops at the octree level whose voxel
+        matches the cone's diameter in texel space (its radius times the largest singular
+        value of ``J^-1``), reading filtered values. ``0`` (the default) walks the finest level.
+    spp : int
+        Samples per pixel, a square ``k^2``: stratified on a ``k x k`` grid, jittered by a hash
+        of the pixel, the sample and `seed` (the same image whatever the thread count).
+    seed : int
+        Seed of that jitter.
+    interpolation : {"trilinear", "nearest"}
+        How the texel is read between voxel centres. ``"trilinear"`` (the default): density,
+        normal, albedo and ellipsoid trilinearly from the eight centres around each point (the
+        colours weighted by density), as VTK and Mitsuba read grids, with the optical depth of
+        each step integrated exactly along its chord; no voxel facets however close the camera
+        comes. ``"nearest"``: each voxel's values throughout it (piecewise constant; facets
+        show once a voxel covers more than a pixel).
+    refine : float
+        Adaptive supersampling: with ``refine > 0`` every pixel is first traced once through its
+        centre, and only the pixels whose sample differs from one of their four neighbours' by
+        more than `refine` in a channel (red, green, blue or alpha) get the `spp` stratified
+        samples: silhouettes and edges are antialiased at a fraction of the cost. ``0`` (the
+        default): every pixel gets `spp` samples. The same image whatever the bands or threads.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> s = vtex.RenderSettings(shading="ellipsoid", spp=4)
+    >>> s.replace(spp=9).spp, s.spp
+    (9, 4)
+    >>> vtex.RenderSettings(spp=3)
+    Traceback (most recent call last):
+    ...
+    ValueError: spp must be a square (k x k strata per pixel): 1, 4, 9, 16, ..., got 3
+    """
+
+    mode: str = "curved"
+    shading: str = "auto"
+    samples: int = 16
+    mean: str = "exact"
+    volume_shadows: bool = False
+    shadow_lod: int = 1
+    lod: float = 0.0
+    spp: int = 1
+    seed: int = 0
+    interpolation: str = "trilinear"
+    refine: float = 0.0
+
+    def __post_init__(self):
+        put = lambda name, value: object.__setattr__(self, name, value)  # frozen: normalise in place once
+        put("mode", _choice(self.mode, "mode", MODES))
+        put("shading", _choice(self.shading, "shading", SHADINGS))
+        put("interpolation", _choice(self.interpolation, "interpolation", INTERPOLATIONS))
+        samples = as_int(self.samples, "samples", 2, _core.MAX_ELLIPSE_SAMPLES)
+        if samples % 2:
+            raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
+        put("samples", samples)
+        put("mean", _choice(self.mean, "mean", MEANS))
+        if not isinstance(self.volume_shadows, (bool, np.bool_)):
+            raise TypeError(f"volume_shadows must be True or False, got {self.volume_shadows!r}")
+        put("volume_shadows", bool(self.volume_shadows))
+        put("shadow_lod", as_int(self.shadow_lod, "shadow_lod", 0, MAX_SHADOW_LOD))
+        put("lod", as_number(self.lod, "lod", low=0))
+        spp = as_int(self.spp, "spp", 1, 1024)
+        if round(spp ** 0.5) ** 2 != spp:
+            raise ValueError(f"spp must be a square (k x k strata per pixel): 1, 4, 9, 16, ..., got {spp}")
+        put("spp", spp)
+        put("seed", as_int(self.seed, "seed", 0, 2 ** 32 - 1))
+        put("refine", as_number(self.refine, "refine", low=0))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The options' names, in order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes) -> "RenderSettings":
+        """These settings with `changes` made (checked as when made); no changes: ``self``.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> vtex.RenderSettings().replace(lod=1).lod
+        1.0
+        """
+        unknown = sorted(set(changes) - set(self.names()))
+        if unknown:
+            raise TypeError(f"unknown render option(s) {', '.join(map(repr, unknown))}; the options are "
+                            f"{', '.join(self.names())}")
+        return dataclasses.replace(self, **changes) if changes else self
+
+    def options(self) -> dict:
+        """The settings as keyword arguments of :func:`vtex.render`."""
+        return {name: getattr(self, name) for name in self.names()}
+
+    @classmethod
+    def of(cls, settings: "RenderSettings | None" = None, **changes) -> "RenderSettings":
+        """`settings` (default: ``RenderSettings()``) with `changes` made: how :func:`vtex.render`
+        reads its arguments."""
+        if settings is None:
+            settings = cls()
+        elif not isinstance(settings, cls):
+            raise TypeError(f"settings must be a vtex.RenderSettings, got {type(settings).__name__} {settings!r} "
+                            "(render options go by keyword: render(scene, w, h, spp=4))")
+        return settings.replace(**changes)
