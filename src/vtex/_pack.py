@@ -12,11 +12,10 @@ import numpy as np
 from . import _core
 from ._octree import transmittance_density
 from .deform import Affine
-from .scene import Scene
 from .settings import RenderSettings
 from .shading import texel_ellipsoids
 
-__all__ = ["pack"]
+__all__ = ["pack", "pack_shells"]
 
 
 def _core_settings(settings: RenderSettings) -> "_core.Settings":
@@ -41,12 +40,14 @@ def _transmittance_density(tex, kappa: float) -> np.ndarray:
     return cache[kappa]
 
 
-def pack(scene: Scene, settings: RenderSettings | None = None, **changes) -> "_core.Scene":
-    """Flatten a scene into the arrays the core takes, and build its BVHs.
+def pack(scene, settings: RenderSettings | None = None, **changes) -> "_core.Scene":
+    """Flatten a :class:`~vtex.Scene` into the arrays the core takes, and build its BVHs.
 
     Parameters
     ----------
     scene : Scene
+        Read for its shells, meshes, lights, camera, ambient and background (the callers,
+        :func:`vtex.render` and the views, check its type).
     settings : RenderSettings, optional
         How to render (default ``RenderSettings()``); `changes` are made to it, as
         :func:`vtex.render` does.
@@ -60,16 +61,39 @@ def pack(scene: Scene, settings: RenderSettings | None = None, **changes) -> "_c
     1
     """
     settings = RenderSettings.of(settings, **changes)
-    if not isinstance(scene, Scene):
-        raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
     if len(scene.lights) > _core.MAX_LIGHTS:
         raise ValueError(f"at most {_core.MAX_LIGHTS} lights, got {len(scene.lights)}")
+    fwd, right, up, tan_half = scene.camera.frame()
+    return _packed(scene.shells, scene.meshes, scene.lights, [*scene.camera.eye, *fwd, *right, *up, tan_half],
+                   [*scene.ambient, *scene.background], settings)
+
+
+# A camera for scenes that are sampled, not looked at: at the origin, looking along +y.
+_NO_CAMERA = [0, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1]
+
+
+def pack_shells(shells, settings: RenderSettings | None = None, **changes) -> "_core.Scene":
+    """Shells alone packed (no meshes, lights or camera): what sampling their fields at scene
+    points needs (``_core.sample_points``, :meth:`vtex.Shell.bake`).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> from vtex._pack import pack_shells
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 8)
+    >>> pack_shells([vtex.Shell.from_cells(vtex.deform.Affine(), tex)], interpolation="nearest").n_cells
+    1
+    """
+    return _packed(shells, (), (), _NO_CAMERA, [0.0] * 6, RenderSettings.of(settings, **changes))
+
+
+def _packed(shells, meshes, lights, camera, shading, settings: RenderSettings) -> "_core.Scene":
     kinds, params, cell_texel, material, neighbor = [], [], [], [], []
     child, dens, norm, alb, ell, roots = [], [], [], [], [], []
     offset = 0
     texel_index = {}
     coarse = settings.lod > 0 or settings.volume_shadows  # walks that stop above the leaves read transmittance densities
-    for shell in scene.shells:
+    for shell in shells:
         local = []
         # One tree per texel and shell serves cells of different density_scale: correct it for their mean kappa.
         kappa = shell.kappa * (1.0 if shell.density_scale is None else float(np.mean(shell.density_scale)))
@@ -100,10 +124,9 @@ def pack(scene: Scene, settings: RenderSettings | None = None, **changes) -> "_c
         first = len(kinds) - len(shell.deformations)  # neighbours index the shell's cells: shift them
         nb = np.full((len(shell.deformations), 6), -1, np.int64) if shell.neighbors is None else shell.neighbors
         neighbor.append(np.where(nb >= 0, nb + first, -1))
-    tris = [m.triangles() for m in scene.meshes]
+    tris = [m.triangles() for m in meshes]
     mats = [np.column_stack([m.face_colors(), np.full(len(m.faces), m.specular), np.full(len(m.faces), m.shininess)])
-            for m in scene.meshes]
-    fwd, right, up, tan_half = scene.camera.frame()
+            for m in meshes]
     cat = lambda xs, shape, dt: np.ascontiguousarray(np.concatenate(xs) if xs else np.zeros(shape), dtype=dt)
     return _core.Scene(
         cell_kind=np.array(kinds, np.int32),
@@ -116,7 +139,6 @@ def pack(scene: Scene, settings: RenderSettings | None = None, **changes) -> "_c
         node_ellipsoid=cat(ell, (0, 6), np.float32),
         texel_root=np.array(roots, np.int32),
         mesh_tris=cat(tris, (0, 3, 3), np.float64), mesh_material=cat(mats, (0, 5), np.float32),
-        lights=np.array([l.packed() for l in scene.lights], np.float64).reshape(-1, 7),
-        camera=np.array([*scene.camera.eye, *fwd, *right, *up, tan_half], np.float64),
-        shading=np.array([*scene.ambient, *scene.background], np.float64),
+        lights=np.array([l.packed() for l in lights], np.float64).reshape(-1, 7),
+        camera=np.array(camera, np.float64), shading=np.array(shading, np.float64),
         settings=_core_settings(settings))

@@ -64,6 +64,8 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     ((24, 32, 4), 1.0)
     """
     settings = RenderSettings.of(settings, **options)
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
     width, height = check_size(width, height)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
     core = pack(scene, settings)

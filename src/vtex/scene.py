@@ -577,7 +577,7 @@ class Shell:
         """
         import os
 
-        from ._pack import pack
+        from ._pack import pack_shells
         from .settings import RenderSettings
 
         try:
@@ -609,7 +609,7 @@ class Shell:
         albedo = np.empty((len(P), 3), np.float32)
         cell = np.empty(len(P), np.int32)
         U = np.empty((len(P), 3))
-        _core.sample_points(pack(Scene(shells=[self]), settings), P, threads, density, albedo, cell, U)
+        _core.sample_points(pack_shells([self], settings), P, threads, density, albedo, cell, U)
         grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
         grid.point_data["density"] = density
         grid.point_data["albedo"] = albedo

@@ -60,10 +60,17 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import surfaces
+from ._checks import MAX_COORDINATE
 from ._io import describe, load_npy
 from .antialias import with_default
-from .scene import MAX_LIGHT
+from .author import clump, load_mesh, pelt, strands, tuft
+from .library import TexelLibrary
+from .mapping import Wind, check_shell_memory
+from .scene import MAX_LIGHT, Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .settings import RenderSettings, check_size
+from .surfaces import check_grid_memory
+from .texel import Texel
 
 __all__ = ["load_scene", "SceneFileError"]
 
@@ -491,9 +498,6 @@ def _read(path) -> _Checked:
 
 def _build(checked: _Checked):
     """The ``(scene, options)`` of a checked scene file; errors name the file, key and line."""
-    import vtex
-    from vtex.author import clump, pelt, strands, tuft
-
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
     def build(where, tname, index, key, make):
@@ -502,12 +506,12 @@ def _build(checked: _Checked):
         except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
 
-    cam = build("camera", "camera", None, None, lambda: vtex.Camera(**{k: tuple(v) if k != "fov" else v
+    cam = build("camera", "camera", None, None, lambda: Camera(**{k: tuple(v) if k != "fov" else v
                                                                         for k, v in camera.items()}))
     light_objs = []
     for i, l in enumerate(lights):
         kind = l.pop("type", "directional")
-        cls = vtex.DirectionalLight if kind == "directional" else vtex.PointLight
+        cls = DirectionalLight if kind == "directional" else PointLight
         if kind == "directional" and "position" in l or kind == "point" and "direction" in l:
             raise src.error(f"lights[{i}]", "a directional light has a direction, a point light a position",
                             "lights", i, None)
@@ -516,10 +520,10 @@ def _build(checked: _Checked):
     texels = {}
     for n, t in texel_specs.items():
         if "file" in t:
-            texels[n] = [build(f"texels.{n}.file", "texels", n, "file", lambda: vtex.Texel.load(t["file"]))]
+            texels[n] = [build(f"texels.{n}.file", "texels", n, "file", lambda: Texel.load(t["file"]))]
         elif "library" in t:
             texels[n] = build(f"texels.{n}.library", "texels", n, "library",
-                              lambda: vtex.TexelLibrary.load(t["library"]).texels())
+                              lambda: TexelLibrary.load(t["library"]).texels())
         elif "tuft" in t:
             o = dict(t["tuft"])
             opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
@@ -540,7 +544,7 @@ def _build(checked: _Checked):
         base_color = s.pop("base_color", None)
         if "wind" in s:
             w = s.pop("wind")
-            s["motion"] = build(f"shells[{i}].wind", "shells", i, "wind", lambda: vtex.mapping.Wind(
+            s["motion"] = build(f"shells[{i}].wind", "shells", i, "wind", lambda: Wind(
                 **{k: tuple(v) if isinstance(v, np.ndarray) else v for k, v in w.items()}))
         chosen = [t for name in names for t in texels[name]]
         for key in ("height", "density_scale"):
@@ -548,14 +552,14 @@ def _build(checked: _Checked):
                 s[key] = build(f"shells[{i}].{key}", "shells", i, key,
                                lambda: load_npy(s[key], f"{key} file"))  # data only: never unpickle
         shell = build(f"shells[{i}]", "shells", i, None,
-                      lambda: vtex.Shell.from_surface(surface, s.pop("height"), chosen, **s))
+                      lambda: Shell.from_surface(surface, s.pop("height"), chosen, **s))
         shell_objs.append(shell)
         if base_color is not None:
             mesh_objs.append(build(f"shells[{i}].base_color", "shells", i, "base_color",
                                    lambda: shell.base_mesh(color=base_color)))
     for i, m in enumerate(meshes):
         mesh_objs.append(build(f"meshes[{i}]", "meshes", i, None, lambda: _mesh(m)))
-    scene = build("scene", "", None, None, lambda: vtex.Scene(
+    scene = build("scene", "", None, None, lambda: Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
     return scene, options
@@ -564,9 +568,6 @@ def _build(checked: _Checked):
 def _check_size(src: _Source, s: dict, i: int) -> None:
     """Refuse a grid shell whose cells (times its tiling) will not fit in memory, before
     anything is built (the estimate of Shell.from_surface, from the file's numbers)."""
-    from .mapping import check_shell_memory
-    from .surfaces import check_grid_memory
-
     stype, o = s["surface"]
     kind = s.get("kind", "trilinear")
     if "cells" not in o or stype in ("mesh", "icosphere") or kind == "prism":
@@ -586,7 +587,6 @@ def _grid_tiling(t):
 
 
 def _surface(kind: str, o: dict):
-    from . import surfaces
 
     o = dict(o)
     if kind == "mesh":
@@ -635,7 +635,6 @@ def _surface(kind: str, o: dict):
 
 def _scaled(V: np.ndarray, o: dict) -> np.ndarray:
     """Vertices times the table's ``scale`` plus its ``offset``, refused by key if too large."""
-    from ._checks import MAX_COORDINATE
 
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is what the check below reports
         V = V * o.get("scale", 1.0) + o.get("offset", np.zeros(3))
@@ -648,12 +647,10 @@ def _scaled(V: np.ndarray, o: dict) -> np.ndarray:
 
 
 def _mesh(m: dict):
-    import vtex
-
     kw = {k: m[k] for k in ("specular",) if k in m}
     if m.get("type") == "plane":
-        return vtex.Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
+        return Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
                                tiles=m.get("tiles", 1), **({"colors": [m["color"]]} if "color" in m else {}), **kw)
-    mesh = vtex.author.load_mesh(m["file"])
+    mesh = load_mesh(m["file"])
     V = _scaled(np.asarray(mesh.vertices), m)
-    return vtex.Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)
+    return Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)
