@@ -138,7 +138,7 @@ def plane_scene(tmp_path):
 def _not_built(monkeypatch):
     """Make building a scene fail the test: the outputs must be checked first."""
     from vtex import scenefile
-    monkeypatch.setattr(scenefile, "_build", lambda checked: pytest.fail("the scene was built before the check"))
+    monkeypatch.setattr(scenefile, "build", lambda checked: pytest.fail("the scene was built before the check"))
 
 
 @pytest.mark.parametrize("output, frames, words", [

@@ -30,6 +30,8 @@ import sys
 import time
 from pathlib import Path
 
+__all__ = ["main"]
+
 
 def _size(text: str) -> tuple[int, int]:
     try:
@@ -207,20 +209,20 @@ def _frame_path(out: Path, k: int) -> Path:
 
 def _render(args) -> int:
     from .render import render
-    from .scenefile import _build, _read
+    from .scenefile import build, check
     from .settings import RenderSettings
 
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
         raise ValueError(f"-o must end in .png or .exr, got {out}")
     t0 = time.perf_counter()
-    checked = _read(args.scene)  # the whole file checked, nothing built yet
+    checked = check(args.scene)  # the whole file checked, nothing built yet
     options = checked.options
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
     settings = _antialiasing(RenderSettings(**options.get("render", {})), args)
-    scene, _ = _build(checked)
+    scene, _ = build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s; rendering {w}x{h}, "

@@ -14,7 +14,7 @@ from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
 from .settings import RenderSettings
 from .texel import Texel
 
-__all__ = ["demo_texel", "demo_distortion", "demo_scene", "RENDER"]
+__all__ = ["demo_texel", "demo_distortion", "demo_scene", "RENDER", "FLOOR_HEIGHT", "FLOOR_SGGX", "FLOOR_ALBEDO"]
 
 #: how `vtex demo` renders the scene
 RENDER = RenderSettings(**antialias.with_default({"shading": "ellipsoid", "volume_shadows": True}))

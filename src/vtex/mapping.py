@@ -32,7 +32,9 @@ from .deform import Prism, Tricubic, Trilinear, check_cell_size
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
-__all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "Wind"]
+__all__ = ["offset", "shell_cells", "prism_cells", "FoldError", "FoldWarning", "Wind", "build", "build_prisms",
+           "choose_texels", "check_variation", "check_shell_memory", "warn_folds", "KINDS", "FOLDS", "MAX_VARIANTS",
+           "BYTES_PER_CELL"]
 
 KINDS = ("trilinear", "tricubic", "prism")
 FOLDS = ("raise", "clamp", "ignore")

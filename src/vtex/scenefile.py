@@ -72,7 +72,8 @@ from .settings import RenderSettings, check_size
 from .surfaces import check_grid_memory
 from .texel import Texel
 
-__all__ = ["load_scene", "SceneFileError"]
+__all__ = ["load_scene", "check", "build", "CheckedScene", "SceneFileError", "TABLES", "SURFACES", "WIND", "TUFT",
+           "PELT", "PYVISTA_EXAMPLES", "RENDER_OPTIONS"]
 
 
 class SceneFileError(ValueError):
@@ -372,11 +373,11 @@ def load_scene(path):
     >>> len(scene.meshes), options == {"render": vtex.antialias.DEFAULT}
     (1, True)
     """
-    return _build(_read(path))
+    return build(check(path))
 
 
-class _Checked(NamedTuple):
-    """A scene file read and checked whole, nothing built yet: what :func:`_build` takes;
+class CheckedScene(NamedTuple):
+    """A scene file read and checked whole, nothing built yet: what :func:`build` takes;
     ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built)."""
 
     src: "_Source"
@@ -389,8 +390,20 @@ class _Checked(NamedTuple):
     options: dict
 
 
-def _read(path) -> _Checked:
-    """Read and check a scene file (every key, type and file it names), building nothing."""
+def check(path) -> CheckedScene:
+    """Read and check a scene file (every key, type and file it names), building nothing:
+    ``load_scene(path) == build(check(path))``, and what is wrong is refused before any work.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from vtex.scenefile import build, check
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "s.toml"
+    >>> _ = f.write_text('[render]\\nsize = [64, 48]\\n[[meshes]]\\ntype = "plane"\\n')
+    >>> checked = check(f)
+    >>> checked.options["size"], len(build(checked)[0].meshes)
+    ((64, 48), 1)
+    """
     path = Path(path)
     why = describe(path)
     if why:
@@ -492,12 +505,13 @@ def _read(path) -> _Checked:
     # How to render: what the file says, antialiased by default where it does not say.
     options["render"] = with_default({k: v for k, v in render_opts.items()
                                       if k not in ("size", "ambient", "background")})
-    return _Checked(src=src, camera=camera, render_opts=render_opts, lights=lights, texel_specs=texel_specs,
+    return CheckedScene(src=src, camera=camera, render_opts=render_opts, lights=lights, texel_specs=texel_specs,
                     shells=shells, meshes=meshes, options=options)
 
 
-def _build(checked: _Checked):
-    """The ``(scene, options)`` of a checked scene file; errors name the file, key and line."""
+def build(checked: CheckedScene):
+    """The ``(scene, options)`` of a scene file :func:`check` has read; errors name the file,
+    key and line (see :func:`check` for an example)."""
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
     def build(where, tname, index, key, make):

@@ -12,7 +12,8 @@ from . import _core
 from ._checks import as_int, as_number
 from .shading import MEANS
 
-__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MODES", "SHADINGS", "INTERPOLATIONS", "MEANS"]
+__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS",
+           "INTERPOLATIONS", "MEANS"]
 
 MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
 MAX_SHADOW_LOD = 16  # coarser than 16 levels above a voxel is above any texel's root

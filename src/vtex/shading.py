@@ -60,7 +60,7 @@ from ._checks import as_array, as_vector
 __all__ = ["quadric", "scene_quadric", "apparent_area", "apparent_ellipse", "ellipse_samples", "visible_points",
            "illumination", "illumination_quadrature", "radii", "mean_apparent_area", "mean_apparent_area_paper",
            "extinction_ratio", "phong", "lobe_moments", "normal_tensor", "illumination_sggx", "EPS",
-           "SAMPLES", "ROUGHNESS"]
+           "SAMPLES", "ROUGHNESS", "MEANS", "node_ellipsoids", "texel_ellipsoids"]
 
 EPS = 1e-3      #: ``Q_o = S + EPS trace(S) I``: the thickness floor of flat ellipsoids
 SAMPLES = 16    #: default samples per voxel and ray (8 on half the ellipse, each with its mirror)

@@ -25,7 +25,8 @@ import numpy as np
 
 from ._checks import MIN_EXTENT, as_array, as_int, as_number, as_real, as_vector, check_coordinates
 
-__all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus"]
+__all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus", "grid_faces",
+           "visible_directions", "check_grid_memory", "GRID_POINT_BYTES"]
 
 
 def _cells(cells, name="cells") -> tuple[int, int]:
