@@ -365,4 +365,36 @@ NB_MODULE(_core, m) {
         out["stuck"] = a.stuck;
         return out;
     }, "scene"_a, "origin"_a.noconvert(), "direction"_a.noconvert(), "max_record"_a = 1 << 16);
+
+    // The octree descent of cpp/octree.h for many texel points (vtex.viz: the leaf of each ray
+    // segment); ties on a split plane go up, as the walk's do for a ray with positive direction.
+    m.def("locate", [](Arr<int32_t, -1> node_child, int32_t root, Arr<double, -1, 3> U, int max_level,
+                       Out<int32_t, -1> node, Out<int32_t, -1> level, Out<double, -1, 3> lo) {
+        size_t nn = node_child.shape(0), n = U.shape(0);
+        check_rows(n, node.shape(0), "locate node");
+        check_rows(n, level.shape(0), "locate level");
+        check_rows(n, lo.shape(0), "locate lo");
+        if (root < 0 || size_t(root) >= nn) throw std::invalid_argument("locate: root is out of range");
+        if (max_level < 0) throw std::invalid_argument("locate: max_level must be >= 0");
+        const int32_t *child = node_child.data();
+        for (size_t i = 0; i < nn; ++i)  // children after their parent: the descent ends
+            if (child[i] != -1 && (child[i] <= int32_t(i) || size_t(child[i]) + 8 > nn))
+                throw std::invalid_argument("locate: node_child[" + std::to_string(i) + "] is out of range");
+        const double *u = U.data();
+        for (size_t i = 0; i < 3 * n; ++i)
+            if (!std::isfinite(u[i])) throw std::invalid_argument("locate: points must be finite");
+        Octree t;
+        t.child = child;
+        t.root = root;
+        int32_t *nd = node.data(), *lv = level.data();
+        double *l = lo.data();
+        nb::gil_scoped_release release;
+        for (size_t i = 0; i < n; ++i) {
+            Node r = locate(t, row(u, i), {1, 1, 1}, max_level);
+            nd[i] = r.index;
+            lv[i] = r.level;
+            l[3 * i] = r.lo.x; l[3 * i + 1] = r.lo.y; l[3 * i + 2] = r.lo.z;
+        }
+    }, "node_child"_a.noconvert(), "root"_a, "U"_a.noconvert(), "max_level"_a, "node"_a.noconvert(),
+       "level"_a.noconvert(), "lo"_a.noconvert());
 }

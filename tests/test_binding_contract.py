@@ -269,3 +269,74 @@ def test_trace_ray_contract():
     assert r["transmittance"] == pytest.approx(np.exp(-0.1 * 0.5 * 1.0), rel=1e-12)
     with pytest.raises(TypeError):
         _core.trace_ray(s, np.zeros(2), np.array([0.0, 1.0, 0.0]))
+
+
+# == _core.locate ==================================================================================
+def leaf_boxes(child):
+    """(node, level, lo) of every leaf, by walking the tree from the root: the oracle."""
+    out, todo = [], [(0, 0, np.zeros(3))]
+    while todo:
+        n, level, lo = todo.pop()
+        if child[n] < 0:
+            out.append((n, level, lo))
+            continue
+        half = 0.5 ** (level + 1)
+        todo += [(child[n] + x + 2 * y + 4 * z, level + 1, lo + half * np.array([x, y, z]))
+                 for z in (0, 1) for y in (0, 1) for x in (0, 1)]
+    return out
+
+
+def locate(child, P, max_level=64):
+    node, level, lo = np.empty(len(P), np.int32), np.empty(len(P), np.int32), np.empty_like(P)
+    _core.locate(child, 0, P, max_level, node, level, lo)
+    return node, level, lo
+
+
+def test_locate_finds_the_leaf_whose_box_holds_the_point(sphere32, rng):
+    child = sphere32.child
+    P = rng.uniform(0, 1, (500, 3))
+    node, level, lo = locate(child, P)
+    for n, lv, corner in leaf_boxes(child):  # brute force: the one leaf box each point lies in
+        inside = np.all((P >= corner) & (P < corner + 0.5 ** lv), axis=1)
+        assert np.all(node[inside] == n) and np.all(level[inside] == lv)
+        np.testing.assert_array_equal(lo[inside], np.broadcast_to(corner, (inside.sum(), 3)))
+    assert len(np.unique(level)) > 1  # the sphere's octree is adaptive: leaves of several levels
+    # Ties on a split plane go up; points outside the cube are clamped onto it.
+    node, level, lo = locate(child, np.array([[0.5, 0.5, 0.5], [-1.0, 2.0, 0.25]]))
+    assert np.all(lo[0] == 0.5) and lo[1][0] == 0 and lo[1][1] + 0.5 ** level[1] == 1
+    # max_level stops at the ancestor of that level.
+    node, level, lo = locate(child, P, max_level=2)
+    assert level.max() == 2 and np.all(sphere32.level_of[node] == level)
+    assert np.all((P >= lo) & (P < lo + 0.5 ** level[:, None]))
+
+
+@pytest.mark.parametrize("call", [
+    lambda c, P: _core.locate(c.astype(np.int64), 0, P, 8, *outs(P)),                        # int64 children
+    lambda c, P: _core.locate(c, 0, P.astype(np.float32), 8, *outs(P)),                      # float32 points
+    lambda c, P: _core.locate(c, 0, P[:, :2].copy(), 8, *outs(P)),                           # (N, 2) points
+    lambda c, P: _core.locate(c, 0, P, 8, np.empty(len(P), np.int64), *outs(P)[1:]),         # int64 node out
+    lambda c, P: _core.locate(c, 0, np.asfortranarray(P), 8, *outs(P)),                      # Fortran order
+], ids=["child-int64", "P-float32", "P-N2", "node-int64", "P-fortran"])
+def test_locate_refuses_wrong_arrays(call, sphere32, U):
+    with pytest.raises(TypeError):
+        call(sphere32.child, U)
+
+
+def outs(P):
+    return np.empty(len(P), np.int32), np.empty(len(P), np.int32), np.empty_like(P)
+
+
+def test_locate_checks_the_tree_rows_and_points(sphere32, U):
+    child = sphere32.child
+    with pytest.raises(ValueError, match="locate lo: output has"):
+        _core.locate(child, 0, U, 8, *outs(U)[:2], np.empty((len(U) + 1, 3)))
+    with pytest.raises(ValueError, match="root is out of range"):
+        _core.locate(child, len(child), U, 8, *outs(U))
+    with pytest.raises(ValueError, match="max_level must be >= 0"):
+        _core.locate(child, 0, U, -1, *outs(U))
+    bad = child.copy()
+    bad[0] = 0  # the root its own child: the descent would never end
+    with pytest.raises(ValueError, match=r"node_child\[0\] is out of range"):
+        _core.locate(bad, 0, U, 8, *outs(U))
+    with pytest.raises(ValueError, match="points must be finite"):
+        _core.locate(child, 0, np.array([[0.5, np.nan, 0.5]]), 8, *outs(np.zeros((1, 3))))
