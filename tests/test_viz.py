@@ -201,6 +201,33 @@ def test_ray_leaves_hold_the_segments(good_scene, good):
         assert tex.child[node] < 0 and tex.level_of[node] == level
 
 
+@pytest.mark.parametrize("x, y", [(5.2, 0.1), (4.7, 0.7)])  # in the texel's tile u = 1; across v = 1
+def test_ray_leaves_in_a_prism_lie_in_the_tile_of_the_segment(sphere32, x, y):
+    """A prism reads its texel periodically in (u, v): each segment's leaf is a box of the tile
+    the segment lies in, holding the crossing that ends it, with the dense level's density."""
+    prism = deform.Prism([[4.5, 0, 0], [5.5, 0, 0], [4.5, 1, 0]], [[0, 0, 1], [0.2, 0, 1], [0, 0.2, 1]],
+                         [[0, 0], [1.5, 0], [0, 1.5]])
+    scene = vtex.Scene(shells=[vtex.Shell([prism], sphere32, check=False)])
+    view = viz.ray(scene, origin=(x, y, 3), direction=(0.05, 0.02, -1))
+    rec, leaves = view.record, view.leaves
+    seg, first = np.unique(leaves["segment"], return_index=True)
+    assert seg.tolist() == list(range(len(rec["t"]))) and len(seg) >= 4
+    dense = {k: sphere32.level(k)["density"] for k in range(sphere32.levels + 1)}
+    tiles = set()
+    for k, i in zip(seg, first):
+        box = leaves.extract_cells([i])
+        lo, size = np.array([box["u"].min(), box["v"].min(), box["w"].min()]), 0.5 ** int(leaves["level"][i])
+        U1 = rec["U"][k]
+        assert np.all(U1 >= lo - 1e-9) and np.all(U1 <= lo + size + 1e-9)
+        if k > 0:  # the segment's midpoint lies in the box: the right tile
+            Um = 0.5 * (rec["U"][k - 1] + U1)
+            assert np.all(Um >= lo - 1e-12) and np.all(Um <= lo + size + 1e-12)
+        tiles.add(tuple(np.floor(lo[:2]).astype(int)))
+        ijk = np.minimum(((lo % 1) / size + 0.5).astype(int), 2 ** int(leaves["level"][i]) - 1)
+        assert leaves["density"][i] == pytest.approx(float(dense[int(leaves["level"][i])][tuple(ijk)]))
+    assert tiles == ({(1, 0)} if x > 5 else {(0, 0), (0, 1)})
+
+
 def test_explicit_ray_and_argument_errors(good_scene):
     O, D = viz.pixel_ray(good_scene.camera, (20, 15), (40, 30))
     a = viz.ray(good_scene, (20, 15), (40, 30))
@@ -287,6 +314,17 @@ def test_aov_image_orientation(good_scene):
     np.testing.assert_allclose(epc[c > 0], img.aovs["evals"][c > 0] / c[c > 0])
     with pytest.raises(ValueError, match="name must be one of"):
         viz.aov(img, "normals")
+
+
+def test_style_sets_background_and_text(good):
+    grid = viz.cells(good)
+    default = viz.plot(grid, window_size=SIZE)
+    np.testing.assert_array_equal(default, viz.plot(grid, window_size=SIZE, style=viz.Style()))
+    white = viz.plot(grid, window_size=SIZE, style=viz.Style(background="#ffffff"))
+    assert white[0, 0].tolist() == [255, 255, 255] and default[0, 0].tolist() == [28, 30, 36]
+    assert viz.Style(font_scale=0.5).scaled(1400).bar("det J", 1)["title_font_size"] == 7
+    with pytest.raises(AttributeError):
+        viz.Style().background = "red"  # frozen: one style may serve many plotters
 
 
 def test_vtex_imports_without_pyvista(tmp_path):

@@ -71,7 +71,7 @@ def test_trace_ray_keeps_at_most_max_record_crossings(ant):
 
 
 def test_viz_ray_says_when_it_shows_part_of_the_walk(ant, monkeypatch):
-    monkeypatch.setattr(viz, "MAX_RECORD", 2)
+    monkeypatch.setattr(viz.rays, "MAX_RECORD", 2)  # where ray() reads it
     with pytest.warns(UserWarning, match="the first 2 are shown"):
         view = viz.ray(ant, (94, 73), (256, 192))
     assert view.path.n_points == 2

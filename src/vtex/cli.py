@@ -260,8 +260,8 @@ def _show(args) -> int:
 
     # Cheap checks first: the output, the display, the view's arguments.
     if args.screenshot is not None:
-        from .viz import _png_path
-        _writable([_png_path(args.screenshot)])
+        from .viz import png_path
+        _writable([png_path(args.screenshot)])
     else:
         from .viz import has_display
         if not has_display():
@@ -281,7 +281,7 @@ def _show(args) -> int:
         raise ValueError(f"--leaves must be a cell of the scene, 0..{total - 1} (cells of every shell, in order, "
                          f"as the cell_id AOV numbers them), got {args.leaves}")
     if args.ray is not None:
-        viz._pixel(args.ray, (w, h))
+        viz.check_pixel(args.ray, (w, h))
     views, notes = [], []
     if args.cells or (args.ray is None and args.leaves is None and args.aov is None):
         for s in scene.shells:
@@ -296,7 +296,7 @@ def _show(args) -> int:
                      f"{len(set(rec['cell'].tolist()))} cells, {int(rec['evals'].sum())} Newton evaluations, "
                      f"largest |T(U) - ray| {float(r.path['residual'].max(initial=0)):.2e}")
     if args.leaves is not None:
-        shell, local = viz._global_cell(scene, args.leaves)
+        shell, local = viz.global_cell(scene, args.leaves)
         views.append(viz.leaves(shell, local, args.level))
     if args.aov is not None:
         from .render import render

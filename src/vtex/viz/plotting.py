@@ -1,0 +1,294 @@
+"""Composing the views of :mod:`vtex.viz` in a ``pyvista.Plotter``: the 3D views in one
+panel, each AOV image and texel in panels beside it, with a legend and scalar bars; and
+showing that, in a window or as a screenshot.
+
+Examples
+--------
+>>> import vtex
+>>> from vtex.viz import cells, plotting
+>>> shell = vtex.Shell([vtex.deform.Twist(0.5)], vtex.Texel.from_grid([[[1.0]]]))
+>>> plotting.plot(cells(shell), window_size=(80, 60)).shape
+(60, 80, 3)
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from ..scene import Camera
+from ._base import image_size, import_pyvista, outer_faces
+from .cellgrid import iso_lines
+from .rays import RayView
+from .style import Style
+from .texels import TexelView
+
+__all__ = ["plotter", "plot", "show", "has_display", "png_path"]
+
+
+def _view(ds) -> str | None:
+    try:
+        return str(ds.field_data["vtex_view"][0])
+    except (KeyError, IndexError, AttributeError):
+        return None
+
+
+# -- plotting -------------------------------------------------------------------------------
+_TITLES = {"det_min": "min det J", "det_max": "max det J", "det": "det J", "density": "density",
+           "evals": "Newton evaluations", "crossings": "slice crossings", "cell_id": "cell id", "depth": "depth",
+           "alpha": "alpha", "evals_per_crossing": "evaluations per crossing", "texel_id": "texel id",
+           "stuck": "stuck walks"}
+
+
+def has_display() -> bool:
+    """Whether an interactive window can open: a ``DISPLAY`` or ``WAYLAND_DISPLAY`` on Linux
+    and other X11 systems (macOS and Windows always have one)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _camera(plotter, camera, ray_view: RayView | None = None):
+    if camera is None and ray_view is not None and ray_view.cells.n_cells:
+        # From the side of the ray, which then runs across the picture, left to right.
+        D = ray_view.direction
+        e = np.cross(D, [0.0, 0.0, 1.0])
+        e = e if np.linalg.norm(e) > 1e-3 else np.cross(D, [1.0, 0.0, 0.0])
+        e /= np.linalg.norm(e)
+        focal = np.asarray(ray_view.cells.center)
+        plotter.camera.focal_point, plotter.camera.position = focal, focal - e
+        plotter.camera.up = np.cross(-e, D) if np.cross(-e, D) @ [0, 0, 1] >= 0 else -np.cross(-e, D)
+        plotter.reset_camera()
+        return
+    if camera is None:
+        plotter.camera_position = "iso"
+        plotter.reset_camera()
+        return
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
+    plotter.camera.position, plotter.camera.focal_point = camera.eye, camera.target
+    plotter.camera.up, plotter.camera.view_angle = camera.up, camera.fov
+    plotter.reset_camera_clipping_range()
+
+
+def _add_cells(p, grid, scalars, bars, lines, style: Style):
+    scalars = scalars or "det_min"
+    d = np.asarray(grid[scalars], np.float64)
+    clim = None
+    kw = {}
+    if scalars in ("det_min", "det_max", "det"):
+        m = float(np.abs(d).max()) or 1.0
+        clim, kw = [-m, m], {"cmap": "RdBu"}  # zero, the fold, in the middle (white); folds red
+    else:
+        kw = {"cmap": "viridis"}
+    # Edges of every cell, unless the cells are the many pieces of curved ones (a black mesh of them).
+    edges = not np.any(grid.celltypes == import_pyvista().CellType.HEXAHEDRON) or grid.n_cells < 2000
+    p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(edges), edge_color="#333333", line_width=1,
+               scalar_bar_args=style.bar(_TITLES.get(scalars, scalars), len(bars)),
+               label=f"cells ({_TITLES.get(scalars, scalars)})", **kw)
+    bars.append(scalars)
+    folded = np.asarray(grid["folded"], bool)
+    if folded.any():
+        p.add_mesh(grid.extract_cells(np.flatnonzero(folded)).extract_feature_edges(), color="#ff2020", line_width=3,
+                   label=f"folded ({len(np.unique(np.asarray(grid['cell_id'])[folded]))} cells)")
+    if lines:
+        iso = iso_lines(grid)
+        if iso.n_points:
+            p.add_mesh(iso, color="black", line_width=1, label="u, v, w iso-lines")
+
+
+def _add_leaves(p, grid, bars, style: Style, opacity=1.0, label="octree leaves"):
+    if grid.n_cells == 0:
+        return
+    p.add_mesh(grid, scalars="density", cmap="magma", clim=[0, 1], show_edges=True, edge_color="#222222",
+               opacity=opacity, scalar_bar_args=style.bar("density", len(bars)), label=label)
+    bars.append("density")
+
+
+def _add_ray(p, view: RayView, bars, style: Style):
+    p.add_mesh(view.straight, color="#bbbbbb", line_width=2, label="straight ray")
+    if view.cells.n_cells:
+        outline = outer_faces(view.cells).extract_feature_edges(feature_angle=30, manifold_edges=False)
+        p.add_mesh(outline, color="#4060ff", line_width=1, label="cells crossed")
+    _add_leaves(p, view.leaves, bars, style, opacity=0.45, label="leaves crossed")
+    if view.path.n_points > 1:
+        p.add_mesh(view.path, color="#ffd000", line_width=4, label="crossings T(U)")
+    if view.crossings.n_points:
+        p.add_mesh(view.crossings, scalars="evals", cmap="viridis", point_size=11, render_points_as_spheres=True,
+                   scalar_bar_args=style.bar("Newton evaluations", len(bars)), label="slice crossings")
+        bars.append("evals")
+
+
+def _add_texel_volume(p, view: TexelView, style: Style):
+    p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, 1],
+                 scalar_bar_args=style.bar("texel density", 0))  # not the leaves' bar of another panel
+    p.add_mesh(import_pyvista().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
+    style.text(p, "texel: volume")
+
+
+def _add_texel_surface(p, view: TexelView, style: Style):
+    if view.surface.n_points:
+        p.add_mesh(view.surface, color="#d08040", smooth_shading=True)
+    p.add_mesh(import_pyvista().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
+    style.text(p, "texel: iso-surface")
+
+
+def _add_aov(p, grid, bars, style: Style):
+    name = str(grid.field_data["aov"][0])
+    d = np.asarray(grid[name], np.float64)
+    d = d[np.isfinite(d)]
+    top = float(np.percentile(d[d > 0], 99.5)) if np.any(d > 0) else 1.0  # a few hot pixels saturate
+    kw = {"cmap": "inferno", "clim": [0, max(top, 1e-9)], "above_color": "white"}
+    if name == "cell_id":  # categorical: a colour per cell, the background below the range
+        kw = {"cmap": "tab20", "clim": [0, max(float(d.max()), 1.0)], "below_color": "black"}
+    # Its own title: pyvista merges scalar bars of one title across panels (the ray's evaluations).
+    p.add_mesh(grid, scalars=name, scalar_bar_args=style.bar(_TITLES.get(name, name) + " per pixel", len(bars)),
+               lighting=False, **kw)
+    bars.append(name)
+    p.view_xy()
+    p.enable_parallel_projection()
+    p.reset_camera()
+
+
+def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_screen: bool | None = None,
+            scalars: str | None = None, iso: bool = False, legend: bool = True, title: str | None = None,
+            style: Style | None = None):
+    """A ``pyvista.Plotter`` showing `views` (anything the builders of this module return),
+    with a legend and scalar bars. The 3D views share the first panel; each AOV image, and a
+    texel's volume and iso-surface, get panels of their own beside it.
+
+    Parameters
+    ----------
+    views : datasets or view tuples
+        From :func:`cells`, :func:`iso_lines`, :func:`ray`, :func:`leaves`, :func:`texel`, :func:`aov`.
+    camera : vtex.Camera, optional
+        Look as the render does; default an isometric view of everything.
+    window_size : (width, height)
+    off_screen : bool, optional
+        Default: off screen when there is no display (:func:`has_display`).
+    scalars : str, optional
+        The cell array that colours :func:`cells` (default ``det_min``).
+    iso : bool
+        Also draw the ``u, v, w`` iso-lines on the cells.
+    legend : bool
+    title : str, optional
+    style : Style, optional
+        Background, text and scalar bars (default :class:`Style`: text scaled to the window).
+    """
+    pv = import_pyvista()
+    if not views:
+        raise ValueError("plotter needs at least one view (from vtex.viz.cells, ray, leaves, texel or aov)")
+    flat = []
+    for i, v in enumerate(views):
+        kind = "ray" if isinstance(v, RayView) else "texel" if isinstance(v, TexelView) else _view(v)
+        if kind not in ("ray", "texel", "cells", "leaves", "aov", "iso_lines"):
+            raise TypeError(f"views[{i}] is not a vtex.viz view (got {type(v).__name__}); build it with "
+                            "vtex.viz.cells, ray, leaves, texel or aov")
+        flat.append((kind, v))
+    w, h = image_size(window_size)
+    style = (Style() if style is None else style).scaled(h)
+    off_screen = (not has_display()) if off_screen is None else bool(off_screen)
+    scenes = [(k, v) for k, v in flat if k not in ("aov", "texel")]
+    panels = [(k, v) for k, v in flat if k in ("aov", "texel")]
+    n = (1 if scenes else 0) + sum(2 if k == "texel" else 1 for k, _ in panels)
+    p = pv.Plotter(off_screen=off_screen, window_size=(w, h), shape=(1, n), border=False)
+    p.set_background(style.background)
+    col = 0
+    if scenes:
+        bars = []
+        for kind, v in scenes:
+            if kind == "cells":
+                _add_cells(p, v, scalars, bars, iso, style)
+            elif kind == "leaves":
+                _add_leaves(p, v, bars, style)
+            elif kind == "ray":
+                _add_ray(p, v, bars, style)
+            elif kind == "iso_lines" and v.n_points:
+                p.add_mesh(v, color="black", line_width=1, label="u, v, w iso-lines")
+        _camera(p, camera, next((v for k, v in scenes if k == "ray"), None))
+        if legend and p.renderer._labels:
+            p.add_legend(bcolor=style.background, border=False, loc="upper left", face="rectangle",
+                         size=(0.3 * style.font_scale ** 0.5, 0.04 * len(p.renderer._labels)))
+        if title:
+            style.text(p, title)
+        col = 1
+    for kind, v in panels:
+        for add in ((_add_texel_volume, _add_texel_surface) if kind == "texel" else (None,)):
+            p.subplot(0, col)
+            p.set_background(style.background)
+            if add is None:
+                _add_aov(p, v, [], style)
+                style.text(p, _TITLES.get(str(v.field_data["aov"][0]), "aov"))
+            else:
+                add(p, v, style)
+                _camera(p, None)
+            col += 1
+    return p
+
+
+def plot(*views, screenshot=None, **kw):
+    """Compose `views` (see :func:`plotter`) and return the picture as an (H, W, 3) uint8 array,
+    off screen; with `screenshot`, also write it there as PNG."""
+    path = None if screenshot is None else png_path(screenshot)
+    kw.setdefault("off_screen", True)
+    p = plotter(*views, **kw)
+    try:
+        img = np.asarray(p.screenshot(None, return_img=True))[..., :3]
+    finally:
+        p.close()
+    if path is not None:
+        from .._io import atomic_write
+        from ..image import _png_bytes
+
+        data = _png_bytes(np.ascontiguousarray(img, np.uint8))
+        atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), suffix=".png")
+    return img
+
+
+def show(*views, screenshot=None, **kw):
+    """Open `views` in an interactive window, or write a screenshot off screen.
+
+    With `screenshot` (a ``.png`` path) the picture is written there and nothing opens;
+    without it an interactive window opens, which needs a display (:func:`has_display`):
+    without one this raises before any work, naming the fix.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The screenshot written, if any.
+    """
+    if screenshot is not None:
+        path = png_path(screenshot)
+        plot(*views, screenshot=path, **kw)
+        return path
+    if not has_display():
+        raise RuntimeError("no display to open a window on (DISPLAY and WAYLAND_DISPLAY are unset): pass "
+                           "screenshot='OUT.png' to write the view to a file instead")
+    p = plotter(*views, off_screen=False, **kw)
+    p.show()
+    return None
+
+
+def png_path(path):
+    """`path` as a ``pathlib.Path`` where a screenshot can be written: a ``.png`` file whose
+    folder exists and is writable (checked before any work, as :func:`show` does).
+
+    Examples
+    --------
+    >>> from vtex import viz
+    >>> viz.png_path("view.png").name
+    'view.png'
+    >>> viz.png_path("view.jpg")
+    Traceback (most recent call last):
+    ...
+    ValueError: screenshot must be a .png file, got view.jpg
+    """
+    from .._io import check_writable
+
+    path = check_writable(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"screenshot must be a .png file, got {path}")
+    return path
