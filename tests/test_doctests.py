@@ -1,24 +1,45 @@
-"""Every docstring example in the installed package runs and prints what it says."""
+"""Every docstring example in the installed package runs and prints what it says.
+
+The modules are found by walking the package (subpackages such as vtex.viz included), so a new
+module is collected without being listed here. Every public module must hold at least one
+example; private ones (a name part with a leading underscore: vtex._io, vtex.viz._base, the
+compiled vtex._core) are plumbing, not API: their examples run if they have any, none is
+required.
+"""
 
 import doctest
 import importlib
+import pkgutil
 
 import numpy as np
 import pytest
 
-MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
-           "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
-           "vtex.shading", "vtex.viz", "vtex.crosscheck", "vtex.antialias"]
+import vtex
+
+MODULES = sorted(m.name for m in pkgutil.walk_packages(vtex.__path__, "vtex."))
+
+# Public modules without an example yet, and why: the rule holds for every other one.
+NO_EXAMPLE = {"vtex.cli": "the command line: tests/test_cli.py runs it",
+              "vtex.fileformat": "the .vtex byte layout: tests/test_fileformat.py reads and writes it"}
+
+
+def _private(name: str) -> bool:
+    return any(part.startswith("_") for part in name.split("."))
+
+
+def test_the_walk_finds_the_package():
+    assert {"vtex.deform", "vtex.viz", "vtex.viz.rays", "vtex.crosscheck"} <= set(MODULES)
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
-    if name == "vtex.viz":
+    if name == "vtex.viz" or name.startswith("vtex.viz."):
         pytest.importorskip("pyvista")  # an optional dependency (vtex[viz])
     if name == "vtex.crosscheck":
         pytest.importorskip("pyvista", reason="Shell.bake needs pyvista (vtex[test])")
         pytest.importorskip("mitsuba", reason="the cross-check renders with Mitsuba 3 (vtex[test])")
     module = importlib.import_module(name)
     result = doctest.testmod(module, extraglobs={"np": np}, optionflags=doctest.NORMALIZE_WHITESPACE, verbose=False)
-    assert result.attempted > 0, f"{name} has no docstring example"
+    if not _private(name) and name not in NO_EXAMPLE:
+        assert result.attempted > 0, f"{name} has no docstring example"
     assert result.failed == 0
