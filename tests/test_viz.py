@@ -325,6 +325,8 @@ def test_style_sets_background_and_text(good):
     assert viz.Style(font_scale=0.5).scaled(1400).bar("det J", 1)["title_font_size"] == 7
     with pytest.raises(AttributeError):
         viz.Style().background = "red"  # frozen: one style may serve many plotters
+    with pytest.raises(TypeError, match="style must be a vtex.viz.Style"):
+        viz.plotter(grid, style={"background": "white"})
 
 
 def test_vtex_imports_without_pyvista(tmp_path):

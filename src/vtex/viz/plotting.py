@@ -156,7 +156,7 @@ def _add_aov(p, grid, bars, style: Style):
 def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_screen: bool | None = None,
             scalars: str | None = None, iso: bool = False, legend: bool = True, title: str | None = None,
             style: Style | None = None):
-    """A ``pyvista.Plotter`` showing `views` (anything the builders of this module return),
+    """A ``pyvista.Plotter`` showing `views` (anything the builders of :mod:`vtex.viz` return),
     with a legend and scalar bars. The 3D views share the first panel; each AOV image, and a
     texel's volume and iso-surface, get panels of their own beside it.
 
@@ -189,6 +189,8 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
                             "vtex.viz.cells, ray, leaves, texel or aov")
         flat.append((kind, v))
     w, h = image_size(window_size)
+    if style is not None and not isinstance(style, Style):
+        raise TypeError(f"style must be a vtex.viz.Style, got {type(style).__name__}")
     style = (Style() if style is None else style).scaled(h)
     off_screen = (not has_display()) if off_screen is None else bool(off_screen)
     scenes = [(k, v) for k, v in flat if k not in ("aov", "texel")]
