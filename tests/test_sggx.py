@@ -163,3 +163,22 @@ def test_the_two_modes_render_the_same_fur():
     R = Rotation.random(random_state=4).as_matrix() * 1.7
     moved = vtex.render(scene.transformed(R, np.array([0.3, -2.0, 1.0])), 64, 48, shading="sggx").rgba
     assert np.mean(np.abs(moved - analytic) > 1e-3) < 0.003
+
+
+def test_sggx_storage_round_trips_and_the_psd_rule_is_eigenvalues(rng):
+    """The six-number storage against numpy's symmetric matrices, and is_psd against the
+    eigenvalues (an independent oracle); is_sggx also asks for trace 1 and finite numbers."""
+    from vtex import sggx
+
+    A = rng.normal(size=(50, 3, 3))
+    M = A @ np.swapaxes(A, -1, -2)  # positive semi-definite
+    np.testing.assert_array_equal(sggx.sggx_matrix(sggx.sggx_pack(M)), M)
+    S = sggx.sggx_pack(M / np.trace(M, axis1=-2, axis2=-1)[:, None, None])
+    assert sggx.is_psd(S) and sggx.is_sggx(S)
+    bad = np.array([0.5, 0.5, 0.0, 0.6, 0.0, 0.0])  # xy^2 > xx yy: an eigenvalue of -0.1
+    assert np.linalg.eigvalsh(sggx.sggx_matrix(bad)).min() < -0.05
+    assert not sggx.is_psd(bad) and not sggx.is_psd(np.vstack([S, bad])) and not sggx.is_sggx(bad)
+    assert not sggx.is_sggx(2 * S) and not sggx.is_sggx(np.where(S == S[0, 0], np.nan, S))
+    n = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.8]])
+    np.testing.assert_allclose(sggx.sggx_matrix(sggx.sggx_from_normals(n)),
+                               [np.eye(3) / 3, np.outer(n[1], n[1])], atol=1e-7)

@@ -137,7 +137,7 @@ def test_sparse_octree_matches_for_a_grid_and_its_mesh_path():
     sparse = vtex.Texel._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
     n = 16
     d = np.where(f["classes"] == 1, 1.0, 0.0).ravel()
-    nrm, alb, S = np.zeros((n ** 3, 3)), np.tile(f["albedo"], (n ** 3, 1)), np.tile(vtex.texel._ISOTROPIC, (n ** 3, 1))
+    nrm, alb, S = np.zeros((n ** 3, 3)), np.tile(f["albedo"], (n ** 3, 1)), np.tile(vtex.sggx.ISOTROPIC, (n ** 3, 1))
     d[f["index"]] = f["fields"][:, 0]
     nrm[f["index"]], alb[f["index"]], S[f["index"]] = f["fields"][:, 1:4], f["fields"][:, 4:7], f["fields"][:, 7:13]
     dense = vtex.Texel.from_grid(d.reshape(n, n, n), nrm.reshape(n, n, n, 3), alb.reshape(n, n, n, 3),

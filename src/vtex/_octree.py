@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .sggx import ISOTROPIC
+
 # Per-voxel fields, in this order: density, normal (3), albedo (3), SGGX matrix (6:
 # S_xx, S_yy, S_zz, S_xy, S_xz, S_yz).
 N_FIELDS = 13
-ISOTROPIC = np.array([1 / 3, 1 / 3, 1 / 3, 0, 0, 0], np.float32)  # I/3: no preferred direction
 
 # Statistics of a node: the sums of density, of density x normal, density x albedo, albedo and
 # density x SGGX; the largest density; the min and max of every field (the collapse test).

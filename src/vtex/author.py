@@ -27,7 +27,9 @@ import numpy as np
 from ._checks import as_array, as_colour, as_int, as_number
 from ._io import check_regular_file
 from ._limits import check_memory
-from .texel import _ISOTROPIC, Texel, _normalize, sggx_from_normals
+from ._octree import normalize
+from .sggx import ISOTROPIC, sggx_from_normals, sggx_pack
+from .texel import Texel
 
 __all__ = ["load_mesh", "fit_to_texel", "voxelize_mesh", "mesh_boolean", "tuft", "clump", "blue_noise", "pelt",
            "strands"]
@@ -248,7 +250,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         return np.stack([np.bincount(inverse, weights=values[:, a], minlength=len(occupied))
                          for a in range(values.shape[1])], 1).astype(np.float64)  # float even when empty
 
-    normal = _normalize(per_voxel(fn))
+    normal = normalize(per_voxel(fn))
     sggx = per_voxel(sggx_from_normals(fn)) / hits[:, None]
     colour = per_voxel(colours) / hits[:, None]
 
@@ -268,7 +270,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         del coverage
     fields = np.empty((len(index), 13))
     fields[:, 0] = density
-    fields[:, 1:4], fields[:, 4:7], fields[:, 7:13] = 0, default.astype(np.float32), _ISOTROPIC
+    fields[:, 1:4], fields[:, 4:7], fields[:, 7:13] = 0, default.astype(np.float32), ISOTROPIC
     at = np.searchsorted(index, occupied)
     fields[at, 1:4], fields[at, 4:7], fields[at, 7:13] = normal, colour, sggx
     return {"classes": classes, "index": index, "fields": fields, "mode": mode, "scale": scale, "offset": offset,
@@ -657,8 +659,7 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     occupied, inverse = np.unique(flat, return_inverse=True)
     length = np.bincount(inverse, weights=dS, minlength=len(occupied))
     outer = (np.eye(3)[None] - T[:, :, None] * T[:, None, :]) / 2
-    packed = np.stack([outer[:, 0, 0], outer[:, 1, 1], outer[:, 2, 2], outer[:, 0, 1], outer[:, 0, 2],
-                       outer[:, 1, 2]], 1)
+    packed = sggx_pack(outer)
     S = np.stack([np.bincount(inverse, weights=dS * packed[:, a], minlength=len(occupied)) for a in range(6)], 1)
     colour = (1 - F)[:, None] * root + F[:, None] * tip
     C = np.stack([np.bincount(inverse, weights=dS * colour[:, a], minlength=len(occupied)) for a in range(3)], 1)

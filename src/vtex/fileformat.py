@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import atomic_write, check_writable, read_regular_file
+from .sggx import is_sggx
 
 __all__ = ["TexelFileError", "save_texel", "load_texel", "texel_to_bytes", "texel_from_bytes", "check_texel",
            "texel_problem", "MAGIC", "VERSION"]
@@ -125,15 +126,6 @@ def _write(texel, fh) -> None:
 
 def _no_constants(name):
     raise ValueError(f"{name} is not a number a texel file may hold")
-
-
-def _psd(S: np.ndarray) -> bool:
-    """Whether (N, 6) symmetric matrices are positive semi-definite (principal minors >= 0)."""
-    xx, yy, zz, xy, xz, yz = (S[:, i] for i in range(6))  # float32 is enough for entries <= 1
-    eps = -1e-5
-    minors2 = np.minimum.reduce([xx * yy - xy * xy, xx * zz - xz * xz, yy * zz - yz * yz])
-    det = xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz)
-    return bool(S[:, :3].min() >= eps and minors2.min() >= eps and det.min() >= eps)
 
 
 def _fail(path, problem: str):
@@ -253,7 +245,7 @@ def texel_problem(a: dict, n) -> str | None:
     if not np.all(np.isfinite(alb)) or alb.min() < 0:
         return "albedo values negative or not finite"
     S = a["sggx"]
-    if not np.all(np.isfinite(S)) or not _psd(S) or np.abs(S[:, :3].sum(1) - 1).max() > 1e-3:
+    if not is_sggx(S):
         return "SGGX matrices that are not finite, not positive semi-definite, or not of trace 1"
     levels = int(np.log2(n))
     inner = np.flatnonzero(child != -1)

@@ -28,7 +28,8 @@ from ._checks import as_int
 from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, exchange, read_regular_file,
                   remove_stale_temporaries, temporary_name)
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
-from .texel import Texel, sggx_matrix, sggx_pack
+from .sggx import sggx_matrix, sggx_pack
+from .texel import Texel
 
 __all__ = ["TexelLibrary", "rotated", "shifted", "varied"]
 

@@ -56,6 +56,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._checks import as_array, as_vector
+from .sggx import sggx_matrix, sggx_pack
 
 __all__ = ["quadric", "scene_quadric", "apparent_area", "apparent_ellipse", "ellipse_samples", "visible_points",
            "illumination", "illumination_quadrature", "radii", "mean_apparent_area", "mean_apparent_area_paper",
@@ -339,8 +340,6 @@ def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.
     SGGX matrices `S`. ``mean="exact"`` takes Cauchy's mean, ``"paper"`` the paper's
     approximation. Vectorised form of :func:`extinction_ratio` (tested against it)."""
     from scipy.special import elliprg
-
-    from .texel import sggx_matrix, sggx_pack
 
     if mean not in MEANS:
         raise ValueError(f"mean must be one of {MEANS}, got {mean!r}")

@@ -19,48 +19,14 @@ import numpy as np
 
 from ._checks import as_array, as_colour, as_int, as_number
 from . import _octree
+from ._octree import normalize
 from .implicit import Implicit
+# sggx_* stay importable from here, where they were first defined
+from .sggx import ISOTROPIC, is_sggx, sggx_from_normals, sggx_matrix, sggx_pack  # noqa: F401
 
 __all__ = ["Texel"]
 
 _MAX_RESOLUTION = 512
-
-
-# SGGX matrices are stored as 6 numbers: S_xx, S_yy, S_zz, S_xy, S_xz, S_yz.
-_ISOTROPIC = _octree.ISOTROPIC
-_normalize = _octree.normalize
-
-
-def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
-    """(..., 6) SGGX matrices ``n n^T`` of unit normals, ``I/3`` where the normal is zero.
-
-    ``n n^T`` is the SGGX matrix of a flat patch with normal ``n`` (projected area
-    ``sigma(w) = |w . n|``): the ellipsoid of the paper's section 4 degenerates into a disc along
-    ``n``. Every matrix has trace 1, and means of them keep it.
-    """
-    n = np.asarray(normal, np.float32)
-    out = np.stack([n[..., 0] ** 2, n[..., 1] ** 2, n[..., 2] ** 2, n[..., 0] * n[..., 1], n[..., 0] * n[..., 2],
-                    n[..., 1] * n[..., 2]], -1)
-    zero = np.einsum("...k,...k->...", n, n) < 0.5
-    out[zero] = _ISOTROPIC
-    return out
-
-
-def sggx_pack(m: np.ndarray) -> np.ndarray:
-    """(..., 6) storage of symmetric (..., 3, 3) matrices: the inverse of :func:`sggx_matrix`."""
-    m = np.asarray(m)
-    return np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], m[..., 0, 1], m[..., 0, 2], m[..., 1, 2]], -1)
-
-
-def sggx_matrix(s: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) symmetric matrices from their (..., 6) storage."""
-    s = np.asarray(s)
-    m = np.empty(s.shape[:-1] + (3, 3), s.dtype)
-    m[..., 0, 0], m[..., 1, 1], m[..., 2, 2] = s[..., 0], s[..., 1], s[..., 2]
-    m[..., 0, 1] = m[..., 1, 0] = s[..., 3]
-    m[..., 0, 2] = m[..., 2, 0] = s[..., 4]
-    m[..., 1, 2] = m[..., 2, 1] = s[..., 5]
-    return m
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,9 +128,9 @@ class Texel:
         # Per-voxel fields are kept in float32, the stored precision: half the memory of float64.
         if normal is None:
             g = np.stack(np.gradient(d), axis=-1) if n > 1 else np.zeros((n, n, n, 3))
-            nrm = _normalize(-g.astype(np.float32))
+            nrm = normalize(-g.astype(np.float32))
         else:
-            nrm = _normalize(as_array(normal, "normal", (n, n, n, 3), np.float32))
+            nrm = normalize(as_array(normal, "normal", (n, n, n, 3), np.float32))
         a = np.asarray(albedo, dtype=np.float32)
         if a.shape == (3,):
             a = np.broadcast_to(a, (n, n, n, 3))
@@ -176,13 +142,12 @@ class Texel:
             S = sggx_from_normals(nrm)
         else:
             S = as_array(sggx, "sggx", (n, n, n, 6), np.float32)
-            from .fileformat import _psd
-            if not _psd(S.reshape(-1, 6)) or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
+            if not is_sggx(S):
                 raise ValueError("sggx must hold positive semi-definite matrices of trace 1 "
                                  "(normalise them by their trace)")
         # Voxels equal to empty or full matter with the first voxel's albedo need no statistics.
         bg = a[0, 0, 0]
-        plain = np.all(nrm == 0, axis=-1) & np.all(a == bg, axis=-1) & np.all(S == _ISOTROPIC, axis=-1)
+        plain = np.all(nrm == 0, axis=-1) & np.all(a == bg, axis=-1) & np.all(S == ISOTROPIC, axis=-1)
         cls_grid = np.full((n, n, n), 2, np.uint8)
         cls_grid[plain & (d == 0)] = 0
         cls_grid[plain & (d == 1)] = 1
@@ -242,7 +207,7 @@ class Texel:
             cls_slab[near] = 2
             classes[i0:i1] = cls_slab.reshape(i1 - i0, n, n)
             q = P[near]
-            nrm = _normalize(shape.gradient(q, h=0.25 * h))
+            nrm = normalize(shape.gradient(q, h=0.25 * h))
             cl = shape.albedo(q) if fixed is None else np.broadcast_to(fixed, q.shape)
             index.append(near + i0 * n * n)
             fields.append(np.concatenate([d[near, None], nrm, cl, sggx_from_normals(nrm)], axis=1))
