@@ -94,8 +94,8 @@ def test_surface_mode_density_is_area_times_thickness():
 def test_auto_mode_chooses_by_watertightness():
     closed = voxelize_mesh(trimesh.creation.box(), 16)
     sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
-    assert closed["mode"] == "volume"
-    assert voxelize_mesh(sheet, 16)["mode"] == "surface"
+    assert closed.mode == "volume"
+    assert voxelize_mesh(sheet, 16).mode == "surface"
 
 
 def test_open_pyvista_airplane_voxelizes_as_a_surface():

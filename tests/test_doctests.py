@@ -8,7 +8,7 @@ import pytest
 
 MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
            "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
-           "vtex.shading", "vtex.viz", "vtex.crosscheck", "vtex.antialias", "vtex.sggx"]
+           "vtex.shading", "vtex.viz", "vtex.crosscheck", "vtex.antialias", "vtex.sggx", "vtex._voxelize"]
 
 
 @pytest.mark.parametrize("name", MODULES)

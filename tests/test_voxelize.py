@@ -11,7 +11,8 @@ import trimesh
 
 import vtex
 from vtex import _core
-from vtex.author import _volume_fraction, mesh_boolean
+from vtex._voxelize import _volume_fraction
+from vtex.author import mesh_boolean
 
 
 def coverage(mesh: trimesh.Trimesh, n: int, s: int, threads: int = 2):
@@ -130,21 +131,59 @@ def test_mesh_octree_levels_are_block_means_of_the_finest():
 
 
 def test_sparse_octree_matches_for_a_grid_and_its_mesh_path():
-    """The same fields given densely (from_grid) and sparsely (from_mesh's route) build the same
-    octree, node for node."""
+    """The same fields given densely (from_grid) and sparsely (from_mesh's route, from_sparse of
+    voxelize_mesh) build the same octree, node for node; from_mesh is that route."""
     mesh = trimesh.creation.icosphere(subdivisions=3)
     f = vtex.author.voxelize_mesh(mesh, 16)
-    sparse = vtex.Texel._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
+    sparse = vtex.Texel.from_sparse(f)
+    assert sparse == vtex.Texel.from_mesh(mesh, 16)
     n = 16
-    d = np.where(f["classes"] == 1, 1.0, 0.0).ravel()
-    nrm, alb, S = np.zeros((n ** 3, 3)), np.tile(f["albedo"], (n ** 3, 1)), np.tile(vtex.sggx.ISOTROPIC, (n ** 3, 1))
-    d[f["index"]] = f["fields"][:, 0]
-    nrm[f["index"]], alb[f["index"]], S[f["index"]] = f["fields"][:, 1:4], f["fields"][:, 4:7], f["fields"][:, 7:13]
+    d = np.where(f.classes == 1, 1.0, 0.0).ravel()
+    nrm, alb, S = np.zeros((n ** 3, 3)), np.tile(f.background, (n ** 3, 1)), np.tile(vtex.sggx.ISOTROPIC, (n ** 3, 1))
+    d[f.index], nrm[f.index], alb[f.index], S[f.index] = f.density, f.normal, f.albedo, f.sggx
     dense = vtex.Texel.from_grid(d.reshape(n, n, n), nrm.reshape(n, n, n, 3), alb.reshape(n, n, n, 3),
                                  sggx=S.reshape(n, n, n, 6))
     assert np.array_equal(sparse.child, dense.child)
     for name in ("density", "normal", "albedo", "sggx"):
         np.testing.assert_allclose(getattr(sparse, name), getattr(dense, name), atol=1e-6)
+
+
+def test_sparse_fields_of_a_mesh_hold_its_volume_in_their_types():
+    """SparseFields' fields, dtypes and shapes from a small closed mesh; its volume (class-1
+    voxels and the class-2 densities) against trimesh's mesh volume, in texel units."""
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    n = 32
+    f = vtex.author.voxelize_mesh(mesh, n, bounds=[[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]])
+    assert f._fields[:7] == ("classes", "index", "density", "normal", "albedo", "sggx", "background")
+    assert f.classes.shape == (n, n, n) and f.classes.dtype == np.uint8 and set(np.unique(f.classes)) == {0, 1, 2}
+    m = len(f.index)
+    assert f.index.dtype == np.int64 and np.all(np.diff(f.index) > 0)
+    assert np.array_equal(f.index, np.flatnonzero(f.classes == 2))
+    for name, shape in (("density", (m,)), ("normal", (m, 3)), ("albedo", (m, 3)), ("sggx", (m, 6)),
+                        ("background", (3,)), ("scale", (3,)), ("offset", (3,))):
+        assert getattr(f, name).shape == shape and getattr(f, name).dtype == np.float64, name
+    assert f.mode == "volume" and np.all((f.density >= 0) & (f.density <= 1))
+    length = np.linalg.norm(f.normal, axis=1)
+    assert np.all((np.abs(length - 1) < 1e-6) | (length == 0)) and vtex.sggx.is_sggx(f.sggx)
+    volume = (np.count_nonzero(f.classes == 1) + f.density.sum()) / n ** 3
+    assert volume == pytest.approx(mesh.volume, rel=0.01)
+    t = vtex.Texel.from_sparse(tuple(f)[:7])  # its first seven fields are enough
+    assert float(t.density[0]) == pytest.approx(volume, rel=1e-6)
+
+
+def test_from_sparse_refuses_inconsistent_fields():
+    classes = np.zeros((4, 4, 4), np.uint8)
+    classes[1, 1, 1] = 2
+    good = (classes, np.array([21]), [0.5], [[0, 0, 1.0]], [[0.5] * 3], [[0, 0, 1.0, 0, 0, 0]], (0.8,) * 3)
+    assert vtex.Texel.from_sparse(good).resolution == 4
+    with pytest.raises(ValueError, match="index must list the class-2 voxels"):
+        vtex.Texel.from_sparse((classes, np.array([22]), *good[2:]))
+    with pytest.raises(ValueError, match="uint8 cube"):
+        vtex.Texel.from_sparse((classes[:3, :3, :3], *good[1:]))
+    with pytest.raises(ValueError, match="normal must have shape"):
+        vtex.Texel.from_sparse((*good[:3], [[0, 0, 1.0]] * 2, *good[4:]))
+    with pytest.raises(ValueError, match="invalid texel: density"):  # the constructor's rules, node by node
+        vtex.Texel.from_sparse((*good[:2], [1.5], *good[3:]))
 
 
 def test_column_coverage_refuses_bad_arrays():

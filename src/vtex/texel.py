@@ -20,11 +20,12 @@ import numpy as np
 from ._checks import as_array, as_colour, as_int, as_number
 from . import _octree
 from ._octree import normalize
+from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
 # sggx_* stay importable from here, where they were first defined
 from .sggx import ISOTROPIC, is_sggx, sggx_from_normals, sggx_matrix, sggx_pack  # noqa: F401
 
-__all__ = ["Texel"]
+__all__ = ["Texel", "SparseFields"]
 
 _MAX_RESOLUTION = 512
 
@@ -33,7 +34,8 @@ _MAX_RESOLUTION = 512
 class Texel:
     """A texel: a sparse multiscale octree of density, normal, reflectance ellipsoid and albedo.
 
-    Build one with :meth:`from_grid`, :meth:`from_implicit` or :meth:`from_mesh`. Nodes are
+    Build one with :meth:`from_grid`, :meth:`from_implicit`, :meth:`from_mesh` or
+    :meth:`from_sparse`. Nodes are
     stored flat; the children of node ``n`` are the eight nodes ``child[n] + (x + 2 y + 4 z)``,
     and ``child[n] == -1`` marks a leaf. Node 0 is the root.
 
@@ -152,9 +154,8 @@ class Texel:
         cls_grid[plain & (d == 0)] = 0
         cls_grid[plain & (d == 1)] = 1
         index = np.flatnonzero(cls_grid == 2)
-        fields = np.concatenate([d.reshape(-1, 1)[index], nrm.reshape(-1, 3)[index], a.reshape(-1, 3)[index],
-                                 S.reshape(-1, 6)[index]], axis=1)
-        return cls._from_sparse(cls_grid, index, fields, bg, tolerance)
+        return cls.from_sparse(SparseFields(cls_grid, index, d.reshape(-1)[index], nrm.reshape(-1, 3)[index],
+                                            a.reshape(-1, 3)[index], S.reshape(-1, 6)[index], bg), tolerance)
 
     @classmethod
     def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None, progress: bool = False) -> "Texel":
@@ -188,7 +189,7 @@ class Texel:
         # Sparse as it goes: voxels near the surface keep their fields, the others are only
         # empty (0) or full (1) in the class grid, so memory follows the surface.
         classes = np.empty((n, n, n), np.uint8)
-        index, fields = [], []
+        index, density, normal, colour = [], [], [], []
         slab = max(1, 2**21 // (n * n))  # voxels of about 2M points at a time: bounded memory
         starts = range(0, n, slab)
         if progress:
@@ -210,8 +211,12 @@ class Texel:
             nrm = normalize(shape.gradient(q, h=0.25 * h))
             cl = shape.albedo(q) if fixed is None else np.broadcast_to(fixed, q.shape)
             index.append(near + i0 * n * n)
-            fields.append(np.concatenate([d[near, None], nrm, cl, sggx_from_normals(nrm)], axis=1))
-        return cls._from_sparse(classes, np.concatenate(index), np.concatenate(fields), background)
+            density.append(d[near])
+            normal.append(nrm)
+            colour.append(cl)
+        nrm = np.concatenate(normal)
+        return cls.from_sparse(SparseFields(classes, np.concatenate(index), np.concatenate(density), nrm,
+                                            np.concatenate(colour), sggx_from_normals(nrm), background))
 
     @classmethod
     def from_mesh(cls, mesh, resolution: int = 128, mode: str = "auto", bounds=None, keep_aspect: bool = True,
@@ -254,23 +259,64 @@ class Texel:
         >>> t.metadata["mode"], bool(abs(t.density[0] - np.pi / 6) < 0.01)  # a ball of diameter 1
         ('volume', True)
         """
-        from .author import voxelize_mesh
-
         f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
-        texel = cls._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
-        texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f["mode"],
-                              scale=f["scale"].tolist(), offset=f["offset"].tolist())
+        texel = cls.from_sparse(f)
+        texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f.mode,
+                              scale=f.scale.tolist(), offset=f.offset.tolist())
         return texel
 
     @classmethod
-    def _from_sparse(cls, classes, index, fields, albedo, tolerance: float = 1e-6) -> "Texel":
-        """The octree of a class grid (0 empty, 1 full matter, both with `albedo`, no normal and
-        an isotropic SGGX matrix; 2 given explicitly by `index` and `fields`, see
-        :func:`vtex._octree.build`)."""
-        constants = np.stack([_octree.constant_fields(0, albedo), _octree.constant_fields(1, albedo)])
+    def from_sparse(cls, sparse: SparseFields, tolerance: float = 1e-6) -> "Texel":
+        """Build a texel from the sparse fields of its finest level, bottom-up.
+
+        What every other constructor ends in: memory follows the voxels listed, not the volume
+        (see :mod:`vtex._octree`).
+
+        Parameters
+        ----------
+        sparse : SparseFields
+            A class grid (0 empty, 1 full matter: both with the albedo ``background``, no normal
+            and the isotropic SGGX matrix) and the density, normal, albedo and SGGX matrix of
+            each class-2 voxel (``index``); what :func:`vtex.author.voxelize_mesh` returns, or
+            any tuple of its first seven fields. Its values are checked as the constructor
+            checks every node.
+        tolerance : float
+            Largest spread of values inside a node that still collapses it into a leaf.
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> from vtex.texel import SparseFields
+        >>> classes = np.zeros((4, 4, 4), np.uint8)
+        >>> classes[:, :, 0] = 1                    # a full floor
+        >>> classes[1, 2, 1] = 2                    # and one voxel on it, half full, facing w
+        >>> index = np.flatnonzero(classes == 2)
+        >>> t = vtex.Texel.from_sparse(SparseFields(classes, index, [0.5], [[0, 0, 1.0]], [[0.9, 0.2, 0.1]],
+        ...                                         [[0, 0, 1.0, 0, 0, 0]], (0.8, 0.8, 0.8)))
+        >>> float(t.density[0]) * 4 ** 3            # 16 full voxels and a half
+        16.5
+        """
+        classes, index, density, normal, albedo, sggx, background = tuple(sparse)[:7]
+        classes = np.asarray(classes)
+        n = classes.shape[0] if classes.ndim == 3 else 0
+        if classes.dtype != np.uint8 or classes.shape != (n, n, n) or n < 1 or n > _MAX_RESOLUTION or n & (n - 1):
+            raise ValueError(f"classes must be a uint8 cube (n, n, n), n a power of two up to {_MAX_RESOLUTION}, "
+                             f"got dtype {classes.dtype} and shape {classes.shape}")
+        index = np.asarray(index)
+        if index.ndim != 1 or index.dtype.kind not in "iu":
+            raise ValueError(f"index must be a 1-d array of integers, got dtype {index.dtype} and shape {index.shape}")
+        m = len(index)
+        fields = np.concatenate([as_array(density, "density", (m,))[:, None], as_array(normal, "normal", (m, 3)),
+                                 as_array(albedo, "albedo", (m, 3)), as_array(sggx, "sggx", (m, 6))], axis=1)
+        if m and (index[0] < 0 or index[-1] >= n ** 3 or np.any(np.diff(index) <= 0)) or classes.max() > 2 or \
+                np.count_nonzero(classes == 2) != m or not np.all(classes.flat[index] == 2):
+            raise ValueError("index must list the class-2 voxels of classes, flat (C order) and increasing, and "
+                             "classes hold only 0, 1 and 2")
+        background = as_colour(background, "background")
+        tolerance = as_number(tolerance, "tolerance", low=0)
+        constants = np.stack([_octree.constant_fields(0, background), _octree.constant_fields(1, background)])
         a = _octree.build(classes, index, fields, constants, tolerance)
-        return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], classes.shape[0],
-                   sggx=a["sggx"])
+        return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
