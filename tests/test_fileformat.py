@@ -188,7 +188,7 @@ def test_save_refuses_bad_targets_and_metadata_before_writing(texel, tmp_path):
 def test_failed_save_leaves_nothing_and_keeps_the_old_file(texel, saved, monkeypatch):
     """The disk fills up halfway through the arrays: the old file stays, no temporary remains."""
     import builtins
-    import vtex.fileformat as ff
+    import vtex._vtexfile as ff  # the writer's module
 
     before = saved.read_bytes()
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_colour, as_int, as_number
-from . import _octree
+from . import _octree, _vtexfile
 from ._octree import normalize
 from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
@@ -64,9 +64,7 @@ class Texel:
     sggx: np.ndarray | None = None  #: (M, 6) float32 SGGX matrices (trace 1); from the normals if not given
 
     def __post_init__(self):
-        from .fileformat import _ARRAYS, texel_problem
-
-        for name, (dt, _) in _ARRAYS.items():
+        for name, (dt, _) in _vtexfile.ARRAYS.items():
             value = getattr(self, name)
             if value is None:  # sggx: from the normals, once they are checked
                 continue
@@ -86,7 +84,7 @@ class Texel:
             s.setflags(write=False)
             object.__setattr__(self, "sggx", s)
         # One set of rules with the loader: a texel that exists can be saved and read back.
-        problem = texel_problem({name: getattr(self, name) for name in _ARRAYS}, self.resolution)
+        problem = _vtexfile.texel_problem({name: getattr(self, name) for name in _vtexfile.ARRAYS}, self.resolution)
         if problem:
             raise ValueError(f"invalid texel: {problem}")
 
@@ -331,14 +329,12 @@ class Texel:
         ...     vtex.Texel.load(os.path.join(d, "ball.vtex")) == t
         True
         """
-        from .fileformat import save_texel
-        return save_texel(self, path)
+        return _vtexfile.save_texel(self, path)
 
     @classmethod
     def load(cls, path) -> "Texel":
         """Read a ``.vtex`` file, validated; a bad file raises :class:`vtex.fileformat.TexelFileError`."""
-        from .fileformat import load_texel
-        return load_texel(path)
+        return _vtexfile.load(path, cls)
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, Texel):
