@@ -18,56 +18,24 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_array, as_colour, as_int, as_number
-from . import _octree
+from . import _octree, _vtexfile
+from ._octree import normalize
+from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
+# sggx_* stay importable from here, where they were first defined
+from .sggx import ISOTROPIC, is_sggx, sggx_from_normals, sggx_matrix, sggx_pack  # noqa: F401
 
-__all__ = ["Texel"]
+__all__ = ["Texel", "SparseFields"]
 
 _MAX_RESOLUTION = 512
-
-
-# SGGX matrices are stored as 6 numbers: S_xx, S_yy, S_zz, S_xy, S_xz, S_yz.
-_ISOTROPIC = _octree.ISOTROPIC
-_normalize = _octree.normalize
-
-
-def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
-    """(..., 6) SGGX matrices ``n n^T`` of unit normals, ``I/3`` where the normal is zero.
-
-    ``n n^T`` is the SGGX matrix of a flat patch with normal ``n`` (projected area
-    ``sigma(w) = |w . n|``): the ellipsoid of the paper's section 4 degenerates into a disc along
-    ``n``. Every matrix has trace 1, and means of them keep it.
-    """
-    n = np.asarray(normal, np.float32)
-    out = np.stack([n[..., 0] ** 2, n[..., 1] ** 2, n[..., 2] ** 2, n[..., 0] * n[..., 1], n[..., 0] * n[..., 2],
-                    n[..., 1] * n[..., 2]], -1)
-    zero = np.einsum("...k,...k->...", n, n) < 0.5
-    out[zero] = _ISOTROPIC
-    return out
-
-
-def sggx_pack(m: np.ndarray) -> np.ndarray:
-    """(..., 6) storage of symmetric (..., 3, 3) matrices: the inverse of :func:`sggx_matrix`."""
-    m = np.asarray(m)
-    return np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], m[..., 0, 1], m[..., 0, 2], m[..., 1, 2]], -1)
-
-
-def sggx_matrix(s: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) symmetric matrices from their (..., 6) storage."""
-    s = np.asarray(s)
-    m = np.empty(s.shape[:-1] + (3, 3), s.dtype)
-    m[..., 0, 0], m[..., 1, 1], m[..., 2, 2] = s[..., 0], s[..., 1], s[..., 2]
-    m[..., 0, 1] = m[..., 1, 0] = s[..., 3]
-    m[..., 0, 2] = m[..., 2, 0] = s[..., 4]
-    m[..., 1, 2] = m[..., 2, 1] = s[..., 5]
-    return m
 
 
 @dataclass(frozen=True, eq=False)
 class Texel:
     """A texel: a sparse multiscale octree of density, normal, reflectance ellipsoid and albedo.
 
-    Build one with :meth:`from_grid`, :meth:`from_implicit` or :meth:`from_mesh`. Nodes are
+    Build one with :meth:`from_grid`, :meth:`from_implicit`, :meth:`from_mesh` or
+    :meth:`from_sparse`. Nodes are
     stored flat; the children of node ``n`` are the eight nodes ``child[n] + (x + 2 y + 4 z)``,
     and ``child[n] == -1`` marks a leaf. Node 0 is the root.
 
@@ -96,9 +64,7 @@ class Texel:
     sggx: np.ndarray | None = None  #: (M, 6) float32 SGGX matrices (trace 1); from the normals if not given
 
     def __post_init__(self):
-        from .fileformat import _ARRAYS, texel_problem
-
-        for name, (dt, _) in _ARRAYS.items():
+        for name, (dt, _) in _vtexfile.ARRAYS.items():
             value = getattr(self, name)
             if value is None:  # sggx: from the normals, once they are checked
                 continue
@@ -118,7 +84,7 @@ class Texel:
             s.setflags(write=False)
             object.__setattr__(self, "sggx", s)
         # One set of rules with the loader: a texel that exists can be saved and read back.
-        problem = texel_problem({name: getattr(self, name) for name in _ARRAYS}, self.resolution)
+        problem = _vtexfile.texel_problem({name: getattr(self, name) for name in _vtexfile.ARRAYS}, self.resolution)
         if problem:
             raise ValueError(f"invalid texel: {problem}")
 
@@ -162,9 +128,9 @@ class Texel:
         # Per-voxel fields are kept in float32, the stored precision: half the memory of float64.
         if normal is None:
             g = np.stack(np.gradient(d), axis=-1) if n > 1 else np.zeros((n, n, n, 3))
-            nrm = _normalize(-g.astype(np.float32))
+            nrm = normalize(-g.astype(np.float32))
         else:
-            nrm = _normalize(as_array(normal, "normal", (n, n, n, 3), np.float32))
+            nrm = normalize(as_array(normal, "normal", (n, n, n, 3), np.float32))
         a = np.asarray(albedo, dtype=np.float32)
         if a.shape == (3,):
             a = np.broadcast_to(a, (n, n, n, 3))
@@ -176,20 +142,18 @@ class Texel:
             S = sggx_from_normals(nrm)
         else:
             S = as_array(sggx, "sggx", (n, n, n, 6), np.float32)
-            from .fileformat import _psd
-            if not _psd(S.reshape(-1, 6)) or np.abs(S[..., :3].sum(-1) - 1).max() > 1e-3:
+            if not is_sggx(S):
                 raise ValueError("sggx must hold positive semi-definite matrices of trace 1 "
                                  "(normalise them by their trace)")
         # Voxels equal to empty or full matter with the first voxel's albedo need no statistics.
         bg = a[0, 0, 0]
-        plain = np.all(nrm == 0, axis=-1) & np.all(a == bg, axis=-1) & np.all(S == _ISOTROPIC, axis=-1)
+        plain = np.all(nrm == 0, axis=-1) & np.all(a == bg, axis=-1) & np.all(S == ISOTROPIC, axis=-1)
         cls_grid = np.full((n, n, n), 2, np.uint8)
         cls_grid[plain & (d == 0)] = 0
         cls_grid[plain & (d == 1)] = 1
         index = np.flatnonzero(cls_grid == 2)
-        fields = np.concatenate([d.reshape(-1, 1)[index], nrm.reshape(-1, 3)[index], a.reshape(-1, 3)[index],
-                                 S.reshape(-1, 6)[index]], axis=1)
-        return cls._from_sparse(cls_grid, index, fields, bg, tolerance)
+        return cls.from_sparse(SparseFields(cls_grid, index, d.reshape(-1)[index], nrm.reshape(-1, 3)[index],
+                                            a.reshape(-1, 3)[index], S.reshape(-1, 6)[index], bg), tolerance)
 
     @classmethod
     def from_implicit(cls, shape: Implicit, resolution: int = 64, albedo=None, progress: bool = False) -> "Texel":
@@ -223,7 +187,7 @@ class Texel:
         # Sparse as it goes: voxels near the surface keep their fields, the others are only
         # empty (0) or full (1) in the class grid, so memory follows the surface.
         classes = np.empty((n, n, n), np.uint8)
-        index, fields = [], []
+        index, density, normal, colour = [], [], [], []
         slab = max(1, 2**21 // (n * n))  # voxels of about 2M points at a time: bounded memory
         starts = range(0, n, slab)
         if progress:
@@ -242,11 +206,15 @@ class Texel:
             cls_slab[near] = 2
             classes[i0:i1] = cls_slab.reshape(i1 - i0, n, n)
             q = P[near]
-            nrm = _normalize(shape.gradient(q, h=0.25 * h))
+            nrm = normalize(shape.gradient(q, h=0.25 * h))
             cl = shape.albedo(q) if fixed is None else np.broadcast_to(fixed, q.shape)
             index.append(near + i0 * n * n)
-            fields.append(np.concatenate([d[near, None], nrm, cl, sggx_from_normals(nrm)], axis=1))
-        return cls._from_sparse(classes, np.concatenate(index), np.concatenate(fields), background)
+            density.append(d[near])
+            normal.append(nrm)
+            colour.append(cl)
+        nrm = np.concatenate(normal)
+        return cls.from_sparse(SparseFields(classes, np.concatenate(index), np.concatenate(density), nrm,
+                                            np.concatenate(colour), sggx_from_normals(nrm), background))
 
     @classmethod
     def from_mesh(cls, mesh, resolution: int = 128, mode: str = "auto", bounds=None, keep_aspect: bool = True,
@@ -289,23 +257,64 @@ class Texel:
         >>> t.metadata["mode"], bool(abs(t.density[0] - np.pi / 6) < 0.01)  # a ball of diameter 1
         ('volume', True)
         """
-        from .author import voxelize_mesh
-
         f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
-        texel = cls._from_sparse(f["classes"], f["index"], f["fields"], f["albedo"])
-        texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f["mode"],
-                              scale=f["scale"].tolist(), offset=f["offset"].tolist())
+        texel = cls.from_sparse(f)
+        texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f.mode,
+                              scale=f.scale.tolist(), offset=f.offset.tolist())
         return texel
 
     @classmethod
-    def _from_sparse(cls, classes, index, fields, albedo, tolerance: float = 1e-6) -> "Texel":
-        """The octree of a class grid (0 empty, 1 full matter, both with `albedo`, no normal and
-        an isotropic SGGX matrix; 2 given explicitly by `index` and `fields`, see
-        :func:`vtex._octree.build`)."""
-        constants = np.stack([_octree.constant_fields(0, albedo), _octree.constant_fields(1, albedo)])
+    def from_sparse(cls, sparse: SparseFields, tolerance: float = 1e-6) -> "Texel":
+        """Build a texel from the sparse fields of its finest level, bottom-up.
+
+        What every other constructor ends in: memory follows the voxels listed, not the volume
+        (see :mod:`vtex._octree`).
+
+        Parameters
+        ----------
+        sparse : SparseFields
+            A class grid (0 empty, 1 full matter: both with the albedo ``background``, no normal
+            and the isotropic SGGX matrix) and the density, normal, albedo and SGGX matrix of
+            each class-2 voxel (``index``); what :func:`vtex.author.voxelize_mesh` returns, or
+            any tuple of its first seven fields. Its values are checked as the constructor
+            checks every node.
+        tolerance : float
+            Largest spread of values inside a node that still collapses it into a leaf.
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> from vtex.texel import SparseFields
+        >>> classes = np.zeros((4, 4, 4), np.uint8)
+        >>> classes[:, :, 0] = 1                    # a full floor
+        >>> classes[1, 2, 1] = 2                    # and one voxel on it, half full, facing w
+        >>> index = np.flatnonzero(classes == 2)
+        >>> t = vtex.Texel.from_sparse(SparseFields(classes, index, [0.5], [[0, 0, 1.0]], [[0.9, 0.2, 0.1]],
+        ...                                         [[0, 0, 1.0, 0, 0, 0]], (0.8, 0.8, 0.8)))
+        >>> float(t.density[0]) * 4 ** 3            # 16 full voxels and a half
+        16.5
+        """
+        classes, index, density, normal, albedo, sggx, background = tuple(sparse)[:7]
+        classes = np.asarray(classes)
+        n = classes.shape[0] if classes.ndim == 3 else 0
+        if classes.dtype != np.uint8 or classes.shape != (n, n, n) or n < 1 or n > _MAX_RESOLUTION or n & (n - 1):
+            raise ValueError(f"classes must be a uint8 cube (n, n, n), n a power of two up to {_MAX_RESOLUTION}, "
+                             f"got dtype {classes.dtype} and shape {classes.shape}")
+        index = np.asarray(index)
+        if index.ndim != 1 or index.dtype.kind not in "iu":
+            raise ValueError(f"index must be a 1-d array of integers, got dtype {index.dtype} and shape {index.shape}")
+        m = len(index)
+        fields = np.concatenate([as_array(density, "density", (m,))[:, None], as_array(normal, "normal", (m, 3)),
+                                 as_array(albedo, "albedo", (m, 3)), as_array(sggx, "sggx", (m, 6))], axis=1)
+        if m and (index[0] < 0 or index[-1] >= n ** 3 or np.any(np.diff(index) <= 0)) or classes.max() > 2 or \
+                np.count_nonzero(classes == 2) != m or not np.all(classes.flat[index] == 2):
+            raise ValueError("index must list the class-2 voxels of classes, flat (C order) and increasing, and "
+                             "classes hold only 0, 1 and 2")
+        background = as_colour(background, "background")
+        tolerance = as_number(tolerance, "tolerance", low=0)
+        constants = np.stack([_octree.constant_fields(0, background), _octree.constant_fields(1, background)])
         a = _octree.build(classes, index, fields, constants, tolerance)
-        return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], classes.shape[0],
-                   sggx=a["sggx"])
+        return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
@@ -320,14 +329,12 @@ class Texel:
         ...     vtex.Texel.load(os.path.join(d, "ball.vtex")) == t
         True
         """
-        from .fileformat import save_texel
-        return save_texel(self, path)
+        return _vtexfile.save_texel(self, path)
 
     @classmethod
     def load(cls, path) -> "Texel":
         """Read a ``.vtex`` file, validated; a bad file raises :class:`vtex.fileformat.TexelFileError`."""
-        from .fileformat import load_texel
-        return load_texel(path)
+        return _vtexfile.load(path, cls)
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, Texel):
