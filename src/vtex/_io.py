@@ -204,7 +204,7 @@ def exchange(a, b) -> bool:
     raise OSError(code, os.strerror(code), str(a), None, str(b))
 
 
-def _fsync_dir(folder) -> None:
+def fsync_dir(folder) -> None:
     try:  # the rename is durable only once its folder is synced; not every OS opens folders
         fd = os.open(folder, os.O_RDONLY)
     except OSError:
@@ -270,4 +270,4 @@ def atomic_write(path: Path, write, suffix: str = "") -> None:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
-    _fsync_dir(parent)
+    fsync_dir(parent)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._io import atomic_write as _atomic_write, check_writable as _check_writable
 
-__all__ = ["Image"]
+__all__ = ["Image", "png_bytes"]
 
 
 def _srgb(linear: np.ndarray) -> np.ndarray:
@@ -19,7 +19,17 @@ def _srgb(linear: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
-def _png_bytes(rgb8: np.ndarray) -> bytes:
+def png_bytes(rgb8: np.ndarray) -> bytes:
+    """An 8-bit RGB or RGBA picture ``(h, w, 3 or 4)`` as the bytes of a PNG file (no filter,
+    deflated; what :meth:`Image.save` and the views' screenshots write).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vtex.image import png_bytes
+    >>> png_bytes(np.zeros((2, 3, 3), np.uint8))[:8]
+    b'\\x89PNG\\r\\n\\x1a\\n'
+    """
     h, w, c = rgb8.shape
     raw = b"".join(b"\x00" + rgb8[y].tobytes() for y in range(h))  # filter type 0 per row
 
@@ -118,7 +128,7 @@ class Image:
                 y, x = np.argwhere(bad.any(axis=2))[0]
                 raise ValueError(f"cannot write {path}: {pixels} pixels have non-finite RGBA values (the first at "
                                  f"x={x}, y={y}: {self.rgba[y, x].tolist()}); save as .exr to keep them")
-            data = _png_bytes(self.to_srgb8())
+            data = png_bytes(self.to_srgb8())
             _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
         else:
             raise ValueError(f"cannot write {path}: unknown image type {ext!r}; use .exr or .png")

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import as_int
-from ._io import (_fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, exchange, read_regular_file,
+from ._io import (fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, exchange, read_regular_file,
                   remove_stale_temporaries, temporary_name)
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .sggx import sggx_matrix, sggx_pack
@@ -158,7 +158,7 @@ def _save_folder(path: Path, members: dict) -> None:
                 shutil.rmtree(new, ignore_errors=True)
             raise
         shutil.rmtree(old, ignore_errors=True)
-    _fsync_dir(parent)
+    fsync_dir(parent)
 
 
 class TexelLibrary:

@@ -243,9 +243,9 @@ def plot(*views, screenshot=None, **kw):
         p.close()
     if path is not None:
         from .._io import atomic_write
-        from ..image import _png_bytes
+        from ..image import png_bytes
 
-        data = _png_bytes(np.ascontiguousarray(img, np.uint8))
+        data = png_bytes(np.ascontiguousarray(img, np.uint8))
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), suffix=".png")
     return img
 
