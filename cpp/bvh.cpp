@@ -41,8 +41,7 @@ void Bvh::build(const std::vector<Box> &boxes) {
     }
 }
 
-bool hit_triangle(Vec3 a, Vec3 b, Vec3 c, Vec3 O, Vec3 D, double tmin, double tmax, double &t, double &b1,
-                  double &b2) {
+bool hit_triangle(Vec3 a, Vec3 b, Vec3 c, Vec3 O, Vec3 D, double tmin, double tmax, double &t, double &b1, double &b2) {
     Vec3 e1 = b - a, e2 = c - a, p = cross(D, e2);
     double det = dot(e1, p);
     if (std::fabs(det) < 1e-300) return false;
@@ -88,7 +87,10 @@ int hit_bilinear(const Vec3 P[4], Vec3 O, Vec3 D, double tmin, double tmax, doub
         // (-d ga) q^2 + (c be - b ga - d al) q + (a be - b al) = 0, and symmetrically for p.
         bool k1 = std::fabs(d1) >= std::fabs(d2);
         double a = k1 ? a1 : a2, b = k1 ? b1 : b2, c = k1 ? c1 : c2, d = k1 ? d1 : d2;
-        if (!solve_q) { std::swap(be, ga); std::swap(b, c); }
+        if (!solve_q) {
+            std::swap(be, ga);
+            std::swap(b, c);
+        }
         double qa = -d * ga, qb = c * be - b * ga - d * al, qc = a * be - b * al;
         double roots[2];
         int nr = 0;

@@ -12,9 +12,15 @@ namespace vtex {
 struct Box {
     Vec3 lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
     void grow(Vec3 p) {
-        for (int a = 0; a < 3; ++a) { lo[a] = std::min(lo[a], p[a]); hi[a] = std::max(hi[a], p[a]); }
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = std::min(lo[a], p[a]);
+            hi[a] = std::max(hi[a], p[a]);
+        }
     }
-    void grow(const Box &b) { grow(b.lo); grow(b.hi); }
+    void grow(const Box &b) {
+        grow(b.lo);
+        grow(b.hi);
+    }
     Vec3 centre() const { return 0.5 * (lo + hi); }
 };
 
@@ -66,8 +72,7 @@ private:
 };
 
 // Ray-triangle intersection (Moller-Trumbore, double); b1, b2 weigh vertices b and c.
-bool hit_triangle(Vec3 a, Vec3 b, Vec3 c, Vec3 O, Vec3 D, double tmin, double tmax, double &t, double &b1,
-                  double &b2);
+bool hit_triangle(Vec3 a, Vec3 b, Vec3 c, Vec3 O, Vec3 D, double tmin, double tmax, double &t, double &b1, double &b2);
 
 // Ray-bilinear patch intersection, P(p, q) = (1-p)(1-q) P00 + p(1-q) P10 + (1-p) q P01 + p q P11:
 // up to two hits in (tmin, tmax), written to t[], p[], q[]; returns their number. Exact for

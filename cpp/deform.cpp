@@ -165,8 +165,9 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
         case Kind::Prism: {  // a prism is the monomial form with m[4] = m[7] = 0
             const Vec3 *m = T.mono;
             double u = U.x, v = U.y, w = U.z;
-            if (F) *F = m[0] + u * m[1] + v * m[2] + w * m[3] + (u * v) * m[4] + (u * w) * m[5] + (v * w) * m[6] +
-                        (u * v * w) * m[7];
+            if (F)
+                *F = m[0] + u * m[1] + v * m[2] + w * m[3] + (u * v) * m[4] + (u * w) * m[5] + (v * w) * m[6] +
+                     (u * v * w) * m[7];
             if (Jf) {
                 Jf->set_col(0, m[1] + v * m[4] + w * m[5] + (v * w) * m[7]);
                 Jf->set_col(1, m[2] + u * m[4] + w * m[6] + (u * w) * m[7]);
@@ -196,7 +197,11 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
                     dw = dw + (Bv[j] * dBw[k]) * s;
                 }
             if (F) *F = X;
-            if (Jf) { Jf->set_col(0, du); Jf->set_col(1, dv); Jf->set_col(2, dw); }
+            if (Jf) {
+                Jf->set_col(0, du);
+                Jf->set_col(1, dv);
+                Jf->set_col(2, dw);
+            }
             return;
         }
         case Kind::Twist: {
@@ -217,9 +222,7 @@ void eval_base(const Deformation &T, const Vec3 &U, Vec3 *F, Mat3 *Jf) {
             double in = (U.z > wmin && U.z < wmax) ? 1.0 : 0.0;
             double phi = wh - w0, th = k * phi, C = std::cos(th), S = std::sin(th);
             double du = U.x - u0, dw = U.z - wh;
-            if (F)
-                *F = {u0 + C * du + phi * cosc(th) + S * dw, U.y,
-                      w0 + phi * sinc(th) - S * du + C * dw};
+            if (F) *F = {u0 + C * du + phi * cosc(th) + S * dw, U.y, w0 + phi * sinc(th) - S * du + C * dw};
             if (Jf) {
                 double g = 1 - in * k * du;
                 Jf->set_col(0, {C, 0, -S});
@@ -279,13 +282,19 @@ bool Deformation::exact_inverse(const Vec3 &X, Vec3 &U) const {
         }
         case Kind::Bend: {
             double u0 = q[0], w0 = q[1], k = q[2], wmin = q[3], wmax = q[4];
-            if (std::fabs(k) < 1e-12) { U = F; return true; }
+            if (std::fabs(k) < 1e-12) {
+                U = F;
+                return true;
+            }
             // In the bent range, F lies on a circle about (u0 + 1/k, w0) at angle k (w - w0).
             double sg = k > 0 ? 1 : -1, cu = u0 + 1 / k;
             double th = std::atan2(sg * (F.z - w0), -sg * (F.x - cu));
             double rho = sg * std::hypot(F.x - cu, F.z - w0);
             double wh = w0 + th / k;
-            if (wh > wmin && wh < wmax) { U = {u0 + 1 / k - rho, F.y, wh}; return true; }
+            if (wh > wmin && wh < wmax) {
+                U = {u0 + 1 / k - rho, F.y, wh};
+                return true;
+            }
             // Outside the range the map is rigid: undo the rotation by the end angle.
             double we = wh >= wmax ? wmax : wmin, phi = we - w0, t = k * phi;
             double C = std::cos(t), S = std::sin(t);
@@ -346,8 +355,8 @@ InverseResult newton(const Deformation &T, const Vec3 &X, const Vec3 &U0, double
 
 }  // namespace
 
-InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter,
-                    double margin, bool restart) {
+InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol, int max_iter, double margin,
+                    bool restart) {
     InverseResult res = newton(T, X, U0, tol, max_iter, margin);
     if (res.converged || !restart) return res;
     // Newton stalled (near a fold of the margin, say): restart once from the lattice point of
@@ -361,7 +370,10 @@ InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double 
                 if (!T.contains(U, 0)) continue;
                 T.eval(U, &TU, nullptr);
                 double d = norm(TU - X);
-                if (d < best_d) { best_d = d; best = U; }
+                if (d < best_d) {
+                    best_d = d;
+                    best = U;
+                }
             }
     InverseResult again = newton(T, X, best, tol, max_iter, margin);
     again.evals += res.evals + 125;
@@ -382,7 +394,10 @@ double min_det(const Deformation &T, int n, Vec3 *where) {
                 Mat3 J;
                 T.eval(U, nullptr, &J);
                 double d = det(J);
-                if (d < best) { best = d; if (where) *where = U; }
+                if (d < best) {
+                    best = d;
+                    if (where) *where = U;
+                }
             }
     return best;
 }

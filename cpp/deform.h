@@ -82,8 +82,8 @@ struct InverseResult {
 // step is below `tol` in texel units; the final step is applied (quadratic convergence).
 // When Newton stalls and `restart` is set, it starts once more from the lattice point of the
 // cell whose image is nearest to X (5^3 evaluations).
-InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol = 1e-10,
-                    int max_iter = 50, double margin = 0.25, bool restart = true);
+InverseResult inv_T(const Deformation &T, const Vec3 &X, const Vec3 &U0, double tol = 1e-10, int max_iter = 50,
+                    double margin = 0.25, bool restart = true);
 
 // Minimum of det J over an (n+1)^3 lattice of the cell (prisms: the lattice points of the
 // triangle at n steps per edge, times n + 1 heights), with the lattice point where it occurs.

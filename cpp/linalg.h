@@ -16,9 +16,7 @@ inline Vec3 operator-(Vec3 a) { return {-a.x, -a.y, -a.z}; }
 inline Vec3 operator*(double s, Vec3 a) { return {s * a.x, s * a.y, s * a.z}; }
 inline Vec3 operator*(Vec3 a, Vec3 b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
 inline double dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline Vec3 cross(Vec3 a, Vec3 b) {
-    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
-}
+inline Vec3 cross(Vec3 a, Vec3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 inline double norm(Vec3 a) { return std::sqrt(dot(a, a)); }
 inline double max_abs(Vec3 a) {
     double x = std::fabs(a.x), y = std::fabs(a.y), z = std::fabs(a.z);
@@ -35,19 +33,21 @@ struct Mat3 {
     double m[3][3];
     static Mat3 identity() { return {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}}; }
     Vec3 col(int c) const { return {m[0][c], m[1][c], m[2][c]}; }
-    void set_col(int c, Vec3 v) { m[0][c] = v.x; m[1][c] = v.y; m[2][c] = v.z; }
+    void set_col(int c, Vec3 v) {
+        m[0][c] = v.x;
+        m[1][c] = v.y;
+        m[2][c] = v.z;
+    }
 };
 
 inline Vec3 operator*(const Mat3 &A, Vec3 v) {
-    return {A.m[0][0] * v.x + A.m[0][1] * v.y + A.m[0][2] * v.z,
-            A.m[1][0] * v.x + A.m[1][1] * v.y + A.m[1][2] * v.z,
+    return {A.m[0][0] * v.x + A.m[0][1] * v.y + A.m[0][2] * v.z, A.m[1][0] * v.x + A.m[1][1] * v.y + A.m[1][2] * v.z,
             A.m[2][0] * v.x + A.m[2][1] * v.y + A.m[2][2] * v.z};
 }
 inline Mat3 operator*(const Mat3 &A, const Mat3 &B) {
     Mat3 C;
     for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c)
-            C.m[r][c] = A.m[r][0] * B.m[0][c] + A.m[r][1] * B.m[1][c] + A.m[r][2] * B.m[2][c];
+        for (int c = 0; c < 3; ++c) C.m[r][c] = A.m[r][0] * B.m[0][c] + A.m[r][1] * B.m[1][c] + A.m[r][2] * B.m[2][c];
     return C;
 }
 inline Mat3 transpose(const Mat3 &A) {
@@ -86,7 +86,8 @@ inline double max_eigen_sym(const Mat3 &A) {
     if (p1 <= 1e-300) return std::fmax(m[0][0], std::fmax(m[1][1], m[2][2]));
     double a = m[0][0] - q, b = m[1][1] - q, c = m[2][2] - q;
     double p = std::sqrt((a * a + b * b + c * c + 2 * p1) / 6);
-    Mat3 B = {{{a / p, m[0][1] / p, m[0][2] / p}, {m[1][0] / p, b / p, m[1][2] / p}, {m[2][0] / p, m[2][1] / p, c / p}}};
+    Mat3 B = {
+        {{a / p, m[0][1] / p, m[0][2] / p}, {m[1][0] / p, b / p, m[1][2] / p}, {m[2][0] / p, m[2][1] / p, c / p}}};
     double r = std::fmin(1.0, std::fmax(-1.0, det(B) / 2));
     return q + 2 * p * std::cos(std::acos(r) / 3);
 }

@@ -49,7 +49,10 @@ inline Node locate(const Octree &t, Vec3 U, Vec3 Du, int max_level = 1 << 30) {
         for (int a = 0; a < 3; ++a) {
             double mid = n.lo[a] + size;
             bool up = U[a] > mid || (U[a] == mid && Du[a] > 0);
-            if (up) { bits |= 1 << a; n.lo[a] = mid; }
+            if (up) {
+                bits |= 1 << a;
+                n.lo[a] = mid;
+            }
         }
         n.index = t.child[n.index] + bits;
         ++n.level;

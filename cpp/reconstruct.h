@@ -70,7 +70,11 @@ inline bool any_density(const Octree &t, int32_t node, int m, const int64_t c[3]
 // v; reads are clamped in w, so never ask for one beyond the texel there), whether it holds
 // density at all, and in its finest voxels next to the node.
 inline void near_masks(const Octree &t, std::vector<uint64_t> &near) {
-    struct Place { int32_t node; int level; int64_t c[3]; };
+    struct Place {
+        int32_t node;
+        int level;
+        int64_t c[3];
+    };
     std::vector<Place> places, stack{{t.root, 0, {0, 0, 0}}};
     while (!stack.empty()) {
         Place p = stack.back();
@@ -78,7 +82,8 @@ inline void near_masks(const Octree &t, std::vector<uint64_t> &near) {
         places.push_back(p);
         if (t.child[p.node] >= 0)
             for (int q = 0; q < 8; ++q)
-                stack.push_back({t.child[p.node] + q, p.level + 1,
+                stack.push_back({t.child[p.node] + q,
+                                 p.level + 1,
                                  {2 * p.c[0] + (q & 1), 2 * p.c[1] + ((q >> 1) & 1), 2 * p.c[2] + ((q >> 2) & 1)}});
     }
     const int L = t.depth;
@@ -124,8 +129,8 @@ inline void near_masks(const Octree &t, std::vector<uint64_t> &near) {
     };
     std::atomic<size_t> next{0};
     constexpr size_t kChunk = 1024;
-    run_workers(int(std::max(1u, std::thread::hardware_concurrency())), (long long)((places.size() + kChunk - 1) / kChunk),
-                [&]() {
+    run_workers(int(std::max(1u, std::thread::hardware_concurrency())),
+                (long long)((places.size() + kChunk - 1) / kChunk), [&]() {
                     for (size_t start; (start = next.fetch_add(kChunk)) < places.size();)
                         worker_range(start, std::min(places.size(), start + kChunk));
                 });
@@ -251,8 +256,10 @@ double integrate_chord(const Octree &t, const Node &n, int L, Vec3 U0, Vec3 dU, 
             }
             v[m] = -1;
             e[m] = 0;
-            if (inside || bit == 13) v[m] = n.index;
-            else if (near >> bit & 1) v[m] = memo.find(stamp, t, L, x[0], x[1], x[2]);
+            if (inside || bit == 13)
+                v[m] = n.index;
+            else if (near >> bit & 1)
+                v[m] = memo.find(stamp, t, L, x[0], x[1], x[2]);
             if (v[m] >= 0 && t.node[v[m]].density > 0) {
                 e[m] = voxel_extinction(t, v[m], dU, length, mode);
                 any = true;
@@ -348,7 +355,8 @@ inline double sample_trilinear(const Octree &t, Vec3 U, int L, Vec3 &albedo) {
     albedo = Vec3{};
     for (int m = 0; m < 8; ++m) {
         const int32_t v = voxel_node(t, L, c[0] + (m & 1), c[1] + ((m >> 1) & 1), c[2] + ((m >> 2) & 1));
-        const double w = (m & 1 ? f[0] : 1 - f[0]) * (m & 2 ? f[1] : 1 - f[1]) * (m & 4 ? f[2] : 1 - f[2]) * t.node[v].density;
+        const double w =
+            (m & 1 ? f[0] : 1 - f[0]) * (m & 2 ? f[1] : 1 - f[1]) * (m & 4 ? f[2] : 1 - f[2]) * t.node[v].density;
         const float *a = t.node[v].albedo;
         rho += w;
         albedo = albedo + w * Vec3{a[0], a[1], a[2]};

@@ -16,13 +16,13 @@ constexpr double kOpaque = 1e-4;       // transmittance below which a ray stops 
 constexpr double kSliceTol = 3e-4;     // Newton step (texel units) below which a crossing is accepted
 constexpr double kInside = 1e-9;       // slack when checking that a crossing stayed in its node
 constexpr double kSideSlack = 1e-9;    // texel units: a crossing this near a prism's side lies on it
-constexpr double kSeam = 1e-6;         // relative to a cell's size: a neighbour's face point this far from the ray is off it
-constexpr double kStall = 1e-7;        // texel units: a crossing moving the walk less goes nowhere
+constexpr double kSeam = 1e-6;  // relative to a cell's size: a neighbour's face point this far from the ray is off it
+constexpr double kStall = 1e-7;  // texel units: a crossing moving the walk less goes nowhere
 // The guards of a walk; past one, the walk ends and counts as stuck (Accum::stuck).
-constexpr int kStallSteps = 16;            // crossings in a row that do not move the walk along the ray
+constexpr int kStallSteps = 16;  // crossings in a row that do not move the walk along the ray
 constexpr int64_t kEvalsPerCrossing = 32;  // evaluations a walk may spend per crossing made (about 1.5
 constexpr int64_t kEvalsAllowance = 4096;  // are usual), plus these for entries and a few hard crossings
-constexpr int64_t kEvalsPerVisit = 64;     // and, per ray, these per cell visited (entries into cells)
+constexpr int64_t kEvalsPerVisit = 64;  // and, per ray, these per cell visited (entries into cells)
 constexpr double kShadowWeight = 2e-3;  // a voxel adding less to its pixel reuses the ray's last shadow
 
 // Face f = 2*axis + side of the unit cube, parametrised by the other two axes (p, q).
@@ -85,15 +85,19 @@ struct BoundaryHit {
 // ---------------------------------------------------------------------------------------
 // Shading: Phong with the normal carried to scene space by J^-T (paper section 3).
 
-double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work, int max_level = 1 << 30, double cone0 = 0);
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist, Accum &work,
+                            int max_level = 1 << 30, double cone0 = 0);
 
 bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim) {
     bool found = false;
     s.meshes.walk(O, D, tmin, tmax, [&](int32_t i) {
         const Triangle &T = s.mesh_tris[i];
         double t, b1, b2;
-        if (hit_triangle(T.a, T.b, T.c, O, D, tmin, tmax, t, b1, b2)) { tmax = t; prim = i; found = true; }
+        if (hit_triangle(T.a, T.b, T.c, O, D, tmin, tmax, t, b1, b2)) {
+            tmax = t;
+            prim = i;
+            found = true;
+        }
         return false;
     });
     return found;
@@ -130,15 +134,20 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
 // A light's visibility vis_l is vis_given[l] when given; else, when `work` is given, a shadow
 // ray's (cast only if some normal faces the light; its evaluations and crossings are added to
 // `work`); else 1.
-Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, const SggxView *sg,
-           Vec3 d, Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given) {
+Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, const SggxView *sg, Vec3 d,
+           Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given) {
     Vec3 c = albedo * s.ambient;
     for (size_t li = 0; li < s.lights.size(); ++li) {
         const Light &l = s.lights[li];
         Vec3 L;
         double dist = INFINITY;
-        if (l.type == 0) L = l.v;
-        else { L = l.v - P; dist = norm(L); L = (1 / dist) * L; }
+        if (l.type == 0)
+            L = l.v;
+        else {
+            L = l.v - P;
+            dist = norm(L);
+            L = (1 / dist) * L;
+        }
         Vec3 H = normalize(d + L);
         double diff = 0, spec = 0;
         if (sg) {
@@ -249,13 +258,17 @@ struct CurvedStepper {
     // Predicted exit distances per slice ahead (the node's faces, a prism's sides), nearest
     // first: the smallest positive root of dot(g, U + s Du + s^2 a / 2) = c (a = 0: the
     // paper's straight-in-the-node estimate).
-    struct Face { double s, c; int i; };
+    struct Face {
+        double s, c;
+        int i;
+    };
     static constexpr int kMaxFaces = 5;  // three node faces, and at most two sides of a triangle ahead
     int predict(const Node &n, Vec3 a, Face faces[kMaxFaces]) const {
         int nf = 0;
         auto add = [&](double delta, double v, double acc, double bound, int id) {
             double curv = 2 * acc * delta, s;
-            if (std::fabs(curv) < 1e-8 * v * v) s = delta / v;  // straight enough: skip the square root
+            if (std::fabs(curv) < 1e-8 * v * v)
+                s = delta / v;  // straight enough: skip the square root
             else {
                 double disc = v * v + curv;
                 s = disc >= 0 ? 2 * delta / (v + std::copysign(std::sqrt(disc), v)) : delta / v;
@@ -276,7 +289,8 @@ struct CurvedStepper {
         if (T.is_prism())
             for (int k = 0; k < 3; ++k) {
                 double v = dot(T.side_g[k], Du);
-                if (v > 0 && nf < kMaxFaces) add(T.side_c[k] - dot(T.side_g[k], U), v, dot(T.side_g[k], a), T.side_c[k], 3 + k);
+                if (v > 0 && nf < kMaxFaces)
+                    add(T.side_c[k] - dot(T.side_g[k], U), v, dot(T.side_g[k], a), T.side_c[k], 3 + k);
             }
         for (int x = 1; x < nf; ++x)  // five at most: insertion by hand
             for (int y = x; y > 0 && faces[y].s < faces[y - 1].s; --y) std::swap(faces[y], faces[y - 1]);
@@ -290,12 +304,18 @@ struct CurvedStepper {
         excess = kInside;
         for (int q = 0; q < 3; ++q) {
             double e = q == skip ? 0 : std::max(n.lo[q] - U[q], U[q] - n.hi[q]);
-            if (e > excess) { excess = e; worst = q; }
+            if (e > excess) {
+                excess = e;
+                worst = q;
+            }
         }
         if (T.is_prism())
             for (int k = 0; k < 3; ++k) {
                 double e = 3 + k == skip ? 0 : dot(T.side_g[k], U) - T.side_c[k];
-                if (e > excess) { excess = e; worst = 3 + k; }
+                if (e > excess) {
+                    excess = e;
+                    worst = 3 + k;
+                }
             }
         return worst;
     }
@@ -382,16 +402,26 @@ struct CurvedStepper {
                 if (h * speed < kStall) return false;
                 continue;
             }
-            if (inside(U_out)) { t_in = t_out; U_in = U_out; Du_in = Dv; }
-            else found = true;
+            if (inside(U_out)) {
+                t_in = t_out;
+                U_in = U_out;
+                Du_in = Dv;
+            } else
+                found = true;
         }
         if (!found) return false;
         for (int k = 0; k < 40 && (t_out - t_in) * speed > 1e-12; ++k) {  // to 1e-12 texel units
             double tm = 0.5 * (t_in + t_out);
             Vec3 Um;
             if (!follow(tm, Um, Dv)) break;  // the bracket is as tight as the branch allows
-            if (inside(Um)) { t_in = tm; U_in = Um; Du_in = Dv; }
-            else { t_out = tm; U_out = Um; }
+            if (inside(Um)) {
+                t_in = tm;
+                U_in = Um;
+                Du_in = Dv;
+            } else {
+                t_out = tm;
+                U_out = Um;
+            }
         }
         double excess, c;
         i = outside(n, U_out, -1, excess);
@@ -405,7 +435,8 @@ struct CurvedStepper {
             UU = U_out + (c - dot(g, U_out)) * g;
         }
         // Into the node on the other axes (a prism's side runs across u and v: only w then).
-        for (int q = i >= 3 ? 2 : 0; q < 3; ++q) if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
+        for (int q = i >= 3 ? 2 : 0; q < 3; ++q)
+            if (q != i) UU[q] = std::clamp(UU[q], n.lo[q], n.hi[q]);
         return true;
     }
 
@@ -471,7 +502,11 @@ struct StraightStepper {
             if (v == 0) continue;
             double bound = v > 0 ? n.hi[i] : n.lo[i];
             double s = std::max(0.0, (bound - U[i]) / v);
-            if (s < s_best) { s_best = s; i_best = i; c_best = bound; }
+            if (s < s_best) {
+                s_best = s;
+                i_best = i;
+                c_best = bound;
+            }
         }
         if (i_best < 0) return false;
         seg.t0 = t;
@@ -496,11 +531,11 @@ struct Walk {
     std::vector<Crossing> *record;
     Vec3 *normals = nullptr;  // room for the visible normals of one voxel (shading walks)
     int max_level = 1 << 30;  // deepest octree level walked (shadow rays stop coarser)
-    double cone = 0;          // the ray's cone radius per unit of t (0: no level of detail)
-    double cone0 = 0;         // and at t = 0 (shadow rays: the primary cone where they start)
-    double *vis = nullptr;    // per light: the last visibility computed along this ray
+    double cone = 0;  // the ray's cone radius per unit of t (0: no level of detail)
+    double cone0 = 0;  // and at t = 0 (shadow rays: the primary cone where they start)
+    double *vis = nullptr;  // per light: the last visibility computed along this ray
     bool have_vis = false;
-    size_t max_record = 0;    // crossings recorded at most (when record is set)
+    size_t max_record = 0;  // crossings recorded at most (when record is set)
     // The walk's guards: it is stuck when it gave up; its budget counts its own evaluations
     // and crossings, those of the shadow rays it cast being taken out of acc's.
     bool stuck = false;
@@ -551,7 +586,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             // The continuous level whose voxel is the cone's diameter in texel space, L + f: walk
             // level L + 1 and blend its values with its parent's (at L) by f, as a mipmap does
             // between two levels, so that the level does not switch abruptly along the view.
-            double r = (w.cone0 + w.cone * st.t) * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
+            double r =
+                (w.cone0 + w.cone * st.t) * std::sqrt(std::max(max_eigen_sym(transpose(st.J_inv) * st.J_inv), 0.0));
             if (r > 0) {
                 double level = std::max(0.0, -std::log2(2 * r));
                 if (level < max_level) {
@@ -598,7 +634,8 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
             double frac = seg.t1 > seg.t0 ? (t1 - seg.t0) / (seg.t1 - seg.t0) : 0;
             Vec3 dU = seg.U1 - seg.U0;
             const Extinction ext = w.s.settings.shade == ShadeMode::Normal ? Extinction::Isotropic
-                                   : w.s.settings.shade == ShadeMode::Auto ? Extinction::Auto : Extinction::Ellipsoid;
+                                   : w.s.settings.shade == ShadeMode::Auto ? Extinction::Auto
+                                                                           : Extinction::Ellipsoid;
             // Lights and composites one piece of what the segment shows, `weight` its opacity
             // (within the segment, times its LOD level's weight); `ahead` sums those in front.
             double ahead = 0;
@@ -611,10 +648,12 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                 // coarse leaf of a curved cell turns: its start's J would turn the normals wrong).
                 Mat3 Ji;
                 for (int r = 0; r < 3; ++r)
-                    for (int q = 0; q < 3; ++q) Ji.m[r][q] = (1 - look.s) * seg.J_inv.m[r][q] + look.s * st.J_inv.m[r][q];
+                    for (int q = 0; q < 3; ++q)
+                        Ji.m[r][q] = (1 - look.s) * seg.J_inv.m[r][q] + look.s * st.J_inv.m[r][q];
                 // Auto: the voxel's normal where it has one, else its ellipsoid (fibres have no normal).
                 const ShadeMode model = w.s.settings.shade != ShadeMode::Auto ? w.s.settings.shade
-                                        : dot(No, No) > 1e-12 ? ShadeMode::Normal : ShadeMode::Ellipsoid;
+                                        : dot(No, No) > 1e-12                 ? ShadeMode::Normal
+                                                                              : ShadeMode::Ellipsoid;
                 Vec3 c;
                 int n_normals = 0;
                 SggxView view;
@@ -623,8 +662,10 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                     float e[6];
                     for (int i = 0; i < 6; ++i) e[i] = float(look.ellipsoid[i]);
                     Mat3 Qs = transpose(Ji) * symmetric(e) * Ji;
-                    if (model == ShadeMode::Sggx) analytic = sggx_view(Qs, d, view);
-                    else n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
+                    if (model == ShadeMode::Sggx)
+                        analytic = sggx_view(Qs, d, view);
+                    else
+                        n_normals = visible_normals(Qs, d, w.s.pattern, w.normals);
                 }
                 Vec3 P = w.O + tm * w.D;
                 const double *vis = nullptr;
@@ -644,12 +685,11 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                             // Start one shadow-level voxel towards the light: a voxel's own coarse
                             // node would otherwise shadow the surface it belongs to (acne).
                             // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
-                            double skip = std::min(std::ldexp(1.0, -level), 0.25) /
-                                          std::max(norm(Ji * L), 1e-300);
+                            double skip = std::min(std::ldexp(1.0, -level), 0.25) / std::max(norm(Ji * L), 1e-300);
                             // With LOD, the shadow ray also keeps the primary cone's radius at P.
-                            w.vis[k] = skip >= dist ? 1.0 : shadow_transmittance(w.s, w.scratch, P + skip * L, L,
-                                                                                 dist - skip, w.acc, level,
-                                                                                 w.cone * tm);
+                            w.vis[k] = skip >= dist ? 1.0
+                                                    : shadow_transmittance(w.s, w.scratch, P + skip * L, L, dist - skip,
+                                                                           w.acc, level, w.cone * tm);
                         }
                         w.have_vis = true;
                         w.shadow_evals += w.acc.evals - evals0;
@@ -700,8 +740,9 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                             shade(q, weight * T_in * p.alpha);
                         };
                         const double end = std::min(1.0, (frac - a) / (b - a));
-                        tau += w.shading ? integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp, lit)
-                                         : integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp);
+                        tau += w.shading
+                                   ? integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp, lit)
+                                   : integrate_chord(tree, n, level, A, B - A, end, ext, cell.kappa, memo, stamp);
                     }
                     return weight * (1 - std::exp(-cell.kappa * tau));
                 };
@@ -720,12 +761,16 @@ template <class Stepper> double walk_cell(Walk &w, int ci, Stepper &st, double t
                         look.normal[k] = mix([k](const NodeRecord &r) { return r.normal[k]; });
                         look.albedo[k] = mix([k](const NodeRecord &r) { return r.albedo[k]; });
                     }
-                    for (int k = 0; k < 6; ++k) look.ellipsoid[k] = mix([k](const NodeRecord &r) { return r.ellipsoid[k]; });
+                    for (int k = 0; k < 6; ++k)
+                        look.ellipsoid[k] = mix([k](const NodeRecord &r) { return r.ellipsoid[k]; });
                     shade(look, alpha);
                 }
             }
             w.acc.T *= 1 - alpha;
-            if (w.acc.T < kOpaque) { w.acc.T = 0; return t1; }
+            if (w.acc.T < kOpaque) {
+                w.acc.T = 0;
+                return t1;
+            }
         }
         if (seg.t1 >= tmax) return tmax;
         // Leaving the cell: the crossing lies on its boundary and the ray points outwards.
@@ -852,10 +897,11 @@ void walk_connected(Walk &w, int ci, double t, Vec3 U, Mat3 J, double tmax,
         const Deformation &Tn = s.cells[next].T;
         int f_in = cell.neighbor_face[exit_face];
         if (cell.T.is_prism()) {  // (p, q) = (where along the edge, w); the neighbour may run it backwards
-            const double(*uv)[2] = cell.T.uv;
+            const double (*uv)[2] = cell.T.uv;
             int k = exit_face, k1 = (k + 1) % 3;
             double eu = uv[k1][0] - uv[k][0], ev = uv[k1][1] - uv[k][1];
-            double p = std::clamp(((st.U.x - uv[k][0]) * eu + (st.U.y - uv[k][1]) * ev) / (eu * eu + ev * ev), 0.0, 1.0);
+            double p =
+                std::clamp(((st.U.x - uv[k][0]) * eu + (st.U.y - uv[k][1]) * ev) / (eu * eu + ev * ev), 0.0, 1.0);
             U = Tn.face_point(f_in, cell.neighbor_flip[exit_face] ? 1 - p : p, st.U.z);
         } else {  // same (p, q) on the opposite face
             U = st.U;
@@ -908,7 +954,10 @@ void march_cells(Walk &w, double tmin, double tmax) {
             for (int a = 0; a < 3 && t0 <= t1; ++a) {
                 double ta = (0 - U0[a]) / Du[a], tb = (1 - U0[a]) / Du[a];
                 if (ta > tb) std::swap(ta, tb);
-                if (Du[a] == 0) { ta = U0[a] >= 0 && U0[a] <= 1 ? -INFINITY : INFINITY; tb = -ta; }
+                if (Du[a] == 0) {
+                    ta = U0[a] >= 0 && U0[a] <= 1 ? -INFINITY : INFINITY;
+                    tb = -ta;
+                }
                 t0 = std::max(t0, ta);
                 t1 = std::min(t1, tb);
             }
@@ -933,7 +982,7 @@ void march_cells(Walk &w, double tmin, double tmax) {
     std::sort(w.scratch.begin() + base, w.scratch.end(),
               [](const BoundaryHit &x, const BoundaryHit &y) { return x.t < y.t; });
     std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
-    std::vector<int32_t> seen;                      // cells with a hit used (walked, or tried from inside)
+    std::vector<int32_t> seen;  // cells with a hit used (walked, or tried from inside)
     for (size_t h = base; h < w.scratch.size(); ++h) {
         BoundaryHit hit = w.scratch[h];
         const Scene::BoundaryPrim &bt = s.boundary_prims[hit.prim];
@@ -1001,8 +1050,8 @@ void march_cells(Walk &w, double tmin, double tmax) {
     w.scratch.resize(base);
 }
 
-double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist,
-                            Accum &work, int max_level, double cone0) {
+double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, Vec3 L, double dist, Accum &work,
+                            int max_level, double cone0) {
     double eps = 1e-7 * (s.extent + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
@@ -1082,8 +1131,10 @@ void Scene::finalize() {
         Mat3 J, Ji;
         T.eval(T.face_point(b.face, pc, qc), nullptr, &J);
         T.face_plane(b.face, g, c);
-        if (inverse(J, Ji)) b.sign = dot(n_f, transpose(Ji) * g) < 0 ? -1 : 1;
-        else b.sign = b.face % 2 ? 1 : -1;  // singular at the centre: the cube's face parity
+        if (inverse(J, Ji))
+            b.sign = dot(n_f, transpose(Ji) * g) < 0 ? -1 : 1;
+        else
+            b.sign = b.face % 2 ? 1 : -1;  // singular at the centre: the cube's face parity
     };
     if (lights.size() > size_t(kMaxLights))
         throw std::invalid_argument("at most " + std::to_string(kMaxLights) + " lights");
@@ -1097,7 +1148,8 @@ void Scene::finalize() {
                 throw std::invalid_argument("cell " + std::to_string(ci) + " and its neighbour " + std::to_string(nb) +
                                             " are of different kinds (prism and hexahedron)");
             if (T.is_prism() && f >= 3)
-                throw std::invalid_argument("cell " + std::to_string(ci) + ": a prism has neighbours across its "
+                throw std::invalid_argument("cell " + std::to_string(ci) +
+                                            ": a prism has neighbours across its "
                                             "sides (faces 0, 1, 2) only");
         }
         if (T.is_prism()) {
@@ -1138,7 +1190,11 @@ void Scene::finalize() {
                     for (int flip = 0; flip < 2; ++flip) {
                         double d = flip ? norm(c0 - b) + norm(c1 - a) + norm(c0t - bt) + norm(c1t - at)
                                         : norm(c0 - a) + norm(c1 - b) + norm(c0t - at) + norm(c1t - bt);
-                        if (d < best) { best = d; cells[ci].neighbor_face[k] = int8_t(k2); cells[ci].neighbor_flip[k] = flip; }
+                        if (d < best) {
+                            best = d;
+                            cells[ci].neighbor_face[k] = int8_t(k2);
+                            cells[ci].neighbor_flip[k] = flip;
+                        }
                     }
                 }
                 // Looser than Shell's check of a given table (1e-6 of the face's size per coordinate),
@@ -1232,8 +1288,8 @@ void Scene::finalize() {
     meshes.build(boxes);
 }
 
-void sample_points(const Scene &s, const double *P, size_t n, int threads, float *density, float *albedo,
-                   int32_t *cell, double *U) {
+void sample_points(const Scene &s, const double *P, size_t n, int threads, float *density, float *albedo, int32_t *cell,
+                   double *U) {
     std::atomic<size_t> next{0};
     constexpr size_t kChunk = 4096;
     auto worker = [&]() {
@@ -1321,8 +1377,7 @@ struct PixelSum {
 // Traces pixel (x, y) with k x k samples: the pixel's centre when k = 1, else stratified and
 // jittered by a hash of the pixel, the sample and the seed. Row 0 is the top. Each ray's cone
 // is half a sample wide (lod times half a pixel over k, per unit of distance).
-PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k,
-                     std::vector<BoundaryHit> &scratch) {
+PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k, std::vector<BoundaryHit> &scratch) {
     const Camera &cam = s.camera;
     const double aspect = double(width) / height, cone = s.settings.lod * cam.tan_half_fov / height / k;
     PixelSum sum;
@@ -1339,7 +1394,10 @@ PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k,
             sum.evals += a.evals;
             sum.crossings += a.crossings;
             sum.stuck += a.stuck;
-            if (i == 0 && j == 0) { sum.depth = a.depth; sum.first = a.first_cell; }
+            if (i == 0 && j == 0) {
+                sum.depth = a.depth;
+                sum.first = a.first_cell;
+            }
         }
     sum.samples = k * k;
     return sum;

@@ -16,9 +16,7 @@
 
 namespace vtex {
 
-struct Triangle {
-    Vec3 a, b, c;
-};
+struct Triangle { Vec3 a, b, c; };
 
 enum class RayMode : int32_t { Curved = 0, Straight = 1 };
 
@@ -149,8 +147,7 @@ constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cel
 
 // Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*kAovs),
 // using `threads` workers over 16x16 tiles.
-void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba,
-                 float *aov);
+void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov);
 
 // What the shells hold at scene points P[0..n): the finest level's density and albedo there,
 // read as the walk reads them (trilinear between the voxel centres, the albedo weighted by

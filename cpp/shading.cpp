@@ -33,14 +33,26 @@ int visible_normals(const Mat3 &Q, Vec3 d, const std::vector<double> &pattern, V
     double vx, vy;  // eigenvector of lam_l in (e1, e2)
     if (std::fabs(B) > 1e-300 * (std::fabs(A) + std::fabs(C))) {
         double ax = B, ay = lam_l - A, bx = lam_l - C, by = B;  // two forms; take the better conditioned
-        if (ax * ax + ay * ay >= bx * bx + by * by) { vx = ax; vy = ay; } else { vx = bx; vy = by; }
+        if (ax * ax + ay * ay >= bx * bx + by * by) {
+            vx = ax;
+            vy = ay;
+        } else {
+            vx = bx;
+            vy = by;
+        }
         double n = std::hypot(vx, vy);
         vx /= n;
         vy /= n;
-    } else if (A <= C) { vx = 1; vy = 0; } else { vx = 0; vy = 1; }
+    } else if (A <= C) {
+        vx = 1;
+        vy = 0;
+    } else {
+        vx = 0;
+        vy = 1;
+    }
     Vec3 l = vx * e1 + vy * e2;
     int big = std::fabs(l.x) >= std::fabs(l.y) ? (std::fabs(l.x) >= std::fabs(l.z) ? 0 : 2)
-                                                : (std::fabs(l.y) >= std::fabs(l.z) ? 1 : 2);
+                                               : (std::fabs(l.y) >= std::fabs(l.z) ? 1 : 2);
     if (l[big] < 0) l = -l;  // a fixed orientation (l, h = d x l, d), as vtex/shading.py's
     Vec3 h = cross(d, l);
     // The terms v1^T Q v2 of the quadratic in z, once per voxel and ray.

@@ -19,9 +19,7 @@ constexpr int kMaxEllipseSamples = 256;  // visible normals per voxel and ray, a
 std::vector<double> half_disc_pattern(int m);
 
 // Symmetric 3x3 from the 6 stored numbers xx, yy, zz, xy, xz, yz.
-inline Mat3 symmetric(const float *s) {
-    return {{{s[0], s[3], s[4]}, {s[3], s[1], s[5]}, {s[4], s[5], s[2]}}};
-}
+inline Mat3 symmetric(const float *s) { return {{{s[0], s[3], s[4]}, {s[3], s[1], s[5]}, {s[4], s[5], s[2]}}}; }
 
 // The visible normals of the ellipsoid Q (scene space) seen from d (unit, towards the eye)
 // over the samples of `pattern` (m points of the half disc): 2 m unit normals written to N.

@@ -29,12 +29,15 @@ double edge(P2 a, P2 b, P2 p) {
 // d is the edge's direction in the counter-clockwise order of its triangle.
 bool owns(P2 d) { return d.y > 0 || (d.y == 0 && d.x < 0); }
 
-struct Crossing { float z; int8_t jump; };
+struct Crossing {
+    float z;
+    int8_t jump;
+};
 
 }  // namespace
 
-void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, int n, int s, int threads,
-                     float *cov, int32_t *open) {
+void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, int n, int s, int threads, float *cov,
+                     int32_t *open) {
     const int m = n * s;  // columns per axis; column a sits at u = (a + 1/2) / m
     std::vector<P2> p(nv);
     std::vector<float> z(nv);
@@ -74,7 +77,10 @@ void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, 
                     }
                     if (!in) continue;
                     const size_t col = size_t(x) * m + y;
-                    if (!store) { ++fill[col + 1]; continue; }
+                    if (!store) {
+                        ++fill[col + 1];
+                        continue;
+                    }
                     const double sum = w[0] + w[1] + w[2];
                     const float zc = float((w[0] * z[v[0]] + w[1] * z[v[1]] + w[2] * z[v[2]]) / sum);
                     cross[fill[col]++] = {zc, jump};
@@ -102,7 +108,10 @@ void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, 
                     c.assign(cross.begin() + start[col], cross.begin() + start[col + 1]);
                     int total = 0;
                     for (const Crossing &x : c) total += x.jump;
-                    if (total != 0) { ++unbalanced; continue; }
+                    if (total != 0) {
+                        ++unbalanced;
+                        continue;
+                    }
                     std::sort(c.begin(), c.end(), [](const Crossing &l, const Crossing &r) { return l.z < r.z; });
                     int wind = 0;
                     double lo = 0;

@@ -13,7 +13,7 @@ namespace vtex {
 // open (n^2 ints, index i n + j) with the number of columns of voxel column (i, j) that do not
 // balance (a hole, or a column grazing an edge of an open mesh): the caller decides those.
 // Values within 1e-6 of 0 or 1 are snapped to it. Threads split the voxel columns.
-void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, int n, int s, int threads,
-                     float *cov, int32_t *open);
+void column_coverage(const double *V, int64_t nv, const int64_t *F, int64_t nf, int n, int s, int threads, float *cov,
+                     int32_t *open);
 
 }  // namespace vtex
