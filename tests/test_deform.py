@@ -416,3 +416,27 @@ def test_evaluation_argument_checks(rng):
         deform.folded_cells([T, "not a cell"])
     # a single point may be given as a (3,) vector
     np.testing.assert_allclose(T.forward([0.2, 0.3, 0.4]), T.forward([[0.2, 0.3, 0.4]]))
+
+
+# == curved faces and the fold check's lattice, defined once ======================================
+@pytest.mark.parametrize("kind", KINDS + ["prism"])
+def test_fold_lattice_is_where_the_core_samples_det_j(kind, rng):
+    """min det J over fold_lattice is the core's min_det, point for point (the lattice the views
+    of vtex.viz colour and the fold check refuse are the same)."""
+    T = (deform.Prism([[0, 0, 0], [1, 0, 0.1], [0.2, 1, 0]], [[0, 0, 0.3], [0.05, 0, 0.3], [0, 0.05, 0.4]],
+                      [[0, 0], [1.5, 0], [0, 2]]) if kind == "prism" else make_deformation(kind, rng))
+    for samples in (1, 3, 8):
+        U = deform.fold_lattice(samples, T)
+        m = samples + 1
+        assert len(U) == (m * (m + 1) // 2 * m if kind == "prism" else m ** 3)
+        d, where = T.min_det(samples)
+        dets = np.linalg.det(T.jacobian(U))
+        assert dets.min() == pytest.approx(d, rel=1e-12)
+        assert np.abs(U - where).max(1).min() < 1e-12  # where the core found it is a lattice point
+
+
+def test_curved_faces_are_those_of_the_cells_that_bulge_past_their_corners(rng):
+    assert [deform.curved_faces(make_deformation(k, rng)) for k in KINDS] == \
+        [False, False, True, True, True, True, True]
+    prism = deform.Prism([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 0], [1, 0], [0, 1]])
+    assert not deform.curved_faces(prism)

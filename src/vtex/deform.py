@@ -17,7 +17,8 @@ the affine map also have a closed-form inverse, :meth:`Deformation.exact_inverse
 what the Newton inverse is tested against.
 
 A deformation must be bijective on its cell: :meth:`Deformation.min_det` samples ``det J`` and
-:func:`folded_cells` reports, by index, the cells where ``det J <= 0``.
+:func:`folded_cells` reports, by index, the cells where ``det J <= 0`` (on :func:`fold_lattice`).
+:func:`curved_faces` says which cells are not held by their corners.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from . import _core
 from ._checks import as_array, as_int, as_number, as_points, as_real
 
 __all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Prism", "Twist", "Bend", "Taper",
-           "InverseResult", "folded_cells"]
+           "InverseResult", "folded_cells", "curved_faces", "fold_lattice"]
 
 
 class InverseResult(NamedTuple):
@@ -447,3 +448,39 @@ def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[
         if not d > 0:
             out.append((i, d))
     return out
+
+
+def curved_faces(T: Deformation) -> bool:
+    """Whether `T`'s cell bulges beyond what its corners make: tricubic and Barr's cells. Affine,
+    trilinear and prism cells are the (tri)linear blend of their corners, so the corners' hull
+    holds them and VTK's linear hexahedra and wedges of the corners draw them exactly.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> vtex.deform.curved_faces(vtex.deform.Twist(1.0)), vtex.deform.curved_faces(vtex.deform.Affine())
+    (True, False)
+    """
+    return not isinstance(T, (Affine, Trilinear, Prism))
+
+
+def fold_lattice(samples: int, T: Deformation | None = None) -> np.ndarray:
+    """Texel coordinates where the fold check (:meth:`Deformation.min_det`, as the core places
+    them) samples ``det J``: the ``(samples + 1)^3`` points ``i / samples`` of the unit cube, ``i``
+    fastest (index ``i + (n+1)(j + (n+1)k)``); for a prism `T`, the points ``(i, j) / samples``
+    (``i + j <= samples``, ``i`` fastest) of its triangle, weights ``(1 - p - q, p, q)``, at
+    ``samples + 1`` heights, heights slowest.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> vtex.deform.fold_lattice(1)[[0, 1, 7]].tolist()
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
+    """
+    n = as_int(samples, "samples", 1)
+    if not isinstance(T, Prism):
+        g = np.arange(n + 1) / n
+        return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3)
+    p, q = np.array([(i, j) for j in range(n + 1) for i in range(n + 1 - j)], np.float64).T / n
+    weights = np.stack([1 - p - q, p, q], 1)
+    return np.concatenate([T.texel_coordinates(weights, k / n) for k in range(n + 1)])

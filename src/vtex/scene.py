@@ -10,7 +10,7 @@ import numpy as np
 from ._checks import (MIN_EXTENT, as_array, as_colour, as_direction, as_int, as_number, as_points, as_real,
                       as_vector, check_coordinates)
 from . import _core
-from .deform import Deformation, Prism, folded_cells
+from .deform import Deformation, Prism, curved_faces, folded_cells
 from .texel import Texel
 
 __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene"]
@@ -537,8 +537,7 @@ class Shell:
                                                         T.texel_coordinates(np.eye(3), 1.0)]))
                               if isinstance(T, Prism) else T.forward(lattice) for T in self.deformations])
         lo, hi = pts.min(0), pts.max(0)
-        curved = any(not isinstance(T, Prism) and T.kind not in (0, 1) for T in self.deformations)
-        pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
+        pad = 0.02 * (hi - lo) if any(map(curved_faces, self.deformations)) else 0.0  # curved cells may bulge between lattice points
         return lo - pad, hi + pad
 
     def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import _core
 from ._checks import as_int, as_number, as_vector
-from .deform import Affine, Deformation, Prism, Trilinear
+from .deform import Deformation, Prism, curved_faces, fold_lattice
 from .render import StuckRayWarning
 from .scene import Camera, Scene, Shell
 from .texel import Texel
@@ -86,14 +86,13 @@ def _det(J: np.ndarray) -> np.ndarray:
 def _curved(T: Deformation) -> bool:
     """Whether T bends straight lines of texel space (trilinear and prism cells are exact as
     VTK's linear hexahedra and wedges of their corners)."""
-    return not isinstance(T, (Affine, Trilinear, Prism))
+    return curved_faces(T)
 
 
 # -- lattices -------------------------------------------------------------------------------
 def _cube_lattice(n: int) -> np.ndarray:
     """(n+1)^3 points i/n of the unit cube, i fastest (index i + (n+1)(j + (n+1)k))."""
-    g = np.arange(n + 1) / n
-    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3)
+    return fold_lattice(n)
 
 
 def _hexes(n: int) -> np.ndarray:
@@ -124,8 +123,7 @@ def _triangle_lattice(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _prism_lattice(T: Prism, n: int) -> np.ndarray:
     """Texel coordinates of the (triangle lattice) x (n + 1 heights) of a prism, heights slowest."""
-    weights, _ = _triangle_lattice(n)
-    return np.concatenate([T.texel_coordinates(weights, k / n) for k in range(n + 1)])
+    return fold_lattice(n, T)
 
 
 def _wedges(n: int) -> np.ndarray:
