@@ -6,7 +6,7 @@ import importlib
 import numpy as np
 import pytest
 
-MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
+MODULES = ["vtex.deform", "vtex.implicit", "vtex.texel", "vtex._parts", "vtex.shell", "vtex.explicit", "vtex.scene", "vtex.render", "vtex.image", "vtex.demo",
            "vtex.author", "vtex.library", "vtex.surfaces", "vtex.mapping", "vtex.scenefile",
            "vtex.shading", "vtex.viz", "vtex.crosscheck", "vtex.antialias"]
 

@@ -12,7 +12,6 @@ from . import _core
 from ._checks import as_int, as_number
 from .deform import Affine
 from .image import Image
-from .scene import Scene
 
 __all__ = ["render", "pack"]
 
@@ -26,6 +25,7 @@ class StuckRayWarning(RuntimeWarning):
 
 SHADINGS = {"normal": 0, "ellipsoid": 1, "sggx": 2, "auto": 3}
 INTERPOLATIONS = {"nearest": 0, "trilinear": 1}
+_SCENE = ("camera", "shells", "meshes", "lights", "ambient", "background")  # what pack reads of a scene
 
 
 def check_size(width, height) -> tuple[int, int]:
@@ -57,7 +57,7 @@ def pack(scene: Scene, mode: str = "curved", shading: str = "auto", samples: int
     :func:`render`)."""
     from . import shading as _shading
 
-    if not isinstance(scene, Scene):
+    if not all(hasattr(scene, a) for a in _SCENE):  # duck-typed: the explicit route, below Scene, packs too
         raise TypeError(f"scene must be a vtex.Scene, got {type(scene).__name__}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")

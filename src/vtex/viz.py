@@ -776,7 +776,7 @@ def texel(tex: Texel, level: int | None = None, iso: float = 0.5) -> TexelView:
     >>> view.volume.n_cells, view.surface.n_points > 0
     (4096, True)
     """
-    from .scene import _iso_surface
+    from .explicit import iso_surface
 
     if not isinstance(tex, Texel):
         raise TypeError(f"tex must be a vtex.Texel, got {type(tex).__name__}")
@@ -784,7 +784,7 @@ def texel(tex: Texel, level: int | None = None, iso: float = 0.5) -> TexelView:
     iso = as_number(iso, "iso", low=0, low_open=True)
     pv = _pv()
     volume = tex.to_pyvista(level)
-    P, F = _iso_surface(tex, iso, level)
+    P, F = iso_surface(tex, iso, level)
     surface = pv.PolyData(P, np.column_stack([np.full(len(F), 3), F]).ravel()) if len(F) else pv.PolyData()
     return TexelView(_tag(volume, "texel_volume"), _tag(surface, "texel_surface"))
 

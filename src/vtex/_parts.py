@@ -1,0 +1,207 @@
+"""The parts of a picture that hold no shell: the camera, lights and opaque meshes.
+
+They live below :mod:`vtex.shell` (a shell's base is a :class:`Mesh`, and baking packs a
+camera), and :mod:`vtex.scene`, where :class:`~vtex.Scene` puts them together with shells,
+re-exports them: ``vtex.scene.Camera`` is their documented name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import (MIN_EXTENT, as_colour, as_direction, as_int, as_number, as_points, as_real, as_vector,
+                      check_coordinates)
+
+__all__ = ["MAX_LIGHT", "colour", "strength", "Camera", "DirectionalLight", "PointLight", "Mesh"]
+
+
+# The largest colour component, light intensity, ambient, background or specular strength:
+# shading multiplies them (and sums up to 64 lights), and the products must stay finite in the
+# image's float32 (1e6 leaves room: 1e6^3 * 64 < 1e20).
+MAX_LIGHT = 1e6
+
+
+def colour(value, name, shape=(3,)) -> np.ndarray:
+    """A colour (or `shape` of them) with components in [0, MAX_LIGHT]."""
+    return as_colour(value, name, shape, high=MAX_LIGHT, why=" (shading multiplies colours and intensities)")
+
+
+def strength(value, name) -> float:
+    """A light intensity or specular strength: a number in [0, MAX_LIGHT]."""
+    return as_number(value, name, low=0, high=MAX_LIGHT)
+
+
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera.
+
+    Parameters
+    ----------
+    eye, target : (3,) points
+        Where the camera is and what it looks at: coordinates up to ``1e75`` in absolute
+        value, at least ``1e-75`` apart (the range in which the renderer's products stay finite).
+    up : (3,) vector
+        The up direction of the picture (need not be orthogonal to the view).
+    fov : float
+        Vertical field of view in degrees, in (0, 180).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> cam = vtex.Camera(eye=(0, -3, 1), target=(0, 0, 0.5))
+    >>> [v.round(3).tolist() for v in cam.frame()[:1]]
+    [[0.0, 0.986, -0.164]]
+    """
+
+    eye: tuple = (0.0, -3.0, 1.0)
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 0.0, 1.0)
+    fov: float = 40.0
+
+    def __post_init__(self):
+        eye, target = as_vector(self.eye, "eye"), as_vector(self.target, "target")
+        up = as_direction(self.up, "up")
+        check_coordinates(np.concatenate([eye, target]), "eye and target")
+        if np.array_equal(eye, target):
+            raise ValueError(f"eye and target must differ, both are {eye.tolist()}")
+        apart = float(np.max(np.abs(target - eye)))
+        if apart < MIN_EXTENT:
+            raise ValueError(f"eye and target are only {apart:.3g} apart: below {MIN_EXTENT:g}, directions and "
+                             "intersections underflow; scale the scene up")
+        fwd = as_direction(target - eye, "target - eye")
+        if np.linalg.norm(np.cross(fwd, up)) < 1e-6:
+            raise ValueError(f"up {up.tolist()} is parallel to the view direction {fwd.round(6).tolist()}; "
+                             "pick another up vector")
+        fov = as_number(self.fov, "fov", low=0, low_open=True)
+        if fov >= 180:
+            raise ValueError(f"fov must be below 180 degrees, got {fov}")
+        up_given = as_vector(self.up, "up")  # kept as given; frame() normalises it
+        for name, v in (("eye", eye), ("target", target), ("up", up_given), ("fov", fov)):
+            object.__setattr__(self, name, tuple(v.tolist()) if name != "fov" else v)
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame."""
+        fwd = as_direction(np.array(self.target) - np.array(self.eye), "target - eye")
+        right = as_direction(np.cross(fwd, as_direction(self.up, "up")), "right")
+        return fwd, right, np.cross(right, fwd), float(np.tan(np.radians(self.fov) / 2))
+
+    def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
+        return Camera(M @ np.array(self.eye) + t, M @ np.array(self.target) + t, M @ np.array(self.up), self.fov)
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """A light at infinity shining along ``direction`` (from the light into the scene).
+    ``color`` components and ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
+
+    direction: tuple = (-0.3, 0.5, -1.0)
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
+        object.__setattr__(self, "color", tuple(colour(self.color, "color").tolist()))
+        object.__setattr__(self, "intensity", strength(self.intensity, "intensity"))
+
+    def packed(self) -> np.ndarray:
+        return np.array([0, *(-np.array(self.direction)), *(self.intensity * np.array(self.color))])
+
+    def transformed(self, M, t) -> "DirectionalLight":
+        return DirectionalLight(M @ np.array(self.direction), self.color, self.intensity)
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """A point light. Its light does not fall off with distance (classic Phong lighting), so
+    that a uniformly scaled scene renders the same picture. ``color`` components and
+    ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
+
+    position: tuple = (0.0, 0.0, 3.0)
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+
+    def __post_init__(self):
+        position = as_vector(self.position, "position")
+        check_coordinates(position, "position")
+        object.__setattr__(self, "position", tuple(position.tolist()))
+        object.__setattr__(self, "color", tuple(colour(self.color, "color").tolist()))
+        object.__setattr__(self, "intensity", strength(self.intensity, "intensity"))
+
+    def packed(self) -> np.ndarray:
+        return np.array([1, *self.position, *(self.intensity * np.array(self.color))])
+
+    def transformed(self, M, t) -> "PointLight":
+        return PointLight(M @ np.array(self.position) + t, self.color, self.intensity)
+
+
+class Mesh:
+    """An opaque triangle mesh shaded with Phong, receiving shadows.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array
+    faces : (F, 3) int array
+    color : (3,) or (F, 3)
+        One albedo, or one per face.
+    specular, shininess : float
+        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
+    """
+
+    def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
+        self.vertices = as_points(vertices, "vertices")
+        check_coordinates(self.vertices, "vertices")
+        f = np.asarray(faces)
+        if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+            raise ValueError(f"faces must be an integer array of shape (F, 3), got {f.dtype} {f.shape}")
+        if len(f) == 0:
+            raise ValueError("faces is empty: a mesh needs at least one triangle")
+        if f.min() < 0 or f.max() >= len(self.vertices):
+            raise ValueError(f"faces index vertices 0..{len(self.vertices) - 1}, got indices in [{f.min()}, {f.max()}]")
+        self.faces = np.ascontiguousarray(f, dtype=np.int64)
+        c = as_real(color, "color")
+        self.color = colour(c, "color", (3,) if c.shape == (3,) else (len(f), 3))  # one, or one a face
+        self.specular = strength(specular, "specular")
+        self.shininess = as_number(shininess, "shininess", low=0)
+
+    @classmethod
+    def plane(cls, center=(0, 0, 0), size: float = 10.0, tiles: int = 1,
+              colors=((0.75, 0.75, 0.75), (0.45, 0.45, 0.5)), **kw) -> "Mesh":
+        """A horizontal square (normal +z) of side `size`, checkered in ``tiles x tiles``.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> floor = vtex.Mesh.plane(size=4, tiles=2)
+        >>> floor.faces.shape
+        (8, 3)
+        """
+        c = as_vector(center, "center")
+        n = as_int(tiles, "tiles", 1, 1024)
+        size = as_number(size, "size", low=0, low_open=True)
+        g = np.linspace(-size / 2, size / 2, n + 1)
+        xx, yy = np.meshgrid(g, g, indexing="ij")
+        verts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], 1) + c
+        faces, cols = [], []
+        cols_in = [colour(col, "colors") for col in colors]
+        if not cols_in:
+            raise ValueError("colors is empty: give at least one colour for the tiles")
+        for i in range(n):
+            for j in range(n):
+                a, b, d, e = i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1, i * (n + 1) + j + 1
+                faces += [[a, b, d], [a, d, e]]
+                cols += [cols_in[(i + j) % len(cols_in)]] * 2
+        return cls(verts, np.array(faces), np.array(cols), **kw)
+
+    def triangles(self) -> np.ndarray:
+        return self.vertices[self.faces]
+
+    def face_colors(self) -> np.ndarray:
+        return np.broadcast_to(self.color, (len(self.faces), 3)) if self.color.ndim == 1 else self.color
+
+    def transformed(self, M, t) -> "Mesh":
+        return Mesh(self.vertices @ np.asarray(M).T + t, self.faces, self.color, self.specular, self.shininess)
+

@@ -1,0 +1,210 @@
+"""The explicit route: a shell's texels carried into the scene as geometry or as a grid.
+
+The curved-ray renderer never deforms the texels; these functions do, for other tools and as
+the renderer's oracle: :func:`extract_mesh` (the iso-surface of every cell, one triangle mesh),
+:func:`bake` (the deformed shell resampled on a scene-space grid) and :func:`base_mesh` (the
+surface the shell grows from). :class:`vtex.Shell`'s methods of the same names call them.
+
+They take the shell duck-typed (its ``deformations``, ``texels``, ``texel_ids`` and
+``bounds()``): this module sits below :mod:`vtex.shell` and never imports it, as trimesh's
+functional modules never import its ``base``.
+"""
+
+from __future__ import annotations
+
+import os
+from types import SimpleNamespace
+
+import numpy as np
+
+from . import _core
+from ._checks import as_int, as_number
+from ._io import atomic_write, check_writable
+from ._limits import check_memory
+from ._parts import Camera, Mesh
+from .deform import Prism
+from .render import INTERPOLATIONS, pack
+from .surfaces import grid_faces
+
+__all__ = ["extract_mesh", "bake", "base_mesh", "iso_surface", "BAKE_POINT_BYTES"]
+
+BAKE_POINT_BYTES = 228  # bake's peak per grid point (points, samples, pyvista's copy), measured
+
+
+def extract_mesh(shell, iso: float = 0.5, level: int | None = None):
+    """The explicit route: the iso-surface ``density = iso`` of each texel (marching cubes
+    through pyvista, once per texel) carried into scene space by every cell's ``T``, as one
+    `trimesh.Trimesh` (export with ``.export("fur.ply")``). Memory grows with cells x the
+    triangles of a texel, which is what the curved-ray route avoids.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+    >>> ball = vtex.explicit.extract_mesh(vtex.Shell([vtex.deform.Affine.box([0, 0, 0], [2, 2, 2])], tex))
+    >>> bool(ball.is_watertight), [round(float(x), 1) for x in ball.bounds[1]]  # a ball of radius 0.8 about (1, 1, 1)
+    (True, [1.8, 1.8, 1.8])
+    """
+    import trimesh
+
+    iso = as_number(iso, "iso", low=0, low_open=True)
+    surfaces = [iso_surface(t, iso, level) for t in shell.texels]
+    verts, faces, start = [], [], 0
+    for T, tid in zip(shell.deformations, shell.texel_ids):
+        P, F = surfaces[tid]
+        if isinstance(T, Prism) and len(F):
+            P, F = _prism_piece(P, F, T.uvs)
+        if len(F) == 0:
+            continue
+        verts.append(T.forward(P))
+        faces.append(F + start)
+        start += len(P)
+    if not faces:
+        raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
+    return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+
+
+def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
+    """The explicit route's other half: the deformed shell resampled on a scene-space grid.
+
+    Every grid point takes the density and albedo the renderer reads at its texel point
+    (its cell found through the core's cell BVH, its texel coordinates by Newton's
+    ``invT``), at the texel's finest level: trilinear between the voxel centres (the
+    albedo weighted by density), or the voxel's own with ``interpolation="nearest"``;
+    points outside the shell get density 0 and cell -1.
+
+    Parameters
+    ----------
+    resolution : int
+        Grid points along the longest side of the shell's bounding box (cubic spacing).
+    path : str or Path, optional
+        Also write the grid there (``.vti``, VTK's image format).
+    threads : int, optional
+        Worker threads (default: all cores).
+    interpolation : {"trilinear", "nearest"}
+        How the texel is read between voxel centres, as :func:`vtex.render` reads it.
+
+    Returns
+    -------
+    pyvista.ImageData
+        Point data ``density``, ``albedo`` (3) and ``cell``.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> tex = vtex.Texel.from_grid([[[1.0]]])  # one full voxel
+    >>> box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [2, 1, 1])], tex)
+    >>> grid = vtex.explicit.bake(box, resolution=9)
+    >>> grid.dimensions, float(grid["density"].mean())
+    ((9, 5, 5), 1.0)
+    """
+    try:
+        import pyvista as pv
+    except ImportError as exc:
+        raise ImportError("Shell.bake needs pyvista: pip install 'vtex[viz]'") from exc
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {sorted(INTERPOLATIONS)}, got {interpolation!r}")
+    n = as_int(resolution, "resolution", 2, 2048)
+    threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
+    if path is not None:
+        path = check_writable(path)
+        if path.suffix.lower() not in (".vti", ".vtk"):
+            raise ValueError(f"path must end in .vti (or .vtk), got {path}")
+    lo, hi = shell.bounds()
+    h = max(float(np.max(hi - lo)), 1e-300) / (n - 1)
+    dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int) + 1, 1)
+    if np.prod(dims) > 512 ** 3:
+        raise ValueError(f"a {tuple(dims)} grid is over 512^3 points: lower resolution")
+    check_memory(int(np.prod(dims)) * BAKE_POINT_BYTES, f"baking a {tuple(int(d) for d in dims)} grid",
+                 "lower resolution")
+    axes = [lo[a] + h * np.arange(dims[a]) for a in range(3)]
+    P = np.ascontiguousarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3))
+    # (x runs fastest, as VTK stores image points)
+    density = np.empty(len(P), np.float32)
+    albedo = np.empty((len(P), 3), np.float32)
+    cell = np.empty(len(P), np.int32)
+    U = np.empty((len(P), 3))
+    # Scene (above shells: it holds them) is not importable here; pack takes this one-shell scene duck-typed.
+    alone = SimpleNamespace(camera=Camera(), shells=[shell], meshes=[], lights=[], ambient=(0, 0, 0),
+                            background=(0, 0, 0))
+    _core.sample_points(pack(alone, interpolation=interpolation), P, threads, density, albedo, cell, U)
+    grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
+    grid.point_data["density"] = density
+    grid.point_data["albedo"] = albedo
+    grid.point_data["cell"] = cell
+    if path is not None:
+        atomic_write(path, grid.save, suffix=path.suffix)
+    return grid
+
+
+def base_mesh(shell, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
+    """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
+    quads each; prisms: their base triangles) as an opaque :class:`Mesh`: the surface the
+    strands grow from, exactly.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> tex = vtex.Texel.from_grid([[[1.0]]])
+    >>> base = vtex.explicit.base_mesh(vtex.Shell([vtex.deform.Affine.box([0, 0, 0], [2, 1, 1])], tex), resolution=2)
+    >>> base.vertices.shape, base.faces.shape, float(base.vertices[:, 2].max())
+    ((9, 3), (8, 3), 0.0)
+    """
+    if all(isinstance(T, Prism) for T in shell.deformations):
+        V = np.concatenate([T.vertices for T in shell.deformations])
+        return Mesh(V, np.arange(len(V)).reshape(-1, 3), color, **kw)
+    r = as_int(resolution, "resolution", 1, 64)
+    g = np.linspace(0, 1, r + 1)
+    uu, vv = np.meshgrid(g, g, indexing="ij")
+    U = np.stack([uu.ravel(), vv.ravel(), np.zeros(uu.size)], 1)
+    quad = grid_faces(r, r)
+    verts = np.concatenate([T.forward(U) for T in shell.deformations])
+    faces = np.concatenate([quad + k * len(U) for k in range(len(shell.deformations))])
+    return Mesh(verts, faces, color, **kw)
+
+
+def _prism_piece(P: np.ndarray, F: np.ndarray, uvs: np.ndarray):
+    """The texel's iso-surface (P, F) repeated over the tiles that the UV triangle `uvs`
+    covers and cut to it: what a prism cell shows, in its texel coordinates."""
+    from trimesh.intersections import slice_faces_plane
+
+    lo, hi = np.floor(uvs.min(0)).astype(int), np.ceil(uvs.max(0)).astype(int)
+    tiles = [(i, j) for i in range(lo[0], hi[0]) for j in range(lo[1], hi[1])]
+    V = np.concatenate([P + [i, j, 0] for i, j in tiles])
+    Fs = np.concatenate([F + k * len(P) for k in range(len(tiles))])
+    for k in range(3):  # keep the side of edge k -> k+1 where the third corner lies
+        a, b, c = uvs[k], uvs[(k + 1) % 3], uvs[(k + 2) % 3]
+        n = np.array([-(b - a)[1], (b - a)[0], 0.0])
+        if n[:2] @ (c - a) < 0:
+            n = -n
+        V, Fs = slice_faces_plane(V, Fs, n, np.array([*a, 0.0]))[:2]
+        if len(Fs) == 0:
+            break
+    return np.asarray(V, np.float64), np.asarray(Fs, np.int64)
+
+
+def iso_surface(texel, iso: float, level: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(points in texel space, triangles) of ``density = iso`` at a texel level, values taken at
+    voxel centres and padded by empty voxels so that the surface closes at the cube's faces
+    (the finest level when `level` is None).
+
+    Examples
+    --------
+    >>> import vtex
+    >>> P, F = vtex.explicit.iso_surface(vtex.Texel.from_grid([[[1.0]]]), 0.5, None)  # one full voxel
+    >>> P.min(0).tolist(), P.max(0).tolist()  # halfway between its centre and the empty padding
+    ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+    """
+    try:
+        import pyvista as pv
+    except ImportError as exc:
+        raise ImportError("the explicit route needs pyvista: pip install 'vtex[viz]'") from exc
+    k = texel.levels if level is None else level
+    d = np.pad(texel.level(k)["density"], 1)
+    r = 2 ** k
+    grid = pv.ImageData(dimensions=d.shape, spacing=(1 / r,) * 3, origin=(-0.5 / r,) * 3)
+    grid.point_data["density"] = d.ravel(order="F")  # VTK runs x fastest
+    surf = grid.contour([iso], scalars="density").triangulate()
+    if surf.n_cells == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    return np.asarray(surf.points, np.float64), surf.regular_faces.astype(np.int64)
