@@ -290,3 +290,72 @@ def test_a_neighbour_table_that_lies_is_refused(sphere32):
     lie[lie == 1] = 2  # cell 0's shared side now names the moved copy
     with pytest.raises(ValueError, match="cell 0's face .* and cell 2 do not meet"):
         vtex.Shell(far, sphere32, neighbors=lie)
+
+
+# == the pinhole model and the global cell index, written once ====================================
+def test_camera_ray_is_the_closed_form_through_pixel_centres():
+    cam = vtex.Camera(eye=(0.3, -2.0, 1.1), target=(0.1, 0.4, 0.2), fov=47)
+    fwd, right, up, tan_half = cam.frame()
+    O, D = cam.ray([[0, 0], [30, 16], [12.25, 5]], (31, 17))
+    assert O.tolist() == [0.3, -2.0, 1.1] and D.shape == (3, 3)
+    for (x, y), d in zip([(0, 0), (30, 16), (12.25, 5)], D):
+        # the pixel's centre (x + 0.5, y + 0.5) on the film at distance 1, row 0 at the top
+        film = fwd + (2 * (x + 0.5) / 31 - 1) * tan_half * 31 / 17 * right + (1 - 2 * (y + 0.5) / 17) * tan_half * up
+        np.testing.assert_allclose(d, film / np.linalg.norm(film), atol=1e-15)
+    _, centre = vtex.Camera(eye=(0, -3, 0), target=(0, 0, 0)).ray((1, 1), (3, 3))  # odd size: the middle pixel
+    np.testing.assert_allclose(centre, [0, 1, 0], atol=1e-15)
+    grid = np.stack(np.meshgrid(np.arange(4), np.arange(3)), -1)  # (3, 4, 2) of (x, y)
+    assert cam.ray(grid, (4, 3))[1].shape == (3, 4, 3)
+
+
+@pytest.mark.parametrize("pixel, size, match", [((1, 2, 3), (4, 4), "shape"), ((np.nan, 0), (4, 4), "finite"),
+                                                ((0, 0), (4,), "width, height"), ((0, 0), (0, 4), "width")])
+def test_camera_ray_refuses_bad_pixels_and_sizes(pixel, size, match):
+    with pytest.raises(ValueError, match=match):
+        vtex.Camera().ray(pixel, size)
+
+
+def test_camera_ray_is_the_cores_camera():
+    """Every pixel's depth from the core, along Camera.ray's direction, lands on the tilted plane
+    rendered (a flipped axis or a pixel offset would miss it by far more than float32)."""
+    n = np.array([0.3, -0.4, 0.866])
+    n /= np.linalg.norm(n)
+    t1 = np.cross(n, [1.0, 0.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    corners = 50 * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) @ np.stack([t1, np.cross(n, t1)])  # n.X = 0
+    plane = vtex.Mesh(corners, [[0, 1, 2], [0, 2, 3]])
+    cam = vtex.Camera(eye=(0.4, -2.5, 1.5), target=(0.1, 0.2, 0.0), fov=50)
+    img = vtex.render(vtex.Scene(camera=cam, meshes=[plane], lights=[vtex.DirectionalLight()]), 23, 17)
+    O, D = cam.ray(np.stack(np.meshgrid(np.arange(23), np.arange(17)), -1), (23, 17))
+    depth = img.aovs["depth"].astype(np.float64)
+    assert np.isfinite(depth).all()
+    np.testing.assert_allclose((O + depth[..., None] * D) @ n, 0, atol=1e-6 * depth.max())
+
+
+def test_scene_cell_numbers_cells_as_the_cell_id_aov(sphere32):
+    """Scene.cell(i) of every pixel's cell_id AOV (the first cell its ray enters) names a cell
+    that the pixel's ray passes through."""
+    full = vtex.Texel.from_grid(np.ones((2, 2, 2)))
+    a = vtex.Shell([deform.Affine.box([x, 0, 0], [0.4, 1, 1]) for x in (0.0, 0.5)], full)
+    b = vtex.Shell([deform.Affine.box([x, 0, 0], [0.4, 1, 1]) for x in (1.0, 1.5, 2.0)], full)
+    cam = vtex.Camera(eye=(1.2, -4.0, 0.5), target=(1.2, 0.5, 0.5), fov=40)
+    scene = vtex.Scene(camera=cam, shells=[a, b], lights=[vtex.DirectionalLight()])
+    img = vtex.render(scene, 48, 24)
+    ids = img.aovs["cell_id"].astype(int)
+    assert set(np.unique(ids)) == {-1, 0, 1, 2, 3, 4}
+    ys, xs = np.nonzero(ids >= 0)
+    O, D = cam.ray(np.stack([xs, ys], -1), (48, 24))
+    for i, d in zip(ids[ys, xs], D):
+        shell, local = scene.cell(i)
+        assert shell is (a if i < 2 else b) and local == (i if i < 2 else i - 2)
+        lo = shell.deformations[local].forward([[0, 0, 0]])[0]
+        t = np.sort(np.stack([lo - O, lo + [0.4, 1, 1] - O]) / d, axis=0)  # the ray's slabs of the cell's box
+        assert t[0].max() <= t[1].min() + 1e-9  # the ray passes through that cell
+
+
+@pytest.mark.parametrize("i, error, match", [(3, ValueError, r"0\.\.2"), (-1, ValueError, r"0\.\.2"),
+                                             (1.5, TypeError, "integer")])
+def test_scene_cell_refuses_what_is_no_cell(sphere32, i, error, match):
+    scene = vtex.Scene(shells=[vtex.Shell([deform.Affine()] * 3, sphere32)])
+    with pytest.raises(error, match=match):
+        scene.cell(i)

@@ -181,12 +181,7 @@ class Frame:
 
 def pixel_directions(camera: vtex.Camera, width: int, height: int, xs, ys) -> np.ndarray:
     """Unit primary-ray directions through pixel centres, exactly as the core's render_rows."""
-    fwd, right, up, tan_half = camera.frame()
-    aspect = width / height
-    sx = (2 * (np.asarray(xs) + 0.5) / width - 1) * tan_half * aspect
-    sy = (1 - 2 * (np.asarray(ys) + 0.5) / height) * tan_half
-    D = fwd[None] + sx[:, None] * right[None] + sy[:, None] * up[None]
-    return D / np.linalg.norm(D, axis=1, keepdims=True)
+    return camera.ray(np.stack([xs, ys], -1), (width, height))[1]
 
 
 def _trace(frame: Frame, pick: np.ndarray):

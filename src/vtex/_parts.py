@@ -92,6 +92,51 @@ class Camera:
     def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
         return Camera(M @ np.array(self.eye) + t, M @ np.array(self.target) + t, M @ np.array(self.up), self.fov)
 
+    def ray(self, pixel, size) -> tuple[np.ndarray, np.ndarray]:
+        """``(origin, unit directions)`` of the rays through pixels of a ``size = (width, height)``
+        render: the pinhole model, as the core traces a pixel with one sample.
+
+        Pixel ``(x, y)`` (row 0 at the top) covers ``[x, x + 1) x [y, y + 1)`` of the film and its
+        ray passes through the centre ``(x + 0.5, y + 0.5)``: the ray's direction is
+        ``forward + sx right + sy up`` normalised, with
+        ``sx = (2 (x + 0.5) / width - 1) tan(fov / 2) width / height`` and
+        ``sy = (1 - 2 (y + 0.5) / height) tan(fov / 2)`` (`fov` vertical, square pixels).
+
+        Parameters
+        ----------
+        pixel : (2,) or (..., 2) array
+            ``(x, y)`` per pixel; fractions are allowed (``(x + 0.5, y + 0.5)`` still).
+        size : (width, height)
+
+        Returns
+        -------
+        origin : (3,) array
+            The eye.
+        direction : (..., 3) array
+            One unit direction per pixel.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> O, D = vtex.Camera(eye=(0, -3, 0), target=(0, 0, 0)).ray([[1, 1], [0, 1]], (3, 3))
+        >>> O.tolist(), D.round(3).tolist()  # the centre pixel looks at the target
+        ([0.0, -3.0, 0.0], [[0.0, 1.0, 0.0], [-0.236, 0.972, 0.0]])
+        """
+        try:
+            width, height = size
+        except (TypeError, ValueError):
+            raise ValueError(f"size must be (width, height), got {size!r}") from None
+        width, height = as_int(width, "width", 1, 65536), as_int(height, "height", 1, 65536)
+        p = as_real(pixel, "pixel")
+        if p.shape[-1:] != (2,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"pixel must be finite (x, y) pairs, shape (..., 2), got shape {p.shape}")
+        fwd, right, up, tan_half = self.frame()
+        aspect = width / height  # grouped as the core groups it, for the same rays to the last bit
+        sx = (2 * (p[..., 0] + 0.5) / width - 1) * tan_half * aspect
+        sy = (1 - 2 * (p[..., 1] + 0.5) / height) * tan_half
+        D = fwd + sx[..., None] * right + sy[..., None] * up
+        return np.array(self.eye, np.float64), D / np.linalg.norm(D, axis=-1, keepdims=True)
+
 
 @dataclass(frozen=True)
 class DirectionalLight:

@@ -296,7 +296,7 @@ def _show(args) -> int:
                      f"{len(set(rec['cell'].tolist()))} cells, {int(rec['evals'].sum())} Newton evaluations, "
                      f"largest |T(U) - ray| {float(r.path['residual'].max(initial=0)):.2e}")
     if args.leaves is not None:
-        shell, local = viz._global_cell(scene, args.leaves)
+        shell, local = scene.cell(args.leaves)
         views.append(viz.leaves(shell, local, args.level))
     if args.aov is not None:
         from .render import render

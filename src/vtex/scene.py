@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import as_array, as_vector
+from ._checks import as_array, as_int, as_vector
 from ._parts import MAX_LIGHT, Camera, DirectionalLight, Mesh, PointLight, colour
 from .shell import Shell
 
@@ -60,6 +60,31 @@ class Scene:
                                     f"got {type(x).__name__}")
         self.ambient = tuple(colour(self.ambient, "ambient").tolist())
         self.background = tuple(colour(self.background, "background").tolist())
+
+    def cell(self, i: int) -> tuple[Shell, int]:
+        """``(shell, local index)`` of the scene's cell `i`: cells are numbered over all shells in
+        order (``i`` runs over the first shell's cells, then the next shell's), as the renderer
+        numbers them in the ``cell_id`` AOV and in :func:`vtex.viz.ray`'s records.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> tex = vtex.Texel.from_grid([[[1.0]]])
+        >>> a = vtex.Shell([vtex.deform.Affine()] * 2, tex)
+        >>> b = vtex.Shell([vtex.deform.Affine.box([2, 0, 0], [3, 1, 1])], tex)
+        >>> shell, local = vtex.Scene(shells=[a, b]).cell(2)
+        >>> shell is b, local
+        (True, 0)
+        """
+        cells = sum(len(s.deformations) for s in self.shells)
+        i = as_int(i, "cell")
+        if not 0 <= i < cells:
+            raise ValueError(f"cell must be a cell of the scene, 0..{cells - 1} (cells of every shell, in order), "
+                             f"got {i}")
+        for shell in self.shells:
+            if i < len(shell.deformations):
+                return shell, i
+            i -= len(shell.deformations)
 
     def at(self, time: float) -> "Scene":
         """The scene with every shell posed at `time` (:meth:`Shell.at`)."""

@@ -356,12 +356,7 @@ def pixel_ray(camera: Camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
     w, h = _size(size)
-    x, y = _pixel(pixel, (w, h))
-    fwd, right, up, tan_half = camera.frame()
-    sx = (2 * (x + 0.5) / w - 1) * tan_half * w / h
-    sy = (1 - 2 * (y + 0.5) / h) * tan_half
-    D = fwd + sx * right + sy * up
-    return np.array(camera.eye, np.float64), D / np.linalg.norm(D)
+    return camera.ray(_pixel(pixel, (w, h)), (w, h))
 
 
 def _size(size) -> tuple[int, int]:
@@ -399,16 +394,8 @@ class RayView(NamedTuple):
     record: dict        #: trace_ray's record as arrays: t, U (K, 3), cell, axis, evals, ...
 
 
-def _shell_of(scene: Scene) -> tuple[np.ndarray, list]:
-    """First global cell index of each shell (pack order), and (shell, local cell) per global cell."""
-    counts = [len(s.deformations) for s in scene.shells]
-    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), counts
-
-
 def _global_cell(scene: Scene, c: int) -> tuple[Shell, int]:
-    first, _ = _shell_of(scene)
-    s = int(np.searchsorted(first, c, side="right") - 1)
-    return scene.shells[s], int(c - first[s])
+    return scene.cell(c)
 
 
 def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, resolution: int | None = None,
