@@ -323,7 +323,8 @@ class Shell:
                                                         T.texel_coordinates(np.eye(3), 1.0)]))
                               if isinstance(T, Prism) else T.forward(lattice) for T in self.deformations])
         lo, hi = pts.min(0), pts.max(0)
-        pad = 0.02 * (hi - lo) if any(map(curved_faces, self.deformations)) else 0.0  # curved cells may bulge between lattice points
+        curved = any(map(curved_faces, self.deformations))
+        pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
         return lo - pad, hi + pad
 
     def extract_mesh(self, iso: float = 0.5, level: int | None = None):
@@ -347,6 +348,7 @@ class Shell:
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
         """The shell's base as an opaque :class:`~vtex.Mesh`: :func:`vtex.explicit.base_mesh` of this shell."""
         return explicit.base_mesh(self, color, resolution, **kw)
+
 
 def _check_neighbors(cells: list, nb: np.ndarray) -> None:
     """Refuse a neighbour table that lies: across face ``2a + s`` of a hexahedral cell, the
