@@ -42,10 +42,10 @@ Examples
 from .cellgrid import PIECES_BUDGET, cells, iso_lines
 from .images import AOVS, aov
 from .plotting import has_display, plot, plotter, png_path, show
-from .rays import MAX_RECORD, RayView, check_pixel, global_cell, pixel_ray, ray
+from .rays import MAX_RECORD, RayView, check_pixel, pixel_ray, ray
 from .style import Style
 from .texels import TexelView, leaves, texel
 
 __all__ = ["cells", "iso_lines", "ray", "pixel_ray", "leaves", "texel", "aov", "plotter", "plot", "show", "RayView",
-           "TexelView", "has_display", "Style", "check_pixel", "global_cell", "png_path", "AOVS", "MAX_RECORD",
+           "TexelView", "has_display", "Style", "check_pixel", "png_path", "AOVS", "MAX_RECORD",
            "PIECES_BUDGET"]

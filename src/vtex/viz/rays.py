@@ -28,7 +28,7 @@ from ..texel import Texel
 from ._base import check_resolution, image_size, import_pyvista, tag
 from .cellgrid import cell_grid, leaf_grid
 
-__all__ = ["pixel_ray", "check_pixel", "global_cell", "ray", "RayView", "MAX_RECORD"]
+__all__ = ["pixel_ray", "check_pixel", "ray", "RayView", "MAX_RECORD"]
 
 MAX_RECORD = 1 << 16  # crossings of one ray kept by ray(): beyond, a walk is lost in the details
 
@@ -50,12 +50,7 @@ def pixel_ray(camera: Camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
     w, h = image_size(size)
-    x, y = check_pixel(pixel, (w, h))
-    fwd, right, up, tan_half = camera.frame()
-    sx = (2 * (x + 0.5) / w - 1) * tan_half * w / h
-    sy = (1 - 2 * (y + 0.5) / h) * tan_half
-    D = fwd + sx * right + sy * up
-    return np.array(camera.eye, np.float64), D / np.linalg.norm(D)
+    return camera.ray(check_pixel(pixel, (w, h)), (w, h))
 
 
 def check_pixel(pixel, size) -> tuple[int, int]:
@@ -96,35 +91,6 @@ class RayView(NamedTuple):
     origin: np.ndarray
     direction: np.ndarray
     record: dict        #: trace_ray's record as arrays: t, U (K, 3), cell, axis, evals, ...
-
-
-def _shell_of(scene: Scene) -> tuple[np.ndarray, list]:
-    """First global cell index of each shell (pack order), and (shell, local cell) per global cell."""
-    counts = [len(s.deformations) for s in scene.shells]
-    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), counts
-
-
-def _global_cell(scene: Scene, c: int) -> tuple[Shell, int]:
-    first, _ = _shell_of(scene)
-    s = int(np.searchsorted(first, c, side="right") - 1)
-    return scene.shells[s], int(c - first[s])
-
-
-def global_cell(scene: Scene, c: int) -> tuple[Shell, int]:
-    """The shell holding cell `c` of a scene and the cell's index in it: cells of every shell
-    in order, as the ``cell_id`` AOV and :attr:`RayView.record` ``["cell"]`` number them.
-
-    Examples
-    --------
-    >>> import vtex
-    >>> from vtex import viz
-    >>> tex = vtex.Texel.from_grid([[[1.0]]])
-    >>> a, b = (vtex.Shell.from_surface(vtex.surfaces.plane(cells=n), 0.3, tex) for n in (1, 2))
-    >>> shell, local = viz.global_cell(vtex.Scene(shells=[a, b]), 3)  # a holds 1 cell, b 4
-    >>> shell is b, local
-    (True, 2)
-    """
-    return _global_cell(scene, c)
 
 
 def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, resolution: int | None = None,
@@ -205,7 +171,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
                       "last crossings shown are where the walk stopped)", StuckRayWarning, stacklevel=2)
     K = len(rec["t"])
     crossed = list(dict.fromkeys(rec["cell"].tolist()))
-    where = {c: _global_cell(scene, c) for c in crossed}  # global cell -> (shell, local cell)
+    where = {c: scene.cell(c) for c in crossed}  # global cell -> (shell, local cell)
     X = np.empty((K, 3))
     for c, (shell, local) in where.items():  # the crossings of a cell through its T, in one call
         at = np.flatnonzero(rec["cell"] == c)

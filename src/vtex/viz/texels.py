@@ -19,6 +19,7 @@ import numpy as np
 
 from .._checks import as_int, as_number
 from ..deform import Prism
+from ..explicit import iso_surface
 from ..scene import Shell
 from ..texel import Texel
 from ._base import check_resolution, check_shell, import_pyvista, tag
@@ -148,15 +149,13 @@ def texel(tex: Texel, level: int | None = None, iso: float = 0.5) -> TexelView:
     >>> view.volume.n_cells, view.surface.n_points > 0
     (4096, True)
     """
-    from ..scene import _iso_surface
-
     if not isinstance(tex, Texel):
         raise TypeError(f"tex must be a vtex.Texel, got {type(tex).__name__}")
     level = tex.levels if level is None else as_int(level, "level", 0, tex.levels)
     iso = as_number(iso, "iso", low=0, low_open=True)
     pv = import_pyvista()
     volume = tex.to_pyvista(level)
-    P, F = _iso_surface(tex, iso, level)
+    P, F = iso_surface(tex, iso, level)
     surface = pv.PolyData(P, np.column_stack([np.full(len(F), 3), F]).ravel()) if len(F) else pv.PolyData()
     return TexelView(tag(volume, "texel_volume"), tag(surface, "texel_surface"))
 
