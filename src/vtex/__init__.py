@@ -6,7 +6,7 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 :class:`Image` (EXR with AOVs, or PNG).
 """
 
-from . import _core  # the compiled core first: a broken build says so at once
+from . import _core  # noqa: F401 (the compiled core first: a broken build says so at once)
 
 from . import antialias, author, deform, implicit, mapping, surfaces
 from .image import Image

@@ -130,3 +130,26 @@ def as_direction(value, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a non-zero vector, got {arr.tolist()}")
     arr = arr / m
     return arr / np.linalg.norm(arr)
+
+
+def as_counts(cells, name="cells") -> tuple[int, int]:
+    """A grid's cell counts: one count for both directions, or ``(nu, nv)``, each in [1, 16384]."""
+    c = np.atleast_1d(np.asarray(cells))
+    if c.shape == (1,):
+        c = np.repeat(c, 2)
+    if c.shape != (2,):
+        raise ValueError(f"{name} must be one count or (nu, nv), got {np.asarray(cells).tolist()}")
+    return as_int(c[0], f"{name}[0]", 1, 1 << 14), as_int(c[1], f"{name}[1]", 1, 1 << 14)
+
+
+def as_per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:
+    """One value per vertex of a grid of `shape` (a number for all of them), positive or non-negative."""
+    a = as_real(value, name)
+    if a.ndim == 0:
+        a = np.full(shape, float(a))
+    a = as_array(a, name, shape)
+    if positive and np.any(a <= 0):
+        raise ValueError(f"{name} must be positive, got a minimum of {a.min():g}")
+    if not positive and np.any(a < 0):
+        raise ValueError(f"{name} must be non-negative, got a minimum of {a.min():g}")
+    return a

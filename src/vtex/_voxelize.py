@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import _core
 from ._checks import as_array, as_colour, as_int, as_number
 from ._io import check_regular_file
 from ._octree import normalize
@@ -310,8 +311,6 @@ def _volume_fraction(V, F, n, s: int, progress: bool) -> np.ndarray:
     centres are decided by libigl's fast winding number, robust to holes and self-intersections.
     """
     import os
-
-    from . import _core
 
     cov = np.empty((n, n, n), np.float32)
     unbalanced = np.empty((n, n), np.int32)

@@ -31,7 +31,7 @@ from . import _core
 from ._checks import as_array, as_int, as_number, as_points, as_real
 
 __all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Prism", "Twist", "Bend", "Taper",
-           "InverseResult", "folded_cells", "curved_faces", "fold_lattice"]
+           "InverseResult", "folded_cells", "curved_faces", "fold_lattice", "check_cell_size"]
 
 
 class InverseResult(NamedTuple):

@@ -27,8 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_real
+from ._checks import as_array, as_direction, as_int, as_number, as_per_vertex, as_real
+from ._limits import check_memory
 from .deform import Prism, Tricubic, Trilinear, check_cell_size
+from .library import TexelLibrary, rotated, varied
 from .surfaces import QuadGrid, TriMesh, visible_directions
 from .texel import Texel
 
@@ -45,8 +47,6 @@ BYTES_PER_CELL = {"trilinear": 1024, "tricubic": 4096, "prism": 1280}
 
 def check_shell_memory(kind: str, cells: int, fix: str) -> None:
     """Refuse a shell of `cells` cells of `kind` that will not fit in memory, before building it."""
-    from ._limits import check_memory
-
     check_memory(cells * BYTES_PER_CELL.get(kind, max(BYTES_PER_CELL.values())), f"a shell of {cells:,} {kind} cells",
                  fix)
 
@@ -106,8 +106,6 @@ class Wind:
     gravity: float = 0.0
 
     def __post_init__(self):
-        from ._checks import as_direction, as_number
-
         object.__setattr__(self, "direction", tuple(as_direction(self.direction, "direction").tolist()))
         as_number(self.strength, "strength", low=0)
         as_number(self.gust, "gust", low=0, high=1)
@@ -121,18 +119,6 @@ class Wind:
         phase = 2 * np.pi * (self.frequency * time - (points @ d) / self.wavelength)
         amount = self.strength * (1 - self.gust + self.gust * np.sin(phase))
         return amount[..., None] * d + np.array([0.0, 0.0, -self.gravity])
-
-
-def _per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray:
-    a = as_real(value, name)
-    if a.ndim == 0:
-        a = np.full(shape, float(a))
-    a = as_array(a, name, shape)
-    if positive and np.any(a <= 0):
-        raise ValueError(f"{name} must be positive, got a minimum of {a.min():g}")
-    if not positive and np.any(a < 0):
-        raise ValueError(f"{name} must be non-negative, got a minimum of {a.min():g}")
-    return a
 
 
 def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
@@ -151,7 +137,7 @@ def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
     ([0.707, 0.0, 0.707], 0.5)
     """
     shape = grid.points.shape[:2]
-    h = _per_vertex(height, shape, "height", positive=True)
+    h = as_per_vertex(height, shape, "height", positive=True)
     d = _strand_directions(grid.normals, comb)
     return grid.points + h[..., None] * d, d
 
@@ -270,7 +256,7 @@ def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str
     if folds not in FOLDS:
         raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
     samples = as_int(samples, "samples", 1, 64)
-    h = _per_vertex(height, grid.points.shape[:2], "height", positive=True)
+    h = as_per_vertex(height, grid.points.shape[:2], "height", positive=True)
     nu, nv = grid.cells
 
     def make(h):
@@ -342,8 +328,6 @@ MAX_VARIANTS = 64
 def check_variation(texels, rotations, offsets, variants):
     """The texels as a list, and the number of looks per texel (``None``: quarter turns only,
     as without variation), after checking the per-cell variation's arguments (before any work)."""
-    from .library import TexelLibrary
-
     if isinstance(texels, TexelLibrary):
         pool = texels.texels()
     elif isinstance(texels, Texel):
@@ -393,8 +377,6 @@ def choose_texels(texels, count: int, seed: int, rotations: bool, offsets: bool 
     >>> len(used), ids.shape, sorted(set(ids.tolist()))
     (3, (100,), [0, 1, 2])
     """
-    from .library import rotated, varied
-
     pool, k = check_variation(texels, rotations, offsets, variants)
     rng = np.random.default_rng(seed)
     if k is None:  # quarter turns only: every turn made once per texel

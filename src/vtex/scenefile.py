@@ -610,7 +610,7 @@ def _surface(kind: str, o: dict):
             except ImportError:
                 raise ValueError("example meshes come with pyvista: pip install 'vtex[viz]'") from None
 
-            V, F, uv = surfaces._mesh_arrays(pv.read(Path(pv.__file__).parent / "examples" / o["example"]))
+            V, F, uv = surfaces.mesh_arrays(pv.read(Path(pv.__file__).parent / "examples" / o["example"]))
         else:  # as stored: TriMesh refuses what a shell cannot use (no faces, degenerate ones)
             import trimesh
 
@@ -618,7 +618,7 @@ def _surface(kind: str, o: dict):
                 loaded = trimesh.load(str(o["file"]), force="mesh", process=False)
             except Exception as exc:  # trimesh raises many kinds on bad files
                 raise ValueError(f"cannot read mesh file {o['file']}: {exc}") from None
-            V, F, uv = surfaces._mesh_arrays(loaded)
+            V, F, uv = surfaces.mesh_arrays(loaded)
         if "rotate" in o:  # degrees about x, then y, then z
             from scipy.spatial.transform import Rotation
 

@@ -12,10 +12,11 @@ from typing import Sequence
 
 import numpy as np
 
-from . import explicit
-from ._checks import as_array, as_number
+from . import explicit, mapping
+from ._checks import as_array, as_counts, as_number, as_per_vertex
 from ._parts import Mesh, strength
 from .deform import Deformation, Prism, curved_faces, folded_cells
+from .surfaces import QuadGrid, TriMesh
 from .texel import Texel
 
 __all__ = ["Shell"]
@@ -201,9 +202,6 @@ class Shell:
         >>> len(shell.deformations), shell.neighbors[0].tolist()  # every side face is shared
         (72, [66, 6, 5, 1, -1, -1])
         """
-        from . import mapping
-        from .surfaces import QuadGrid, TriMesh, _cells
-
         if motion is not None and not callable(motion):
             raise TypeError(f"motion must be callable as motion(time, points), such as vtex.mapping.Wind(), got "
                             f"{type(motion).__name__}")
@@ -224,7 +222,7 @@ class Shell:
         if kind == "prism":
             raise ValueError("kind='prism' needs a triangle mesh surface; a QuadGrid takes 'trilinear' or "
                              "'tricubic' (or pass vtex.surfaces.TriMesh(grid.triangles()) for prisms)")
-        a, b = _cells(tiling, "tiling")
+        a, b = as_counts(tiling, "tiling")
         mapping.check_shell_memory(kind, surface.cells[0] * a * surface.cells[1] * b,
                                    "lower the tiling (cells per quad) or the surface's cells")
         grid = surface.refined(a, b)
@@ -239,7 +237,7 @@ class Shell:
             cells, nb, top, h = pose(h, 0.0)
         scale = None
         if density_scale is not None:
-            ds = mapping._per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
+            ds = as_per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
         if folds == "ignore":
             mapping.warn_folds(cells, stacklevel=2)
@@ -251,8 +249,6 @@ class Shell:
               shininess, offsets=False, variants=None) -> "Shell":
         """The shell of `cells` over `surface` (heights `h`), its texels chosen, and posed at
         other times by ``pose(h, time)`` when given."""
-        from . import mapping
-
         chosen, ids = mapping.choose_texels(texels, len(cells), seed, rotations, offsets, variants)
         shell = cls(cells, chosen, ids, kappa, specular, shininess, check=False, neighbors=nb, density_scale=scale)
         shell.surface, shell.heights = surface, h
@@ -263,9 +259,6 @@ class Shell:
     @classmethod
     def _from_mesh(cls, surface, height, texels, kind, tiling, comb, seed, rotations, density_scale, folds,
                    motion, kappa, specular, shininess) -> "Shell":
-        from . import mapping
-        from .surfaces import TriMesh
-
         if kind != "prism":
             raise ValueError(f"a triangle mesh takes kind='prism', got {kind!r} (trilinear and tricubic cells "
                              "need a vtex.surfaces.QuadGrid)")

@@ -23,19 +23,11 @@ from typing import Callable
 
 import numpy as np
 
-from ._checks import MIN_EXTENT, as_array, as_int, as_number, as_real, as_vector, check_coordinates
+from ._checks import MIN_EXTENT, as_array, as_counts, as_int, as_number, as_real, as_vector, check_coordinates
+from ._limits import check_memory
 
 __all__ = ["QuadGrid", "TriMesh", "plane", "heightfield", "sphere", "cylinder", "torus", "grid_faces",
-           "visible_directions", "check_grid_memory", "GRID_POINT_BYTES"]
-
-
-def _cells(cells, name="cells") -> tuple[int, int]:
-    c = np.atleast_1d(np.asarray(cells))
-    if c.shape == (1,):
-        c = np.repeat(c, 2)
-    if c.shape != (2,):
-        raise ValueError(f"{name} must be one count or (nu, nv), got {np.asarray(cells).tolist()}")
-    return as_int(c[0], f"{name}[0]", 1, 1 << 14), as_int(c[1], f"{name}[1]", 1, 1 << 14)
+           "visible_directions", "check_grid_memory", "mesh_arrays", "GRID_POINT_BYTES"]
 
 
 def _grid_normals(X: np.ndarray, wrap_u: bool, wrap_v: bool) -> np.ndarray:
@@ -133,8 +125,6 @@ GRID_POINT_BYTES = 104  # a grid's points and normals, with the temporaries of m
 
 def check_grid_memory(nu: int, nv: int, what: str) -> None:
     """Refuse an (nu + 1) x (nv + 1) grid that will not fit in memory, before making it."""
-    from ._limits import check_memory
-
     check_memory((nu + 1) * (nv + 1) * GRID_POINT_BYTES, f"a {nu} x {nv} grid ({what})", "use fewer cells")
 
 
@@ -155,7 +145,7 @@ def _bilinear_resample(F: np.ndarray, m: int, n: int) -> np.ndarray:
 
 
 def _parametric(fn, cells, wrap_u=False, wrap_v=False) -> QuadGrid:
-    nu, nv = _cells(cells)
+    nu, nv = as_counts(cells)
     check_grid_memory(nu, nv, f"cells ({nu}, {nv})")
     s, t = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
     X, N = fn(s, t)
@@ -311,7 +301,7 @@ class TriMesh:
     """
 
     def __init__(self, mesh, uv=None):
-        V, F, own_uv = _mesh_arrays(mesh)
+        V, F, own_uv = mesh_arrays(mesh)
         if len(F) == 0:
             raise ValueError("the mesh has no faces: a prism shell needs triangles (check that the file loaded "
                              "as a mesh, not a point cloud)")
@@ -409,8 +399,16 @@ def visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, m
     return d
 
 
-def _mesh_arrays(mesh):
-    """(vertices, faces, per-vertex uv or None) of a trimesh, a pyvista mesh or a pair."""
+def mesh_arrays(mesh):
+    """(vertices, faces, per-vertex uv or None) of a trimesh, a pyvista mesh or a pair.
+
+    Examples
+    --------
+    >>> from vtex.surfaces import mesh_arrays
+    >>> V, F, uv = mesh_arrays(([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]))
+    >>> V.shape, F.tolist(), uv
+    ((3, 3), [[0, 1, 2]], None)
+    """
     if isinstance(mesh, (tuple, list)) and len(mesh) == 2:
         V, F = mesh
         F = np.asarray(F)

@@ -17,11 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import as_array, as_colour, as_int, as_number
 from . import _octree, _vtexfile
+from ._checks import as_array, as_colour, as_int, as_number
+from ._io import atomic_write, check_writable
 from ._octree import normalize
 from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
+
 # sggx_* stay importable from here, where they were first defined
 from .sggx import ISOTROPIC, is_sggx, sggx_from_normals, sggx_matrix, sggx_pack  # noqa: F401
 
@@ -436,8 +438,6 @@ class Texel:
 
     def save_vti(self, path, k: int | None = None) -> Path:
         """Write level ``k`` as a VTK image file (``.vti``) for ParaView, atomically."""
-        from ._io import atomic_write, check_writable
-
         path = check_writable(path)
         if path.suffix.lower() != ".vti":
             raise ValueError(f"the VTK image file must end in .vti, got {path}")

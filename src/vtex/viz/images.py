@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..image import Image
 from ._base import import_pyvista, tag
 
 __all__ = ["aov", "AOVS"]
@@ -44,8 +45,6 @@ def aov(image, name: str = "evals"):
     >>> grid.dimensions, grid["evals"].tolist()  # bottom row first, as VTK's y runs up
     ((4, 3, 1), [3.0, 4.0, 5.0, 0.0, 1.0, 2.0])
     """
-    from ..image import Image
-
     if not isinstance(image, Image):
         raise TypeError(f"image must be a vtex.Image (from vtex.render), got {type(image).__name__}")
     if name not in AOVS:

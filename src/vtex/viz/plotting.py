@@ -14,11 +14,13 @@ Examples
 from __future__ import annotations
 
 import os
-from pathlib import Path
 import sys
+from pathlib import Path
 
 import numpy as np
 
+from .._io import atomic_write, check_writable
+from ..image import png_bytes
 from ..scene import Camera
 from ._base import image_size, import_pyvista, outer_faces
 from .cellgrid import iso_lines
@@ -242,9 +244,6 @@ def plot(*views, screenshot=None, **kw):
     finally:
         p.close()
     if path is not None:
-        from .._io import atomic_write
-        from ..image import png_bytes
-
         data = png_bytes(np.ascontiguousarray(img, np.uint8))
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), suffix=".png")
     return img
@@ -288,8 +287,6 @@ def png_path(path):
     ...
     ValueError: screenshot must be a .png file, got view.jpg
     """
-    from .._io import check_writable
-
     path = check_writable(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"screenshot must be a .png file, got {path}")

@@ -23,7 +23,7 @@ from .._checks import as_int, as_vector
 from .._pack import pack
 from ..deform import Prism
 from ..render import StuckRayWarning
-from ..scene import Camera, Scene, Shell
+from ..scene import Camera, Scene
 from ..texel import Texel
 from ._base import check_resolution, image_size, import_pyvista, tag
 from .cellgrid import cell_grid, leaf_grid
