@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import vtex
-from helpers import pixel_rays
 import vtex.demo
+from helpers import pixel_rays
 from vtex import antialias, cli
 from vtex.antialias import DEFAULT, crawl, crawl_between, turned
 from vtex.scenefile import load_scene

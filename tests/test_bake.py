@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import vtex
+from helpers import trilinear_density
 from vtex import _core, surfaces
 from vtex._pack import pack
-from helpers import trilinear_density
 
 pv = pytest.importorskip("pyvista")
 

@@ -69,6 +69,11 @@ def test_the_core_exports_its_limits():
     assert (_core.MAX_LIGHTS, _core.MAX_ELLIPSE_SAMPLES, _core.AOVS) == (64, 256, 5)
 
 
+def read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 # == wrong shapes and layouts: TypeError ===========================================================
 @pytest.mark.parametrize("call", [
     lambda U: _core.forward(KIND, PARAMS, U[:, :2].copy(), np.empty((len(U), 3))),        # (N, 2) input
@@ -80,7 +85,7 @@ def test_the_core_exports_its_limits():
     lambda U: _core.jacobian(KIND, PARAMS, U, np.empty((len(U), 9))),                     # J flat
     lambda U: _core.inverse(KIND, PARAMS, U, U, 1e-10, 50, np.empty_like(U), np.empty((len(U), 1), np.int32),
                             np.empty(len(U), bool)),                                       # iterations 2-D
-    lambda U: _core.forward(KIND, PARAMS, U, (lambda a: (a.setflags(write=False), a)[1])(np.empty_like(U))),  # read-only
+    lambda U: _core.forward(KIND, PARAMS, U, read_only(np.empty_like(U))),                # read-only
     lambda U: _core.forward("3", PARAMS, U, np.empty_like(U)),                            # kind as a string
 ], ids=["in-N2", "out-N2", "in-1d", "in-list", "params-2d", "J-N32", "J-flat", "iters-2d", "out-readonly",
         "kind-str"])
@@ -190,7 +195,8 @@ def scene_arrays() -> dict:
     params[0, :12] = deform.Affine().params
     child = np.array([1] + [-1] * 8, np.int32)
     return dict(cell_kind=np.array([0], np.int32), cell_params=params, cell_texel=np.array([0], np.int32),
-                cell_material=np.array([[100.0, 0.3, 32.0]]), cell_neighbor=np.full((1, 6), -1, np.int32), node_child=child,
+                cell_material=np.array([[100.0, 0.3, 32.0]]), cell_neighbor=np.full((1, 6), -1, np.int32),
+                node_child=child,
                 node_density=np.full(9, 0.5, np.float32), node_normal=np.zeros((9, 3), np.float32),
                 node_albedo=np.full((9, 3), 0.8, np.float32),
                 node_ellipsoid=np.zeros((9, 6), np.float32), texel_root=np.array([0], np.int32),

@@ -163,6 +163,7 @@ def test_render_checks_every_output_before_building(plane_scene, monkeypatch, ca
 def test_system_errors_are_one_line_and_bugs_keep_their_traceback(plane_scene, monkeypatch, capsys):
     import errno
     import os
+
     from vtex.image import Image
 
     def full(self, path):

@@ -92,7 +92,8 @@ def _rewrite(saved, tmp_path, edit_header=None, edit_arrays=None, name="bad.vtex
     header = json.loads(data[12:12 + length])
     arrays = {}
     for k, e in header["arrays"].items():
-        arrays[k] = np.frombuffer(data[e["offset"]:e["offset"] + e["nbytes"]], dtype=e["dtype"]).reshape(e["shape"]).copy()
+        raw = data[e["offset"]:e["offset"] + e["nbytes"]]
+        arrays[k] = np.frombuffer(raw, dtype=e["dtype"]).reshape(e["shape"]).copy()
     if edit_arrays:
         edit_arrays(arrays)
     for k, a in arrays.items():
@@ -188,6 +189,7 @@ def test_save_refuses_bad_targets_and_metadata_before_writing(texel, tmp_path):
 def test_failed_save_leaves_nothing_and_keeps_the_old_file(texel, saved, monkeypatch):
     """The disk fills up halfway through the arrays: the old file stays, no temporary remains."""
     import builtins
+
     import vtex._vtexfile as ff  # the writer's module
 
     before = saved.read_bytes()

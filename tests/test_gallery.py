@@ -7,12 +7,14 @@ from pathlib import Path
 import pytest
 
 GALLERY = Path(__file__).resolve().parent.parent / "gallery"
-SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"], "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"],
+SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
+           "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"],
            "02_texel_from_mesh.py": ["ant.png"], "03_fur_tuft.py": ["tuft.png"],
            "04_texel_library.py": ["library.png", "garden.vtexlib"],
            "05_fur_and_grass.py": ["fur_torus.png", "grass_terrain.png"],
            "06_leaves_on_a_sphere.py": ["leaves_sphere.png", "leaves.vtexlib"],
-           "07_fur_on_a_mesh.py": ["fur_ant.png"], "08_grass_in_the_wind.py": ["wind_0000.png", "wind_0011.png", "wind.gif"],
+           "07_fur_on_a_mesh.py": ["fur_ant.png"],
+           "08_grass_in_the_wind.py": ["wind_0000.png", "wind_0011.png", "wind.gif"],
            "09_fur_closeup.py": ["fur_closeup.png"],
            "10_debugging_a_shell.py": ["debug_render.png", "debug_cells.png", "debug_ray.png", "debug_leaves.png",
                                        "debug_fixed.png"]}

@@ -43,7 +43,8 @@ def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur, interp
     assert err(lod) < 0.25 * mean
     assert abs(float(lod.rgba[..., :3].mean()) - mean) < mean_tol * mean  # filtered levels shift the mean a little
     # coarse nodes keep their children's transmittance, so the coverage is the (nearest) reference's
-    assert abs(float(lod.aovs["alpha"].mean()) - float(ref.aovs["alpha"].mean())) < alpha_tol * float(ref.aovs["alpha"].mean())
+    mean_alpha = float(ref.aovs["alpha"].mean())
+    assert abs(float(lod.aovs["alpha"].mean()) - mean_alpha) < alpha_tol * mean_alpha
     assert lod.aovs["crossings"].sum() < 0.7 * plain.aovs["crossings"].sum()
 
 

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 
 import vtex
-from vtex import _core, surfaces
-from vtex.mapping import FoldError, offset
-from vtex._pack import pack
-
 from helpers import silhouette_gap, voxel_footprint
+from vtex import _core, surfaces
+from vtex._pack import pack
+from vtex.mapping import FoldError, offset
 
 
 @pytest.fixture(scope="module")

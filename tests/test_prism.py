@@ -11,9 +11,9 @@ import trimesh
 
 import vtex
 from vtex import _core, surfaces
+from vtex._pack import pack
 from vtex.deform import Prism
 from vtex.mapping import FoldError
-from vtex._pack import pack
 
 
 @pytest.fixture(scope="module")
@@ -232,7 +232,8 @@ def test_prism_silhouette_matches_the_explicit_route(interpolation):
     J = np.concatenate([T.jacobian([T.centre]) for T in shell.deformations])
     voxel = np.linalg.svd(J, compute_uv=False).max() / n
     near = min(np.linalg.norm(T.vertices - cam.eye, axis=1).min() for T in shell.deformations)
-    footprint = voxel / (2 * np.tan(np.radians(cam.fov) / 2) * near) * 192 * (1.5 if interpolation == "trilinear" else 1)
+    widen = 1.5 if interpolation == "trilinear" else 1
+    footprint = voxel / (2 * np.tan(np.radians(cam.fov) / 2) * near) * 192 * widen
     assert 0.4 < ours.mean() < 0.6
     print(f"prism: masks differ on {np.mean(ours != theirs):.2%} of pixels, at most {gap.max():.2f} px from the "
           f"explicit silhouette; voxel footprint {footprint:.2f} px")
@@ -296,6 +297,6 @@ def test_faces_that_are_not_triangles_and_unused_vertices(ball):
     with pytest.raises(ValueError, match="integer"):
         vtex.Shell.from_surface((V, [[0.0, 1.0, 2.0]]), 0.1, ball)
     # an unused vertex far away neither makes small triangles degenerate nor needs a height
-    shell = vtex.Shell.from_surface([V * [1e-3, 1e-3, 1] + [0, 0, 0], [[0, 1, 2], [1, 3, 2]]], [0.1, 0.1, 0.1, 0.1, 0.0],
-                                    ball)
+    shell = vtex.Shell.from_surface([V * [1e-3, 1e-3, 1] + [0, 0, 0], [[0, 1, 2], [1, 3, 2]]],
+                                    [0.1, 0.1, 0.1, 0.1, 0.0], ball)
     assert len(shell.deformations) == 2 and np.all(np.isfinite(shell.surface.normals))

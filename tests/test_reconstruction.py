@@ -37,7 +37,8 @@ def test_a_density_linear_in_u_integrates_to_its_closed_form():
     r = trace(core, [-1.0, 0.3, 0.6], [1, 0, 0])
     assert -np.log(r["transmittance"]) == pytest.approx(kappa * (a + b / 2), rel=1e-6)
     # in the end half voxels, the ramp between the two ends across the wrap
-    xp, fp = np.concatenate([[c[-1] - 1], c, [c[0] + 1]]), np.concatenate([[dens[-1, 0, 0]], dens[:, 0, 0], [dens[0, 0, 0]]])
+    xp = np.concatenate([[c[-1] - 1], c, [c[0] + 1]])
+    fp = np.concatenate([[dens[-1, 0, 0]], dens[:, 0, 0], [dens[0, 0, 0]]])
     for u in [0.02, 0.05, 0.95, 0.98]:
         r = trace(core, [u, -1.0, 0.43], [0, 1, 0])
         assert -np.log(r["transmittance"]) == pytest.approx(kappa * np.interp(u, xp, fp), rel=1e-6)

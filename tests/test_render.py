@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import vtex
-from helpers import (SPHERE_CENTER, SPHERE_RADIUS, closest_approach, make_scene, pixel_rays, random_trilinear)
+from helpers import SPHERE_CENTER, SPHERE_RADIUS, closest_approach, make_scene, pixel_rays, random_trilinear
 from vtex import deform
 
 W, H = 128, 96

@@ -282,8 +282,8 @@ def test_a_neighbour_table_that_lies_is_refused(sphere32):
     lie[0, 1], lie[0, 3] = 2, 1  # swapped: cell 2 is not across +u
     with pytest.raises(ValueError, match=r"neighbors\[0, 1\]: cell 0's face 1 and cell 2 do not meet"):
         vtex.Shell(boxes, sphere32, neighbors=lie)
-    prisms, pnb = vtex.mapping.prism_cells(vtex.surfaces.TriMesh(([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                                                   [[0, 1, 2], [0, 2, 3]])), np.array([[0, 0, 0.3]] * 4))
+    square = vtex.surfaces.TriMesh(([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]]))
+    prisms, pnb = vtex.mapping.prism_cells(square, np.array([[0, 0, 0.3]] * 4))
     vtex.Shell(prisms, sphere32, neighbors=pnb)
     far = prisms + [prisms[1].transformed(offset=(5, 0, 0))]
     lie = np.vstack([pnb, np.full((1, 6), -1)])

@@ -3,8 +3,6 @@ before anything renders, with the file, the key and its line named."""
 
 from __future__ import annotations
 
-import textwrap
-
 import numpy as np
 import pytest
 
@@ -288,7 +286,8 @@ def test_a_npy_header_claiming_more_than_the_file_holds_is_refused_before_readin
     np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (2 ** 40,)})
     (folder / "heights.npy").write_bytes(header.getvalue() + bytes(64))
     (folder / "meshy.toml").write_text(MESHY)
-    with pytest.raises(SceneFileError, match=r"line 6: shells\[0\].height: .*claims an array of shape \(1099511627776,\)"):
+    claims = r"line 6: shells\[0\].height: .*claims an array of shape \(1099511627776,\)"
+    with pytest.raises(SceneFileError, match=claims):
         load_scene(folder / "meshy.toml")
 
 

@@ -9,9 +9,9 @@ import pytest
 from scipy.special import elliprd, elliprf
 
 import vtex
+from test_shading import random_jacobian, random_quadric, unit
 from vtex import _core
 from vtex import shading as sh
-from test_shading import random_jacobian, random_quadric, unit
 
 
 def sphere_directions(n_theta=400, n_phi=800):

@@ -96,7 +96,7 @@ def test_a_fibre_highlight_lies_on_the_kajiya_kay_cone():
         spec = [sh.illumination(Q, np.array([np.cos(a), np.sin(a) * np.cos(beta), np.sin(a) * np.sin(beta)]), L,
                                 64.0, 128)[1] for a in alphas]
         peak = np.degrees(alphas[int(np.argmax(spec))])
-        assert peak == pytest.approx(180 - 60, abs=3), (np.degrees(beta), peak)
+        assert peak == pytest.approx(180 - np.degrees(np.arccos(t @ L)), abs=3), (np.degrees(beta), peak)
         assert max(spec) > 0.05
 
 

@@ -248,7 +248,8 @@ def test_pelt_texel_has_the_same_density_next_to_the_walls(seed):
 def test_pelt_refuses_bad_input_naming_the_argument():
     for kw, match in [({"count": 0}, "count must be"), ({"lean": 2.0}, "lean must be <="),
                       ({"length_variation": 1.5}, "length_variation must be <="),
-                      ({"clumping": -0.1}, "clumping must be >="), ({"clumps": 5, "count": 3}, r"clumps must be in \[0, 3\]"),
+                      ({"clumping": -0.1}, "clumping must be >="),
+                      ({"clumps": 5, "count": 3}, r"clumps must be in \[0, 3\]"),
                       ({"length": 0}, "length must be >"), ({"direction": float("nan")}, "direction must be finite")]:
         with pytest.raises(ValueError, match=match):
             vtex.author.pelt(**kw)

@@ -24,9 +24,9 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 pv = pytest.importorskip("pyvista")
 
 import vtex  # noqa: E402
+from helpers import pixel_rays, unit_corners  # noqa: E402
 from vtex import deform, viz  # noqa: E402
 from vtex.cli import main  # noqa: E402
-from helpers import pixel_rays, unit_corners  # noqa: E402
 
 REFERENCES = Path(__file__).resolve().parent / "reference_images"
 SIZE = (200, 150)

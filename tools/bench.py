@@ -448,7 +448,8 @@ class Bench:
                                      f"{chk['max_residual_scene']:.1e}" + mark(chk["max_error"] < 1e-6)),
             ("evals, whole image", f"{acc['evals_per_crossing']:8.3f}     = 1 per crossing + "
                                    f"{acc['per_crossing_extra_2plus']:.3f} (crossings of 2+) + "
-                                   f"{acc['per_crossing_entry']:.3f} (entry refinement{'' if no_mesh else ' and shadow rays'}) + "
+                                   f"{acc['per_crossing_entry']:.3f} (entry refinement"
+                                   f"{'' if no_mesh else ' and shadow rays'}) + "
                                    f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry)"),
             ("  crossings by evals", f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
                                      f"2: {acc['twos'] / max(acc['crossings'], 1):.1%}   "
@@ -462,7 +463,9 @@ class Bench:
                                                   f"leave it (these also refine their exit-face hit)"))
         rows.append(("  failed walks", f"{acc['aborted_rays']:8d}     rays whose walk stopped inside a cell on a "
                                        f"transparent ray; {acc['dropped_rays']} rays with evals but no crossing "
-                                       f"({acc['dropped_30']} of them spent >= 30{': a reach_slice out of iterations' if no_mesh else ', shadow rays included'})"))
+                                       f"({acc['dropped_30']} of them spent >= 30"
+                                       + (": a reach_slice out of iterations)" if no_mesh else
+                                          ", shadow rays included)")))
         return rows
 
     # -- 2 ------------------------------------------------------------------------------------
@@ -574,7 +577,8 @@ class Bench:
             secs[vname], ratios[vname] = ts, r
             out[slug] = {"seconds": {k: v["best"] for k, v in ts.items()},
                          "seconds_median": {k: v["median"] for k, v in ts.items()},
-                         "ratio_a_identity_trilinear_curved_over_straight": r["(a) identity Trilinear curved / straight"],
+                         "ratio_a_identity_trilinear_curved_over_straight":
+                             r["(a) identity Trilinear curved / straight"],
                          "ratio_b_distorted_curved_over_undistorted_straight":
                              r["(b) distorted curved / undistorted straight"],
                          "ratio_affine_curved_over_straight": r["    Affine curved / straight"],
@@ -758,9 +762,9 @@ class Bench:
             if {"vtex", "trimesh", "baseline"} <= res.keys():
                 v, t, b = res["vtex"], res["trimesh"], res["baseline"]
                 rows += [
-                    (f"{n}^3 vtex from_mesh", f"{fmt_s(v['seconds'])}   peak {v['peak_rss_mb']:.0f} MB; volume error "
-                                              f"{v['volume'] / v['true_volume'] - 1:+.3%} (fractional coverage, normals, "
-                                              f"albedo)"),
+                    (f"{n}^3 vtex from_mesh", f"{fmt_s(v['seconds'])}   peak {v['peak_rss_mb']:.0f} MB; volume "
+                                              f"error {v['volume'] / v['true_volume'] - 1:+.3%} (fractional coverage, "
+                                              f"normals, albedo)"),
                     (f"{n}^3 trimesh fill", f"{fmt_s(t['seconds'])}   peak {t['peak_rss_mb']:.0f} MB; volume error "
                                             f"{t['volume'] / t['true_volume'] - 1:+.2%} (binary occupancy)"),
                     (f"{n}^3 vtex / trimesh", f"{v['seconds'] / t['seconds']:8.2f}x time   (process baseline "
@@ -821,8 +825,8 @@ class Bench:
             if err_e and not ran_out and ("MemoryError" in err_e or "bad_alloc" in err_e or "memory" in err_e.lower()):
                 ran_out = n
             out[n] = {"curved": fig_c or {"error": err_c}, "explicit": fig_e or {"error": err_e}}
-            cur = (f"{fmt_s(fig_c['seconds'])} render + {fig_c['build']:.2f} s build, peak {fig_c['peak_rss_mb']:.0f} MB"
-                   if fig_c else f"FAILED: {err_c}")
+            cur = (f"{fmt_s(fig_c['seconds'])} render + {fig_c['build']:.2f} s build, peak "
+                   f"{fig_c['peak_rss_mb']:.0f} MB" if fig_c else f"FAILED: {err_c}")
             exp = (f"{fmt_s(fig_e['seconds'])} ({fig_e['extract']:.1f} s extract), peak {fig_e['peak_rss_mb']:.0f} MB, "
                    f"{fig_e['triangles']:,} triangles" if fig_e else f"{'ran out of memory' if ran_out == n else ''} "
                    f"{err_e[-160:]}")
@@ -871,8 +875,9 @@ class Bench:
         before = out[runs[0][0]]["seconds"]
         for name, _ in runs:
             rows.append((name, f"{fmt_s(out[name]['seconds'])}   {out[name]['seconds'] / before:5.2f}x the first"))
-        rows.append(("cost per sample", f"{slope / crossings * 1e9 * a.threads:.2f} ns per sample and crossing (slope of "
-                                        f"time over samples, x {a.threads} threads, {crossings:.3g} crossings a frame)"))
+        rows.append(("cost per sample", f"{slope / crossings * 1e9 * a.threads:.2f} ns per sample and crossing "
+                                        f"(slope of time over samples, x {a.threads} threads, {crossings:.3g} "
+                                        "crossings a frame)"))
         self.out["shading"] = {"runs": out, "ns_per_sample_and_crossing": slope / crossings * 1e9 * a.threads,
                                "size": size}
         table(f"shading: fur_torus.toml at {size}x{size}, {a.threads} thread(s)   [{self.reproduce('shading')}]",
@@ -956,8 +961,9 @@ class Bench:
             floor = {ax: crawl_between(pictures[ref, "base"], pictures[ref, ax], ax) for ax in ("yaw", "pitch")}
             base = min(times["cand", 1, 0.0, 0.0])
             res, rows = {}, []
-            rows.append((f"{ref_spp} spp, lod 0 (reference)", f"{fmt_s(min(times[ref]))}  {min(times[ref]) / base:5.1f}x"
-                         f"   crawl yaw {floor['yaw']:.4f} pitch {floor['pitch']:.4f}   (the floor)"))
+            rows.append((f"{ref_spp} spp, lod 0 (reference)",
+                         f"{fmt_s(min(times[ref]))}  {min(times[ref]) / base:5.1f}x   crawl yaw {floor['yaw']:.4f} "
+                         f"pitch {floor['pitch']:.4f}   (the floor)"))
             first = None
             for spp, lod, refine in candidates:
                 key = ("cand", spp, lod, refine)
@@ -977,8 +983,9 @@ class Bench:
                                                "mean_abs_error": err}
                 chosen = "  <- default" if dict(spp=spp, lod=lod, refine=refine) == vtex.antialias.DEFAULT else ""
                 rows.append((f"spp {spp}, lod {lod:g}" + (f", refine {refine:g}" if refine else ""),
-                             f"{fmt_s(t)}  {t / base:5.2f}x   crawl yaw {c['yaw']:.4f} ({c['yaw'] / floor['yaw']:4.2f}x "
-                             f"floor) pitch {c['pitch']:.4f} ({c['pitch'] / floor['pitch']:4.2f}x)   excess left "
+                             f"{fmt_s(t)}  {t / base:5.2f}x   crawl yaw {c['yaw']:.4f} "
+                             f"({c['yaw'] / floor['yaw']:4.2f}x floor) pitch {c['pitch']:.4f} "
+                             f"({c['pitch'] / floor['pitch']:4.2f}x)   excess left "
                              f"{max(left.values()):6.1%}   error {err:.4f}{chosen}"))
             out["scenes"][name] = {"size": [w, h], "render": how, "floor_yaw": floor["yaw"],
                                    "floor_pitch": floor["pitch"], "reference_seconds": min(times[ref]),
@@ -1019,7 +1026,8 @@ class Bench:
                          "cells_dataset_seconds": t_cells["best"], "screenshot_seconds": t_shot["best"],
                          "view_seconds": total, "ray_seconds": t_ray["best"], "leaves_seconds": t_leaves["best"],
                          "output_cells": grid.n_cells, "output_points": grid.n_points}
-            rows += [(f"{kind}: {len(shell.deformations):,} cells", f"{fmt_s(total)}   = dataset {fmt_s(t_cells['best']).strip()} "
+            rows += [(f"{kind}: {len(shell.deformations):,} cells",
+                      f"{fmt_s(total)}   = dataset {fmt_s(t_cells['best']).strip()} "
                       f"({grid.n_cells:,} VTK cells, {grid.n_points:,} points) + 1024x768 screenshot "
                       f"{fmt_s(t_shot['best']).strip()}" + mark(total < 5.0)),
                      ("  ray view, leaves view", f"{fmt_s(t_ray['best'])}   (pixel (512, 384): pack + trace + cells + "
@@ -1077,7 +1085,7 @@ class Bench:
                         "spacing": grid.spacing}
             rows += [(f"{label}: |alpha diff|", f"mean {err.mean():.4f}, p99 {np.percentile(err, 99):.4f}, signed "
                       f"mean {diff[covered].mean():+.4f} over {covered.sum()} pixels"),
-                     (f"  bake, Mitsuba render", f"{fmt_s(t_bake)} bake ({'x'.join(map(str, grid.sigma.shape[::-1]))}"
+                     ("  bake, Mitsuba render", f"{fmt_s(t_bake)} bake ({'x'.join(map(str, grid.sigma.shape[::-1]))}"
                       f", spacing {grid.spacing:.4f}), {fmt_s(t_mi).strip()} Mitsuba at {spp} spp "
                       f"({t_mi / t_vtex['best']:.0f}x vtex's time)")]
             if a.save:
@@ -1086,7 +1094,8 @@ class Bench:
         rows.append(("Mitsuba noise", f"binomial: sd <= 0.5 / sqrt({spp}) = {noise:.4f} a pixel (mean |.| <= "
                                       f"{0.8 * noise:.4f}, p99 <= {2.58 * noise:.4f})"))
         if a.save:
-            vtex.Image(np.repeat(ours[..., None], 4, 2).astype(np.float32)).save(os.path.join(a.save, "mitsuba_vtex.png"))
+            alpha = vtex.Image(np.repeat(ours[..., None], 4, 2).astype(np.float32))
+            alpha.save(os.path.join(a.save, "mitsuba_vtex.png"))
         self.out["mitsuba"] = out
         table(f"mitsuba: fur_torus.toml's shell, alpha at {size}x{size}, Mitsuba {MITSUBA_VARIANT} volpath against "
               f"vtex, bake at {res}   [{self.reproduce('mitsuba')}]", rows)
@@ -1151,7 +1160,8 @@ def main(argv=None) -> int:
     bench.out["meta"] = {"argv": sys.argv, "reproduce": bench.reproduce(*(args.only or [])), "size": args.size,
                          "repeat": args.repeat,
                          "threads": args.threads, "quick": args.quick, "texel_resolution": bench.res,
-                         "cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version(),
+                         "cpu_count": os.cpu_count(), "machine": platform.machine(),
+                         "python": platform.python_version(),
                          "vtex": vtex.__version__, "wall_seconds": time.perf_counter() - start}
     print(f"\ntotal {time.perf_counter() - start:.1f} s")
     if args.json:

@@ -6,16 +6,23 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 :class:`Image` (EXR with AOVs, or PNG).
 """
 
-from . import _core  # noqa: F401 (the compiled core first: a broken build says so at once)
-
-from . import antialias, author, deform, implicit, mapping, surfaces
+from . import (
+           _core,  # noqa: F401 (the compiled core first: a broken build says so at once)
+           antialias,
+           author,
+           deform,
+           implicit,
+           mapping,
+           surfaces,
+)
 from .image import Image
 from .library import TexelLibrary
 from .render import StuckRayWarning, render
-from .settings import RenderSettings
 from .scene import Camera, DirectionalLight, Mesh, PointLight, Scene, Shell
+from .settings import RenderSettings
 from .texel import Texel
 
 __version__ = "0.1.0"
-__all__ = ["antialias", "author", "deform", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh",
-           "Scene", "render", "RenderSettings", "StuckRayWarning", "Image"]
+__all__ = ["antialias", "author", "deform", "explicit", "implicit", "mapping", "surfaces", "Texel", "TexelLibrary",
+           "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh", "Scene", "render", "RenderSettings",
+           "StuckRayWarning", "Image"]

@@ -92,7 +92,8 @@ def _packed(shells, meshes, lights, camera, shading, settings: RenderSettings) -
     child, dens, norm, alb, ell, roots = [], [], [], [], [], []
     offset = 0
     texel_index = {}
-    coarse = settings.lod > 0 or settings.volume_shadows  # walks that stop above the leaves read transmittance densities
+    # Walks that stop above the leaves read transmittance densities.
+    coarse = settings.lod > 0 or settings.volume_shadows
     for shell in shells:
         local = []
         # One tree per texel and shell serves cells of different density_scale: correct it for their mean kappa.

@@ -11,8 +11,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import (MIN_EXTENT, as_colour, as_direction, as_int, as_number, as_points, as_real, as_vector,
-                      check_coordinates)
+from ._checks import (
+    MIN_EXTENT,
+    as_colour,
+    as_direction,
+    as_int,
+    as_number,
+    as_points,
+    as_real,
+    as_vector,
+    check_coordinates,
+)
 
 __all__ = ["MAX_LIGHT", "colour", "strength", "Camera", "DirectionalLight", "PointLight", "Mesh"]
 

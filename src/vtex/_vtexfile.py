@@ -217,7 +217,8 @@ def texel_problem(a: dict, n) -> str | None:
     for name, (dt, cols) in ARRAYS.items():
         shape = (m,) if cols is None else (m, cols)
         if a[name].shape != shape or a[name].dtype != np.dtype(dt):
-            return f"array {name!r} has dtype {a[name].dtype} and shape {a[name].shape}; expected {np.dtype(dt)} and {shape}"
+            return (f"array {name!r} has dtype {a[name].dtype} and shape {a[name].shape}; expected {np.dtype(dt)} "
+                    f"and {shape}")
     d, nrm, alb, child, lev = a["density"], a["normal"], a["albedo"], a["child"], a["level_of"]
     if not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
         return "density values outside [0, 1] or not finite"

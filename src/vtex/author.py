@@ -389,7 +389,8 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     classes = np.zeros((n, n, n), np.uint8)
     classes.flat[occupied] = 2  # only voxels a fibre passes through hold anything
     density = np.clip(length * np.pi * radius ** 2 / h ** 3, 0, 1)
-    texel = Texel.from_sparse(SparseFields(classes, occupied, density, np.zeros((len(occupied), 3)), C / length[:, None],
+    no_normal = np.zeros((len(occupied), 3))  # fibres have ellipsoids, not normals
+    texel = Texel.from_sparse(SparseFields(classes, occupied, density, no_normal, C / length[:, None],
                                            S / length[:, None], root))
     texel.metadata.update(source="strands", mode="fibres", curves=len(curves), radius=radius)
     return texel

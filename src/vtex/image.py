@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_write as _atomic_write, check_writable as _check_writable
+from ._io import atomic_write as _atomic_write
+from ._io import check_writable as _check_writable
 
 __all__ = ["Image", "png_bytes"]
 

@@ -16,17 +16,25 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import shutil
 import stat
-import re
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ._checks import as_int
-from ._io import (fsync_dir, atomic_write, check_writable, cleanup_on_sigterm, exchange, read_regular_file,
-                  remove_stale_temporaries, temporary_name)
+from ._io import (
+    atomic_write,
+    check_writable,
+    cleanup_on_sigterm,
+    exchange,
+    fsync_dir,
+    read_regular_file,
+    remove_stale_temporaries,
+    temporary_name,
+)
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .sggx import sggx_matrix, sggx_pack
 from .texel import Texel

@@ -218,7 +218,8 @@ WIND = {"direction": _vec, "strength": lambda v: _num(v, low=0), "gust": lambda 
 TUFT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "spread": lambda v: _num(v, low=0, high=10),
         "height": lambda v: _num(v, low=0, high=10), "lean": _num, "droop": lambda v: _num(v, low=-10, high=10),
         "curl": _num, "radius": lambda v: _num(v, positive=True),
-        "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec, "tufts": lambda v: _int(v, 1, 1000)}
+        "resolution": lambda v: _int(v, 1, 256), "albedo_root": _vec, "albedo_tip": _vec,
+        "tufts": lambda v: _int(v, 1, 1000)}
 # A pelt (vtex.author.pelt): strands over the whole tile, periodic; `copies` pelts of seeds
 # seed, seed + 1, ... (texel variants that the cells choose among).
 PELT = {"count": lambda v: _int(v, 1, 100_000), "seed": _int, "length": lambda v: _num(v, positive=True, high=10),

@@ -75,7 +75,8 @@ class Shell:
             if not isinstance(t, Texel):
                 raise TypeError(f"texels[{i}] must be a vtex.Texel, got {type(t).__name__}")
         if texel_ids is None:
-            texel_ids = np.arange(len(deformations)) if len(texels) == len(deformations) else np.zeros(len(deformations))
+            n = len(deformations)
+            texel_ids = np.arange(n) if len(texels) == n else np.zeros(n)
         ids = np.asarray(texel_ids)
         if ids.shape != (len(deformations),) or not np.issubdtype(ids.dtype, np.number) or \
                 not np.all(ids == np.round(ids)):
@@ -207,10 +208,10 @@ class Shell:
                             f"{type(motion).__name__}")
         if not isinstance(surface, QuadGrid):
             if offsets is not False or variants is not None:
-                raise ValueError(f"offsets and variants apply to shells over a QuadGrid, not to prisms over a triangle "
-                                 f"mesh (got offsets={offsets!r}, variants={variants!r}): a prism is a piece of one "
-                                 "UV-periodic texel, and turning or shifting it per triangle would cut strands at every "
-                                 "triangle edge; leave them out, and give several texels for variety")
+                raise ValueError(f"offsets and variants apply to shells over a QuadGrid, not to prisms over a "
+                                 f"triangle mesh (got offsets={offsets!r}, variants={variants!r}): a prism is a piece "
+                                 "of one UV-periodic texel, and turning or shifting it per triangle would cut strands "
+                                 "at every triangle edge; leave them out, and give several texels for variety")
             shell = cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
                                    density_scale, folds, motion, kappa, specular, shininess)
             if folds == "ignore":

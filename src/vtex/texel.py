@@ -72,8 +72,8 @@ class Texel:
                 continue
             a = np.asarray(value)
             if a.dtype.kind not in ("iu" if np.dtype(dt).kind == "i" else "iuf"):
-                raise TypeError(f"Texel {name} must be an array of {'integers' if np.dtype(dt).kind == 'i' else 'numbers'}, "
-                                f"got dtype {a.dtype}")
+                kind = "integers" if np.dtype(dt).kind == "i" else "numbers"
+                raise TypeError(f"Texel {name} must be an array of {kind}, got dtype {a.dtype}")
             if np.dtype(dt).kind == "i" and a.size and (a.min() < np.iinfo(dt).min or a.max() > np.iinfo(dt).max):
                 raise ValueError(f"invalid texel: {name} values must fit {np.dtype(dt)}, got [{a.min()}, {a.max()}]")
             if a.dtype != np.dtype(dt):  # the stored precision, as a file holds it

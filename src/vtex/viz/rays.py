@@ -13,8 +13,8 @@ Examples
 
 from __future__ import annotations
 
-from typing import NamedTuple
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 
@@ -209,7 +209,8 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     same = np.flatnonzero(visit[1:] == visit[:-1]) + 1
     Um[same] = 0.5 * (rec["U"][same - 1] + rec["U"][same])
     for k in np.setdiff1d(np.arange(K), same):
-        Du = np.linalg.lstsq(T_of[k].jacobian(rec["U"][k])[0], D, rcond=None)[0]  # lstsq: J may be singular where cells fold
+        # lstsq: J may be singular where cells fold
+        Du = np.linalg.lstsq(T_of[k].jacobian(rec["U"][k])[0], D, rcond=None)[0]
         Um[k] = rec["U"][k] - 1e-7 * Du / max(np.abs(Du).max(), 1e-300)
     node, level, lo = np.empty(K, np.int64), np.empty(K, np.int64), np.empty((K, 3))
     for tex in {id(t): t for t in tex_of}.values():  # one descent per texel
