@@ -18,11 +18,6 @@ import vtex
 
 MODULES = sorted(m.name for m in pkgutil.walk_packages(vtex.__path__, "vtex."))
 
-# Public modules without an example yet, and why: the rule holds for every other one.
-NO_EXAMPLE = {"vtex.cli": "the command line: tests/test_cli.py runs it",
-              "vtex.fileformat": "the .vtex byte layout: tests/test_fileformat.py reads and writes it"}
-
-
 def _private(name: str) -> bool:
     return any(part.startswith("_") for part in name.split("."))
 
@@ -40,6 +35,6 @@ def test_docstring_examples(name):
         pytest.importorskip("mitsuba", reason="the cross-check renders with Mitsuba 3 (vtex[test])")
     module = importlib.import_module(name)
     result = doctest.testmod(module, extraglobs={"np": np}, optionflags=doctest.NORMALIZE_WHITESPACE, verbose=False)
-    if not _private(name) and name not in NO_EXAMPLE:
+    if not _private(name):
         assert result.attempted > 0, f"{name} has no docstring example"
     assert result.failed == 0

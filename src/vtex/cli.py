@@ -20,6 +20,18 @@ file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both,
 Exit status: 0 done; 2 bad arguments or input, an output found unwritable before the work
 included (one line saying what and how to fix it); 1 the system refused during the work (a
 full disk, a write the OS denied, memory); other exceptions are bugs and keep their traceback.
+
+Examples
+--------
+>>> import tempfile, pathlib, vtex
+>>> from vtex.cli import main
+>>> f = pathlib.Path(tempfile.mkdtemp()) / "ball.vtex"
+>>> _ = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16).save(f)
+>>> main(["info", str(f)])  # doctest: +ELLIPSIS
+/.../ball.vtex
+  resolution  16^3 (4 levels below the root)
+...
+0
 """
 
 from __future__ import annotations

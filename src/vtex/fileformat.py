@@ -38,5 +38,20 @@ def load_texel(path) -> Texel:
 
 
 def texel_from_bytes(data: bytes, path="<bytes>") -> Texel:
-    """Decode and validate ``.vtex`` bytes; `path` names the source in errors."""
+    """Decode and validate ``.vtex`` bytes; `path` names the source in errors.
+
+    Examples
+    --------
+    >>> import vtex
+    >>> from vtex.fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 8)
+    >>> data = texel_to_bytes(tex)
+    >>> data[:4], texel_from_bytes(data) == tex
+    (b'VTEX', True)
+    >>> try:
+    ...     texel_from_bytes(data[:-1], "cut.vtex")
+    ... except TexelFileError as exc:
+    ...     print(str(exc).split(":")[0])
+    cut.vtex
+    """
     return decode(data, path, Texel)
