@@ -110,18 +110,14 @@ def test_a_scene_file_that_sets_spp_or_lod_keeps_them(tmp_path, given, expected)
 
 @pytest.fixture
 def captured(monkeypatch):
-    """vtex.render replaced by a recorder of its keyword arguments (and a tiny picture)."""
-    import importlib
-
-    render_module = importlib.import_module("vtex.render")
-
+    """The command line's vtex.render replaced by a recorder of its settings (and a tiny picture)."""
     calls = []
 
     def fake(scene, w, h, settings=None, *, threads=None, progress=False, **kw):
         calls.append(vtex.RenderSettings.of(settings, **kw).options())
         return vtex.Image(np.zeros((h, w, 4), np.float32), {"evals": np.zeros((h, w)), "crossings": np.zeros((h, w)),
                                                              "alpha": np.zeros((h, w))}, {"seconds": "0"})
-    monkeypatch.setattr(render_module, "render", fake)
+    monkeypatch.setattr(cli, "render", fake)
     return calls
 
 

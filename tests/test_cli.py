@@ -137,8 +137,7 @@ def plane_scene(tmp_path):
 
 def _not_built(monkeypatch):
     """Make building a scene fail the test: the outputs must be checked first."""
-    from vtex import scenefile
-    monkeypatch.setattr(scenefile, "build", lambda checked: pytest.fail("the scene was built before the check"))
+    monkeypatch.setattr(cli, "build", lambda checked: pytest.fail("the scene was built before the check"))
 
 
 @pytest.mark.parametrize("output, frames, words", [
@@ -173,14 +172,13 @@ def test_system_errors_are_one_line_and_bugs_keep_their_traceback(plane_scene, m
     assert cli.main(["render", str(plane_scene), "-o", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
     assert err == f"vtex render: error: {out}: No space left on device"
-    render_module = sys.modules["vtex.render"]
     for raised, code, words in [(MemoryError("Unable to allocate 8.00 TiB"), 1, "out of memory: Unable to allocate"),
                                 (OverflowError("math range error"), 2, "math range error")]:
-        monkeypatch.setattr(render_module, "render", lambda *a, raised=raised, **k: (_ for _ in ()).throw(raised))
+        monkeypatch.setattr(cli, "render", lambda *a, raised=raised, **k: (_ for _ in ()).throw(raised))
         assert cli.main(["render", str(plane_scene), "-o", str(out)]) == code
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err
-    monkeypatch.setattr(render_module, "render", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("a bug")))
+    monkeypatch.setattr(cli, "render", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("a bug")))
     with pytest.raises(RuntimeError, match="a bug"):  # unexpected: the traceback stays visible
         cli.main(["render", str(plane_scene), "-o", str(out)])
 

@@ -39,8 +39,21 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
+
+from . import viz
+from ._io import check_regular_file, check_writable
+from .antialias import DEFAULT
+from .author import load_mesh
+from .demo import RENDER, demo_scene
+from .render import render
+from .scenefile import build, check, load_scene
+from .settings import RenderSettings, check_size
+from .texel import Texel
 
 __all__ = ["main"]
 
@@ -50,7 +63,6 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must look like 1024x512, got {text!r}") from None
-    from .settings import check_size
     try:
         return check_size(w, h)
     except ValueError as exc:
@@ -71,8 +83,6 @@ def _setting(name: str, parse):
     """An argparse type: a render option, refused with :class:`vtex.RenderSettings`' own
     message (the one place of the rules)."""
     def check(text: str):
-        from .settings import RenderSettings
-
         value = text  # what does not parse goes to RenderSettings as it came, to be refused there
         for read in (parse, float):
             try:
@@ -114,9 +124,6 @@ def _out_dir(text: str) -> Path:
 
 
 def _demo(args) -> int:
-    from .demo import RENDER, demo_scene
-    from .render import render
-
     _writable([args.output / "demo.png", args.output / "demo.exr"])
     settings = _antialiasing(RENDER, args)
     t0 = time.perf_counter()
@@ -140,9 +147,6 @@ def _demo(args) -> int:
 def _voxelize(args) -> int:
     import trimesh
 
-    from .author import load_mesh
-    from .texel import Texel
-
     out = Path(args.output)
     if out.suffix.lower() != ".vtex":
         raise ValueError(f"the output must be a .vtex file, got {out}")
@@ -164,10 +168,6 @@ def _voxelize(args) -> int:
 
 
 def _info(args) -> int:
-    import numpy as np
-
-    from .texel import Texel
-
     _readable([args.file], "texel file")
     texel = Texel.load(args.file)
     st = texel.stats()
@@ -191,10 +191,6 @@ def _info(args) -> int:
 def _writable(paths) -> None:
     """Refuse, before any work, output paths that cannot be written: check_writable's checks,
     then a file actually created in each folder (root passes os.access for /sys and /proc)."""
-    import tempfile
-
-    from ._io import check_writable
-
     for path in paths:
         check_writable(path)
     for folder in dict.fromkeys(Path(p).parent for p in paths):
@@ -209,8 +205,6 @@ def _writable(paths) -> None:
 def _readable(paths, what: str) -> None:
     """Refuse input paths that are not regular files, saying what they are (a folder, a device
     or FIFO, which would block or read forever, or nothing)."""
-    from ._io import check_regular_file
-
     for path in paths:
         check_regular_file(path, what)
 
@@ -220,10 +214,6 @@ def _frame_path(out: Path, k: int) -> Path:
 
 
 def _render(args) -> int:
-    from .render import render
-    from .scenefile import build, check
-    from .settings import RenderSettings
-
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
         raise ValueError(f"-o must end in .png or .exr, got {out}")
@@ -263,23 +253,17 @@ def _render(args) -> int:
 
 
 def _show(args) -> int:
-    from .scenefile import load_scene
-
     # Cheap checks first: the output, the display, the view's arguments.
     if args.screenshot is not None:
-        from .viz import png_path
-        _writable([png_path(args.screenshot)])
+        _writable([viz.png_path(args.screenshot)])
     else:
-        from .viz import has_display
-        if not has_display():
+        if not viz.has_display():
             raise ValueError("there is no display (DISPLAY and WAYLAND_DISPLAY are unset): pass --screenshot "
                              "OUT.png to write the view to a file")
     if args.level is not None and args.leaves is None:
         raise ValueError("--level goes with --leaves CELL")
     t0 = time.perf_counter()
     scene, options = load_scene(args.scene)
-    from . import viz
-
     w, h = args.size or options.get("size", (512, 512))
     total = sum(len(s.deformations) for s in scene.shells)
     if not scene.shells:
@@ -306,9 +290,6 @@ def _show(args) -> int:
         shell, local = scene.cell(args.leaves)
         views.append(viz.leaves(shell, local, args.level))
     if args.aov is not None:
-        from .render import render
-        from .settings import RenderSettings
-
         image = render(scene, w, h, RenderSettings(**options.get("render", {})), threads=args.threads)
         views.append(viz.aov(image, args.aov))
         notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
@@ -324,8 +305,6 @@ def _show(args) -> int:
 
 
 def _aa_arguments(parser, where: str) -> None:
-    from .antialias import DEFAULT
-
     parser.add_argument("--spp", type=_setting("spp", int), default=None,
                         help=f"samples per pixel, a square: k x k jittered strata (default: {where}, "
                              f"{DEFAULT['spp']}); --spp 1 --lod 0 turns antialiasing off")
