@@ -2,7 +2,7 @@
 //
 // Every deformation is a base map f (identity, trilinear, tricubic or one of Barr's twist,
 // bend, taper) followed by a placement X = A f(U) + b. The parameter block layout is shared
-// with the Python layer (vtex/deform.py):
+// with the Python layer (src/vtex/deform.py):
 //   p[0..8]  A, row-major     p[9..11] b     p[12..] kind-specific (see Kind)
 #pragma once
 #include <cstdint>

@@ -53,7 +53,7 @@ int visible_normals(const Mat3 &Q, Vec3 d, const std::vector<double> &pattern, V
     Vec3 l = vx * e1 + vy * e2;
     int big = std::fabs(l.x) >= std::fabs(l.y) ? (std::fabs(l.x) >= std::fabs(l.z) ? 0 : 2)
                                                : (std::fabs(l.y) >= std::fabs(l.z) ? 1 : 2);
-    if (l[big] < 0) l = -l;  // a fixed orientation (l, h = d x l, d), as vtex/shading.py's
+    if (l[big] < 0) l = -l;  // a fixed orientation (l, h = d x l, d), as src/vtex/shading.py's
     Vec3 h = cross(d, l);
     // The terms v1^T Q v2 of the quadratic in z, once per voxel and ray.
     Vec3 Ql = Q * l, Qh = Q * h;

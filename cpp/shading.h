@@ -1,4 +1,4 @@
-// The ellipsoidal reflectance model in deformed space (paper section 4). vtex/shading.py is
+// The ellipsoidal reflectance model in deformed space (paper section 4). src/vtex/shading.py is
 // the readable numpy reference of the same steps, and the oracle of the tests.
 //
 // A voxel's ellipsoid x^T Q x = 1 (Q from its SGGX matrix, scaled so that sqrt(w^T Q w) is
@@ -31,7 +31,7 @@ int visible_normals(const Mat3 &Q, Vec3 d, const std::vector<double> &pattern, V
 double carlson_rf(double x, double y, double z);
 double carlson_rd(double x, double y, double z);
 
-// The analytic (SGGX) form of the same ellipsoid (vtex/shading.py: illumination_sggx): what its
+// The analytic (SGGX) form of the same ellipsoid (src/vtex/shading.py: illumination_sggx): what its
 // closed forms need once per voxel and ray.
 constexpr double kSggxRoughness = 1.5;  // shading.ROUGHNESS: a Blinn lobe's width as added roughness
 struct SggxView {

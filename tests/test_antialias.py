@@ -114,7 +114,7 @@ def captured(monkeypatch):
     calls = []
 
     def fake(scene, w, h, settings=None, *, threads=None, progress=False, **kw):
-        calls.append(vtex.RenderSettings.of(settings, **kw).options())
+        calls.append(dict(vtex.RenderSettings.of(settings, **kw)))
         return vtex.Image(np.zeros((h, w, 4), np.float32), {"evals": np.zeros((h, w)), "crossings": np.zeros((h, w)),
                                                              "alpha": np.zeros((h, w))}, {"seconds": "0"})
     monkeypatch.setattr(cli, "render", fake)

@@ -177,7 +177,7 @@ def test_every_name_the_docs_cite_is_exported_by_its_module():
     for doc, dotted in _cited():
         parts = dotted.split(".")
         module, i = vtex, 1
-        while i < len(parts) and f"{module.__name__}.{parts[i]}" in sys_modules_or_import(module, parts[i]):
+        while i < len(parts) and f"{module.__name__}.{parts[i]}" in MODULES:
             module, i = importlib.import_module(f"{module.__name__}.{parts[i]}"), i + 1
         if i == len(parts) or any(p.startswith("_") for p in [*module.__name__.split("."), parts[i]]):
             continue  # a module cited whole, or a private one (internals named for developers)
@@ -193,8 +193,3 @@ def test_every_name_the_docs_cite_is_exported_by_its_module():
             obj = getattr(obj, attr)
     assert not wrong, "\n".join(sorted(wrong))
 
-
-def sys_modules_or_import(module, part: str) -> set[str]:
-    """``{module.part}`` if that is a module of the package, else nothing."""
-    full = f"{module.__name__}.{part}"
-    return {full} if full in MODULES else set()

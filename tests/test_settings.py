@@ -17,7 +17,8 @@ from vtex.scenefile import RENDER_OPTIONS, SceneFileError, load_scene
 BAD = [
     ("shading", "phong", '"phong"', "shading must be one of"),
     ("samples", 3, "3", "samples must be even"),
-    ("samples", 2 * _core.MAX_ELLIPSE_SAMPLES, str(2 * _core.MAX_ELLIPSE_SAMPLES), "samples must be in [2, 256]"),
+    ("samples", 2 * _core.MAX_ELLIPSE_SAMPLES, str(2 * _core.MAX_ELLIPSE_SAMPLES),
+     f"samples must be in [2, {_core.MAX_ELLIPSE_SAMPLES}]"),
     ("mean", "median", '"median"', "mean must be one of"),
     ("volume_shadows", 1, "1", "volume_shadows must be True or False"),
     ("shadow_lod", 17, "17", "shadow_lod must be in [0, 16]"),
@@ -32,7 +33,15 @@ BAD = [
     ("refine", -0.5, "-0.5", "refine must be >= 0"),
     ("mode", "bent", None, "mode must be one of"),
 ]
-CLI = {"spp", "lod", "refine"}  # the options vtex render and vtex demo take as flags
+CLI = {"spp": int, "lod": float, "refine": float}  # the options vtex render and vtex demo take as flags
+
+
+def typed(name, value):
+    """What the command line reads of ``--name str(value)``: the flag's type, else the text."""
+    try:
+        return CLI[name](str(value))
+    except ValueError:
+        return str(value)
 
 SCENE = """
 [camera]
@@ -68,7 +77,7 @@ def test_a_bad_option_gets_one_message_everywhere(tmp_path, capsys, name, value,
             load_scene(tmp_path / "s.toml")
         assert str(exc.value) == f"{tmp_path / 's.toml'}, line 2: render.{name}: {said}"
     # the command line: a usage error naming the flag, with the same words, nothing written
-    if name in CLI:
+    if name in CLI and type(typed(name, value)) is type(value) and typed(name, value) == value:
         out = tmp_path / "out"
         with pytest.raises(SystemExit) as exc:
             cli.main(["render", str(tmp_path / "s.toml"), "-o", str(out / "x.png"), f"--{name}", str(value)])
@@ -76,6 +85,15 @@ def test_a_bad_option_gets_one_message_everywhere(tmp_path, capsys, name, value,
         err = capsys.readouterr().err
         assert f"argument --{name}: {said}" in err
         assert not out.exists()
+
+
+@pytest.mark.parametrize("text, words", [("1e400", "spp must be an integer, got str '1e400'"),
+                                         ("nan", "spp must be an integer, got str 'nan'"),
+                                         ("4.0", "spp must be an integer, got str '4.0'")])
+def test_the_command_line_quotes_what_was_typed(tmp_path, capsys, text, words):
+    with pytest.raises(SystemExit):
+        cli.main(["demo", "-o", str(tmp_path), "--size", "8x8", "--spp", text])
+    assert words in capsys.readouterr().err
 
 
 def test_every_option_but_the_mode_can_be_set_in_a_scene_file():
@@ -101,13 +119,13 @@ def test_settings_are_normalised_and_frozen():
 
 
 def test_a_settings_object_and_keywords_render_the_same(sphere32):
-    """render(scene, w, h, settings) == render(scene, w, h, **settings.options()), and keywords
+    """render(scene, w, h, settings) == render(scene, w, h, **settings), and keywords
     change the settings given (independent route: the keywords alone)."""
     scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2, 0.5), target=(0.5, 0.5, 0.5)),
                        shells=[vtex.Shell.from_cells(vtex.deform.Affine(), sphere32)], lights=[vtex.DirectionalLight()])
     s = vtex.RenderSettings(shading="sggx", spp=4, lod=1.0, refine=0.05, seed=3)
     a = vtex.render(scene, 24, 16, s, threads=2)
-    b = vtex.render(scene, 24, 16, threads=2, **s.options())
+    b = vtex.render(scene, 24, 16, threads=2, **s)
     c = vtex.render(scene, 24, 16, s.replace(spp=1), threads=2, spp=4)
     np.testing.assert_array_equal(a.rgba, b.rgba)
     np.testing.assert_array_equal(a.rgba, c.rgba)

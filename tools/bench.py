@@ -927,7 +927,7 @@ class Bench:
         a = self.args
         ref_spp = 16 if a.quick else 64
         scenes = [("demo", (vtex.demo.demo_scene(self.res, texel=self.texel), {"size": (1024, 512),
-                                                                                "render": vtex.demo.RENDER.options()}))]
+                                                                                "render": dict(vtex.demo.RENDER)}))]
         folder = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
         scenes += [(n, load_scene(folder / f"{n}.toml")) for n in a.crawl_scenes if n != "demo"]
         scenes = [(n, x) for n, x in scenes if n in a.crawl_scenes]

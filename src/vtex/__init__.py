@@ -6,15 +6,10 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 :class:`Image` (EXR with AOVs, or PNG).
 """
 
-from . import (
-           _core,  # noqa: F401 (the compiled core first: a broken build says so at once)
-           antialias,
-           author,
-           deform,
-           implicit,
-           mapping,
-           surfaces,
-)
+from . import _core  # noqa: F401 (imported first: a broken build says so at once)
+
+# isort: split
+from . import antialias, author, deform, explicit, implicit, mapping, surfaces
 from .image import Image
 from .library import TexelLibrary
 from .render import StuckRayWarning, render

@@ -153,3 +153,12 @@ def as_per_vertex(value, shape, name: str, positive: bool = False) -> np.ndarray
     if not positive and np.any(a < 0):
         raise ValueError(f"{name} must be non-negative, got a minimum of {a.min():g}")
     return a
+
+
+def as_size(size, name: str = "size") -> tuple[int, int]:
+    """``(width, height)`` of an image or a window in whole pixels, each in [1, 65536]."""
+    try:
+        width, height = size
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (width, height), got {size!r}") from None
+    return as_int(width, "width", 1, 65536), as_int(height, "height", 1, 65536)

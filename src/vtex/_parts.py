@@ -1,8 +1,8 @@
 """The parts of a picture that hold no shell: the camera, lights and opaque meshes.
 
-They live below :mod:`vtex.shell` (a shell's base is a :class:`Mesh`, and baking packs a
-camera), and :mod:`vtex.scene`, where :class:`~vtex.Scene` puts them together with shells,
-re-exports them: ``vtex.scene.Camera`` is their documented name.
+They live below :mod:`vtex.shell` (a shell's base mesh is a :class:`Mesh`), and
+:mod:`vtex.scene`, where :class:`~vtex.Scene` puts them together with shells, re-exports
+them: ``vtex.scene.Camera`` is their documented name.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from ._checks import (
     as_number,
     as_points,
     as_real,
+    as_size,
     as_vector,
     check_coordinates,
 )
@@ -131,11 +132,7 @@ class Camera:
         >>> O.tolist(), D.round(3).tolist()  # the centre pixel looks at the target
         ([0.0, -3.0, 0.0], [[0.0, 1.0, 0.0], [-0.236, 0.972, 0.0]])
         """
-        try:
-            width, height = size
-        except (TypeError, ValueError):
-            raise ValueError(f"size must be (width, height), got {size!r}") from None
-        width, height = as_int(width, "width", 1, 65536), as_int(height, "height", 1, 65536)
+        width, height = as_size(size)
         p = as_real(pixel, "pixel")
         if p.shape[-1:] != (2,) or not np.all(np.isfinite(p)):
             raise ValueError(f"pixel must be finite (x, y) pairs, shape (..., 2), got shape {p.shape}")

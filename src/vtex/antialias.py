@@ -156,11 +156,11 @@ def crawl_between(first, second, axis: str = "yaw", border: int | None = None) -
 
 
 def crawl(scene: Scene, width: int, height: int, axis: str = "yaw", border: int | None = None, first=None,
-          **options) -> float:
+          settings: RenderSettings | None = None, *, threads: int | None = None, **options) -> float:
     """Render `scene` and the same scene with its camera :func:`turned` by half a pixel about
-    `axis`, with the :func:`vtex.render` keyword `options`, and return their
-    :func:`crawl_between`. `first`, an Image rendered before with the same options, saves its
-    render.
+    `axis`, with `settings` and the :func:`vtex.render` keyword `options` (and `threads`), and
+    return their :func:`crawl_between`. `first`, an Image rendered before with the same options,
+    saves its render.
 
     Examples
     --------
@@ -179,8 +179,8 @@ def crawl(scene: Scene, width: int, height: int, axis: str = "yaw", border: int 
     width, height = check_size(width, height)
     _axis(axis)
     cam = turned(scene.camera, width, height, axis)
-    settings = RenderSettings.of(**options)  # checked before the first render
+    settings = RenderSettings.of(settings, **options)  # checked before the first render
     if first is None:
-        first = render(scene, width, height, settings)
-    second = render(dataclasses.replace(scene, camera=cam), width, height, settings)
+        first = render(scene, width, height, settings, threads=threads)
+    second = render(dataclasses.replace(scene, camera=cam), width, height, settings, threads=threads)
     return crawl_between(first, second, axis, border)

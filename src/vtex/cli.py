@@ -82,19 +82,16 @@ def _frames(text: str) -> tuple[int, int]:
 def _setting(name: str, parse):
     """An argparse type: a render option, refused with :class:`vtex.RenderSettings`' own
     message (the one place of the rules)."""
-    def check(text: str):
-        value = text  # what does not parse goes to RenderSettings as it came, to be refused there
-        for read in (parse, float):
-            try:
-                value = read(text)
-                break
-            except ValueError:
-                pass
+    def parse_option(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            value = text  # what does not parse goes to RenderSettings as typed, to be refused there
         try:
             return getattr(RenderSettings(**{name: value}), name)
         except (TypeError, ValueError) as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
-    return check
+    return parse_option
 
 
 def _antialiasing(settings, args):

@@ -101,7 +101,7 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     try:
         import pyvista as pv
     except ImportError as exc:
-        raise ImportError("Shell.bake needs pyvista: pip install 'vtex[viz]'") from exc
+        raise ImportError("bake (Shell.bake) needs pyvista: pip install 'vtex[viz]'") from exc
     settings = RenderSettings(interpolation=interpolation)  # checked as render checks it
     n = as_int(resolution, "resolution", 2, 2048)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)

@@ -13,9 +13,9 @@ from ._checks import as_int
 from ._pack import pack
 from .image import Image
 from .scene import Scene
-from .settings import RenderSettings, check_size
+from .settings import MAX_PIXELS, RenderSettings, check_size  # noqa: F401 (MAX_PIXELS, check_size: their old home)
 
-__all__ = ["render", "StuckRayWarning", "check_size"]
+__all__ = ["render", "StuckRayWarning"]
 
 
 class StuckRayWarning(RuntimeWarning):

@@ -13,6 +13,7 @@ import numpy as np
 
 from ._checks import as_array, as_int, as_vector
 from ._parts import MAX_LIGHT, Camera, DirectionalLight, Mesh, PointLight, colour
+from .explicit import BAKE_POINT_BYTES  # noqa: F401 (its old home: Shell.bake was written here)
 from .shell import Shell
 
 __all__ = ["Camera", "DirectionalLight", "PointLight", "Mesh", "Shell", "Scene", "MAX_LIGHT"]

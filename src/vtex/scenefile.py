@@ -515,13 +515,14 @@ def build(checked: CheckedScene):
     key and line (see :func:`check` for an example)."""
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
-    def build(where, tname, index, key, make):
+    def make(where, tname, index, key, thing):
+        """thing(), its errors named by the file, the key and its line."""
         try:
-            return make()
+            return thing()
         except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
 
-    cam = build("camera", "camera", None, None, lambda: Camera(**{k: tuple(v) if k != "fov" else v
+    cam = make("camera", "camera", None, None, lambda: Camera(**{k: tuple(v) if k != "fov" else v
                                                                         for k, v in camera.items()}))
     light_objs = []
     for i, l in enumerate(lights):
@@ -530,51 +531,51 @@ def build(checked: CheckedScene):
         if kind == "directional" and "position" in l or kind == "point" and "direction" in l:
             raise src.error(f"lights[{i}]", "a directional light has a direction, a point light a position",
                             "lights", i, None)
-        light_objs.append(build(f"lights[{i}]", "lights", i, None, lambda: cls(**{k: tuple(v) if isinstance(
+        light_objs.append(make(f"lights[{i}]", "lights", i, None, lambda: cls(**{k: tuple(v) if isinstance(
             v, np.ndarray) else v for k, v in l.items()})))
     texels = {}
     for n, t in texel_specs.items():
         if "file" in t:
-            texels[n] = [build(f"texels.{n}.file", "texels", n, "file", lambda: Texel.load(t["file"]))]
+            texels[n] = [make(f"texels.{n}.file", "texels", n, "file", lambda: Texel.load(t["file"]))]
         elif "library" in t:
-            texels[n] = build(f"texels.{n}.library", "texels", n, "library",
+            texels[n] = make(f"texels.{n}.library", "texels", n, "library",
                               lambda: TexelLibrary.load(t["library"]).texels())
         elif "tuft" in t:
             o = dict(t["tuft"])
             opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
-            curves = build(f"texels.{n}.tuft", "texels", n, "tuft",
+            curves = make(f"texels.{n}.tuft", "texels", n, "tuft",
                            lambda: clump(**o) if "tufts" in o else tuft(**o))
-            texels[n] = [build(f"texels.{n}.tuft", "texels", n, "tuft", lambda: strands(curves, **opts))]
+            texels[n] = [make(f"texels.{n}.tuft", "texels", n, "tuft", lambda: strands(curves, **opts))]
         else:
             o = dict(t["pelt"])
             opts = {k: o.pop(k) for k in ("radius", "resolution", "albedo_root", "albedo_tip") if k in o}
             copies, first = o.pop("copies", 1), o.pop("seed", 0)
-            texels[n] = [build(f"texels.{n}.pelt", "texels", n, "pelt",
+            texels[n] = [make(f"texels.{n}.pelt", "texels", n, "pelt",
                                lambda: strands(pelt(**o, seed=first + c), **opts)) for c in range(copies)]
     shell_objs, mesh_objs = [], []
     for i, s in enumerate(shells):
         stype, sopts = s.pop("surface")
-        surface = build(f"shells[{i}].surface", "shells", i, "surface", lambda: _surface(stype, sopts))
+        surface = make(f"shells[{i}].surface", "shells", i, "surface", lambda: _surface(stype, sopts))
         names = s.pop("texels")
         base_color = s.pop("base_color", None)
         if "wind" in s:
             w = s.pop("wind")
-            s["motion"] = build(f"shells[{i}].wind", "shells", i, "wind", lambda: Wind(
+            s["motion"] = make(f"shells[{i}].wind", "shells", i, "wind", lambda: Wind(
                 **{k: tuple(v) if isinstance(v, np.ndarray) else v for k, v in w.items()}))
         chosen = [t for name in names for t in texels[name]]
         for key in ("height", "density_scale"):
             if isinstance(s.get(key), Path):
-                s[key] = build(f"shells[{i}].{key}", "shells", i, key,
+                s[key] = make(f"shells[{i}].{key}", "shells", i, key,
                                lambda: load_npy(s[key], f"{key} file"))  # data only: never unpickle
-        shell = build(f"shells[{i}]", "shells", i, None,
+        shell = make(f"shells[{i}]", "shells", i, None,
                       lambda: Shell.from_surface(surface, s.pop("height"), chosen, **s))
         shell_objs.append(shell)
         if base_color is not None:
-            mesh_objs.append(build(f"shells[{i}].base_color", "shells", i, "base_color",
+            mesh_objs.append(make(f"shells[{i}].base_color", "shells", i, "base_color",
                                    lambda: shell.base_mesh(color=base_color)))
     for i, m in enumerate(meshes):
-        mesh_objs.append(build(f"meshes[{i}]", "meshes", i, None, lambda: _mesh(m)))
-    scene = build("scene", "", None, None, lambda: Scene(
+        mesh_objs.append(make(f"meshes[{i}]", "meshes", i, None, lambda: _mesh(m)))
+    scene = make("scene", "", None, None, lambda: Scene(
         camera=cam, shells=shell_objs, meshes=mesh_objs, lights=light_objs,
         **{k: tuple(render_opts[k]) for k in ("ambient", "background") if k in render_opts}))
     return scene, options
@@ -602,7 +603,6 @@ def _grid_tiling(t):
 
 
 def _surface(kind: str, o: dict):
-
     o = dict(o)
     if kind == "mesh":
         if "example" in o:

@@ -12,8 +12,7 @@ from . import _core
 from ._checks import as_int, as_number
 from .shading import MEANS
 
-__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS",
-           "INTERPOLATIONS", "MEANS"]
+__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS"]
 
 MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
 MAX_SHADOW_LOD = 16  # coarser than 16 levels above a voxel is above any texel's root
@@ -116,6 +115,8 @@ class RenderSettings:
     >>> s = vtex.RenderSettings(shading="ellipsoid", spp=4)
     >>> s.replace(spp=9).spp, s.spp
     (9, 4)
+    >>> dict(s)["shading"]  # it unpacks as render's keyword arguments: render(scene, w, h, **s)
+    'ellipsoid'
     >>> vtex.RenderSettings(spp=3)
     Traceback (most recent call last):
     ...
@@ -176,9 +177,14 @@ class RenderSettings:
                             f"{', '.join(self.names())}")
         return dataclasses.replace(self, **changes) if changes else self
 
-    def options(self) -> dict:
-        """The settings as keyword arguments of :func:`vtex.render`."""
-        return {name: getattr(self, name) for name in self.names()}
+    # A RenderSettings unpacks as render's keyword arguments: render(scene, w, h, **settings).
+    def keys(self) -> tuple[str, ...]:
+        return self.names()
+
+    def __getitem__(self, name: str):
+        if name not in self.names():
+            raise KeyError(name)
+        return getattr(self, name)
 
     @classmethod
     def of(cls, settings: "RenderSettings | None" = None, **changes) -> "RenderSettings":

@@ -8,7 +8,7 @@ import numpy as np
 from .._checks import as_int
 from ..scene import Shell
 
-__all__ = ["import_pyvista", "tag", "outer_faces", "image_size", "check_shell", "check_resolution"]
+__all__ = ["import_pyvista", "tag", "outer_faces", "check_shell", "check_resolution"]
 
 
 def import_pyvista():
@@ -32,15 +32,6 @@ def outer_faces(grid):
         return grid.extract_surface(algorithm="dataset_surface")
     except TypeError:  # pyvista before 0.47 has a single algorithm
         return grid.extract_surface()
-
-
-def image_size(size) -> tuple[int, int]:
-    """``(width, height)`` of an image or window, checked."""
-    try:
-        w, h = size
-    except (TypeError, ValueError):
-        raise ValueError(f"size must be (width, height), got {size!r}") from None
-    return as_int(w, "size[0] (width)", 1, 65536), as_int(h, "size[1] (height)", 1, 65536)
 
 
 def check_shell(shell, name="shell") -> Shell:

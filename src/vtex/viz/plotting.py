@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import as_size
 from .._io import atomic_write, check_writable
 from ..image import png_bytes
 from ..scene import Camera
-from ._base import image_size, import_pyvista, outer_faces
+from ._base import import_pyvista, outer_faces
 from .cellgrid import iso_lines
 from .rays import RayView
 from .style import Style
@@ -190,7 +191,7 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
             raise TypeError(f"views[{i}] is not a vtex.viz view (got {type(v).__name__}); build it with "
                             "vtex.viz.cells, ray, leaves, texel or aov")
         flat.append((kind, v))
-    w, h = image_size(window_size)
+    w, h = as_size(window_size, "window_size")
     if style is not None and not isinstance(style, Style):
         raise TypeError(f"style must be a vtex.viz.Style, got {type(style).__name__}")
     style = (Style() if style is None else style).scaled(h)

@@ -19,13 +19,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _core
-from .._checks import as_int, as_vector
+from .._checks import as_int, as_size, as_vector
 from .._pack import pack
 from ..deform import Prism
 from ..render import StuckRayWarning
 from ..scene import Camera, Scene
 from ..texel import Texel
-from ._base import check_resolution, image_size, import_pyvista, tag
+from ._base import check_resolution, import_pyvista, tag
 from .cellgrid import cell_grid, leaf_grid
 
 __all__ = ["pixel_ray", "check_pixel", "ray", "RayView", "MAX_RECORD"]
@@ -49,7 +49,7 @@ def pixel_ray(camera: Camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
     """
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
-    w, h = image_size(size)
+    w, h = as_size(size)
     return camera.ray(check_pixel(pixel, (w, h)), (w, h))
 
 
