@@ -41,6 +41,19 @@ void check_rows(size_t a, size_t b, const char *what) {
 }
 
 inline Vec3 row(const double *p, size_t i) { return {p[3 * i], p[3 * i + 1], p[3 * i + 2]}; }
+inline void put_row(double *p, size_t i, Vec3 v) {
+    p[3 * i] = v.x;
+    p[3 * i + 1] = v.y;
+    p[3 * i + 2] = v.z;
+}
+
+// An octree's child array the descent can follow: each node's 8 children after it and in range,
+// so every walk down ends. `what` prefixes the message ("locate: ", or nothing).
+void check_children(const int32_t *child, size_t nn, const std::string &what) {
+    for (size_t i = 0; i < nn; ++i)
+        if (child[i] != -1 && (child[i] <= int32_t(i) || size_t(child[i]) + 8 > nn))
+            throw std::invalid_argument(what + "node_child[" + std::to_string(i) + "] is out of range");
+}
 
 // A direction argument, normalised; a zero or non-finite vector is refused by name.
 inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
@@ -109,9 +122,7 @@ NB_MODULE(_core, m) {
             for (size_t i = 0; i < n; ++i) {
                 Vec3 Xi;
                 T.eval(row(u, i), &Xi, nullptr);
-                x[3 * i] = Xi.x;
-                x[3 * i + 1] = Xi.y;
-                x[3 * i + 2] = Xi.z;
+                put_row(x, i, Xi);
             }
         },
         "kind"_a, "params"_a.noconvert(), "U"_a.noconvert(), "X"_a.noconvert());
@@ -151,9 +162,7 @@ NB_MODULE(_core, m) {
             nb::gil_scoped_release release;
             for (size_t i = 0; i < n; ++i) {
                 InverseResult r = inv_T(T, row(x, i), row(u0, i), tol, max_iter);
-                u[3 * i] = r.U.x;
-                u[3 * i + 1] = r.U.y;
-                u[3 * i + 2] = r.U.z;
+                put_row(u, i, r.U);
                 it[i] = r.evals;
                 ok[i] = r.converged;
             }
@@ -175,9 +184,7 @@ NB_MODULE(_core, m) {
             for (size_t i = 0; i < n; ++i) {
                 Vec3 Ui;
                 T.exact_inverse(row(x, i), Ui);
-                u[3 * i] = Ui.x;
-                u[3 * i + 1] = Ui.y;
-                u[3 * i + 2] = Ui.z;
+                put_row(u, i, Ui);
             }
         },
         "kind"_a, "params"_a.noconvert(), "X"_a.noconvert(), "U"_a.noconvert());
@@ -231,11 +238,7 @@ NB_MODULE(_core, m) {
                 if (lights.shape(0) > size_t(kMaxLights))
                     throw std::invalid_argument("at most " + std::to_string(kMaxLights) + " lights");
                 check_rows(mesh_tris.shape(0), mesh_material.shape(0), "mesh_material");
-                for (size_t i = 0; i < nn; ++i) {
-                    int32_t c = node_child.data()[i];
-                    if (c != -1 && (c <= int32_t(i) || size_t(c) + 8 > nn))
-                        throw std::invalid_argument("node_child[" + std::to_string(i) + "] is out of range");
-                }
+                check_children(node_child.data(), nn, "");
                 for (size_t i = 0; i < nt; ++i)
                     if (texel_root.data()[i] < 0 || size_t(texel_root.data()[i]) >= nn)
                         throw std::invalid_argument("texel_root[" + std::to_string(i) + "] is out of range");
@@ -451,9 +454,7 @@ NB_MODULE(_core, m) {
             if (root < 0 || size_t(root) >= nn) throw std::invalid_argument("locate: root is out of range");
             if (max_level < 0) throw std::invalid_argument("locate: max_level must be >= 0");
             const int32_t *child = node_child.data();
-            for (size_t i = 0; i < nn; ++i)  // children after their parent: the descent ends
-                if (child[i] != -1 && (child[i] <= int32_t(i) || size_t(child[i]) + 8 > nn))
-                    throw std::invalid_argument("locate: node_child[" + std::to_string(i) + "] is out of range");
+            check_children(child, nn, "locate: ");
             const double *u = U.data();
             for (size_t i = 0; i < 3 * n; ++i)
                 if (!std::isfinite(u[i])) throw std::invalid_argument("locate: points must be finite");
@@ -467,9 +468,7 @@ NB_MODULE(_core, m) {
                 Node r = locate(t, row(u, i), {1, 1, 1}, max_level);
                 nd[i] = r.index;
                 lv[i] = r.level;
-                l[3 * i] = r.lo.x;
-                l[3 * i + 1] = r.lo.y;
-                l[3 * i + 2] = r.lo.z;
+                put_row(l, i, r.lo);
             }
         },
         "node_child"_a.noconvert(), "root"_a, "U"_a.noconvert(), "max_level"_a, "node"_a.noconvert(),
