@@ -32,18 +32,27 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
+def _package(name: str, path: Path) -> str:
+    """The package a module's relative imports start from."""
+    return name if path.name == "__init__.py" else name.rpartition(".")[0]
+
+
+def _base(package: str, node: ast.ImportFrom) -> str:
+    """The module a ``from ... import`` names, relative imports resolved against `package`."""
+    if not node.level:
+        return node.module or ""
+    parts = package.split(".")[:len(package.split(".")) - node.level + 1]
+    return ".".join(parts + ([node.module] if node.module else []))
+
+
 def _imports(name: str, path: Path):
     """(imported vtex module, imported name or None, line) of every import in a module, at any
     depth (function bodies too)."""
     tree = ast.parse(path.read_text(), str(path))
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    package = _package(name, path)
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")[:len(package.split(".")) - node.level + 1]
-                module = ".".join(base + ([node.module] if node.module else []))
-            else:
-                module = node.module or ""
+            module = _base(package, node)
             if module == "vtex" or module.startswith("vtex."):
                 for alias in node.names:
                     sub = f"{module}.{alias.name}"
@@ -110,11 +119,10 @@ def _private_reaches(name: str, path: Path):
             yield f"{name} line {line}: {m}.{what}"
     tree = ast.parse(path.read_text())
     aliases = {}  # local name -> vtex module it is bound to
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    package = _package(name, path)
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.level:
-            parts = package.split(".")[:len(package.split(".")) - node.level + 1]
-            base = ".".join(parts + ([node.module] if node.module else []))
+            base = _base(package, node)
             for alias in node.names:
                 if f"{base}.{alias.name}" in MODULES:
                     aliases[alias.asname or alias.name] = f"{base}.{alias.name}"

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_int, as_number
+from ._checks import as_int, as_number, as_size
 from .shading import MEANS
 
 __all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS"]
@@ -32,8 +32,7 @@ def check_size(width, height) -> tuple[int, int]:
     >>> check_size(640, 480)
     (640, 480)
     """
-    width = as_int(width, "width", 1, 65536)
-    height = as_int(height, "height", 1, 65536)
+    width, height = as_size((width, height))
     if width * height > MAX_PIXELS:
         raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
                          f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
