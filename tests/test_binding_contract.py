@@ -65,7 +65,7 @@ def test_param_count_and_max_params():
 
 
 def test_the_core_exports_its_limits():
-    """Python checks against the core's own constants (cpp/render.h, shading.h), not copies."""
+    """Python checks against the core's own constants (cpp/render.h, scene.h, shading.h), not copies."""
     assert (_core.MAX_LIGHTS, _core.MAX_ELLIPSE_SAMPLES, _core.AOVS) == (64, 256, 5)
 
 
