@@ -80,10 +80,11 @@ double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, V
     double eps = 1e-7 * (s.extent + max_abs(P));
     if (mesh_any(s, P, L, eps, dist)) return 0;
     Accum acc;
-    Walk w{s, scratch, P, L, false, acc, nullptr};
+    Walk w{s, scratch, P, L, acc};
     w.max_level = max_level;
     w.cone0 = cone0;  // a cylinder of the primary cone's radius at P (the light is far, or a point)
-    march_cells(w, eps, dist);
+    Transmittance sink;
+    march_cells(w, sink, eps, dist);
     work.evals += acc.evals;  // every evaluation counts, shadow rays' too
     work.crossings += acc.crossings;
     work.stuck += acc.stuck;

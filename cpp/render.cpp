@@ -13,19 +13,115 @@ namespace vtex {
 
 namespace {
 
+// The integrator's sink: lights each piece a walk shows (Phong over its normal, its ellipsoid's
+// visible normals or their closed form, with J^-1 carrying them to scene space) and composites
+// it front to back; the voxels' shadow rays are cast from here.
+struct ShadingSink {
+    static constexpr bool kShades = true;
+    const Cell *cell = nullptr;
+    const Segment *seg = nullptr;
+    Mat3 J_inv1;  // J^-1 at the segment's end
+    int node_level = 0;
+    double ahead = 0;  // the opacity of the segment's pieces so far
+    bool cast = false;  // a segment casts its shadow rays once: its pieces lie within a voxel
+    Vec3 normals[kMaxEllipseSamples];  // the visible normals of one voxel
+    double vis_ray[kMaxLights];  // per light: the last visibility computed along this ray
+    bool have_vis = false;
+
+    void begin(const Walk &, const Cell &c, const Node &node, const Segment &s, const Mat3 &J_inv_end) {
+        cell = &c;
+        seg = &s;
+        J_inv1 = J_inv_end;
+        node_level = node.level;
+        ahead = 0;
+        cast = false;
+    }
+    void end(const Walk &, double) {}
+
+    // Lights and composites one piece of what the segment shows, `weight` its opacity
+    // (within the segment, times its LOD level's weight); `ahead` sums those in front.
+    void piece(Walk &w, const Piece &look, double weight) {
+        if (!(weight > 0)) return;
+        const Vec3 No = look.normal, albedo = look.albedo, d = -w.D;
+        const double tm = seg->t0 + look.s * (seg->t1 - seg->t0);
+        // J^-1 where the piece lies, between the segment's ends (a long segment through a
+        // coarse leaf of a curved cell turns: its start's J would turn the normals wrong).
+        Mat3 Ji;
+        for (int r = 0; r < 3; ++r)
+            for (int q = 0; q < 3; ++q) Ji.m[r][q] = (1 - look.s) * seg->J_inv.m[r][q] + look.s * J_inv1.m[r][q];
+        // Auto: the voxel's normal where it has one, else its ellipsoid (fibres have no normal).
+        const ShadeMode model = w.s.settings.shade != ShadeMode::Auto ? w.s.settings.shade
+                                : dot(No, No) > 1e-12                 ? ShadeMode::Normal
+                                                                      : ShadeMode::Ellipsoid;
+        Vec3 c;
+        int n_normals = 0;
+        SggxView view;
+        bool analytic = false;
+        if (model != ShadeMode::Normal) {
+            float e[6];
+            for (int i = 0; i < 6; ++i) e[i] = float(look.ellipsoid[i]);
+            Mat3 Qs = transpose(Ji) * symmetric(e) * Ji;
+            if (model == ShadeMode::Sggx)
+                analytic = sggx_view(Qs, d, view);
+            else
+                n_normals = visible_normals(Qs, d, w.s.pattern, normals);
+        }
+        Vec3 P = w.O + tm * w.D;
+        const double *vis = nullptr;
+        if (w.s.settings.shadow_lod >= 0) {
+            // Curved shadow rays from the voxel, through every shell, at an octree level
+            // shadow_lod coarser than the voxel's; where this segment adds little to the
+            // pixel, or has cast them already, the last visibility of the ray is reused.
+            if (!have_vis || (!cast && w.acc.T * weight > kShadowWeight)) {
+                cast = true;
+                int level = std::max(0, node_level - w.s.settings.shadow_lod);
+                const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
+                for (size_t k = 0; k < w.s.lights.size(); ++k) {
+                    const Light &l = w.s.lights[k];
+                    Vec3 L = l.type == 0 ? l.v : l.v - P;
+                    double dist = l.type == 0 ? INFINITY : norm(L);
+                    L = normalize(L);
+                    // Start one shadow-level voxel towards the light: a voxel's own coarse
+                    // node would otherwise shadow the surface it belongs to (acne).
+                    // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
+                    double skip = std::min(std::ldexp(1.0, -level), 0.25) / std::max(norm(Ji * L), 1e-300);
+                    // With LOD, the shadow ray also keeps the primary cone's radius at P.
+                    vis_ray[k] = skip >= dist ? 1.0
+                                              : shadow_transmittance(w.s, w.scratch, P + skip * L, L, dist - skip,
+                                                                     w.acc, level, w.cone * tm);
+                }
+                have_vis = true;
+                w.shadow_evals += w.acc.evals - evals0;
+                w.shadow_crossings += w.acc.crossings - crossings0;
+            }
+            vis = vis_ray;
+        }
+        if (n_normals > 0 || analytic) {
+            c = phong(w.s, w.scratch, P, normals, n_normals, analytic ? &view : nullptr, d, albedo, cell->specular,
+                      cell->shininess, nullptr, vis);
+        } else {
+            Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(Ji) * No) : d;
+            if (dot(Ns, d) < 0) Ns = -Ns;  // normals are undirected: face the viewer
+            c = phong(w.s, w.scratch, P, &Ns, 1, nullptr, d, albedo, cell->specular, cell->shininess, nullptr, vis);
+        }
+        const double T = w.acc.T * (1 - ahead);  // in front of the piece
+        w.acc.rgb = w.acc.rgb + (w.acc.T * weight) * c;
+        ahead += weight;
+        if (T > 0.5 && w.acc.T * (1 - ahead) <= 0.5) w.acc.depth = tm;
+    }
+};
+
 Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record,
             double cone = 0, size_t max_record = 0) {
     Accum acc;
     int32_t prim = -1;
     double tmax = INFINITY;
     bool mesh = mesh_closest(s, O, D, 0, tmax, prim);
-    Vec3 normals[kMaxEllipseSamples];
-    double vis[kMaxLights];
-    Walk w{s, scratch, O, D, true, acc, record, normals};
-    w.vis = vis;
+    Walk w{s, scratch, O, D, acc, record};
     w.cone = cone;
     w.max_record = max_record;
-    march_cells(w, 0, tmax);
+    ShadingSink sink;
+    march_cells(w, sink, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];
         const float *m = &s.mesh_material[5 * size_t(prim)];
