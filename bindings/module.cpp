@@ -106,7 +106,9 @@ NB_MODULE(_core, m) {
         .def_rw("lod", &Settings::lod)
         .def_rw("spp", &Settings::spp)
         .def_rw("seed", &Settings::seed)
-        .def_rw("refine", &Settings::refine);
+        .def_rw("refine", &Settings::refine)
+        .def_rw("closed_form", &Settings::closed_form,
+                "crossings of trilinear, prism and affine cells in closed form (false: by Newton)");
 
     m.def("param_count", [](Kind kind) { return param_count(kind); }, "kind"_a);
 
@@ -435,6 +437,7 @@ NB_MODULE(_core, m) {
             out["transmittance"] = a.T;
             out["total_evals"] = a.evals;
             out["total_crossings"] = a.crossings;
+            out["fallbacks"] = a.fallbacks;
             out["truncated"] = truncated;
             out["stuck"] = a.stuck;
             return out;

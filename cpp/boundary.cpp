@@ -27,6 +27,10 @@ void boundary_hits(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax, std
         int n = b.triangle ? hit_triangle(b.v[0], b.v[1], b.v[2], O, D, tmin, tmax, t[0], p[0], q[0])
                            : hit_bilinear(b.v, O, D, tmin, tmax, t, p, q);
         for (int k = 0; k < n; ++k) hits.push_back({t[k], i, b.p0 + p[k] * b.dp, b.q0 + q[k] * b.dq});
+        if (n == 0 && b.slack > 0) {
+            n = hit_bilinear(b.out, O, D, tmin, tmax, t, p, q);
+            for (int k = 0; k < n; ++k) hits.push_back({t[k], i, b.p0 + p[k] * b.dp, b.q0 + q[k] * b.dq, true});
+        }
         return false;
     });
 }
@@ -193,6 +197,7 @@ void Scene::finalize() {
                 }
             if (cells[ci].neighbor[f] >= 0) continue;  // shared with a neighbour: not outer boundary
             int n = 1;
+            double slack = 0;
             if (!bilinear) {
                 Box fb;
                 for (auto &row : X)
@@ -223,6 +228,7 @@ void Scene::finalize() {
                     n *= 2;
                     dev /= 4;
                 }
+                slack = 2 * dev + 1e-9 * size;  // the probe sees the deviation only at its points
             }
             for (int j = 0; j < n; ++j)
                 for (int i = 0; i < n; ++i) {
@@ -234,6 +240,16 @@ void Scene::finalize() {
                         b.box.grow(b.v[v]);  // a bilinear patch lies in the convex hull of its corners
                     }
                     orient(T, b);
+                    Vec3 E = b.v[3] - b.v[2] - b.v[1] + b.v[0];
+                    Vec3 n_out = b.sign * cross(b.v[1] - b.v[0] + 0.5 * E, b.v[2] - b.v[0] + 0.5 * E);
+                    if (slack > 0 && norm(n_out) > 0) {
+                        n_out = normalize(n_out);
+                        b.slack = slack;
+                        for (int v = 0; v < 4; ++v) {
+                            b.out[v] = b.v[v] + slack * n_out;
+                            b.box.grow(b.out[v]);
+                        }
+                    }
                     boundary_prims.push_back(b);
                     boxes.push_back(b.box);
                 }

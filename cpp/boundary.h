@@ -47,6 +47,10 @@ struct BoundaryHit {
     double t;
     int32_t prim;
     double p, q;
+    // On a curved face's piece moved outwards (the piece itself missed): a ray that may enter
+    // through the sliver between the piece and the true face. Only Newton on the true face can
+    // tell; if it finds no entry, the hit is dropped.
+    bool near = false;
 };
 
 // Every boundary hit in (tmin, tmax), appended to hits in no particular order.

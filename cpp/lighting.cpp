@@ -87,6 +87,7 @@ double shadow_transmittance(const Scene &s, std::vector<BoundaryHit> &scratch, V
     march_cells(w, sink, eps, dist);
     work.evals += acc.evals;  // every evaluation counts, shadow rays' too
     work.crossings += acc.crossings;
+    work.fallbacks += acc.fallbacks;
     work.stuck += acc.stuck;
     return acc.T;
 }

@@ -59,6 +59,7 @@ struct Accum {
     double T = 1;  // transmittance so far
     double depth = INFINITY;
     int64_t evals = 0, crossings = 0;
+    int64_t fallbacks = 0;  // crossings of closed-form cells (stepper.h) that Newton had to find
     int32_t first_cell = -1;
     // Walks (this ray's, and its shadow rays') ended by a guard: a walk that stopped moving
     // along the ray or spent more evaluations than its crossings allow. Never silent: the
@@ -94,6 +95,9 @@ struct Settings {
     // differs from a neighbour's by more than this in a channel (colour or alpha); the others
     // keep that one sample. 0: every pixel gets spp samples.
     double refine = 0;
+    // Crossings of trilinear, prism and affine cells in closed form (ExactStepper); false: by
+    // Newton, as for every other kind (the reference the closed form is tested against).
+    bool closed_form = true;
 };
 
 struct Scene {
@@ -125,6 +129,11 @@ struct Scene {
         Box box;           // tested before the patch itself (BVH leaves hold several)
         Vec3 v[4];         // corners at (p0, q0), (p0 + dp, q0), (p0, q0 + dq), (p0 + dp, q0 + dq)
         double p0, q0, dp, dq;
+        // A piece of a curved face: how far the face may lie from it (the box is grown by as
+        // much), and the piece moved that far outwards, where rays that miss the piece but
+        // graze the face are caught (BoundaryHit::near). 0 for exact patches.
+        double slack = 0;
+        Vec3 out[4];
     };
     std::vector<BoundaryPrim> boundary_prims;
     std::vector<Box> cell_boxes;

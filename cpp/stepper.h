@@ -281,6 +281,10 @@ struct CurvedStepper {
         return true;
     }
 
+    // J^-1 is kept at every crossing: the sinks' requests cost nothing.
+    void jacobian_here() {}
+    void jacobians(Segment &) {}
+
     // Advances to the exit of node n; false when the walk cannot go on.
     bool next(const Node &n, Segment &seg, int &axis) {
         seg.t0 = t;
@@ -327,12 +331,305 @@ struct CurvedStepper {
     }
 };
 
+// The exact stepper, for the cells whose base map F is multilinear (trilinear, prism, affine):
+// crossings in closed form, no Newton. In the cell's base frame the ray is O' + t D'
+// (O' = A^-1 (O - b), D' = A^-1 D), and its preimage in texel space is the curve where two
+// scalar trilinear functions vanish, g_k(U) = n_k . (F(U) - O') for two unit vectors n_k normal
+// to D'; along it t = h(U) = D' . (F(U) - O') / |D'|^2. On a slice (U_a = c, or a prism's side)
+// g_1 and g_2 are bilinear in the slice's two other coordinates, so the crossing is a root of
+// one quadratic (a ray against a bilinear patch: Ramsey, Potter & Hansen 2004; Reshetov 2019).
+// The velocity needs no J either: it is the curve's tangent grad g_1 x grad g_2, scaled so that
+// grad h . Du = 1. J is evaluated only where a sink asks for it (jacobians). Where no slice
+// gives a root (a tangency lost to round-off), the crossing falls back to Newton, and counts.
+struct ExactStepper : CurvedStepper {
+    // c[0] + c[1] u + c[2] v + c[3] w + c[4] uv + c[5] uw + c[6] vw + c[7] uvw
+    struct Trilinear {
+        double c[8];
+        double at(const Vec3 &U) const {
+            const double u = U.x, v = U.y, w = U.z;
+            return c[0] + u * c[1] + v * c[2] + w * c[3] + u * v * c[4] + u * w * c[5] + v * w * c[6] +
+                   u * v * w * c[7];
+        }
+        Vec3 grad(const Vec3 &U) const {
+            const double u = U.x, v = U.y, w = U.z;
+            return {c[1] + v * c[4] + w * c[5] + v * w * c[7], c[2] + u * c[4] + w * c[6] + u * w * c[7],
+                    c[3] + u * c[5] + v * c[6] + u * v * c[7]};
+        }
+    };
+    // a + b p + c q + e pq: a trilinear function on a slice, (p, q) the slice's coordinates
+    struct Bilinear { double a, b, c, e; };
+
+    Trilinear g1, g2, h;
+    // An affine map (an Affine cell, or a parallelepiped given as trilinear): the path is
+    // straight in texel space too, and each crossing a division, as in the straight stepper.
+    bool linear = false;
+    bool j_here = true;  // J_inv is J^-1 at U (else it is computed when a sink asks)
+    bool j_start = true;  // and at the start of the segment just stepped
+    int64_t fallbacks = 0;  // crossings Newton had to find
+
+    // Whether a deformation's crossings have the closed form.
+    static bool handles(Kind k) { return k == Kind::Trilinear || k == Kind::Prism || k == Kind::Affine; }
+
+    ExactStepper(const Deformation &T_, Vec3 O_, Vec3 D_, double t_) : CurvedStepper{T_, O_, D_, t_} {
+        Vec3 m[8] = {};
+        if (T.kind == Kind::Affine)
+            m[1] = {1, 0, 0}, m[2] = {0, 1, 0}, m[3] = {0, 0, 1};
+        else
+            for (int j = 0; j < 8; ++j) m[j] = T.mono[j];
+        const Vec3 Ob = T.A_inv * (O - T.b), Db = T.A_inv * D;
+        // No uv, uw, vw, uvw terms, to round-off in the corners' coordinates: the map is affine.
+        const double size = max_abs(m[1]) + max_abs(m[2]) + max_abs(m[3]);
+        linear = std::max({max_abs(m[4]), max_abs(m[5]), max_abs(m[6]), max_abs(m[7])}) <= 1e-13 * size;
+        m[0] = m[0] - Ob;
+        // An orthonormal basis normal to D' (Duff et al. 2017, "Building an orthonormal basis, revisited").
+        const Vec3 d = normalize(Db);
+        const double sg = std::copysign(1.0, d.z), a = -1 / (sg + d.z), b = d.x * d.y * a;
+        const Vec3 n1{1 + sg * d.x * d.x * a, sg * b, -sg * d.x}, n2{b, sg + d.y * d.y * a, -d.y};
+        const double inv_dd = 1 / dot(Db, Db);
+        for (int j = 0; j < 8; ++j) {
+            g1.c[j] = dot(n1, m[j]);
+            g2.c[j] = dot(n2, m[j]);
+            h.c[j] = inv_dd * dot(Db, m[j]);
+        }
+    }
+
+    // The trilinear f on the slice U_a = c, (p, q) the two other axes in order.
+    static Bilinear on_axis(const Trilinear &f, int a, double c) {
+        const double *s = f.c;
+        if (a == 0) return {s[0] + c * s[1], s[2] + c * s[4], s[3] + c * s[5], s[6] + c * s[7]};
+        if (a == 1) return {s[0] + c * s[2], s[1] + c * s[4], s[3] + c * s[6], s[5] + c * s[7]};
+        return {s[0] + c * s[3], s[1] + c * s[5], s[2] + c * s[6], s[4] + c * s[7]};
+    }
+    // On a prism's side, the edge (u, v) = P + p E at height w = q (a prism has no uv, uvw terms).
+    static Bilinear on_side(const Trilinear &f, double pu, double pv, double eu, double ev) {
+        const double *s = f.c;
+        return {s[0] + s[1] * pu + s[2] * pv, s[1] * eu + s[2] * ev, s[3] + s[5] * pu + s[6] * pv,
+                s[5] * eu + s[6] * ev};
+    }
+
+    // The real solutions of f = g = 0: eliminating pq leaves a quadratic in p, and q follows
+    // from whichever equation is better conditioned there. Returns how many (0 to 2).
+    static int solve(const Bilinear &f, const Bilinear &g, double p[2], double q[2]) {
+        const double A = f.b * g.e - g.b * f.e, B = f.a * g.e - g.a * f.e + f.b * g.c - g.b * f.c,
+                     C = f.a * g.c - g.a * f.c;
+        double r[2];
+        int n = 0;
+        if (A == 0) {
+            if (B != 0) r[n++] = -C / B;
+        } else {
+            double disc = B * B - 4 * A * C;
+            if (disc < 0 && disc > -1e-12 * B * B) disc = 0;  // a tangency lost to round-off
+            if (disc >= 0) {
+                const double k = -0.5 * (B + std::copysign(std::sqrt(disc), B));
+                if (k != 0) {
+                    r[n++] = k / A;
+                    r[n++] = C / k;
+                } else {
+                    r[n++] = 0;  // B = C = 0
+                }
+            }
+        }
+        int m = 0;
+        for (int i = 0; i < n; ++i) {
+            const double df = f.c + f.e * r[i], dg = g.c + g.e * r[i];
+            const bool use_f = std::fabs(df) >= std::fabs(dg);
+            const double den = use_f ? df : dg;
+            if (den == 0) continue;  // q is free: the curve lies in the slice there
+            p[m] = r[i];
+            q[m++] = -(use_f ? f.a + f.b * r[i] : g.a + g.b * r[i]) / den;
+        }
+        return m;
+    }
+
+    // The velocity at U on the curve: the tangent of {g1 = g2 = 0}, with grad h . Du = 1.
+    bool velocity(const Vec3 &U, Vec3 &v) const {
+        const Vec3 tau = cross(g1.grad(U), g2.grad(U));
+        const double s = dot(h.grad(U), tau);
+        if (!(std::fabs(s) > 1e-300)) return false;
+        v = (1 / s) * tau;
+        return true;
+    }
+
+    // Whether U (on a slice of the node, slice `skip` aside) lies in node n and, for a prism,
+    // inside its sides.
+    bool in_node(const Node &n, const Vec3 &U, int skip) const {
+        for (int q = 0; q < 3; ++q)
+            if (q != skip && (U[q] < n.lo[q] - kInside || U[q] > n.hi[q] + kInside)) return false;
+        if (T.is_prism())
+            for (int k = 0; k < 3; ++k)
+                if (3 + k != skip && dot(T.side_g[k], U) > T.side_c[k] + kInside) return false;
+        return true;
+    }
+
+    // Advances to the exit of node n: the earliest root, over the node's faces and a prism's
+    // sides, that lies in the node and ahead. A root at the point the walk stands on is an exit
+    // only if the ray heads out there (a corner); else it is where the walk came in. The faces
+    // the path heads for are solved first; a face behind only where the velocity at the exit
+    // found points to it (the path turned within the node), or where none was found.
+    bool next(const Node &n, Segment &seg, int &axis) {
+        if (linear) return next_linear(n, seg, axis);
+        double t_best = INFINITY;
+        Vec3 U_best, v;
+        int i_best = -1;
+        auto consider = [&](int id, const Vec3 &V, const Vec3 &g_out) {
+            if (!in_node(n, V, id)) return;
+            double tt;
+            if (max_abs(V - U) <= kStall) {
+                if (!(dot(g_out, Du) > 0)) return;
+                tt = t;
+            } else {
+                tt = h.at(V);
+                if (!(tt >= t)) return;
+            }
+            if (tt < t_best) {
+                t_best = tt;
+                U_best = V;
+                i_best = id;
+            }
+        };
+        auto face = [&](int a, int hi) {  // the node's face U_a = lo or hi
+            const int o1 = a == 0 ? 1 : 0, o2 = a == 2 ? 1 : 2;
+            const double c = hi ? n.hi[a] : n.lo[a];
+            double p[2], q[2];
+            const int m = solve(on_axis(g1, a, c), on_axis(g2, a, c), p, q);
+            Vec3 g_out{};
+            g_out[a] = hi ? 1 : -1;
+            for (int r = 0; r < m; ++r) {
+                Vec3 V;
+                V[a] = c;
+                V[o1] = p[r];
+                V[o2] = q[r];
+                consider(a, V, g_out);
+            }
+        };
+        auto side = [&](int k) {  // the prism's side k, the edge from UV vertex k to k + 1
+            const double *P0 = T.uv[k], *P1 = T.uv[(k + 1) % 3];
+            const double eu = P1[0] - P0[0], ev = P1[1] - P0[1];
+            double p[2], q[2];
+            const int m = solve(on_side(g1, P0[0], P0[1], eu, ev), on_side(g2, P0[0], P0[1], eu, ev), p, q);
+            for (int r = 0; r < m; ++r) consider(3 + k, {P0[0] + p[r] * eu, P0[1] + p[r] * ev, q[r]}, T.side_g[k]);
+        };
+        // Which of the slices (faces 2a + hi, sides 6 + k) were solved.
+        bool solved[9] = {};
+        auto ahead_of = [&](const Vec3 &w, bool all) {
+            for (int a = 0; a < 3; ++a)
+                for (int hi = 0; hi < 2; ++hi)
+                    if (!solved[2 * a + hi] && (all || (hi ? w[a] >= 0 : w[a] <= 0))) {
+                        solved[2 * a + hi] = true;
+                        face(a, hi);
+                    }
+            if (T.is_prism())
+                for (int k = 0; k < 3; ++k)
+                    if (!solved[6 + k] && (all || dot(T.side_g[k], w) >= 0)) {
+                        solved[6 + k] = true;
+                        side(k);
+                    }
+        };
+        ahead_of(Du, false);
+        bool have_v = i_best >= 0 && velocity(U_best, v);
+        const int found = i_best;
+        ahead_of(v, !have_v);
+        if (i_best != found) have_v = i_best >= 0 && velocity(U_best, v);
+        if (have_v) {
+            seg.t0 = t;
+            seg.U0 = U;
+            seg.J_inv = J_inv;
+            j_start = j_here;
+            have_prev = true;
+            t_prev = t;
+            Du_prev = Du;
+            if (i_best < 3) {  // on the face, in the node
+                const double c = U_best[i_best];
+                for (int q2 = 0; q2 < 3; ++q2) U_best[q2] = std::clamp(U_best[q2], n.lo[q2], n.hi[q2]);
+                U_best[i_best] = c;
+            } else {
+                U_best.z = std::clamp(U_best.z, n.lo.z, n.hi.z);
+            }
+            t = t_best;
+            U = U_best;
+            Du = v;
+            j_here = false;
+            seg.t1 = t;
+            seg.U1 = U;
+            axis = i_best;
+            return true;
+        }
+        // No root: Newton from here, with J where the walk stands.
+        ++fallbacks;
+        if (!j_here) {
+            Mat3 J;
+            T.eval(U, nullptr, &J);
+            ++evals;
+            if (!inverse(J, J_inv)) return false;
+        }
+        j_here = true;
+        if (!CurvedStepper::next(n, seg, axis)) return false;
+        j_start = true;
+        return true;
+    }
+
+    // The exit of node n along a straight path: the nearest face ahead (and side, in a prism).
+    // J is constant: the walk's first J^-1 holds throughout, Du is J^-1 D.
+    bool next_linear(const Node &n, Segment &seg, int &axis) {
+        double s_best = INFINITY, c_best = 0;
+        int i_best = -1;
+        for (int a = 0; a < 3; ++a) {
+            const double v = Du[a];
+            if (v == 0) continue;
+            const double bound = v > 0 ? n.hi[a] : n.lo[a], s = std::max(0.0, (bound - U[a]) / v);
+            if (s < s_best) s_best = s, i_best = a, c_best = bound;
+        }
+        if (T.is_prism())
+            for (int k = 0; k < 3; ++k) {
+                const double v = dot(T.side_g[k], Du);
+                if (!(v > 0)) continue;
+                const double s = std::max(0.0, (T.side_c[k] - dot(T.side_g[k], U)) / v);
+                if (s < s_best) s_best = s, i_best = 3 + k;
+            }
+        if (i_best < 0) return false;
+        seg.t0 = t;
+        seg.U0 = U;
+        seg.J_inv = J_inv;
+        t += s_best;
+        U = U + s_best * Du;
+        if (i_best < 3) U[i_best] = c_best;
+        seg.t1 = t;
+        seg.U1 = U;
+        axis = i_best;
+        return true;
+    }
+
+    // J^-1 where the walk stands (a cone's level of detail reads it).
+    void jacobian_here() {
+        if (j_here) return;
+        Mat3 J;
+        T.eval(U, nullptr, &J);
+        ++evals;
+        if (!inverse(J, J_inv)) J_inv = Mat3::identity();
+        j_here = true;
+    }
+    // J^-1 at both ends of the segment just stepped, for a sink that shades it.
+    void jacobians(Segment &seg) {
+        if (!j_start) {
+            Mat3 J;
+            T.eval(seg.U0, nullptr, &J);
+            ++evals;
+            if (!inverse(J, seg.J_inv)) seg.J_inv = Mat3::identity();
+            j_start = true;
+        }
+        jacobian_here();
+    }
+};
+
 // The straight stepper: the reference path of an affine cell, exact by division, no Newton.
 struct StraightStepper {
     double t;
     Vec3 U, Du;
     Mat3 J_inv;
     int64_t evals = 0;
+
+    void jacobian_here() {}
+    void jacobians(Segment &) {}
 
     bool next(const Node &n, Segment &seg, int &axis) {
         double s_best = INFINITY;

@@ -77,8 +77,36 @@ struct Transmittance {
 
 // Whether P lies in cell ci (invT converges inside the cell, 1e-6 of slack); its U and J.
 bool inside_cell(Walk &w, int ci, Vec3 P, Vec3 &U, Mat3 &J);
-// The cell holding P, among those not yet used on this ray, or -1.
-int locate_cell(Walk &w, Vec3 P, const std::vector<int32_t> &used, Vec3 &U, Mat3 &J);
+// The cell holding P, among those not yet used on this ray ([used, used_end)), or -1.
+int locate_cell(Walk &w, Vec3 P, const int32_t *used, const int32_t *used_end, Vec3 &U, Mat3 &J);
+
+// A list on the stack up to N entries, on the heap past them: a ray meets few cells, and a
+// walk should not allocate per ray (threads would queue on the allocator).
+template <class T, size_t N> class SmallList {
+public:
+    void push_back(const T &v) {
+        if (!spilled_ && n_ < N) {
+            local_[n_++] = v;
+            return;
+        }
+        if (!spilled_) heap_.assign(local_, local_ + n_);
+        spilled_ = true;
+        heap_.push_back(v);
+        ++n_;
+    }
+    T *begin() { return spilled_ ? heap_.data() : local_; }
+    T *end() { return begin() + n_; }
+    const T *begin() const { return spilled_ ? heap_.data() : local_; }
+    const T *end() const { return begin() + n_; }
+
+private:
+    T local_[N];
+    std::vector<T> heap_;
+    size_t n_ = 0;
+    bool spilled_ = false;
+};
+using CellsLeft = SmallList<std::pair<int32_t, double>, 16>;  // cells walked on a ray, and where they were left
+using CellsSeen = SmallList<int32_t, 16>;
 
 // Walks cell `ci` from the entry state of the stepper up to its exit (returned) or tmax.
 // `exit_face` gets the face the ray left by, or -1 (stopped inside: opaque, tmax, or stuck).
@@ -114,6 +142,7 @@ double walk_cell(Walk &w, Sink &sink, int ci, Stepper &st, double tmax, int &exi
         int max_level = w.max_level;
         double blend = 1;  // weight of the node walked against its parent (LOD between two levels)
         if (w.cone > 0 || w.cone0 > 0) {
+            st.jacobian_here();
             // The continuous level whose voxel is the cone's diameter in texel space, L + f: walk
             // level L + 1 and blend its values with its parent's (at L) by f, as a mipmap does
             // between two levels, so that the level does not switch abruptly along the view.
@@ -168,6 +197,7 @@ double walk_cell(Walk &w, Sink &sink, int ci, Stepper &st, double tmax, int &exi
                                    : w.s.settings.shade == ShadeMode::Auto ? Extinction::Auto
                                                                            : Extinction::Ellipsoid;
             // The sink takes the segment's pieces as they come (shading walks), then its end.
+            if constexpr (Sink::kShades) st.jacobians(seg);  // their normals turn by J^-1
             sink.begin(w, cell, node, seg, st.J_inv);
             auto shade = [&](const Piece &look, double weight) { sink.piece(w, look, weight); };
             // The segment's opacity, its pieces shaded as they come. Between two LOD levels the
@@ -266,23 +296,35 @@ double walk_cell(Walk &w, Sink &sink, int ci, Stepper &st, double tmax, int &exi
 // leaves through an outer face, stops, or reaches tmax. Each cell walked goes into `done`
 // with the t it was left at, so that its later boundary hits before that are skipped.
 template <class Sink> void walk_connected(Walk &w, Sink &sink, int ci, double t, Vec3 U, Mat3 J, double tmax,
-                                          std::vector<std::pair<int32_t, double>> &done, std::vector<int32_t> &seen) {
+                                          CellsLeft &done, CellsSeen &seen) {
     const Scene &s = w.s;
     // A ray visits each cell a few times at most (a curved ray may come back into a cell).
     const size_t max_hops = 4 * s.cells.size() + 16;
     for (size_t hops = 0; ci >= 0; ++hops) {
         if (hops >= max_hops) return w.give_up();
         const Cell &cell = s.cells[ci];
-        CurvedStepper st{cell.T, w.O, w.D, t};
-        st.U = U;
-        st.set_jacobian(J);
-        if (cell.T.kind == Kind::Bend) {
-            st.kinks[0] = cell.T.p[kPlacementSize + 3];
-            st.kinks[1] = cell.T.p[kPlacementSize + 4];
-        }
         int exit_face;
-        double t_exit = walk_cell(w, sink, ci, st, tmax, exit_face);
-        w.acc.evals += st.evals;
+        double t_exit;
+        Vec3 U_exit;  // where the walk left the cell
+        auto walk_with = [&](auto &st) {
+            st.U = U;
+            st.set_jacobian(J);
+            t_exit = walk_cell(w, sink, ci, st, tmax, exit_face);
+            w.acc.evals += st.evals;
+            U_exit = st.U;
+        };
+        if (s.settings.closed_form && ExactStepper::handles(cell.T.kind)) {
+            ExactStepper st{cell.T, w.O, w.D, t};
+            walk_with(st);
+            w.acc.fallbacks += st.fallbacks;
+        } else {
+            CurvedStepper st{cell.T, w.O, w.D, t};
+            if (cell.T.kind == Kind::Bend) {
+                st.kinks[0] = cell.T.p[kPlacementSize + 3];
+                st.kinks[1] = cell.T.p[kPlacementSize + 4];
+            }
+            walk_with(st);
+        }
         done.push_back({ci, t_exit});
         if (w.acc.T == 0 || exit_face < 0 || w.stuck) return;
         int next = cell.neighbor[exit_face];
@@ -295,10 +337,10 @@ template <class Sink> void walk_connected(Walk &w, Sink &sink, int ci, double t,
             int k = exit_face, k1 = (k + 1) % 3;
             double eu = uv[k1][0] - uv[k][0], ev = uv[k1][1] - uv[k][1];
             double p =
-                std::clamp(((st.U.x - uv[k][0]) * eu + (st.U.y - uv[k][1]) * ev) / (eu * eu + ev * ev), 0.0, 1.0);
-            U = Tn.face_point(f_in, cell.neighbor_flip[exit_face] ? 1 - p : p, st.U.z);
+                std::clamp(((U_exit.x - uv[k][0]) * eu + (U_exit.y - uv[k][1]) * ev) / (eu * eu + ev * ev), 0.0, 1.0);
+            U = Tn.face_point(f_in, cell.neighbor_flip[exit_face] ? 1 - p : p, U_exit.z);
         } else {  // same (p, q) on the opposite face
-            U = st.U;
+            U = U_exit;
             U[exit_face / 2] = exit_face % 2 ? 0.0 : 1.0;
         }
         Vec3 X, g;
@@ -318,7 +360,8 @@ template <class Sink> void walk_connected(Walk &w, Sink &sink, int ci, double t,
                 clamp_into(Tn, U);
                 J = r.J;
             } else {  // not in the neighbour either (a corner of three cells): whichever cell holds it
-                next = locate_cell(w, X_ray, std::vector<int32_t>{ci}, U, J);
+                const int32_t left = ci;  // the cell just walked is not it
+                next = locate_cell(w, X_ray, &left, &left + 1, U, J);
                 // In no cell: the ray left the shell there (past a side near the base or the top,
                 // through an outer face): later boundary hits take it up again, if it comes back.
                 if (next < 0) return;
@@ -341,7 +384,7 @@ template <class Sink> void march_cells(Walk &w, Sink &sink, double tmin, double 
     const Scene &s = w.s;
     if (s.settings.mode == RayMode::Straight) {
         // Reference path: slab test in texel space, then an exact linear walk.
-        std::vector<std::pair<double, int>> order;
+        SmallList<std::pair<double, int>, 16> order;
         for (size_t ci = 0; ci < s.cells.size(); ++ci) {
             const Deformation &T = s.cells[ci].T;
             Vec3 U0 = T.A_inv * (w.O - T.b), Du = T.A_inv * w.D;
@@ -376,8 +419,8 @@ template <class Sink> void march_cells(Walk &w, Sink &sink, double tmin, double 
     boundary_hits(s, w.O, w.D, tmin, INFINITY, w.scratch);
     std::sort(w.scratch.begin() + base, w.scratch.end(),
               [](const BoundaryHit &x, const BoundaryHit &y) { return x.t < y.t; });
-    std::vector<std::pair<int32_t, double>> done;  // cells walked on this ray, and where they were left
-    std::vector<int32_t> seen;  // cells with a hit used (walked, or tried from inside)
+    CellsLeft done;  // cells walked on this ray, and where they were left
+    CellsSeen seen;  // cells with a hit used (walked, or tried from inside)
     for (size_t h = base; h < w.scratch.size(); ++h) {
         BoundaryHit hit = w.scratch[h];
         const Scene::BoundaryPrim &bt = s.boundary_prims[hit.prim];
@@ -397,6 +440,7 @@ template <class Sink> void march_cells(Walk &w, Sink &sink, double tmin, double 
         Vec3 U;
         Mat3 J;
         bool start_inside = false;
+        if (hit.near && (facing > 1e-3 || hit.t >= tmax)) continue;  // only an entry can be found there
         if (facing > 1e-3) {
             if (!first_hit) continue;  // an exit of a cell whose walk ended early
             start_inside = true;
@@ -422,6 +466,7 @@ template <class Sink> void march_cells(Walk &w, Sink &sink, double tmin, double 
             double c;
             cell.T.face_plane(face, g, c);
             bool inward = inverse(J, J_inv) && dot(g, J_inv * w.D) < 0;
+            if (!inward && hit.near) continue;  // Newton found the exit of the sliver, not its entry
             if (!inward) {  // grazing: the refined face says exit after all
                 if (!first_hit) continue;
                 start_inside = true;
@@ -434,7 +479,7 @@ template <class Sink> void march_cells(Walk &w, Sink &sink, double tmin, double 
             if (!inside_cell(w, ci, w.O + tmin * w.D, U, J)) {
                 // The origin lies in another cell of the same shell (the ray left through this
                 // one's outer face after crossing shared ones): find it.
-                ci = locate_cell(w, w.O + tmin * w.D, seen, U, J);
+                ci = locate_cell(w, w.O + tmin * w.D, seen.begin(), seen.end(), U, J);
                 if (ci < 0) continue;
                 seen.push_back(ci);
             }

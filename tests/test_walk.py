@@ -191,6 +191,37 @@ def test_specific_ray_through_the_twisted_sphere_is_opaque(sphere64):
     assert transmittance < 1e-3
 
 
+@pytest.mark.slow
+def test_a_solid_twisted_cell_has_no_holes():
+    """Every pixel whose ray truly enters a solid Twist(1.5) cell is opaque (bench `twist`'s
+    coverage check). Regression: two rays at 128x128 went in and out through the same curved
+    face v = 0, inside the sliver between the helicoid and its bilinear pieces: they hit no
+    piece, and the cell was skipped. Oracle: Barr's closed-form inverse sampled every 1e-3
+    along each pixel ray, a ray entering when 3 samples or more lie in the cell."""
+    T = deform.Twist(1.5)
+    camera = vtex.Camera(eye=(0.5, -2.4, 0.3), target=(0.5, 0.5, 0.3), fov=32.0)
+    solid = vtex.Texel.from_grid(np.ones((2, 2, 2)))
+    scene = vtex.Scene(camera=camera, shells=[vtex.Shell.from_cells(T, solid, kappa=600.0)],
+                       lights=[vtex.DirectionalLight()])
+    size = 128
+    alpha = vtex.render(scene, size, size, threads=2).aovs["alpha"].reshape(-1)
+    ys, xs = np.mgrid[0:size, 0:size].reshape(2, -1)
+    D = camera.ray(np.stack([xs, ys], -1), (size, size))[1]
+    eye = np.asarray(camera.eye)
+    dist = float(np.linalg.norm(eye - 0.5))
+    ts = np.arange(dist - 0.87, dist + 0.87, 1e-3)  # the cell lies within sqrt(3)/2 of its centre
+    inside = np.zeros(len(D), np.int64)
+    for lo in range(0, len(D), 1024):
+        d = D[lo:lo + 1024]
+        U = T.exact_inverse((eye + ts[None, :, None] * d[:, None]).reshape(-1, 3)).reshape(len(d), len(ts), 3)
+        inside[lo:lo + 1024] = np.all((U >= 0) & (U <= 1), axis=2).sum(1)
+    entered = inside >= 3
+    assert entered.sum() > 9000
+    holes = np.flatnonzero(entered & (alpha < 0.5))
+    assert len(holes) == 0, f"holes at (row, col) {[divmod(int(i), size) for i in holes[:10]]}"
+    assert not np.any((alpha > 0.5) & (inside == 0))  # and nothing where the ray misses the cell
+
+
 def test_rays_entering_near_an_edge_are_not_lost(sphere64):
     """Regression (392e392): refine_entry rejected an entry point that Newton moved just past
     the edge of the tessellated face it started from, instead of going on across the edge;

@@ -212,25 +212,34 @@ def _aborted_visits(r) -> int:
 
 
 def account_evals(frame: Frame) -> dict:
-    """Where the evaluations of the whole image go: trace_ray for every pixel that spent any,
-    and split them into one per crossing, the extra Newton iterations of crossings that took
-    2+, entry refinement (total_evals - sum of the per-crossing evals) on rays whose walks went
-    through, and everything spent on rays with a failed walk (aborted inside a cell) or with
-    evaluations but no crossing at all (entry refinement that failed, or a first reach_slice
-    that ran out of iterations: its 30 evaluations never reach a crossing record)."""
-    pick = np.argwhere(frame.evals > 0)
+    """Where the evaluations of the whole image go: trace_ray for every pixel that spent any or
+    crossed a slice, and split them into Newton's (the per-crossing evals: 0 for a crossing in
+    closed form, ExactStepper; one per iteration else, `extra` counting those past the first),
+    the rest (entry refinement, J for shading, shadow rays: total_evals - sum of the
+    per-crossing evals) on rays whose walks went through, and everything spent on rays with a
+    failed walk (aborted inside a cell) or with evaluations but no crossing at all (entry
+    refinement that failed, or a first reach_slice that ran out of iterations: its 30
+    evaluations never reach a crossing record). `fallbacks` counts the crossings of
+    closed-form cells that Newton had to find."""
+    pick = np.argwhere((frame.evals > 0) | (frame.crossings > 0))
     acc = dict(rays=0, crossings=0, evals=0, extra=0, entry_clean=0, failed_evals=0, aborted_rays=0,
                aborted_visits=0, dropped_rays=0, dropped_30=0, opaque_rays=0, opaque_entry=0, through_rays=0,
-               through_entry=0, ones=0, twos=0, threeplus=0)
+               through_entry=0, zeros=0, ones=0, twos=0, threeplus=0, newton=0, fallbacks=0,
+               all_crossings=0)
     for _, r in _trace(frame, pick):
         ev = r["evals"]
         n, walk, tot = len(ev), sum(ev), int(r["total_evals"])
         acc["rays"] += 1
-        acc["crossings"] += n
+        acc["crossings"] += n  # the primary walk's, recorded
+        acc["all_crossings"] += int(r["total_crossings"])  # and its shadow rays'
         acc["evals"] += tot
-        acc["extra"] += walk - n
+        acc["fallbacks"] += int(r["fallbacks"])
+        acc["newton"] += sum(1 for e in ev if e > 0)
+        acc["extra"] += sum(e - 1 for e in ev if e > 1)
         for e in ev:
-            if e == 1:
+            if e == 0:
+                acc["zeros"] += 1
+            elif e == 1:
                 acc["ones"] += 1
             elif e == 2:
                 acc["twos"] += 1
@@ -253,8 +262,8 @@ def account_evals(frame: Frame) -> dict:
             else:
                 acc["through_rays"] += 1
                 acc["through_entry"] += tot - walk
-    c = max(acc["crossings"], 1)
-    acc.update(evals_per_crossing=acc["evals"] / c, per_crossing_one=acc["crossings"] / c,
+    c = max(acc["all_crossings"], 1)  # per crossing, as the image's figure
+    acc.update(evals_per_crossing=acc["evals"] / c, per_crossing_one=acc["newton"] / c,
                per_crossing_extra_2plus=acc["extra"] / c, per_crossing_entry=acc["entry_clean"] / c,
                per_crossing_failed=acc["failed_evals"] / c,
                entry_per_opaque_ray=acc["opaque_entry"] / max(acc["opaque_rays"], 1),
@@ -262,7 +271,7 @@ def account_evals(frame: Frame) -> dict:
                aov_evals=int(frame.evals.astype(np.int64).sum()),
                aov_crossings=int(frame.crossings.astype(np.int64).sum()))
     acc["mismatch"] = max(abs(acc["evals"] - acc["aov_evals"]) / max(acc["aov_evals"], 1),
-                          abs(acc["crossings"] - acc["aov_crossings"]) / max(acc["aov_crossings"], 1))
+                          abs(acc["all_crossings"] - acc["aov_crossings"]) / max(acc["aov_crossings"], 1))
     return acc
 
 
@@ -446,16 +455,22 @@ class Bench:
                                         f"not converged)"),
             ("  max crossing error", f"{chk['max_error']:8.2e}     texel units{closed}; |T(U) - X| <= "
                                      f"{chk['max_residual_scene']:.1e}" + mark(chk["max_error"] < 1e-6)),
-            ("evals, whole image", f"{acc['evals_per_crossing']:8.3f}     = 1 per crossing + "
-                                   f"{acc['per_crossing_extra_2plus']:.3f} (crossings of 2+) + "
-                                   f"{acc['per_crossing_entry']:.3f} (entry refinement"
-                                   f"{'' if no_mesh else ' and shadow rays'}) + "
-                                   f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry)"),
-            ("  crossings by evals", f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
+            ("evals, whole image", f"{acc['evals_per_crossing']:8.3f}     = {acc['per_crossing_one']:.3f} "
+                                   f"(Newton's first) + {acc['per_crossing_extra_2plus']:.3f} (Newton's 2+) + "
+                                   f"{acc['per_crossing_entry']:.3f} (entry refinement, J for shading"
+                                   f"{'' if no_mesh else ', shadow rays'}) + "
+                                   f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry), "
+                                   f"per crossing"),
+            ("  crossings by evals", f"0: {acc['zeros'] / max(acc['crossings'], 1):.1%}   "
+                                     f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
                                      f"2: {acc['twos'] / max(acc['crossings'], 1):.1%}   "
                                      f"3+: {acc['threeplus'] / max(acc['crossings'], 1):.1%}   "
-                                     f"(trace_ray of all {acc['rays']} pixels that spend evals; its totals "
-                                     f"differ from the render's AOVs by {acc['mismatch']:.1e})"),
+                                     f"(trace_ray of all {acc['rays']} pixels that cross or spend evals; "
+                                     f"its totals differ from the render's AOVs by {acc['mismatch']:.1e})"),
+            ("  Newton fallbacks", f"{acc['fallbacks']:8d}     crossings of trilinear, prism and affine cells "
+                                   f"not in closed form ({acc['fallbacks'] / max(acc['all_crossings'], 1):.3%} of all, "
+                                   f"shadow rays' included; target < 0.1 %)"
+                                   + mark(acc['fallbacks'] <= 1e-3 * acc['all_crossings'])),
         ]
         if no_mesh:
             rows.append(("  entry evals per ray", f"{acc['entry_per_opaque_ray']:8.2f}     on rays stopped opaque "
