@@ -407,9 +407,10 @@ struct ExactStepper : CurvedStepper {
                 s[5] * eu + s[6] * ev};
     }
 
-    // The real solutions of f = g = 0: eliminating pq leaves a quadratic in p, and q follows
-    // from whichever equation is better conditioned there. Returns how many (0 to 2).
-    static int solve(const Bilinear &f, const Bilinear &g, double p[2], double q[2]) {
+    // The real solutions of f = g = 0 with p in [p_lo, p_hi]: eliminating pq leaves a quadratic
+    // in p, and q follows from whichever equation is better conditioned there. Returns how
+    // many (0 to 2).
+    static int solve(const Bilinear &f, const Bilinear &g, double p_lo, double p_hi, double p[2], double q[2]) {
         const double A = f.b * g.e - g.b * f.e, B = f.a * g.e - g.a * f.e + f.b * g.c - g.b * f.c,
                      C = f.a * g.c - g.a * f.c;
         double r[2];
@@ -431,6 +432,7 @@ struct ExactStepper : CurvedStepper {
         }
         int m = 0;
         for (int i = 0; i < n; ++i) {
+            if (!(r[i] >= p_lo && r[i] <= p_hi)) continue;
             const double df = f.c + f.e * r[i], dg = g.c + g.e * r[i];
             const bool use_f = std::fabs(df) >= std::fabs(dg);
             const double den = use_f ? df : dg;
@@ -491,7 +493,7 @@ struct ExactStepper : CurvedStepper {
             const int o1 = a == 0 ? 1 : 0, o2 = a == 2 ? 1 : 2;
             const double c = hi ? n.hi[a] : n.lo[a];
             double p[2], q[2];
-            const int m = solve(on_axis(g1, a, c), on_axis(g2, a, c), p, q);
+            const int m = solve(on_axis(g1, a, c), on_axis(g2, a, c), n.lo[o1] - kInside, n.hi[o1] + kInside, p, q);
             Vec3 g_out{};
             g_out[a] = hi ? 1 : -1;
             for (int r = 0; r < m; ++r) {
@@ -506,7 +508,8 @@ struct ExactStepper : CurvedStepper {
             const double *P0 = T.uv[k], *P1 = T.uv[(k + 1) % 3];
             const double eu = P1[0] - P0[0], ev = P1[1] - P0[1];
             double p[2], q[2];
-            const int m = solve(on_side(g1, P0[0], P0[1], eu, ev), on_side(g2, P0[0], P0[1], eu, ev), p, q);
+            const int m = solve(on_side(g1, P0[0], P0[1], eu, ev), on_side(g2, P0[0], P0[1], eu, ev), -kInside,
+                                1 + kInside, p, q);
             for (int r = 0; r < m; ++r) consider(3 + k, {P0[0] + p[r] * eu, P0[1] + p[r] * ev, q[r]}, T.side_g[k]);
         };
         // Which of the slices (faces 2a + hi, sides 6 + k) were solved.

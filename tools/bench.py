@@ -731,21 +731,24 @@ class Bench:
     # -- 5 ------------------------------------------------------------------------------------
     def threads(self):
         a = self.args
-        frame = Frame(vtex.demo.demo_scene(self.res, texel=self.texel), self.size)
-        t1 = frame.time(1, a.repeat)
-        img1 = frame.rgba.copy()
-        tn = frame.time(a.threads, a.repeat)
-        same = bool(np.array_equal(img1, frame.rgba))
+        one = Frame(vtex.demo.demo_scene(self.res, texel=self.texel), self.size)
+        many = Frame(one.scene, self.size)
+        # interleaved, one and n threads in turn: a slow spell of the machine slows both alike
+        t = timed_together({"1": lambda: one.render(1), "n": lambda: many.render(a.threads)}, max(a.repeat, 5))
+        t1, tn = t["1"], t["n"]
+        same = bool(np.array_equal(one.rgba, many.rgba) and np.array_equal(one.aov, many.aov))
         speedup = t1["best"] / tn["best"]
         self.out["threads"] = {"seconds_1": t1["best"], f"seconds_{a.threads}": tn["best"], "threads": a.threads,
                                "speedup": speedup, "efficiency": speedup / a.threads, "same_image": same,
                                "cpu_count": os.cpu_count()}
         table(f"threads: demo scene at {self.size}x{self.size}   [{self.reproduce('threads')}]", [
-            ("1 thread", fmt_s(t1["best"])),
-            (f"{a.threads} threads", fmt_s(tn["best"])),
+            ("1 thread", f"{fmt_s(t1['best'])}   (best of {len(t1['times'])}, interleaved; median "
+                         f"{fmt_s(t1['median']).strip()})"),
+            (f"{a.threads} threads", f"{fmt_s(tn['best'])}   (median {fmt_s(tn['median']).strip()})"),
             ("speed-up", f"{speedup:8.2f}x     (efficiency {speedup / a.threads:.0%} of {a.threads} threads, "
-                         f"{os.cpu_count()} cores)"),
-            ("same image", "yes" if same else "NO: the image depends on the thread count"),
+                         f"{os.cpu_count()} cores; target >= 0.9 x threads on an idle machine)"
+                         + mark(speedup >= 0.9 * a.threads)),
+            ("same image and AOVs", "yes" if same else "NO: the image depends on the thread count"),
         ])
 
     # -- 6 ------------------------------------------------------------------------------------
