@@ -528,11 +528,53 @@ struct ExactStepper : CurvedStepper {
                         side(k);
                     }
         };
-        ahead_of(Du, false);
-        bool have_v = i_best >= 0 && velocity(U_best, v);
-        const int found = i_best;
-        ahead_of(v, !have_v);
-        if (i_best != found) have_v = i_best >= 0 && velocity(U_best, v);
+        // First the one slice the straight prediction reaches first. Its root is the exit if every
+        // coordinate (and a prism's side distance) moves the same way at both ends: a coordinate
+        // monotonic between two points in the node cannot have crossed a face in between.
+        // (What this misses, a coordinate that turns and turns back within one node, is an
+        // inflection of the path at the scale of a voxel.)
+        double s_first = INFINITY;
+        int first = -1;
+        for (int a = 0; a < 3; ++a)
+            if (Du[a] != 0) {
+                const double sa = ((Du[a] > 0 ? n.hi[a] : n.lo[a]) - U[a]) / Du[a];
+                if (sa < s_first) s_first = sa, first = 2 * a + (Du[a] > 0);
+            }
+        if (T.is_prism())
+            for (int k = 0; k < 3; ++k) {
+                const double gv = dot(T.side_g[k], Du);
+                if (gv > 0 && (T.side_c[k] - dot(T.side_g[k], U)) / gv < s_first)
+                    s_first = (T.side_c[k] - dot(T.side_g[k], U)) / gv, first = 6 + k;
+            }
+        bool have_v = false;
+        if (first >= 0) {
+            solved[first] = true;
+            if (first < 6)
+                face(first / 2, first % 2);
+            else
+                side(first - 6);
+            have_v = i_best >= 0 && velocity(U_best, v);
+            bool monotonic = have_v;
+            for (int a = 0; a < 3 && monotonic; ++a) monotonic = Du[a] != 0 && (Du[a] > 0) == (v[a] > 0);
+            if (T.is_prism())
+                for (int k = 0; k < 3 && monotonic; ++k) {
+                    const double g0 = dot(T.side_g[k], Du), g1v = dot(T.side_g[k], v);
+                    monotonic = g0 != 0 && (g0 > 0) == (g1v > 0);
+                }
+            if (!monotonic) {
+                for (bool &x : solved) x = false;
+                t_best = INFINITY;
+                i_best = -1;
+                have_v = false;
+            }
+        }
+        if (!have_v) {  // every slice ahead, then those behind that the path turned to
+            ahead_of(Du, false);
+            have_v = i_best >= 0 && velocity(U_best, v);
+            const int found = i_best;
+            ahead_of(v, !have_v);
+            if (i_best != found) have_v = i_best >= 0 && velocity(U_best, v);
+        }
         if (have_v) {
             seg.t0 = t;
             seg.U0 = U;

@@ -225,7 +225,7 @@ def account_evals(frame: Frame) -> dict:
     acc = dict(rays=0, crossings=0, evals=0, extra=0, entry_clean=0, failed_evals=0, aborted_rays=0,
                aborted_visits=0, dropped_rays=0, dropped_30=0, opaque_rays=0, opaque_entry=0, through_rays=0,
                through_entry=0, zeros=0, ones=0, twos=0, threeplus=0, newton=0, fallbacks=0,
-               all_crossings=0)
+               all_crossings=0, walk_evals=0)
     for _, r in _trace(frame, pick):
         ev = r["evals"]
         n, walk, tot = len(ev), sum(ev), int(r["total_evals"])
@@ -234,6 +234,7 @@ def account_evals(frame: Frame) -> dict:
         acc["all_crossings"] += int(r["total_crossings"])  # and its shadow rays'
         acc["evals"] += tot
         acc["fallbacks"] += int(r["fallbacks"])
+        acc["walk_evals"] += walk
         acc["newton"] += sum(1 for e in ev if e > 0)
         acc["extra"] += sum(e - 1 for e in ev if e > 1)
         for e in ev:
@@ -461,6 +462,9 @@ class Bench:
                                    f"{'' if no_mesh else ', shadow rays'}) + "
                                    f"{acc['per_crossing_failed']:.3f} (rays with a failed walk or entry), "
                                    f"per crossing"),
+            ("  stepper evals / crossing", f"{acc['walk_evals'] / max(acc['crossings'], 1):8.3f}     (Newton's "
+                                           f"iterations per crossing of the primary walks, entry and shading aside; "
+                                           f"target: 0 in closed form, <= 1.3 by Newton)"),
             ("  crossings by evals", f"0: {acc['zeros'] / max(acc['crossings'], 1):.1%}   "
                                      f"1: {acc['ones'] / max(acc['crossings'], 1):.1%}   "
                                      f"2: {acc['twos'] / max(acc['crossings'], 1):.1%}   "
