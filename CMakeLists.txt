@@ -14,7 +14,7 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
 find_package(nanobind CONFIG REQUIRED)
 
 # The core: plain C++17, no Python headers.
-add_library(vtex_core STATIC cpp/deform.cpp cpp/bvh.cpp cpp/render.cpp cpp/boundary.cpp cpp/walk.cpp cpp/lighting.cpp cpp/voxelize.cpp cpp/shading.cpp)
+add_library(vtex_core STATIC cpp/deform.cpp cpp/bvh.cpp cpp/render.cpp cpp/boundary.cpp cpp/walk.cpp cpp/lighting.cpp cpp/shadowcache.cpp cpp/voxelize.cpp cpp/shading.cpp)
 target_include_directories(vtex_core PUBLIC cpp)
 set_target_properties(vtex_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_link_libraries(vtex_core PUBLIC Threads::Threads)

@@ -5,12 +5,16 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <algorithm>
 #include <cmath>
+#include <memory>
 #include <stdexcept>
 #include <string>
 
 #include "deform.h"
+#include "lighting.h"
 #include "render.h"
+#include "shadowcache.h"
 #include "voxelize.h"
 
 namespace nb = nanobind;
@@ -93,6 +97,11 @@ NB_MODULE(_core, m) {
     nb::enum_<Interpolation>(m, "Interpolation", "How a texel is read between voxel centres.")
         .value("Nearest", Interpolation::Nearest)
         .value("Trilinear", Interpolation::Trilinear);
+    nb::enum_<ShadowMode>(m, "ShadowMode",
+                          "How volume shadows are found: shadow rays of their own, or a cache "
+                          "(vtex.RenderSettings.volume_shadows).")
+        .value("Exact", ShadowMode::Exact)
+        .value("Cache", ShadowMode::Cache);
 
     nb::class_<Settings>(m, "Settings",
                          "How to render, as the core reads it (built from vtex.RenderSettings, "
@@ -103,6 +112,7 @@ NB_MODULE(_core, m) {
         .def_rw("interpolation", &Settings::interpolation)
         .def_rw("shade_samples", &Settings::shade_samples)
         .def_rw("shadow_lod", &Settings::shadow_lod, "-1: no shadows on voxels")
+        .def_rw("shadow_mode", &Settings::shadow_mode, "with shadow_lod >= 0: exact shadow rays, or the cache")
         .def_rw("lod", &Settings::lod)
         .def_rw("spp", &Settings::spp)
         .def_rw("seed", &Settings::seed)
@@ -335,10 +345,83 @@ NB_MODULE(_core, m) {
                 throw std::invalid_argument("render_rows: rgba and aov shapes differ");
             if (y0 < 0 || y1 > h || y0 > y1) throw std::invalid_argument("render_rows: bad row range");
             float *p = rgba.data(), *a = aov.data();
+            std::shared_ptr<const ShadowCache> cache = s.shadow_cache;  // taken under the GIL
             nb::gil_scoped_release release;
-            render_rows(s, w, h, y0, y1, threads, p, a);
+            // Not built by build_shadows: one for this call (a caller rendering bands builds it first).
+            if (uses_shadow_cache(s) && !cache) cache = build_shadow_cache(s, std::max(threads, 1), int64_t(w) * h);
+            render_rows(s, w, h, y0, y1, threads, p, a, cache.get());
         },
         "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
+
+    m.def(
+        "build_shadows",
+        [](Scene &s, int width, int height, int threads) {
+            if (!uses_shadow_cache(s))
+                throw std::invalid_argument("build_shadows: the scene's volume shadows read no cache "
+                                            "(settings.shadow_lod >= 0 and shadow_mode Cache do)");
+            if (threads < 1) throw std::invalid_argument("build_shadows: threads must be >= 1");
+            if (width < 1 || height < 1) throw std::invalid_argument("build_shadows: the frame must have pixels");
+            std::shared_ptr<const ShadowCache> c;
+            {
+                nb::gil_scoped_release release;
+                c = build_shadow_cache(s, threads, int64_t(width) * height);
+            }
+            s.shadow_cache = c;  // under the GIL: a render_rows starting now takes one or the other
+            nb::list maps;
+            for (const ShadowMap &sm : c->maps) {
+                nb::dict d;
+                d["type"] = sm.type;
+                d["level"] = sm.level;
+                d["size"] = nb::make_tuple(sm.nu, sm.nv);
+                d["spacing"] = sm.du;
+                d["whole"] = sm.whole;
+                d["knots"] = sm.t.size();
+                maps.append(d);
+            }
+            nb::dict out;
+            out["level"] = c->level;
+            out["rays"] = c->rays;
+            out["knots"] = c->knots;
+            out["evals"] = c->evals;
+            out["crossings"] = c->crossings;
+            out["stuck"] = c->stuck;
+            out["maps"] = maps;
+            return out;
+        },
+        "scene"_a, "width"_a, "height"_a, "threads"_a,
+        "Builds the scene's volume-shadow cache for a width x height frame (kept in the scene, "
+        "replacing any), for every render_rows of it to read; returns its figures.");
+
+    m.def(
+        "shadow_transmittance",
+        [](const Scene &s, Arr<double, -1, 3> P, int light, bool exact, Out<double, -1> T) {
+            size_t n = P.shape(0);
+            check_rows(n, T.shape(0), "shadow_transmittance T");
+            if (light < 0 || size_t(light) >= s.lights.size())
+                throw std::invalid_argument("shadow_transmittance: light is out of range");
+            std::shared_ptr<const ShadowCache> cache = s.shadow_cache;
+            if (!cache) throw std::invalid_argument("shadow_transmittance: no cache built (build_shadows)");
+            const double *p = P.data();
+            for (size_t i = 0; i < 3 * n; ++i)
+                if (!std::isfinite(p[i])) throw std::invalid_argument("shadow_transmittance: points must be finite");
+            double *out = T.data();
+            nb::gil_scoped_release release;
+            std::vector<BoundaryHit> scratch;
+            const Light &l = s.lights[size_t(light)];
+            for (size_t i = 0; i < n; ++i) {
+                const Vec3 X = row(p, i);
+                Vec3 L = l.type == 0 ? l.v : l.v - X;
+                const double dist = l.type == 0 ? INFINITY : norm(L);
+                L = normalize(L);
+                Accum work;
+                bool stuck = false;
+                out[i] = exact ? shadow_transmittance(s, scratch, X, L, dist, work, cache->maps[size_t(light)].level)
+                               : cached_transmittance(s, *cache, size_t(light), X, L, dist, 0, nullptr, stuck);
+            }
+        },
+        "scene"_a, "points"_a.noconvert(), "light"_a, "exact"_a, "T"_a.noconvert(),
+        "The transmittance from each point to a light as volume shadows find it, with no skip: the "
+        "cache's read, or (exact) a shadow ray walked at the octree level of the light's map.");
 
     m.def(
         "visible_normals",

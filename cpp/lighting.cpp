@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "shadowcache.h"
 #include "walk.h"
 
 namespace vtex {
@@ -38,9 +39,9 @@ bool mesh_any(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax) {
 // albedo * (ambient + sum_l c_l vis_l mean(max(N.L, 0))) + sum_l c_l vis_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
 // A light's visibility vis_l is vis_given[l] when given; else, when `work` is given, a shadow
 // ray's (cast only if some normal faces the light; its evaluations and crossings are added to
-// `work`); else 1.
+// `work`), or the read of `cache` in its stead when given; else 1.
 Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, const SggxView *sg, Vec3 d,
-           Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given) {
+           Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given, const ShadowCache *cache) {
     Vec3 c = albedo * s.ambient;
     for (size_t li = 0; li < s.lights.size(); ++li) {
         const Light &l = s.lights[li];
@@ -68,7 +69,16 @@ Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3
         // No normal faces this light (the closed form's truncated diffuse can clamp to 0 while its
         // highlight is still lit, so both are asked).
         if (diff <= 0 && spec <= 0) continue;
-        double vis = vis_given ? vis_given[li] : work ? shadow_transmittance(s, scratch, P, L, dist, *work) : 1.0;
+        double vis = 1;
+        if (vis_given) {
+            vis = vis_given[li];
+        } else if (work && cache) {
+            bool stuck = false;
+            vis = cached_transmittance(s, *cache, li, P, L, dist, 0, nullptr, stuck);
+            work->stuck += stuck;
+        } else if (work) {
+            vis = shadow_transmittance(s, scratch, P, L, dist, *work);
+        }
         if (vis <= 0) continue;
         c = c + (vis * diff / n) * (albedo * l.color) + (vis * (ks * spec) / n) * l.color;
     }

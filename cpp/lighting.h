@@ -17,9 +17,10 @@ bool mesh_any(const Scene &s, Vec3 O, Vec3 D, double tmin, double tmax);
 // albedo * (ambient + sum_l c_l vis_l mean(max(N.L, 0))) + sum_l c_l vis_l k_s mean(1(N.L > 0) max(N.H, 0)^r).
 // A light's visibility vis_l is vis_given[l] when given; else, when `work` is given, a shadow
 // ray's (cast only if some normal faces the light; its evaluations and crossings are added to
-// `work`); else 1.
+// `work`), or the read of `cache` in its stead when given; else 1.
 Vec3 phong(const Scene &s, std::vector<BoundaryHit> &scratch, Vec3 P, const Vec3 *N, int n, const SggxView *sg, Vec3 d,
-           Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given);
+           Vec3 albedo, double ks, double shininess, Accum *work, const double *vis_given,
+           const ShadowCache *cache = nullptr);
 
 // The transmittance from P towards a light (unit direction L, at distance dist): 0 behind a
 // mesh, else through the cells along the curved shadow ray, walked no deeper than max_level

@@ -7,6 +7,7 @@
 #include "lighting.h"
 #include "parallel.h"
 #include "reconstruct.h"
+#include "shadowcache.h"
 #include "walk.h"
 
 namespace vtex {
@@ -15,9 +16,11 @@ namespace {
 
 // The integrator's sink: lights each piece a walk shows (Phong over its normal, its ellipsoid's
 // visible normals or their closed form, with J^-1 carrying them to scene space) and composites
-// it front to back; the voxels' shadow rays are cast from here.
+// it front to back; the voxels' shadow rays are cast from here, or the cache read.
 struct ShadingSink {
     static constexpr bool kShades = true;
+    const ShadowCache *cache = nullptr;  // volume shadows read from it, when given
+    bool stuck_read = false;  // a cache ray read was ended by a guard (counted once per walk)
     const Cell *cell = nullptr;
     const Segment *seg = nullptr;
     Mat3 J_inv1;  // J^-1 at the segment's end
@@ -68,7 +71,38 @@ struct ShadingSink {
         }
         Vec3 P = w.O + tm * w.D;
         const double *vis = nullptr;
-        if (w.s.settings.shadow_lod >= 0) {
+        if (w.s.settings.shadow_lod >= 0 && cache) {
+            // The cache read in place of the shadow rays below, once per segment and light, from
+            // the same start (one shadow-level voxel towards the light). Reads cost little:
+            // no reuse where the segment adds little to the pixel.
+            if (!cast) {
+                cast = true;
+                const int level = std::max(0, node_level - w.s.settings.shadow_lod);
+                // A voxel with a normal is read on its tangent plane (no acne on tilted surfaces).
+                const Vec3 Nsurf = dot(No, No) > 1e-12 ? normalize(transpose(Ji) * No) : Vec3{};
+                const Vec3 *plane = dot(No, No) > 1e-12 ? &Nsurf : nullptr;
+                bool stuck = false;
+                for (size_t k = 0; k < w.s.lights.size(); ++k) {
+                    const Light &l = w.s.lights[k];
+                    Vec3 L = l.type == 0 ? l.v : l.v - P;
+                    double dist = l.type == 0 ? INFINITY : norm(L);
+                    L = normalize(L);
+                    // Where the map walked coarser, at least half its voxel: its node holding the
+                    // voxel spreads the voxel's own matter over it (a whole voxel: the next's
+                    // shadow would be missed; measured on fur, the two biases balance at a half).
+                    const int at = std::min(level, cache->maps[k].level + 1);
+                    double skip = std::min(std::ldexp(1.0, -at), 0.25) / std::max(norm(Ji * L), 1e-300);
+                    vis_ray[k] =
+                        skip >= dist ? 1.0 : cached_transmittance(w.s, *cache, k, P, L, dist, skip, plane, stuck);
+                }
+                if (stuck && !stuck_read) {
+                    stuck_read = true;
+                    ++w.acc.stuck;
+                }
+                have_vis = true;
+            }
+            vis = vis_ray;
+        } else if (w.s.settings.shadow_lod >= 0) {
             // Curved shadow rays from the voxel, through every shell, at an octree level
             // shadow_lod coarser than the voxel's; where this segment adds little to the
             // pixel, or has cast them already, the last visibility of the ray is reused.
@@ -111,8 +145,9 @@ struct ShadingSink {
     }
 };
 
+// One primary ray; `cache`: the volume shadows' cache, when they read one (meshes read it too).
 Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, std::vector<Crossing> *record,
-            double cone = 0, size_t max_record = 0) {
+            const ShadowCache *cache, double cone = 0, size_t max_record = 0) {
     Accum acc;
     int32_t prim = -1;
     double tmax = INFINITY;
@@ -121,6 +156,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
     w.cone = cone;
     w.max_record = max_record;
     ShadingSink sink;
+    sink.cache = cache;
     march_cells(w, sink, 0, tmax);
     if (acc.T > 0 && mesh) {
         const Triangle &tri = s.mesh_tris[prim];
@@ -128,7 +164,7 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
         P = P + (1e-7 * (s.extent + max_abs(P))) * N;  // lift off the surface before casting shadow rays
-        Vec3 c = phong(s, scratch, P, &N, 1, nullptr, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr);
+        Vec3 c = phong(s, scratch, P, &N, 1, nullptr, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr, cache);
         acc.rgb = acc.rgb + acc.T * c;
         if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;
@@ -187,7 +223,8 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
 
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record, size_t max_record) {
     std::vector<BoundaryHit> scratch;
-    return trace(scene, O, normalize(D), scratch, record, 0, max_record);
+    const ShadowCache *cache = uses_shadow_cache(scene) ? scene.shadow_cache.get() : nullptr;
+    return trace(scene, O, normalize(D), scratch, record, cache, 0, max_record);
 }
 
 // A hash of (pixel, sample, seed) to [0, 1): jitter that does not depend on the thread.
@@ -227,7 +264,8 @@ struct PixelSum {
 // Traces pixel (x, y) with k x k samples: the pixel's centre when k = 1, else stratified and
 // jittered by a hash of the pixel, the sample and the seed. Row 0 is the top. Each ray's cone
 // is half a sample wide (lod times half a pixel over k, per unit of distance).
-PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k, std::vector<BoundaryHit> &scratch) {
+PixelSum trace_pixel(const Scene &s, const ShadowCache *cache, int width, int height, int x, int y, int k,
+                     std::vector<BoundaryHit> &scratch) {
     const Camera &cam = s.camera;
     const double aspect = double(width) / height, cone = s.settings.lod * cam.tan_half_fov / height / k;
     PixelSum sum;
@@ -238,7 +276,7 @@ PixelSum trace_pixel(const Scene &s, int width, int height, int x, int y, int k,
             double sx = (2 * (x + ox) / width - 1) * cam.tan_half_fov * aspect;
             double sy = (1 - 2 * (y + oy) / height) * cam.tan_half_fov;
             Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
-            Accum a = trace(s, cam.eye, D, scratch, nullptr, cone);
+            Accum a = trace(s, cam.eye, D, scratch, nullptr, cache, cone);
             sum.rgb = sum.rgb + a.rgb + a.T * s.background;
             sum.alpha += 1 - a.T;
             sum.evals += a.evals;
@@ -270,11 +308,13 @@ template <class F> void over_tiles(int width, int y0, int y1, int threads, F &&p
 
 }  // namespace
 
-void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov) {
+void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
+                 const ShadowCache *shadows) {
+    const ShadowCache *cache = uses_shadow_cache(s) ? shadows : nullptr;
     const int k = std::max(1, int(std::lround(std::sqrt(double(s.settings.spp)))));  // k x k strata
     if (s.settings.refine <= 0 || k == 1) {  // every pixel gets its k x k samples
         over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
-            trace_pixel(s, width, height, x, y, k, scratch).write(size_t(y) * width + x, rgba, aov);
+            trace_pixel(s, cache, width, height, x, y, k, scratch).write(size_t(y) * width + x, rgba, aov);
         });
         return;
     }
@@ -284,7 +324,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
     const int ya = std::max(0, y0 - 1), yb = std::min(height, y1 + 1);
     std::vector<PixelSum> first(size_t(yb - ya) * width);
     over_tiles(width, ya, yb, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
-        first[size_t(y - ya) * width + x] = trace_pixel(s, width, height, x, y, 1, scratch);
+        first[size_t(y - ya) * width + x] = trace_pixel(s, cache, width, height, x, y, 1, scratch);
     });
     const double refine = s.settings.refine;
     auto differs = [&](const PixelSum &a, int x, int y) {
@@ -297,7 +337,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
         const PixelSum &c = first[size_t(y - ya) * width + x];
         PixelSum out = c;
         if (differs(c, x - 1, y) || differs(c, x + 1, y) || differs(c, x, y - 1) || differs(c, x, y + 1)) {
-            out = trace_pixel(s, width, height, x, y, k, scratch);
+            out = trace_pixel(s, cache, width, height, x, y, k, scratch);
             out.evals += c.evals;  // the work of the centre's sample counts too
             out.crossings += c.crossings;
             out.stuck += c.stuck;

@@ -16,8 +16,10 @@ namespace vtex {
 constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cell id, stuck walks
 
 // Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*kAovs),
-// using `threads` workers over 16x16 tiles.
-void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov);
+// using `threads` workers over 16x16 tiles. With ShadowMode::Cache the voxels and meshes read
+// `shadows` (build_shadow_cache, shadowcache.h); null, they cast exact shadow rays.
+void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
+                 const ShadowCache *shadows = nullptr);
 
 // What the shells hold at scene points P[0..n): the finest level's density and albedo there,
 // read as the walk reads them (trilinear between the voxel centres, the albedo weighted by
@@ -27,8 +29,9 @@ void render_rows(const Scene &scene, int width, int height, int y0, int y1, int 
 void sample_points(const Scene &scene, const double *P, size_t n, int threads, float *density, float *albedo,
                    int32_t *cell, double *U);
 
-// Walks one ray (origin O, direction D) through the scene and returns the accumulated result;
-// crossings are appended to `record` when it is not null, up to `max_record` of them.
+// Walks one ray (origin O, direction D) through the scene and returns the accumulated result
+// (volume shadows read scene.shadow_cache in ShadowMode::Cache when it is built, else cast
+// exact shadow rays); crossings are appended to `record` when it is not null, up to `max_record` of them.
 Accum trace_ray(const Scene &scene, Vec3 O, Vec3 D, std::vector<Crossing> *record, size_t max_record = 1 << 16);
 
 }  // namespace vtex

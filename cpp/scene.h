@@ -3,6 +3,7 @@
 // Data only: the walk (walk.h), lighting (lighting.h) and the film loop (render.cpp) read it.
 #pragma once
 #include <cstdint>
+#include <memory>
 #include <vector>
 #include "bvh.h"
 #include "deform.h"
@@ -21,6 +22,11 @@ enum class RayMode : int32_t { Curved = 0, Straight = 1 };
 // (Ellipsoid) or their mean in closed form, read as an SGGX distribution (Sggx).
 // Auto: the normal where a voxel has one, the sampled ellipsoid where it has none (fibres).
 enum class ShadeMode : int32_t { Normal = 0, Ellipsoid = 1, Sggx = 2, Auto = 3 };
+
+// How the voxels' volume shadows are found (with Settings::shadow_lod >= 0): a shadow ray of
+// their own through the cells (Exact), or a read of a transmittance cache built once per frame
+// and light (Cache, shadowcache.h), which the meshes read too.
+enum class ShadowMode : int32_t { Exact = 0, Cache = 1 };
 
 // How a texel's fields are read between voxel centres: the voxel's own value throughout
 // (Nearest), or trilinearly from the eight centres around (reconstruct.h).
@@ -83,6 +89,7 @@ struct Settings {
     // Shadows cast on voxels: -1, none (only meshes are shadowed); else shadow rays from each
     // lit voxel, walked shadow_lod octree levels coarser than the voxel.
     int shadow_lod = -1;
+    ShadowMode shadow_mode = ShadowMode::Exact;
     // Level of detail: each primary ray is a cone of radius lod * (half a pixel) per unit of
     // distance (over sqrt(spp) with supersampling); the walk stops at the octree level whose
     // voxel matches the cone's diameter in texel space (the radius times the largest singular
@@ -95,6 +102,8 @@ struct Settings {
     // keep that one sample. 0: every pixel gets spp samples.
     double refine = 0;
 };
+
+struct ShadowCache;
 
 struct Scene {
     std::vector<Cell> cells;
@@ -133,6 +142,9 @@ struct Scene {
     // grown whole renders the same picture.
     double extent = 1;
     Bvh boundary, cell_bvh, meshes;
+    // The volume shadows' cache of ShadowMode::Cache, once built (build_shadow_cache): it
+    // depends on nothing a packed scene can change, so a render may keep it for the next.
+    std::shared_ptr<const ShadowCache> shadow_cache;
 
     // Builds the boundary primitives (curved faces tessellated adaptively) and the BVHs.
     void finalize();

@@ -28,6 +28,7 @@ def _core_settings(settings: RenderSettings) -> "_core.Settings":
                        "trilinear": _core.Interpolation.Trilinear}[settings.interpolation]
     c.shade_samples = settings.samples
     c.shadow_lod = settings.shadow_lod if settings.volume_shadows else -1  # the core's "no shadows on voxels"
+    c.shadow_mode = _core.ShadowMode.Cache if settings.volume_shadows == "cache" else _core.ShadowMode.Exact
     c.lod, c.spp, c.seed, c.refine = settings.lod, settings.spp, settings.seed, settings.refine
     return c
 

@@ -72,6 +72,8 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     rgba = np.zeros((height, width, 4), np.float32)
     aov = np.zeros((height, width, _core.AOVS), np.float32)
     start = time.perf_counter()
+    if settings.volume_shadows == "cache":  # once per render, before the bands (they all read it)
+        _core.build_shadows(core, width, height, threads)
     bands = [(y, min(height, y + 32)) for y in range(0, height, 32)] if progress else [(0, height)]
     if progress:
         from tqdm import tqdm
