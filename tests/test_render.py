@@ -94,13 +94,15 @@ def invariance_scene(rng, texel):
 
 # Tiny and huge scenes too: the offsets that lift shadow rays off a surface are in units of the
 # scene's size (a scene 1e-6 across rendered 8 % of its pixels wrong with absolute ones).
+# The volume shadows' cache too: its map is laid out from the cells, not the world's axes.
+@pytest.mark.parametrize("volume_shadows", ["cache", "exact"])
 @pytest.mark.parametrize("scale", [1.0, 2.5, 0.4, 1e-6, 1e6], ids=["rigid", "scale-2.5", "scale-0.4", "1e-6", "1e6"])
-def test_rigid_motion_and_uniform_scale_leave_the_image_unchanged(scale, rng, sphere32):
+def test_rigid_motion_and_uniform_scale_leave_the_image_unchanged(scale, volume_shadows, rng, sphere32):
     scene = invariance_scene(rng, sphere32)
     R = Rotation.from_rotvec([0.3, -0.7, 1.1]).as_matrix()
     t = np.array([3.0, -1.0, 2.0]) * scale  # a motion of the scene's own size
-    a = vtex.render(scene, W, H, volume_shadows=True)
-    b = vtex.render(scene.transformed(scale * R, t), W, H, volume_shadows=True)
+    a = vtex.render(scene, W, H, volume_shadows=volume_shadows)
+    b = vtex.render(scene.transformed(scale * R, t), W, H, volume_shadows=volume_shadows)
     assert (a.aovs["cell_id"] >= 0).mean() > 0.1 and len(np.unique(a.aovs["cell_id"])) == 3  # both cells show
     d = pixel_difference(a, b)
     assert d.mean() < 1e-4

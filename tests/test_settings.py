@@ -13,6 +13,7 @@ import vtex
 from vtex import _core, cli
 from vtex.scenefile import RENDER_OPTIONS, SceneFileError, load_scene
 
+VOLUME_SHADOWS = "volume_shadows must be False, True (meaning 'cache'), 'cache' or 'exact'"
 # (option, bad value as Python and TOML write it, the words of its rule)
 BAD = [
     ("shading", "phong", '"phong"', "shading must be one of"),
@@ -20,7 +21,8 @@ BAD = [
     ("samples", 2 * _core.MAX_ELLIPSE_SAMPLES, str(2 * _core.MAX_ELLIPSE_SAMPLES),
      f"samples must be in [2, {_core.MAX_ELLIPSE_SAMPLES}]"),
     ("mean", "median", '"median"', "mean must be one of"),
-    ("volume_shadows", 1, "1", "volume_shadows must be True or False"),
+    ("volume_shadows", 1, "1", f"{VOLUME_SHADOWS}, got int 1"),
+    ("volume_shadows", "soft", '"soft"', f"{VOLUME_SHADOWS}, got str 'soft'"),
     ("shadow_lod", 17, "17", "shadow_lod must be in [0, 16]"),
     ("lod", -1.0, "-1.0", "lod must be >= 0"),
     ("lod", "far", '"far"', "lod must be a real number"),
@@ -33,7 +35,12 @@ BAD = [
     ("refine", -0.5, "-0.5", "refine must be >= 0"),
     ("mode", "bent", None, "mode must be one of"),
 ]
-CLI = {"spp": int, "lod": float, "refine": float}  # the options vtex render and vtex demo take as flags
+CLI = {"spp": int, "lod": float, "refine": float, "volume_shadows": cli._volume_shadows}  # the options vtex
+# render and vtex demo take as flags (--volume-shadows for volume_shadows)
+
+
+def flag(name):
+    return name.replace("_", "-")
 
 
 def typed(name, value):
@@ -80,10 +87,10 @@ def test_a_bad_option_gets_one_message_everywhere(tmp_path, capsys, name, value,
     if name in CLI and type(typed(name, value)) is type(value) and typed(name, value) == value:
         out = tmp_path / "out"
         with pytest.raises(SystemExit) as exc:
-            cli.main(["render", str(tmp_path / "s.toml"), "-o", str(out / "x.png"), f"--{name}", str(value)])
+            cli.main(["render", str(tmp_path / "s.toml"), "-o", str(out / "x.png"), f"--{flag(name)}", str(value)])
         assert exc.value.code == 2
         err = capsys.readouterr().err
-        assert f"argument --{name}: {said}" in err
+        assert f"argument --{flag(name)}: {said}" in err
         assert not out.exists()
 
 
@@ -111,7 +118,11 @@ def test_unknown_options_are_refused_by_name():
 
 def test_settings_are_normalised_and_frozen():
     s = vtex.RenderSettings(samples=np.int64(8), lod=1, volume_shadows=np.bool_(True), seed=np.uint32(7))
-    assert (type(s.samples), type(s.lod), type(s.volume_shadows), type(s.seed)) == (int, float, bool, int)
+    assert (type(s.samples), type(s.lod), type(s.seed)) == (int, float, int)
+    # volume shadows: True means the cache
+    assert [vtex.RenderSettings(volume_shadows=v).volume_shadows for v in (False, np.bool_(False), True, "cache",
+                                                                            "exact")] == \
+        [False, False, "cache", "cache", "exact"] and s.volume_shadows == "cache"
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.spp = 4
     assert s.replace() is s and s.replace(spp=4) == dataclasses.replace(s, spp=4)
@@ -132,8 +143,10 @@ def test_a_settings_object_and_keywords_render_the_same(sphere32):
     assert a.metadata["shading"] == "sggx"
 
 
-@pytest.mark.parametrize("volume_shadows, shadow_lod, core_lod", [(False, 3, -1), (True, 0, 0), (True, 5, 5)])
-def test_the_core_gets_the_settings_as_its_enums(volume_shadows, shadow_lod, core_lod):
+@pytest.mark.parametrize("volume_shadows, shadow_lod, core_lod, core_mode",
+                         [(False, 3, -1, "Exact"), (True, 0, 0, "Cache"), ("exact", 5, 5, "Exact"),
+                          ("cache", 2, 2, "Cache")])
+def test_the_core_gets_the_settings_as_its_enums(volume_shadows, shadow_lod, core_lod, core_mode):
     from vtex._pack import _core_settings
 
     c = _core_settings(vtex.RenderSettings(mode="straight", shading="ellipsoid", interpolation="nearest",
@@ -142,3 +155,17 @@ def test_the_core_gets_the_settings_as_its_enums(volume_shadows, shadow_lod, cor
     assert (c.mode, c.shade, c.interpolation) == (_core.RayMode.Straight, _core.ShadeMode.Ellipsoid,
                                                   _core.Interpolation.Nearest)
     assert (c.shade_samples, c.shadow_lod, c.lod, c.spp, c.seed, c.refine) == (8, core_lod, 0.5, 9, 11, 0.2)
+    assert c.shadow_mode == getattr(_core.ShadowMode, core_mode)
+
+
+def test_volume_shadows_take_the_cache_or_the_exact_rays_everywhere(tmp_path, capsys):
+    """True means the cache; the modes go through a scene file's [render] and the command line
+    (--volume-shadows off, cache or exact, as RenderSettings takes them)."""
+    for toml, kept in [('"exact"', "exact"), ('"cache"', "cache"), ("true", "cache"), ("false", False)]:
+        (tmp_path / "s.toml").write_text(f"[render]\nvolume_shadows = {toml}\n" + SCENE)
+        assert load_scene(tmp_path / "s.toml")[1]["render"]["volume_shadows"] == kept
+    parse = cli._setting("volume_shadows", cli._volume_shadows)
+    assert [parse(t) for t in ("off", "cache", "exact", "on", "False")] == [False, "cache", "exact", "cache", False]
+    out = tmp_path / "x.png"
+    assert cli.main(["render", str(tmp_path / "s.toml"), "-o", str(out), "--size", "8x8", "--spp", "1",
+                     "--volume-shadows", "exact"]) == 0 and out.exists()

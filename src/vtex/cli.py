@@ -1,12 +1,14 @@
 """The ``vtex`` command line.
 
-- ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]``: the paper's figure.
+- ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]
+  [--volume-shadows off|cache|exact]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
-  [--lod X] [--refine X]``: a scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts;
-  ``--frames`` renders an animation (shells with ``wind``) frame by frame.
+  [--lod X] [--refine X] [--volume-shadows off|cache|exact]``: a scene file (see
+  :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames`` renders an
+  animation (shells with ``wind``) frame by frame.
 
 ``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
 file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
@@ -103,6 +105,17 @@ def _antialiasing(settings, args):
     return settings.replace(**given)
 
 
+def _shadows(settings, args):
+    """`settings` with --volume-shadows in place of theirs, where given."""
+    return settings if args.volume_shadows is None else settings.replace(volume_shadows=args.volume_shadows)
+
+
+def _volume_shadows(text: str):
+    """What --volume-shadows means: off (or false) and on (or true) as RenderSettings' False and True,
+    other words as typed (cache, exact; the rest refused there)."""
+    return {"off": False, "false": False, "on": True, "true": True}.get(text.lower(), text)
+
+
 def _aa_text(settings) -> str:
     spp, refine = settings.spp, settings.refine
     where = f" where a neighbour differs by > {refine:g}" if refine > 0 and spp > 1 else ""
@@ -122,7 +135,7 @@ def _out_dir(text: str) -> Path:
 
 def _demo(args) -> int:
     _writable([args.output / "demo.png", args.output / "demo.exr"])
-    settings = _antialiasing(RENDER, args)
+    settings = _shadows(_antialiasing(RENDER, args), args)
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
@@ -220,7 +233,7 @@ def _render(args) -> int:
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
-    settings = _antialiasing(RenderSettings(**options.get("render", {})), args)
+    settings = _shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args)
     scene, _ = build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
@@ -314,6 +327,13 @@ def _aa_arguments(parser, where: str) -> None:
                              f"{DEFAULT['refine']:g}; 0 when --spp is given alone)")
 
 
+def _shadow_argument(parser, where: str) -> None:
+    parser.add_argument("--volume-shadows", type=_setting("volume_shadows", _volume_shadows), default=None,
+                        metavar="{off,cache,exact}",
+                        help=f"shadows on the voxels: off, cache (read from a cache per light, built once a "
+                             f"frame) or exact (a shadow ray from every voxel) (default: {where})")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -324,6 +344,7 @@ def main(argv=None) -> int:
                       help="texel resolution (default 128)")
     demo.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     _aa_arguments(demo, "vtex.antialias.DEFAULT's")
+    _shadow_argument(demo, "cache")
     demo.set_defaults(run=_demo)
     vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
     vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF)")
@@ -347,6 +368,7 @@ def main(argv=None) -> int:
                      help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ... (default: the "
                           "scene's [animation] frames, else one still)")
     _aa_arguments(ren, "the scene file's, else vtex.antialias.DEFAULT's")
+    _shadow_argument(ren, "the scene file's, else off")
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")

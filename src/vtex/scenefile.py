@@ -32,7 +32,8 @@ file, the key and its line, and says what was expected::
 
 The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``, and how to
 render: ``shading = "ellipsoid"`` (or ``"sggx"``, ``"normal"``; ``"auto"`` by default),
-``samples``, ``mean``, ``volume_shadows = true``, ``shadow_lod``, ``lod``, ``spp``, ``refine``,
+``samples``, ``mean``, ``volume_shadows = true`` (or ``"cache"``, what true means, ``"exact"``,
+``false``), ``shadow_lod``, ``lod``, ``spp``, ``refine``,
 ``interpolation = "nearest"`` (``"trilinear"`` by default) and ``seed`` (the arguments of
 :func:`vtex.render`); where it does not set ``spp``, ``lod`` or ``refine``, they are
 antialiasing's defaults, :data:`vtex.antialias.DEFAULT` (``spp = 1`` and ``lod = 0`` turn it

@@ -12,13 +12,15 @@ from . import _core
 from ._checks import as_int, as_number, as_size
 from .shading import MEANS
 
-__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS"]
+__all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS",
+           "VOLUME_SHADOWS"]
 
 MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
 MAX_SHADOW_LOD = 16  # coarser than 16 levels above a voxel is above any texel's root
 MODES = ("curved", "straight")
 SHADINGS = ("auto", "normal", "ellipsoid", "sggx")
 INTERPOLATIONS = ("trilinear", "nearest")
+VOLUME_SHADOWS = ("cache", "exact")  # and False
 
 
 def check_size(width, height) -> tuple[int, int]:
@@ -37,6 +39,16 @@ def check_size(width, height) -> tuple[int, int]:
         raise ValueError(f"image size {width}x{height} is {width * height / 2**20:.0f} Mpixel; at most "
                          f"{MAX_PIXELS // 2**20} Mpixel can be rendered in one call (render tiles of it instead)")
     return width, height
+
+
+def _volume_shadows(value):
+    """`value` of ``volume_shadows`` as kept: False, ``"cache"`` (True's meaning) or ``"exact"``."""
+    if isinstance(value, (bool, np.bool_)):
+        return "cache" if value else False
+    if isinstance(value, str) and value in VOLUME_SHADOWS:
+        return value
+    raise ValueError(f"volume_shadows must be False, True (meaning 'cache'), 'cache' or 'exact', got "
+                     f"{type(value).__name__} {value!r}")
 
 
 def _choice(value, name: str, choices: tuple) -> str:
@@ -75,15 +87,25 @@ class RenderSettings:
     mean : {"exact", "paper"}
         The mean apparent area that normalises the extinction: a quarter of the ellipsoid's
         surface area (Cauchy), or the paper's ``pi/3 (r1 r2 + r2 r3 + r1 r3)``.
-    volume_shadows : bool
-        Shadows on the voxels themselves (fur shadowing itself, one shell on another): a
-        curved shadow ray towards each light from every voxel that adds to its pixel, through
-        every shell and mesh. Off, only meshes receive shadows (from shells and meshes).
+    volume_shadows : {False, True, "cache", "exact"}
+        Shadows on the voxels themselves (fur shadowing itself, one shell on another). ``False``
+        (the default): only meshes receive shadows (from shells, by shadow rays through them,
+        and from meshes). ``"exact"``: a curved shadow ray towards each light from every voxel
+        that adds to its pixel, through every shell and mesh. ``"cache"`` (what ``True``
+        means): per light, the transmittance through the shells is sampled once per render,
+        before the pixels, as a deep shadow map (a grid of curved rays from the light's side,
+        each keeping its transmittance along its length), and every voxel and mesh point reads
+        it (bilinear between the rays, linear along them) instead of casting its own ray;
+        meshes still occlude exactly. It costs a fraction of the exact rays (on the gallery's
+        fur torus at 384x384, 1.1x the render without volume shadows against 3.5x) and its
+        shadows are a little softer: the grid has a node per shadow-level voxel, or fewer (at
+        most as many rays per light as the frame has pixels; its rays then walk a coarser
+        level to match), so the shadows of single strands blur (``docs/core.md``).
     shadow_lod : int
-        Those shadow rays walk the octree this many levels coarser than the voxel they start
-        from (filtered densities and ellipsoids): fewer crossings, softer shadows. With `lod`,
-        they also keep the primary ray's cone radius where they start, and read the level it
-        matches when that is coarser.
+        Volume shadows are read this many octree levels coarser than the voxel they fall on
+        (filtered densities and ellipsoids): fewer crossings, softer shadows. With ``"exact"``
+        and `lod`, the shadow rays also keep the primary ray's cone radius where they start,
+        and read the level it matches when that is coarser.
     lod : float
         Level of detail by ray cones: each ray is a cone of radius ``lod`` times half a pixel
         (per sample, with supersampling), and the walk stops at the octree level whose voxel
@@ -126,7 +148,7 @@ class RenderSettings:
     shading: str = "auto"
     samples: int = 16
     mean: str = "exact"
-    volume_shadows: bool = False
+    volume_shadows: bool | str = False
     shadow_lod: int = 1
     lod: float = 0.0
     spp: int = 1
@@ -144,9 +166,7 @@ class RenderSettings:
             raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
         put("samples", samples)
         put("mean", _choice(self.mean, "mean", MEANS))
-        if not isinstance(self.volume_shadows, (bool, np.bool_)):
-            raise TypeError(f"volume_shadows must be True or False, got {self.volume_shadows!r}")
-        put("volume_shadows", bool(self.volume_shadows))
+        put("volume_shadows", _volume_shadows(self.volume_shadows))
         put("shadow_lod", as_int(self.shadow_lod, "shadow_lod", 0, MAX_SHADOW_LOD))
         put("lod", as_number(self.lod, "lod", low=0))
         spp = as_int(self.spp, "spp", 1, 1024)
