@@ -25,17 +25,20 @@ struct ShadingSink {
     const Segment *seg = nullptr;
     Mat3 J_inv1;  // J^-1 at the segment's end
     int node_level = 0;
+    int leaf_level = 0;  // the node's level if a leaf, else (LOD stopped above the leaves) the texel's depth
     double ahead = 0;  // the opacity of the segment's pieces so far
     bool cast = false;  // a segment casts its shadow rays once: its pieces lie within a voxel
     Vec3 normals[kMaxEllipseSamples];  // the visible normals of one voxel
     double vis_ray[kMaxLights];  // per light: the last visibility computed along this ray
     bool have_vis = false;
 
-    void begin(const Walk &, const Cell &c, const Node &node, const Segment &s, const Mat3 &J_inv_end) {
+    void begin(const Walk &w, const Cell &c, const Node &node, const Segment &s, const Mat3 &J_inv_end) {
         cell = &c;
         seg = &s;
         J_inv1 = J_inv_end;
         node_level = node.level;
+        const Octree &tree = w.s.texels[c.texel];
+        leaf_level = tree.child[node.index] < 0 ? node.level : tree.depth;
         ahead = 0;
         cast = false;
     }
@@ -77,7 +80,11 @@ struct ShadingSink {
             // no reuse where the segment adds little to the pixel.
             if (!cast) {
                 cast = true;
-                const int level = std::max(0, node_level - w.s.settings.shadow_lod);
+                // The shadow level of the voxel's leaf: the cache was walked at its own level,
+                // whatever level LOD shades (with a cone's coarse voxel as the skip, fur_closeup
+                // at lod 1 came out 12 % brighter than at lod 0; with the leaf's, 1.5 % darker;
+                // the exact rays, which walk that coarse level, 4 % brighter).
+                const int level = std::max(0, leaf_level - w.s.settings.shadow_lod);
                 // A voxel with a normal is read on its tangent plane (no acne on tilted surfaces).
                 const Vec3 Nsurf = dot(No, No) > 1e-12 ? normalize(transpose(Ji) * No) : Vec3{};
                 const Vec3 *plane = dot(No, No) > 1e-12 ? &Nsurf : nullptr;

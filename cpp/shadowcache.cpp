@@ -92,10 +92,10 @@ void grid_axis(double lo, double hi, double h, double &start, int &n) {
     n = int(std::ceil(hi / h) - first) + 2;
 }
 
-// What a ray's walk hands over: each segment with matter, as (t0, t1, its optical depth).
+// A stretch of a ray between two knots of its walk, and its optical depth.
 struct Span { double t0, t1, tau; };
 
-// The sink of a cache ray: records the segments, not the pieces (optical depth only).
+// The sink of a cache ray: each segment's pieces and end as spans between knots.
 struct Recorder {
     static constexpr bool kShades = true;  // the pieces say where in a segment its opacity lies
     std::vector<Span> *spans = nullptr;
@@ -142,7 +142,7 @@ struct RayScratch {
 
 // T(t) of the spans as a polyline within kShadowTolerance of exp(-optical depth): the optical
 // depth is piecewise linear in t (the spans are read as of uniform density; spans of cells that
-// overlap add up), each piece's exponential cut into chords within half the tolerance
+// overlap add up), each stretch's exponential cut into chords within half the tolerance
 // (T delta^2 / 8 for a chord across optical depth delta at transmittance T), then compressed
 // (Lokovic & Veach's greedy cone: the fewest knots keeping every vertex within the other half).
 void knots_of(RayScratch &r, std::vector<float> &t_out, std::vector<float> &T_out) {

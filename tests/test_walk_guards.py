@@ -43,10 +43,12 @@ def test_fur_ant_at_256x192_costs_what_240x180_costs(ant):
     assert per_pixel[256] / per_pixel[240] == pytest.approx(1, abs=0.3)
 
 
+@pytest.mark.parametrize("volume_shadows", ["exact", "cache"])
 @pytest.mark.parametrize("lod", [0.25, 1.0])
-def test_coarse_shadow_rays_leave_the_prism_shell(ant, lod):
-    # Shadow rays at coarse levels started just past a prism's side, and stalled on it.
-    img = vtex.render(ant, 24, 16, shading="ellipsoid", volume_shadows=True, lod=lod)
+def test_coarse_shadow_rays_leave_the_prism_shell(ant, lod, volume_shadows):
+    # Shadow rays at coarse levels started just past a prism's side, and stalled on it (the
+    # exact rays'; the cache's rays cross the shell whole, at a coarse level too).
+    img = vtex.render(ant, 24, 16, shading="ellipsoid", volume_shadows=volume_shadows, lod=lod)
     no_stuck(img)
     assert img.aovs["evals"].max() < PIXEL_BUDGET
 
