@@ -47,6 +47,10 @@ mitsuba             the fur-torus scene (gallery/scenes/fur_torus.toml) against 
                     (albedo 0, constant emitter), against vtex's alpha (shading="normal"): mean
                     and 99th percentile |alpha difference| over the pixels either covers, and
                     both times.
+shadows             the fur-torus scene at 384x384 without volume shadows, with their cache
+                    (volume_shadows="cache", its build included) and with the exact shadow rays,
+                    rendered in turn: the ratios cache/none and exact/none, and the mean absolute
+                    difference of the cache's picture from the exact one.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -79,7 +83,7 @@ import numpy as np
 
 CRAWL_SCENES = ("demo", "fur_torus", "grass_terrain", "fur_closeup")
 SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "crawl",
-            "viz", "mitsuba")
+            "viz", "mitsuba", "shadows")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1099,6 +1103,51 @@ class Bench:
         self.out["mitsuba"] = out
         table(f"mitsuba: fur_torus.toml's shell, alpha at {size}x{size}, Mitsuba {MITSUBA_VARIANT} volpath against "
               f"vtex, bake at {res}   [{self.reproduce('mitsuba')}]", rows)
+
+    # -- 13 -----------------------------------------------------------------------------------
+    def shadows(self):
+        """The fur torus without volume shadows, with the cache and with the exact rays, the three
+        taken in turn. render_rows builds the cache in each call of the cache's frame (none was
+        built before): its build is in its time, as in vtex.render's."""
+        from pathlib import Path
+
+        from vtex.scenefile import load_scene
+
+        a = self.args
+        scene, _ = load_scene(Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "fur_torus.toml")
+        size = 384 if not a.quick else min(self.size, 128)
+        runs = {"none": False, "cache": "cache", "exact": "exact"}
+        frames = {name: Frame(scene, size, shading="ellipsoid", volume_shadows=v) for name, v in runs.items()}
+        times = timed_together({name: (lambda f=f: f.render(a.threads)) for name, f in frames.items()}, a.repeat)
+        # The cache alone, built once more on a scene of its own (its figures; not in the times above).
+        core = pack(scene, frames["cache"].settings)
+        t0 = time.perf_counter()
+        cache = _core.build_shadows(core, size, size, a.threads)
+        t_build = time.perf_counter() - t0
+        none, ours, exact = (frames[k] for k in runs)
+        mad = float(np.abs(ours.rgba[..., :3] - exact.rgba[..., :3]).mean())
+        mean = float(exact.rgba[..., :3].mean())
+        signed = float((ours.rgba[..., :3] - exact.rgba[..., :3]).mean())
+        best = {name: times[name]["best"] for name in runs}
+        rows = [(name, f"{fmt_s(best[name])}   {best[name] / best['none']:5.2f}x none") for name in runs]
+        rows += [("cache / none", f"{best['cache'] / best['none']:5.2f}x  (build included)"
+                                  f"{mark(best['cache'] / best['none'] <= 1.4)} <= 1.4x"),
+                 ("exact / none", f"{best['exact'] / best['none']:5.2f}x"),
+                 ("cache against exact", f"MAD {mad:.4f} over RGB and pixels ({mad / mean:.1%} of the mean "
+                                         f"{mean:.3f}){mark(mad <= 0.02)} <= 0.02; signed mean {signed:+.4f}"),
+                 ("the cache", f"{fmt_s(t_build).strip()} to build, {cache['rays']:,} rays, {cache['knots']:,} "
+                               f"knots, {cache['crossings']:,} crossings; " + ", ".join(
+                                   f"{'directional' if m['type'] == 0 else 'point'} {m['size'][0]}x{m['size'][1]} "
+                                   f"at level {m['level']}" for m in cache["maps"]))]
+        for name, f in frames.items():
+            f.save(a.save, f"shadows_{name}")
+        self.out["shadows"] = {"size": size, "seconds": best, "median_seconds": {k: times[k]["median"] for k in runs},
+                               "cache_over_none": best["cache"] / best["none"],
+                               "exact_over_none": best["exact"] / best["none"], "mad_cache_exact": mad,
+                               "mean_exact": mean, "signed_cache_exact": signed, "cache_build_seconds": t_build,
+                               "cache": cache}
+        table(f"shadows: fur_torus.toml at {size}x{size}, ellipsoid shading, {a.threads} thread(s), best of "
+              f"{a.repeat}   [{self.reproduce('shadows')}]", rows)
 
 
 def run_child(code: str) -> tuple[dict | None, str | None]:
