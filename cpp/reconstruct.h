@@ -180,9 +180,11 @@ struct VoxelMemo {
 
 // What a piece of a chord shows: the normal, albedo and ellipsoid there (density-weighted
 // means of its eight corners), the piece's middle s along the chord and the opacity it adds
-// to the chord (front to back within it).
+// to the chord (front to back within it); s0, s1: where it begins and ends along the chord
+// (NaN where unknown).
 struct Piece {
     double s = 0, alpha = 0;
+    double s0 = NAN, s1 = NAN;
     Vec3 normal, albedo;
     double ellipsoid[6] = {0, 0, 0, 0, 0, 0};
 };
@@ -284,6 +286,8 @@ double integrate_chord(const Octree &t, const Node &n, int L, Vec3 U0, Vec3 dU, 
         if constexpr (shading) {
             Piece p;
             p.s = sm;
+            p.s0 = sa;
+            p.s1 = sb;
             p.alpha = T * (1 - std::exp(-kappa * d));
             T -= p.alpha;
             if (!(p.alpha > 0)) return;

@@ -100,7 +100,7 @@ struct Recorder {
     static constexpr bool kShades = true;  // the pieces say where in a segment its opacity lies
     std::vector<Span> *spans = nullptr;
     double t0 = 0, T0 = 1, length = 0;  // the segment's start, T there, and its full length
-    double at = 0, T_at = 1;  // the last knot: the middle of the last piece, T there (relative)
+    double at = 0, T_at = 1;  // the last knot, and T there (relative to T0)
     double ahead = 0;  // the opacity of the segment's pieces so far
     void begin(const Walk &w, const Cell &, const Node &, const Segment &seg, const Mat3 &) {
         t0 = at = seg.t0;
@@ -114,11 +114,19 @@ struct Recorder {
         if (t > at) at = t;
         T_at = std::min(T_at, T);
     }
-    // A piece's middle as a knot, at the transmittance halfway through it in optical depth
-    // (its density read as uniform; its opacity spread over the spans either side of it).
+    // A piece as knots where it begins, at its middle and where it ends: at the transmittance
+    // before it, halfway through it in optical depth (its density read as uniform) and after
+    // it. With only the middles, a piece after an empty stretch of its segment spread its
+    // opacity over the stretch: a solid surface's shadow began up to a voxel early (a pattern
+    // of dots on the demo's floor, where the map's grid and the voxels beat). Its ends are
+    // known where its segment is one chord (the piece's s0, s1 are along its chord; where
+    // the walk cut a curved segment into chords, only the middle is the segment's).
     void piece(Walk &w, const Piece &p, double weight) {
-        const double before = 1 - ahead;
-        add(t0 + p.s * length, before * std::sqrt(std::max(0.0, 1 - weight / before)));
+        const double before = 1 - ahead, after = std::max(0.0, before - weight);
+        const bool ends = 0.5 * (p.s0 + p.s1) == p.s;
+        if (ends) add(t0 + p.s0 * length, before);
+        add(t0 + p.s * length, std::sqrt(before * after));
+        if (ends) add(t0 + p.s1 * length, after);
         ahead += weight;
         // Nearly opaque: what is left is within the tolerance of 0, and the walk may stop here
         // (it multiplies T by the segment's opacity, and stops at 0).
