@@ -97,8 +97,8 @@ class RenderSettings:
         each keeping its transmittance along its length), and every voxel and mesh point reads
         it (bilinear between the rays, linear along them) instead of casting its own ray;
         meshes still occlude exactly. It costs a fraction of the exact rays (on the gallery's
-        fur torus at 384x384, 1.26x the render without volume shadows, its build included,
-        against 5.8x) and its shadows are a little softer: the grid has a node per
+        fur torus at 384x384, 1.24x the render without volume shadows, its build included,
+        against 5.1x) and its shadows are a little softer: the grid has a node per
         shadow-level voxel, or fewer (at most as many rays per light as the frame has pixels;
         its rays then walk a coarser level to match), so the shadows of single strands blur
         (a mean absolute difference of 0.008 from the exact rays' picture there;
