@@ -20,6 +20,39 @@ struct Segment {
     Mat3 J_inv;  // texel-from-scene Jacobian at the segment's start
 };
 
+// One step of a path straight in texel space, U + s Du, to the exit of node n: the nearest face
+// ahead and, in a prism (`sides` given), the nearest side it heads out of. Fills seg from
+// (t, U, J_inv) and advances t and U; false when the path goes nowhere (Du = 0).
+inline bool straight_step(const Node &n, const Deformation *sides, const Vec3 &Du, const Mat3 &J_inv, double &t,
+                          Vec3 &U, Segment &seg, int &axis) {
+    double s_best = INFINITY, c_best = 0;
+    int i_best = -1;
+    for (int a = 0; a < 3; ++a) {
+        const double v = Du[a];
+        if (v == 0) continue;
+        const double bound = v > 0 ? n.hi[a] : n.lo[a], s = std::max(0.0, (bound - U[a]) / v);
+        if (s < s_best) s_best = s, i_best = a, c_best = bound;
+    }
+    if (sides)
+        for (int k = 0; k < 3; ++k) {
+            const double v = dot(sides->side_g[k], Du);
+            if (!(v > 0)) continue;
+            const double s = std::max(0.0, (sides->side_c[k] - dot(sides->side_g[k], U)) / v);
+            if (s < s_best) s_best = s, i_best = 3 + k;
+        }
+    if (i_best < 0) return false;
+    seg.t0 = t;
+    seg.U0 = U;
+    seg.J_inv = J_inv;
+    t += s_best;
+    U = U + s_best * Du;
+    if (i_best < 3) U[i_best] = c_best;
+    seg.t1 = t;
+    seg.U1 = U;
+    axis = i_best;
+    return true;
+}
+
 // The curved stepper: reach_slice with a second-order predictor from the previous crossings.
 struct CurvedStepper {
     const Deformation &T;
@@ -601,12 +634,7 @@ struct ExactStepper : CurvedStepper {
         }
         // No root: Newton from here, with J where the walk stands.
         ++fallbacks;
-        if (!j_here) {
-            Mat3 J;
-            T.eval(U, nullptr, &J);
-            ++evals;
-            if (!inverse(J, J_inv)) return false;
-        }
+        if (!j_here && !inverse_jacobian(U, J_inv)) return false;
         j_here = true;
         if (!CurvedStepper::next(n, seg, axis)) return false;
         j_start = true;
@@ -616,50 +644,27 @@ struct ExactStepper : CurvedStepper {
     // The exit of node n along a straight path: the nearest face ahead (and side, in a prism).
     // J is constant: the walk's first J^-1 holds throughout, Du is J^-1 D.
     bool next_linear(const Node &n, Segment &seg, int &axis) {
-        double s_best = INFINITY, c_best = 0;
-        int i_best = -1;
-        for (int a = 0; a < 3; ++a) {
-            const double v = Du[a];
-            if (v == 0) continue;
-            const double bound = v > 0 ? n.hi[a] : n.lo[a], s = std::max(0.0, (bound - U[a]) / v);
-            if (s < s_best) s_best = s, i_best = a, c_best = bound;
-        }
-        if (T.is_prism())
-            for (int k = 0; k < 3; ++k) {
-                const double v = dot(T.side_g[k], Du);
-                if (!(v > 0)) continue;
-                const double s = std::max(0.0, (T.side_c[k] - dot(T.side_g[k], U)) / v);
-                if (s < s_best) s_best = s, i_best = 3 + k;
-            }
-        if (i_best < 0) return false;
-        seg.t0 = t;
-        seg.U0 = U;
-        seg.J_inv = J_inv;
-        t += s_best;
-        U = U + s_best * Du;
-        if (i_best < 3) U[i_best] = c_best;
-        seg.t1 = t;
-        seg.U1 = U;
-        axis = i_best;
-        return true;
+        return straight_step(n, T.is_prism() ? &T : nullptr, Du, J_inv, t, U, seg, axis);
+    }
+
+    // Evaluates J at V (one evaluation) into its inverse Ji; false where J is singular.
+    bool inverse_jacobian(const Vec3 &V, Mat3 &Ji) {
+        Mat3 J;
+        T.eval(V, nullptr, &J);
+        ++evals;
+        return inverse(J, Ji);
     }
 
     // J^-1 where the walk stands (a cone's level of detail reads it).
     void jacobian_here() {
         if (j_here) return;
-        Mat3 J;
-        T.eval(U, nullptr, &J);
-        ++evals;
-        if (!inverse(J, J_inv)) J_inv = Mat3::identity();
+        if (!inverse_jacobian(U, J_inv)) J_inv = Mat3::identity();
         j_here = true;
     }
     // J^-1 at both ends of the segment just stepped, for a sink that shades it.
     void jacobians(Segment &seg) {
         if (!j_start) {
-            Mat3 J;
-            T.eval(seg.U0, nullptr, &J);
-            ++evals;
-            if (!inverse(J, seg.J_inv)) seg.J_inv = Mat3::identity();
+            if (!inverse_jacobian(seg.U0, seg.J_inv)) seg.J_inv = Mat3::identity();
             j_start = true;
         }
         jacobian_here();
@@ -676,33 +681,7 @@ struct StraightStepper {
     void jacobian_here() {}
     void jacobians(Segment &) {}
 
-    bool next(const Node &n, Segment &seg, int &axis) {
-        double s_best = INFINITY;
-        int i_best = -1;
-        double c_best = 0;
-        for (int i = 0; i < 3; ++i) {
-            double v = Du[i];
-            if (v == 0) continue;
-            double bound = v > 0 ? n.hi[i] : n.lo[i];
-            double s = std::max(0.0, (bound - U[i]) / v);
-            if (s < s_best) {
-                s_best = s;
-                i_best = i;
-                c_best = bound;
-            }
-        }
-        if (i_best < 0) return false;
-        seg.t0 = t;
-        seg.U0 = U;
-        seg.J_inv = J_inv;
-        t += s_best;
-        U = U + s_best * Du;
-        U[i_best] = c_best;
-        seg.t1 = t;
-        seg.U1 = U;
-        axis = i_best;
-        return true;
-    }
+    bool next(const Node &n, Segment &seg, int &axis) { return straight_step(n, nullptr, Du, J_inv, t, U, seg, axis); }
 };
 
 }  // namespace vtex
