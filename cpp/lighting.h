@@ -7,6 +7,13 @@
 
 namespace vtex {
 
+// The unit direction from P to light l, and how far the light is (INFINITY: a directional one).
+inline Vec3 to_light(const Light &l, Vec3 P, double &dist) {
+    const Vec3 L = l.type == 0 ? l.v : l.v - P;
+    dist = l.type == 0 ? INFINITY : norm(L);
+    return normalize(L);
+}
+
 // The nearest mesh triangle hit in (tmin, tmax): tmax becomes its distance, prim its index.
 bool mesh_closest(const Scene &s, Vec3 O, Vec3 D, double tmin, double &tmax, int32_t &prim);
 // Whether any mesh triangle is hit in (tmin, tmax).

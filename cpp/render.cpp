@@ -90,10 +90,8 @@ struct ShadingSink {
                 const Vec3 *plane = dot(No, No) > 1e-12 ? &Nsurf : nullptr;
                 bool stuck = false;
                 for (size_t k = 0; k < w.s.lights.size(); ++k) {
-                    const Light &l = w.s.lights[k];
-                    Vec3 L = l.type == 0 ? l.v : l.v - P;
-                    double dist = l.type == 0 ? INFINITY : norm(L);
-                    L = normalize(L);
+                    double dist;
+                    const Vec3 L = to_light(w.s.lights[k], P, dist);
                     // Where the map walked coarser, at least half its voxel: its node holding the
                     // voxel spreads the voxel's own matter over it (a whole voxel: the next's
                     // shadow would be missed; measured on fur, the two biases balance at a half).
@@ -118,10 +116,8 @@ struct ShadingSink {
                 int level = std::max(0, node_level - w.s.settings.shadow_lod);
                 const int64_t evals0 = w.acc.evals, crossings0 = w.acc.crossings;
                 for (size_t k = 0; k < w.s.lights.size(); ++k) {
-                    const Light &l = w.s.lights[k];
-                    Vec3 L = l.type == 0 ? l.v : l.v - P;
-                    double dist = l.type == 0 ? INFINITY : norm(L);
-                    L = normalize(L);
+                    double dist;
+                    const Vec3 L = to_light(w.s.lights[k], P, dist);
                     // Start one shadow-level voxel towards the light: a voxel's own coarse
                     // node would otherwise shadow the surface it belongs to (acne).
                     // (At most a quarter texel: coarse trees and LOD would skip whole texels.)
