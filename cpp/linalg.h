@@ -26,6 +26,11 @@ inline Vec3 normalize(Vec3 a) {
     double n = norm(a);
     return n > 0 ? (1.0 / n) * a : a;
 }
+// A frame (e1, e2) perpendicular to the unit vector a, (e1, e2, a) orthonormal.
+inline void frame_of(Vec3 a, Vec3 &e1, Vec3 &e2) {
+    e1 = normalize(cross(a, std::fabs(a.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0}));
+    e2 = cross(a, e1);
+}
 
 // Row-major 3x3 matrix; m[r][c]. Jacobians are stored with column c = dT/du_c. Left
 // uninitialised by default (hot loops declare many); Mat3::identity() when it matters.

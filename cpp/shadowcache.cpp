@@ -37,12 +37,6 @@ Vec3 oct_decode(double x, double y) {
     return normalize(d);
 }
 
-// A frame (e1, e2) perpendicular to the unit vector a.
-void frame_of(Vec3 a, Vec3 &e1, Vec3 &e2) {
-    e1 = normalize(cross(a, std::fabs(a.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0}));
-    e2 = cross(a, e1);
-}
-
 // The smallest width of a voxel of `size` (texel units) of a cell whose Jacobian is J, seen
 // along a unit direction with frame (e1, e2): the voxel holds a ball of diameter `size` in
 // texel space, whose shadow is an ellipse at least sigma_min(P J) size wide (P: onto the plane).

@@ -414,10 +414,8 @@ struct ExactStepper : CurvedStepper {
         const double size = max_abs(m[1]) + max_abs(m[2]) + max_abs(m[3]);
         linear = std::max({max_abs(m[4]), max_abs(m[5]), max_abs(m[6]), max_abs(m[7])}) <= 1e-13 * size;
         m[0] = m[0] - Ob;
-        // An orthonormal basis normal to D' (Duff et al. 2017, "Building an orthonormal basis, revisited").
-        const Vec3 d = normalize(Db);
-        const double sg = std::copysign(1.0, d.z), a = -1 / (sg + d.z), b = d.x * d.y * a;
-        const Vec3 n1{1 + sg * d.x * d.x * a, sg * b, -sg * d.x}, n2{b, sg + d.y * d.y * a, -d.y};
+        Vec3 n1, n2;  // unit vectors normal to D'
+        frame_of(normalize(Db), n1, n2);
         const double inv_dd = 1 / dot(Db, Db);
         for (int j = 0; j < 8; ++j) {
             g1.c[j] = dot(n1, m[j]);
