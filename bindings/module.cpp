@@ -467,8 +467,8 @@ NB_MODULE(_core, m) {
 
     m.def(
         "sample_points",
-        [](const Scene &s, Arr<double, -1, 3> P, int threads, Out<float, -1> density, Out<float, -1, 3> albedo,
-           Out<int32_t, -1> cell, Out<double, -1, 3> U) {
+        [](const Scene &s, Arr<double, -1, 3> P, int threads, double spacing, Out<float, -1> density,
+           Out<float, -1, 3> albedo, Out<int32_t, -1> cell, Out<double, -1, 3> U) {
             size_t n = P.shape(0);
             if (density.shape(0) != n || albedo.shape(0) != n || cell.shape(0) != n || U.shape(0) != n)
                 throw std::invalid_argument("sample_points: every output needs one row per point");
@@ -478,10 +478,12 @@ NB_MODULE(_core, m) {
             float *d = density.data(), *a = albedo.data();
             int32_t *c = cell.data();
             double *u = U.data();
+            if (!(spacing >= 0) || !std::isfinite(spacing))
+                throw std::invalid_argument("sample_points: spacing must be finite and >= 0");
             nb::gil_scoped_release release;
-            sample_points(s, p, n, threads, d, a, c, u);
+            sample_points(s, p, n, threads, spacing, d, a, c, u);
         },
-        "scene"_a, "points"_a.noconvert(), "threads"_a, "density"_a.noconvert(), "albedo"_a.noconvert(),
+        "scene"_a, "points"_a.noconvert(), "threads"_a, "spacing"_a, "density"_a.noconvert(), "albedo"_a.noconvert(),
         "cell"_a.noconvert(), "U"_a.noconvert());
 
     m.def(

@@ -177,10 +177,11 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
 
 }  // namespace
 
-void sample_points(const Scene &s, const double *P, size_t n, int threads, float *density, float *albedo, int32_t *cell,
-                   double *U) {
+void sample_points(const Scene &s, const double *P, size_t n, int threads, double spacing, float *density,
+                   float *albedo, int32_t *cell, double *U) {
     std::atomic<size_t> next{0};
     constexpr size_t kChunk = 4096;
+    const bool trilinear = s.settings.interpolation == Interpolation::Trilinear;
     auto worker = [&]() {
         for (size_t start; (start = next.fetch_add(kChunk)) < n;)
             for (size_t i = start; i < std::min(n, start + kChunk); ++i) {
@@ -202,14 +203,34 @@ void sample_points(const Scene &s, const double *P, size_t n, int threads, float
                 if (found >= 0) {
                     const Cell &c = s.cells[found];
                     const Octree &tree = s.texels[c.texel];
-                    if (s.settings.interpolation == Interpolation::Trilinear) {
-                        Vec3 a;
-                        rho = float(sample_trilinear(tree, Ui, tree.depth, a));
-                        for (int k = 0; k < 3; ++k) al[k] = float(a[k]);
+                    // The level whose voxel spans `spacing` in the scene (the cell's mean scale
+                    // det(J)^(1/3)), between two levels linearly; the finest without a spacing.
+                    double level = tree.depth;
+                    if (spacing > 0) {
+                        Mat3 J;
+                        c.T.eval(Ui, nullptr, &J);
+                        const double scale = std::cbrt(std::fabs(det(J)));
+                        if (scale > 0) level = std::clamp(std::log2(scale / spacing), 0.0, double(tree.depth));
+                    }
+                    const int L0 = int(std::floor(level)), L1 = std::min(L0 + 1, tree.depth);
+                    const double f = level - L0;
+                    if (trilinear) {
+                        Vec3 a0, a1;
+                        const double r0 = sample_trilinear(tree, Ui, L0, a0);
+                        const double r1 = f > 0 ? sample_trilinear(tree, Ui, L1, a1) : 0.0;
+                        const double w0 = (1 - f) * r0, w1 = f * r1;
+                        rho = float(w0 + w1);
+                        if (w0 + w1 > 0)
+                            for (int k = 0; k < 3; ++k) al[k] = float((w0 * a0[k] + w1 * a1[k]) / (w0 + w1));
                     } else {
-                        Node node = locate_in(c.T, tree, Ui, Vec3{});
-                        rho = tree.node[node.index].density;
-                        for (int k = 0; k < 3; ++k) al[k] = tree.node[node.index].albedo[k];
+                        const int L = f < 0.5 ? L0 : L1;  // the nearer level's voxel
+                        const double scale = std::ldexp(1.0, L);
+                        auto at = [&](int a) { return int64_t(std::clamp(std::floor(scale * Ui[a]), 0.0, scale - 1)); };
+                        const int32_t v = spacing > 0 ? voxel_node(tree, L, at(0), at(1), at(2))
+                                                      : locate_in(c.T, tree, Ui, Vec3{}).index;
+                        const NodeRecord &node = tree.node[v];
+                        rho = node.density;
+                        for (int k = 0; k < 3; ++k) al[k] = node.albedo[k];
                     }
                 } else {
                     Ui = Vec3{NAN, NAN, NAN};

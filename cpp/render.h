@@ -21,13 +21,15 @@ constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cel
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
                  const ShadowCache *shadows = nullptr);
 
-// What the shells hold at scene points P[0..n): the finest level's density and albedo there,
-// read as the walk reads them (trilinear between the voxel centres, the albedo weighted by
-// density, or the voxel's own with Interpolation::Nearest; 0 outside every cell), the cell (or
-// -1) and the point's texel-space U.
+// What the shells hold at scene points P[0..n): the density and albedo there, read as the
+// walk reads them (trilinear between the voxel centres, the albedo weighted by density, or the
+// voxel's own with Interpolation::Nearest; 0 outside every cell), the cell (or -1) and the
+// point's texel-space U. With spacing 0 the finest level is read; with spacing h > 0 the level
+// whose voxel spans h in the scene (the cell's scale det(J)^(1/3) there), linearly between two
+// levels: with the packed transmittance densities, a bake that keeps the light through it.
 // The first cell found holds a point where cells overlap. Rows of points over `threads` workers.
-void sample_points(const Scene &scene, const double *P, size_t n, int threads, float *density, float *albedo,
-                   int32_t *cell, double *U);
+void sample_points(const Scene &scene, const double *P, size_t n, int threads, double spacing, float *density,
+                   float *albedo, int32_t *cell, double *U);
 
 // Walks one ray (origin O, direction D) through the scene and returns the accumulated result
 // (volume shadows read scene.shadow_cache in ShadowMode::Cache when it is built, else cast

@@ -99,7 +99,7 @@ def test_the_bake_reads_the_texel_trilinearly():
     n = len(P)
     density, albedo, cell, U = (np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32),
                                 np.empty((n, 3)))
-    _core.sample_points(pack(vtex.Scene(shells=[shell])), P, 2, density, albedo, cell, U)
+    _core.sample_points(pack(vtex.Scene(shells=[shell])), P, 2, 0.0, density, albedo, cell, U)
     np.testing.assert_allclose(density, trilinear_density(tex.level(tex.levels)["density"], P), atol=2e-6)
 
 

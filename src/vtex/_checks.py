@@ -162,3 +162,10 @@ def as_size(size, name: str = "size") -> tuple[int, int]:
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be (width, height), got {size!r}") from None
     return as_int(width, "width", 1, 65536), as_int(height, "height", 1, 65536)
+
+
+def as_choice(value, name: str, choices: tuple) -> str:
+    """`value` if it is one of the strings `choices`, else ValueError naming `name` and them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)}, got {value!r}")
+    return value

@@ -44,7 +44,8 @@ class ExtinctionGrid(NamedTuple):
     factor: np.ndarray    #: (nz, ny, nx) float32, sigma / density where density > 0, else 0
 
 
-def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int | None = None) -> ExtinctionGrid:
+def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int | None = None,
+                    filter: str = "point") -> ExtinctionGrid:
     """Bake `shell` (:meth:`vtex.Shell.bake`) and turn its density into scene-space extinction.
 
     At a grid point ``x`` in cell ``c`` (texel coordinates ``U``, Jacobian ``J = dT/dU``)
@@ -63,6 +64,8 @@ def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int 
         The camera's position, for the view-dependent extinction; isotropic if None.
     threads : int, optional
         Worker threads of the bake (default: all cores).
+    filter : {"point", "transmittance"}
+        How the bake reads the texels at its spacing (:func:`vtex.explicit.bake`).
 
     Returns
     -------
@@ -84,32 +87,14 @@ def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int 
         raise TypeError(f"shell must be a vtex.Shell, got {type(shell).__name__}")
     resolution = as_int(resolution, "resolution", 2, 2048)
     eye = None if eye is None else as_vector(eye, "eye")
-    grid = shell.bake(resolution=resolution, threads=threads)
-    dims = tuple(int(d) for d in grid.dimensions)  # (nx, ny, nz), x fastest in the point arrays
-    density = np.asarray(grid["density"], np.float64)
-    cell = np.asarray(grid["cell"])
-    points = np.asarray(grid.points, np.float64)
-    ds = np.ones(len(shell.deformations)) if shell.density_scale is None else shell.density_scale
-    factor = np.zeros(len(density))
-    where = np.flatnonzero((density > 0) & (cell >= 0))
-    order = where[np.argsort(cell[where], kind="stable")]
-    cells, starts = np.unique(cell[order], return_index=True)
-    for c, idx in zip(cells, np.split(order, starts[1:])):
-        T = shell.deformations[c]
-        X = points[idx]
-        U, _, converged = T.inverse(X, tol=1e-10)
-        J = T.jacobian(U)
-        if eye is None:
-            g = np.abs(np.linalg.det(J)) ** (-1 / 3)
-        else:
-            D = X - eye
-            D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
-            g = np.linalg.norm(np.linalg.solve(J, D[..., None])[..., 0], axis=1)
-        factor[idx] = shell.kappa * ds[c] * np.where(converged, g, 0.0)
-    shape = dims[::-1]
-    sigma = (density * factor).astype(np.float32).reshape(shape)
-    return ExtinctionGrid(sigma, np.asarray(grid.origin, np.float64), float(grid.spacing[0]),
-                          density.astype(np.float32).reshape(shape), factor.astype(np.float32).reshape(shape))
+    grid = shell.bake(resolution=resolution, threads=threads, holds="isotropic" if eye is None else "extinction",
+                      eye=eye, filter=filter)
+    shape = tuple(int(d) for d in grid.dimensions)[::-1]  # (nz, ny, nx): x fastest in the point arrays
+    density = np.asarray(grid["density"], np.float32)
+    sigma = np.asarray(grid["sigma_t"], np.float32)
+    factor = np.where(density > 0, sigma / np.where(density > 0, density, 1), 0).astype(np.float32)
+    return ExtinctionGrid(sigma.reshape(shape), np.asarray(grid.origin, np.float64), float(grid.spacing[0]),
+                          density.reshape(shape), factor.reshape(shape))
 
 
 def mitsuba_alpha(grid: ExtinctionGrid, camera: Camera, width: int, height: int, spp: int = 1024,

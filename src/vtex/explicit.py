@@ -17,8 +17,8 @@ import os
 import numpy as np
 
 from . import _core
-from ._checks import as_int, as_number
-from ._io import atomic_write, check_writable
+from ._checks import as_choice, as_int, as_number, as_vector
+from ._io import check_writable
 from ._limits import check_memory
 from ._pack import pack_shells
 from ._parts import Mesh
@@ -26,7 +26,7 @@ from .deform import Prism
 from .settings import RenderSettings
 from .surfaces import grid_faces
 
-__all__ = ["extract_mesh", "bake", "base_mesh", "iso_surface", "BAKE_POINT_BYTES"]
+__all__ = ["extract_mesh", "bake", "base_mesh", "iso_surface", "BAKE_POINT_BYTES", "BAKE_HOLDS", "BAKE_FILTERS"]
 
 BAKE_POINT_BYTES = 228  # bake's peak per grid point (points, samples, pyvista's copy), measured
 
@@ -64,39 +64,74 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None):
     return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
 
 
-def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
+BAKE_HOLDS = ("density", "extinction", "isotropic")
+BAKE_FILTERS = ("point", "transmittance")
+
+
+def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
+         holds: str = "density", eye=None, filter: str = "point", sggx: bool = False):
     """The explicit route's other half: the deformed shell resampled on a scene-space grid.
 
     Every grid point takes the density and albedo the renderer reads at its texel point
     (its cell found through the core's cell BVH, its texel coordinates by Newton's
-    ``invT``), at the texel's finest level: trilinear between the voxel centres (the
-    albedo weighted by density), or the voxel's own with ``interpolation="nearest"``;
-    points outside the shell get density 0 and cell -1.
+    ``invT``): trilinear between the voxel centres (the albedo weighted by density), or the
+    voxel's own with ``interpolation="nearest"``; points outside the shell get density 0 and
+    cell -1.
+
+    What a scene-space grid cannot hold: vtex's extinction per scene length along a ray of
+    direction ``D`` is ``kappa * density_scale * rho * |J^-1 D|`` (``J = dT/dU``), which depends
+    on ``D`` wherever ``J`` is not a similarity. `holds` says what the grid stores:
+
+    - ``"density"``: the texel density ``rho`` in [0, 1], nothing of the cell's scale (for
+      tools that set their own extinction; exact only for similarity cells of scale 1);
+    - ``"extinction"``: ``sigma_t = kappa * density_scale * rho * |J^-1 D|`` with
+      ``D = (x - eye) / |x - eye|``: exact for the straight camera rays from `eye` (vtex's
+      rays are straight in the scene), in the point data ``sigma_t``;
+    - ``"isotropic"``: ``sigma_t = kappa * density_scale * rho * det(J)^(-1/3)``, exact for
+      similarity cells, off where the cells stretch (docs: "Getting texels in and out").
+
+    `filter` says how a grid coarser than the texel's voxels reads it: ``"point"`` samples the
+    finest level at the grid points (strands thinner than the spacing fall between them and
+    the bake is too transparent); ``"transmittance"`` reads the octree level whose voxel spans
+    the grid spacing in the scene (two levels blended), whose inner nodes hold the densities
+    that keep their children's mean transmittance (as the renderer's level of detail reads
+    them), so a coarse bake keeps the fur's opacity.
 
     Parameters
     ----------
     resolution : int
         Grid points along the longest side of the shell's bounding box (cubic spacing).
     path : str or Path, optional
-        Also write the grid there (``.vti``, VTK's image format).
+        Also write the grid there: ``.vti`` (VTK), ``.vol`` (Mitsuba 3, with its scene
+        snippet) or ``.vdb`` (OpenVDB); see :mod:`vtex.volumes`.
     threads : int, optional
         Worker threads (default: all cores).
     interpolation : {"trilinear", "nearest"}
         How the texel is read between voxel centres, as :func:`vtex.render` reads it.
+    holds : {"density", "extinction", "isotropic"}
+        What the grid stores (above); ``"extinction"`` needs `eye`.
+    eye : (3,) point, optional
+        The camera position for ``holds="extinction"``.
+    filter : {"point", "transmittance"}
+        How the texel is read at the grid's scale (above).
+    sggx : bool
+        Also bake the SGGX matrix at every point (``sggx``, 6 values, the voxel's own carried
+        into the scene: ``J^-T S J^-1`` over its trace); ``.vdb`` and ``.vol`` files ask for it.
 
     Returns
     -------
     pyvista.ImageData
-        Point data ``density``, ``albedo`` (3) and ``cell``.
+        Point data ``density``, ``albedo`` (3) and ``cell``; ``sigma_t`` when `holds` is not
+        ``"density"``; ``sggx`` (6) when asked. Field data ``holds`` and ``filter``.
 
     Examples
     --------
     >>> import vtex
     >>> tex = vtex.Texel.from_grid([[[1.0]]])  # one full voxel
-    >>> box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [2, 1, 1])], tex)
-    >>> grid = vtex.explicit.bake(box, resolution=9)
-    >>> grid.dimensions, float(grid["density"].mean())
-    ((9, 5, 5), 1.0)
+    >>> box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [2, 1, 1])], tex, kappa=10)
+    >>> grid = vtex.explicit.bake(box, resolution=9, holds="isotropic")
+    >>> grid.dimensions, float(grid["density"].mean()), round(float(grid["sigma_t"].max()), 3)  # 10 / 2^(1/3)
+    ((9, 5, 5), 1.0, 7.937)
     """
     try:
         import pyvista as pv
@@ -105,10 +140,19 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     settings = RenderSettings(interpolation=interpolation)  # checked as render checks it
     n = as_int(resolution, "resolution", 2, 2048)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
+    holds = as_choice(holds, "holds", BAKE_HOLDS)
+    filter = as_choice(filter, "filter", BAKE_FILTERS)
+    if holds == "extinction" and eye is None:
+        raise ValueError("holds='extinction' is the extinction seen from a camera: give its position, eye=(x, y, z)")
+    if eye is not None:
+        if holds != "extinction":
+            raise ValueError(f"eye is for holds='extinction' only; holds={holds!r} does not depend on a camera")
+        eye = as_vector(eye, "eye")
     if path is not None:
+        from . import volumes
         path = check_writable(path)
-        if path.suffix.lower() not in (".vti", ".vtk"):
-            raise ValueError(f"path must end in .vti (or .vtk), got {path}")
+        volumes.check_bake_path(path)
+        sggx = sggx or path.suffix.lower() in (".vdb", ".vol")
     lo, hi = shell.bounds()
     h = max(float(np.max(hi - lo)), 1e-300) / (n - 1)
     dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int) + 1, 1)
@@ -123,14 +167,65 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     albedo = np.empty((len(P), 3), np.float32)
     cell = np.empty(len(P), np.int32)
     U = np.empty((len(P), 3))
-    _core.sample_points(pack_shells([shell], settings), P, threads, density, albedo, cell, U)
+    if filter == "transmittance":  # lod > 0 packs the transmittance densities of the inner nodes
+        settings = settings.replace(lod=1.0)
+    _core.sample_points(pack_shells([shell], settings), P, threads, h if filter == "transmittance" else 0.0,
+                        density, albedo, cell, U)
     grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
     grid.point_data["density"] = density
     grid.point_data["albedo"] = albedo
     grid.point_data["cell"] = cell
+    if holds != "density" or sggx:
+        sigma, S = _scene_fields(shell, P, density, cell, U, holds, eye, sggx)
+        if sigma is not None:
+            grid.point_data["sigma_t"] = sigma
+        if S is not None:
+            grid.point_data["sggx"] = S
+    grid.field_data["holds"] = [holds]
+    grid.field_data["filter"] = [filter]
     if path is not None:
-        atomic_write(path, grid.save, suffix=path.suffix)
+        from . import volumes
+        volumes.save_bake(grid, path)
     return grid
+
+
+def _scene_fields(shell, P, density, cell, U, holds, eye, sggx):
+    """Per grid point, from its cell's Jacobian there: ``sigma_t`` (float32, or None for
+    ``holds="density"``) and the scene-space SGGX matrix (float32 (N, 6), or None)."""
+    from .sggx import sggx_matrix, sggx_pack
+
+    sigma = np.zeros(len(P), np.float32) if holds != "density" else None
+    S = np.zeros((len(P), 6), np.float32) if sggx else None
+    ds = np.ones(len(shell.deformations)) if shell.density_scale is None else shell.density_scale
+    where = np.flatnonzero((density > 0) & (cell >= 0))
+    order = where[np.argsort(cell[where], kind="stable")]
+    cells, starts = np.unique(cell[order], return_index=True)
+    finest = {}
+    for c, idx in zip(cells, np.split(order, starts[1:])):
+        T = shell.deformations[c]
+        J = T.jacobian(U[idx])
+        if holds == "isotropic":
+            sigma[idx] = shell.kappa * ds[c] * np.abs(np.linalg.det(J)) ** (-1 / 3) * density[idx]
+        elif holds == "extinction":
+            D = P[idx] - eye
+            D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+            g = np.linalg.norm(np.linalg.solve(J, D[..., None])[..., 0], axis=1)
+            sigma[idx] = shell.kappa * ds[c] * g * density[idx]
+        if S is not None:
+            tid = int(shell.texel_ids[c])
+            if tid not in finest:
+                tex = shell.texels[tid]
+                finest[tid] = tex.level(tex.levels)["sggx"]
+            s = finest[tid]
+            r = s.shape[0]
+            Uw = np.column_stack([U[idx, 0] % 1, U[idx, 1] % 1, U[idx, 2]])  # texels repeat in u, v
+            i = np.clip(np.floor(Uw * r).astype(int), 0, r - 1)
+            M = sggx_matrix(s[i[:, 0], i[:, 1], i[:, 2]]).astype(np.float64)
+            Ji = np.linalg.inv(J)
+            M = np.swapaxes(Ji, 1, 2) @ M @ Ji  # normals go by J^-T: S -> J^-T S J^-1
+            M /= np.maximum(np.trace(M, axis1=1, axis2=2), 1e-300)[:, None, None]
+            S[idx] = sggx_pack(M)
+    return sigma, S
 
 
 def base_mesh(shell, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:

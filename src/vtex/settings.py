@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_int, as_number, as_size
+from ._checks import as_choice, as_int, as_number, as_size
 from .shading import MEANS
 
 __all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS",
@@ -49,12 +49,6 @@ def _volume_shadows(value):
         return value
     raise ValueError(f"volume_shadows must be False, True (meaning 'cache'), 'cache' or 'exact', got "
                      f"{type(value).__name__} {value!r}")
-
-
-def _choice(value, name: str, choices: tuple) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {sorted(choices)}, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -160,14 +154,14 @@ class RenderSettings:
 
     def __post_init__(self):
         put = lambda name, value: object.__setattr__(self, name, value)  # frozen: normalise in place once
-        put("mode", _choice(self.mode, "mode", MODES))
-        put("shading", _choice(self.shading, "shading", SHADINGS))
-        put("interpolation", _choice(self.interpolation, "interpolation", INTERPOLATIONS))
+        put("mode", as_choice(self.mode, "mode", MODES))
+        put("shading", as_choice(self.shading, "shading", SHADINGS))
+        put("interpolation", as_choice(self.interpolation, "interpolation", INTERPOLATIONS))
         samples = as_int(self.samples, "samples", 2, _core.MAX_ELLIPSE_SAMPLES)
         if samples % 2:
             raise ValueError(f"samples must be even (each sample of half the ellipse has a mirror), got {samples}")
         put("samples", samples)
-        put("mean", _choice(self.mean, "mean", MEANS))
+        put("mean", as_choice(self.mean, "mean", MEANS))
         put("volume_shadows", _volume_shadows(self.volume_shadows))
         put("shadow_lod", as_int(self.shadow_lod, "shadow_lod", 0, MAX_SHADOW_LOD))
         put("lod", as_number(self.lod, "lod", low=0))

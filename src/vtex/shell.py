@@ -325,8 +325,10 @@ class Shell:
         """The explicit route's triangles: :func:`vtex.explicit.extract_mesh` of this shell."""
         return explicit.extract_mesh(self, iso, level)
 
-    def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
-        """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell.
+    def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
+             holds: str = "density", eye=None, filter: str = "point", sggx: bool = False):
+        """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell
+        (what the grid holds, `holds`, and how it reads the texels, `filter`, are explained there).
 
         Examples
         --------
@@ -337,7 +339,7 @@ class Shell:
         >>> grid.dimensions, float(grid["density"].mean())
         ((9, 5, 5), 1.0)
         """
-        return explicit.bake(self, resolution, path, threads, interpolation)
+        return explicit.bake(self, resolution, path, threads, interpolation, holds, eye, filter, sggx)
 
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
         """The shell's base as an opaque :class:`~vtex.Mesh`: :func:`vtex.explicit.base_mesh` of this shell."""
