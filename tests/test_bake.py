@@ -52,7 +52,8 @@ def test_points_map_back_to_their_texel_voxel(kind, interpolation, ball, rng):
     n = len(X)
     density, albedo, cell, Uo = np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32), \
         np.empty((n, 3))
-    _core.sample_points(pack(vtex.Scene(shells=[shell]), interpolation=interpolation), X, 2, 0.0, density, albedo, cell, Uo)
+    scene = pack(vtex.Scene(shells=[shell]), interpolation=interpolation)
+    _core.sample_points(scene, X, 2, 0.0, density, albedo, cell, Uo)
     np.testing.assert_array_equal(cell, cells)  # cells do not overlap: the one it came from
     np.testing.assert_allclose(Uo, U, atol=1e-8)
     if interpolation == "nearest":

@@ -1094,9 +1094,11 @@ class Bench:
         noise = 0.5 / spp ** 0.5
         rows.append(("vtex render, 16 spp", f"{fmt_s(t_vtex['best'])}   (best of {a.repeat}; curved rays, "
                                             f"shading='normal')"))
-        for label, eye in (("camera's |J^-1 D|", camera.eye), ("isotropic det(J)^-1/3", None)):
+        for label, eye, filt in (("camera's |J^-1 D|", camera.eye, "point"),
+                                 ("|J^-1 D|, transmittance filter", camera.eye, "transmittance"),
+                                 ("isotropic det(J)^-1/3", None, "point")):
             t0 = time.perf_counter()
-            grid = extinction_grid(shell, resolution=res, eye=eye, threads=a.threads)
+            grid = extinction_grid(shell, resolution=res, eye=eye, threads=a.threads, filter=filt)
             t_bake = time.perf_counter() - t0
             t0 = time.perf_counter()
             theirs = mitsuba_alpha(grid, camera, size, size, spp=spp, seed=1)
@@ -1104,7 +1106,7 @@ class Bench:
             covered = np.maximum(ours, theirs) > 0.01
             diff = ours - theirs
             err = np.abs(diff[covered])
-            key = "view" if eye is not None else "isotropic"
+            key = ("view" if filt == "point" else "view_transmittance") if eye is not None else "isotropic"
             out[key] = {"mean_abs": float(err.mean()), "p99_abs": float(np.percentile(err, 99)),
                         "mean_signed": float(diff[covered].mean()), "covered_pixels": int(covered.sum()),
                         "bake_seconds": t_bake, "mitsuba_seconds": t_mi, "grid": list(grid.sigma.shape[::-1]),

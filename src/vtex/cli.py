@@ -161,19 +161,69 @@ def _voxelize(args) -> int:
     if out.suffix.lower() != ".vtex":
         raise ValueError(f"the output must be a .vtex file, got {out}")
     _writable([out])  # before any work
+    vdbs = [m for m in args.meshes if Path(m).suffix.lower() == ".vdb"]
+    if vdbs:
+        if len(args.meshes) > 1:
+            raise ValueError(f"an OpenVDB file is voxelized alone, got {len(args.meshes)} inputs: {args.meshes}")
+        _readable(vdbs, "OpenVDB file")
+        t0 = time.perf_counter()
+        texel = Texel.from_vdb(vdbs[0], grid=args.grid, resolution=args.resolution)
+        texel.save(out)
+        st = texel.stats()
+        print(f"{vdbs[0]}: grid {args.grid!r} ({texel.metadata['class']}), {texel.resolution}^3 in "
+              f"{time.perf_counter() - t0:.1f} s; {st['nodes']} nodes ({st['ratio']:.1%} of a dense grid)")
+        print(f"wrote {out.resolve()}")
+        return 0
+    if args.grid != "density":
+        raise ValueError("--grid names the float grid of an OpenVDB (.vdb) input; the inputs are meshes")
     _readable(args.meshes, "mesh file")
     meshes = [load_mesh(m) for m in args.meshes]
     mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
+    resolution = 128 if args.resolution is None else args.resolution
     t0 = time.perf_counter()
-    texel = Texel.from_mesh(mesh, resolution=args.resolution, mode=args.mode, thickness=args.thickness,
+    texel = Texel.from_mesh(mesh, resolution=resolution, mode=args.mode, thickness=args.thickness,
                             progress=True)
     texel.metadata["source"] = [str(Path(m).resolve()) for m in args.meshes]
     texel.save(out)
     st = texel.stats()
     print(f"{', '.join(args.meshes)}: {len(mesh.faces)} triangles, {texel.metadata['mode']} mode, "
-          f"{args.resolution}^3 in {time.perf_counter() - t0:.1f} s; {st['nodes']} nodes "
+          f"{resolution}^3 in {time.perf_counter() - t0:.1f} s; {st['nodes']} nodes "
           f"({st['ratio']:.1%} of a dense grid)")
     print(f"wrote {out.resolve()}")
+    return 0
+
+
+_CONVERT_IN = (".vtex", ".vdb")
+_CONVERT_OUT = (".vtex", ".vdb", ".vol", ".vti")
+
+
+def _convert(args) -> int:
+    src, out = Path(args.input), Path(args.output)
+    if src.suffix.lower() not in _CONVERT_IN:
+        raise ValueError(f"cannot read {src}: convert reads {', '.join(_CONVERT_IN)} files")
+    if out.suffix.lower() not in _CONVERT_OUT:
+        raise ValueError(f"cannot write {out}: convert writes {', '.join(_CONVERT_OUT)} files")
+    if args.level is not None and out.suffix.lower() == ".vtex":
+        raise ValueError("--level picks the octree level of a .vdb, .vol or .vti output; a .vtex holds them all")
+    _writable([out])
+    _readable([src], "input file")
+    t0 = time.perf_counter()
+    if src.suffix.lower() == ".vdb":
+        texel = Texel.from_vdb(src, grid=args.grid, resolution=args.resolution)
+    else:
+        if args.grid != "density" or args.resolution is not None:
+            raise ValueError("--grid and --resolution are for .vdb inputs; a .vtex texel keeps its own")
+        texel = Texel.load(src)
+    if out.suffix.lower() == ".vti":
+        written = [texel.save_vti(out, args.level)]
+    elif out.suffix.lower() == ".vtex":
+        written = [texel.save(out)]
+    else:
+        from . import volumes
+        written = volumes.save_texel(texel, out, args.level)
+    print(f"{src}: {texel.resolution}^3 texel, converted in {time.perf_counter() - t0:.1f} s")
+    for p in written:
+        print(f"wrote {Path(p).resolve()}")
     return 0
 
 
@@ -347,15 +397,28 @@ def main(argv=None) -> int:
     _shadow_argument(demo, "cache")
     demo.set_defaults(run=_demo)
     vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
-    vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF)")
+    vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF), or "
+                                                               "one OpenVDB file (.vdb: a fog volume or level set)")
     vox.add_argument("-o", "--output", required=True, help="the .vtex file to write")
-    vox.add_argument("--resolution", type=int, default=128, choices=[16, 32, 64, 128, 256, 512],
-                     help="voxels per axis (default 128)")
+    vox.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
+                     help="voxels per axis (default 128 for meshes; for .vdb the power of two that holds its "
+                          "active box)")
+    vox.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
     vox.add_argument("--mode", default="auto", choices=["auto", "volume", "surface"],
                      help="volume (closed meshes), surface (open sheets) or auto (by watertightness)")
     vox.add_argument("--thickness", type=float, default=None, help="sheet thickness for the surface mode, in "
                                                                    "texel units (default: one voxel)")
     vox.set_defaults(run=_voxelize)
+    conv = sub.add_parser("convert", help="convert a texel between .vtex, OpenVDB (.vdb), Mitsuba 3 (.vol and a "
+                                          "scene snippet) and VTK (.vti)")
+    conv.add_argument("input", help="a .vtex or .vdb file")
+    conv.add_argument("output", help="the file to write: .vtex, .vdb, .vol or .vti")
+    conv.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
+    conv.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
+                      help="voxels per axis of a .vdb input (default: the power of two that holds its box)")
+    conv.add_argument("--level", type=int, default=None, help="octree level written to .vdb/.vol/.vti "
+                                                              "(default: the finest)")
+    conv.set_defaults(run=_convert)
     info = sub.add_parser("info", help="what a .vtex file holds: levels, nodes, memory, bounds, source")
     info.add_argument("file", help="a .vtex file")
     info.set_defaults(run=_info)

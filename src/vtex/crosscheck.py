@@ -16,6 +16,7 @@ and pyvista for :meth:`vtex.Shell.bake`.
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import numpy as np
@@ -116,8 +117,10 @@ def mitsuba_alpha(grid: ExtinctionGrid, camera: Camera, width: int, height: int,
 
     Parameters
     ----------
-    grid : ExtinctionGrid
-        From :func:`extinction_grid`.
+    grid : ExtinctionGrid or path
+        From :func:`extinction_grid`, or a one-channel ``.vol`` file of extinction that
+        :meth:`vtex.Shell.bake` wrote (``holds="extinction"`` or ``"isotropic"``), read by
+        Mitsuba's own ``VolumeGrid`` over the box in its header.
     camera : vtex.Camera
     width, height : int
         Image size in pixels.
@@ -149,24 +152,33 @@ def mitsuba_alpha(grid: ExtinctionGrid, camera: Camera, width: int, height: int,
     """
     import mitsuba as mi
 
-    if not isinstance(grid, ExtinctionGrid):
-        raise TypeError(f"grid must be a vtex.crosscheck.ExtinctionGrid, got {type(grid).__name__}")
+    from_file = isinstance(grid, (str, os.PathLike))
+    if not from_file and not isinstance(grid, ExtinctionGrid):
+        raise TypeError(f"grid must be a vtex.crosscheck.ExtinctionGrid or a .vol path, got {type(grid).__name__}")
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
     width, height = as_int(width, "width", 1, 16384), as_int(height, "height", 1, 16384)
     spp = as_int(spp, "spp", 1, 1 << 20)
     seed = as_int(seed, "seed", 0, 2 ** 31 - 1)
-    if not np.all(np.isfinite(grid.sigma)) or grid.sigma.min() < 0:
-        raise ValueError("grid.sigma must be finite and non-negative")
+    if from_file:
+        from .volumes import read_vol
+        values, lo, hi = read_vol(grid)  # the box from the file's header; the values Mitsuba reads itself
+        if values.shape[-1] != 1 or not np.all(np.isfinite(values)) or values.min() < 0:
+            raise ValueError(f"{grid} must hold one channel of finite, non-negative extinction")
+        size = hi - lo
+    else:
+        if not np.all(np.isfinite(grid.sigma)) or grid.sigma.min() < 0:
+            raise ValueError("grid.sigma must be finite and non-negative")
+        data = np.pad(np.asarray(grid.sigma, np.float32), 1)[..., None]  # (z, y, x, 1), a layer of zeros around
+        n = np.array(data.shape[2::-1], np.float64)  # (nx, ny, nz) with the padding
+        lo = grid.origin - 1.5 * grid.spacing  # point i of the padded grid sits at lo + (i + 1/2) spacing
+        size = n * grid.spacing
     if mi.variant() != MITSUBA_VARIANT:
         mi.set_variant(MITSUBA_VARIANT)
-    data = np.pad(np.asarray(grid.sigma, np.float32), 1)[..., None]  # (z, y, x, 1), a layer of zeros around
-    n = np.array(data.shape[2::-1], np.float64)  # (nx, ny, nz) with the padding
-    lo = grid.origin - 1.5 * grid.spacing  # point i of the padded grid sits at lo + (i + 1/2) spacing
-    size = n * grid.spacing
     T = mi.ScalarTransform4f
     box = T().translate(lo.tolist()).scale(size.tolist())
     cube = T().translate((lo + size / 2).tolist()).scale((size / 2).tolist())  # Mitsuba's cube is [-1, 1]^3
+    volume = mi.VolumeGrid(str(grid)) if from_file else mi.VolumeGrid(data)
     scene = mi.load_dict({
         "type": "scene",
         "integrator": {"type": "volpath", "max_depth": -1},
@@ -178,7 +190,7 @@ def mitsuba_alpha(grid: ExtinctionGrid, camera: Camera, width: int, height: int,
         "emitter": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
         "medium_box": {"type": "cube", "to_world": cube, "bsdf": {"type": "null"},
                        "interior": {"type": "heterogeneous", "albedo": 0.0, "scale": 1.0,
-                                    "sigma_t": {"type": "gridvolume", "grid": mi.VolumeGrid(data),
+                                    "sigma_t": {"type": "gridvolume", "grid": volume,
                                                 "filter_type": "trilinear", "to_world": box}}},
     })
     img = np.array(mi.render(scene, seed=seed, spp=spp), np.float64)

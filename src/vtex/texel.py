@@ -319,19 +319,89 @@ class Texel:
         return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------
-    def save(self, path) -> Path:
-        """Write the texel to a ``.vtex`` file, atomically (see :mod:`vtex.fileformat`).
+    def save(self, path, level: int | None = None) -> Path:
+        """Write the texel by `path`'s extension, atomically: ``.vtex`` (the whole octree, see
+        :mod:`vtex.fileformat`), ``.vdb`` (OpenVDB grids of level `level`, default the finest:
+        ``density``, ``albedo``, ``normal``, ``sggx_diag``, ``sggx_offdiag``, in texel space) or
+        ``.vol`` (Mitsuba 3 grids and a scene snippet beside it); see :mod:`vtex.volumes`.
 
         Examples
         --------
         >>> import tempfile, os, vtex
         >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16)
         >>> with tempfile.TemporaryDirectory() as d:
-        ...     _ = t.save(os.path.join(d, "ball.vtex"))
-        ...     vtex.Texel.load(os.path.join(d, "ball.vtex")) == t
-        True
+        ...     _ = t.save(os.path.join(d, "ball.vtex")), t.save(os.path.join(d, "ball.vol"))
+        ...     print(vtex.Texel.load(os.path.join(d, "ball.vtex")) == t, sorted(os.listdir(d)))
+        True ['ball.albedo.vol', 'ball.sggx.vol', 'ball.vol', 'ball.vtex', 'ball.xml']
         """
+        ext = Path(path).suffix.lower()
+        if ext in (".vdb", ".vol"):
+            from . import volumes
+            _vtexfile.check_texel(self)
+            return volumes.save_texel(self, check_writable(path), level)[0]
+        if level is not None:
+            raise ValueError(f"level is for .vdb and .vol files; a .vtex file holds every level (got {path})")
+        if ext != ".vtex":
+            raise ValueError(f"cannot write {path}: unknown texel file type {ext!r}; use .vtex, .vdb or .vol "
+                             "(.vti: save_vti)")
         return _vtexfile.save_texel(self, path)
+
+    @classmethod
+    def from_vdb(cls, path, grid: str = "density", resolution: int | None = None,
+                 backend: str | None = None) -> "Texel":
+        """A texel from an OpenVDB file: a fog volume or a level set made by another tool.
+
+        The float grid `grid` becomes the density: a fog volume's values (divided by their
+        maximum when it is above 1, recorded in ``metadata["density_divided_by"]``), or a level
+        set's coverage ``clip(1/2 - phi / h, 0, 1)`` (``h`` the voxel size). Its active box is
+        fitted into the texel cube keeping its aspect, centred in ``u, v`` and resting on
+        ``w = 0`` (as :meth:`from_mesh` places a mesh), at `resolution` voxels a side (default:
+        the power of two that holds the box without shrinking it); a file vtex wrote comes back
+        voxel for voxel. Albedo from a vec3 grid ``albedo`` (or ``Cd``, Houdini's colour) when
+        there is one; normals and SGGX as :meth:`from_grid` makes them (the gradient), or the
+        file's own ``normal``/``sggx_*`` grids when it is vtex's and not resampled.
+
+        Parameters
+        ----------
+        path : str or Path
+        grid : str
+            The float grid to read as density.
+        resolution : int, optional
+            Voxels a side (a power of two up to 512).
+        backend : {"openvdb", "tinyvdb"}, optional
+            The library that reads the file (:func:`vtex.volumes.read_vdb`).
+
+        Examples
+        --------
+        >>> import os, tempfile, vtex
+        >>> vdb = os.path.join(tempfile.mkdtemp(), "ball.vdb")
+        >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16)
+        >>> if vtex.volumes.vdb_backends()["openvdb"]:  # writing needs OpenVDB
+        ...     _ = t.save(vdb)
+        ...     back = vtex.Texel.from_vdb(vdb)
+        ...     assert back.resolution == 16 and abs(float(back.density[0] - t.density[0])) < 1e-6
+        """
+        from . import volumes
+
+        got = volumes.texel_fields_from_vdb(path, grid, resolution, backend)
+        f = got["fields"]
+        density = f["density"]
+        filled = density > 0
+        albedo = f.get("albedo")
+        if albedo is None:
+            albedo = (0.8, 0.8, 0.8)
+        else:
+            albedo = np.where(filled[..., None] & (albedo.max(-1, keepdims=True) > 0), albedo, 0.8)
+        normal = f.get("normal")
+        if normal is not None:
+            norm = np.linalg.norm(normal, axis=-1, keepdims=True)
+            normal = np.where(norm > 0, normal / np.where(norm > 0, norm, 1), 0)
+        sggx = f.get("sggx")
+        if sggx is not None:
+            sggx = np.where(filled[..., None] & (sggx[..., :3].sum(-1, keepdims=True) > 0), sggx, ISOTROPIC)
+        texel = cls.from_grid(density, normal=normal, albedo=albedo, sggx=sggx)
+        texel.metadata.update(got["metadata"])
+        return texel
 
     @classmethod
     def load(cls, path) -> "Texel":

@@ -23,6 +23,7 @@ import shutil
 import struct
 import subprocess
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -231,8 +232,8 @@ def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "densi
     def grid(param, filename):
         return (f'        <volume name="{param}" type="gridvolume">\n'
                 f'            <string name="filename" value="{filename}"/>\n'
-                f'            <transform name="to_world"><translate value="{fmt(lo)}"/>'
-                f'<scale value="{fmt(size)}"/></transform>\n'
+                f'            <transform name="to_world"><scale value="{fmt(size)}"/>'
+                f'<translate value="{fmt(lo)}"/></transform>\n'
                 f'        </volume>\n')
     albedo = grid("albedo", files["albedo"]) if "albedo" in files else '        <rgb name="albedo" value="0.8"/>\n'
     phase = (f'        <phase type="sggx">\n{grid("S", files["sggx"])}        </phase>\n' if "sggx" in files
@@ -325,8 +326,10 @@ def write_vdb(path, volume: Volume) -> Path:
     M[3, :3] = volume.origin
     grids = []
     medium = volume.fields[volume.medium]
+    # the medium grid carries the metadata too: readers that drop the file's (tinyvdb) keep a grid's
+    own = {f"vtex_{k}": str(v) for k, v in volume.metadata.items()} | {"vtex_holds": volume.holds}
     grids.append({"name": volume.medium, "kind": "float", "class": "fog volume", "matrix": M,
-                  "origin": np.zeros(3, np.int64), "values": medium, "background": 0.0, "meta": {}})
+                  "origin": np.zeros(3, np.int64), "values": medium, "background": 0.0, "meta": own})
     vec = {"albedo": volume.fields.get("albedo"), "normal": volume.fields.get("normal")}
     if "sggx" in volume.fields:
         vec.update({name: volume.fields["sggx"][..., part] for name, part in _SGGX_GRIDS.items()})
@@ -426,7 +429,8 @@ def _read_tinyvdb(path: Path) -> tuple[list[dict], dict]:
         kind = "float" if g.type_name.startswith("Tree_float") else "vec3" if "vec3s" in g.type_name else g.type_name
         M, linear = _tiny_matrix(g.transform)
         rec = {"name": g.name, "kind": kind, "class": meta.get("class", "unknown"), "matrix": M, "linear": linear,
-               "origin": np.zeros(3, np.int64), "values": None, "background": 0.0, "active": 0, "meta": meta}
+               "origin": np.zeros(3, np.int64), "values": None, "background": 0.0, "active": 0, "meta": meta,
+               "unread": kind != "float"}  # tinyvdb 0.9 reads no vec3 grid
         if kind == "float":
             rec["background"] = float(g.float_background())
             s = g.to_sparse()
@@ -490,3 +494,119 @@ def main_field(grids: list[dict], path, name: str) -> dict:
         raise ValueError(f"grid {name!r} of {path} is a {match[0]['kind']} grid; density needs a float grid "
                          f"(its float grids: {', '.join(map(repr, floats))})")
     return match[0]
+
+
+def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = None,
+                          backend: str | None = None) -> dict:
+    """The dense fields :meth:`vtex.Texel.from_vdb` builds a texel of: ``density``, and
+    ``albedo``, ``normal``, ``sggx`` where the file has them, on ``n^3`` voxels, with
+    ``metadata`` saying where the grid came from. All checks come before the resampling."""
+    n_asked = None if resolution is None else as_int(resolution, "resolution", 1, 512)
+    if n_asked is not None and n_asked & (n_asked - 1):
+        raise ValueError(f"resolution must be a power of two up to 512, got {n_asked}")
+    grids, file_meta = read_vdb(path, backend)
+    g = main_field(grids, path, grid)
+    if not g.get("linear", True):
+        raise ValueError(f"grid {grid!r} of {path} has a non-linear (frustum) transform; resample it to a "
+                         "uniform grid first")
+    A = np.asarray(g["matrix"], np.float64)[:3, :3]
+    s = float(np.cbrt(abs(np.linalg.det(A))))
+    if not s > 0 or not np.allclose(A, s * np.eye(3), rtol=0, atol=1e-6 * s):
+        kind = "rotated" if np.allclose(A @ A.T, s * s * np.eye(3), atol=1e-6 * s * s) else "non-uniform or sheared"
+        raise ValueError(f"grid {grid!r} of {path} has a {kind} transform (index-to-world {A.round(6).tolist()}); "
+                         "a texel needs cubic voxels along the axes: resample it (e.g. Houdini's VDB Resample) first")
+    values = g["values"]
+    level_set = g["class"] == "level set"
+    if values is None or g["active"] == 0 or (not level_set and not np.any(values > 0)):
+        raise ValueError(f"grid {grid!r} of {path} is empty: no active voxel holds density")
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"grid {grid!r} of {path} holds non-finite values")
+    # coverage of a level set: the signed distance (world units) ramped over one voxel
+    density = np.clip(0.5 - values / s, 0, 1) if level_set else np.maximum(values, 0).astype(np.float64)
+    peak = float(density.max())
+    meta = {"source": str(path), "grid": grid, "class": g["class"], "voxel_size": s}
+    if peak > 1:  # a fog volume of densities above 1 (Houdini's smoke): keep its shape, say by how much
+        density = density / peak
+        meta["density_divided_by"] = peak
+    if level_set:
+        coverage_box = density > 0
+        lo_i, hi_i = np.argwhere(coverage_box).min(0), np.argwhere(coverage_box).max(0) + 1
+        density = density[tuple(slice(a, b) for a, b in zip(lo_i, hi_i))]
+        origin = np.asarray(g["origin"]) + lo_i
+    else:
+        origin = np.asarray(g["origin"])
+    # Where the voxels go: vtex's own files name their texel cube; others' active box is fitted
+    # into the cube keeping its aspect, centred in u, v and resting on w = 0 (as from_mesh places a mesh).
+    r_file = int(file_meta.get("vtex_texel_resolution", g["meta"].get("vtex_texel_resolution", 0)) or 0)
+    exact = (r_file > 0 and np.isclose(s, 1 / r_file) and np.allclose(A[:3, :3], np.eye(3) / r_file)
+             and np.allclose(np.asarray(g["matrix"])[3, :3], 0.5 / r_file) and (n_asked in (None, r_file)))
+    vec = {x["name"]: x for x in grids if x["kind"] == "vec3" and x["values"] is not None}
+    unread = [x["name"] for x in grids if x.get("unread") and x["name"] in ("albedo", "Cd", "color", "normal",
+                                                                           "sggx_diag", "sggx_offdiag")]
+    if unread:
+        warnings.warn(f"{path}: the vec3 grids {unread} are not read (tinyvdb cannot read vec3 grids): the texel "
+                      "takes the default albedo and its normals from the density; install OpenVDB's Python module "
+                      "to read them", stacklevel=3)
+    if exact:
+        n, f, offset = r_file, 1.0, np.zeros(3)
+    else:
+        extent = np.array(density.shape, np.float64)
+        n = n_asked or int(min(512, 2 ** int(np.ceil(np.log2(max(extent.max(), 1))))))
+        f = n / extent.max()  # texel voxels per file voxel
+        offset = np.array([(n - extent[0] * f) / 2, (n - extent[1] * f) / 2, 0.0])
+    out = {"density": _resample(density, n, f, offset) if not exact else _paste(density, origin, n)}
+
+    def field_of(names, base):  # a vec3 grid on the density's voxels
+        for name in names:
+            v = vec.get(name)
+            if v is not None and np.allclose(v["matrix"], g["matrix"]):
+                lo = np.asarray(v["origin"]) - base
+                a = np.zeros(density.shape + (3,), np.float32)
+                src = [slice(max(0, -lo[i]), min(v["values"].shape[i], density.shape[i] - lo[i])) for i in range(3)]
+                dst = [slice(max(0, lo[i]), max(0, lo[i]) + (src[i].stop - src[i].start)) for i in range(3)]
+                if all(x.stop > x.start for x in src):
+                    a[tuple(dst)] = v["values"][tuple(src)]
+                return a
+        return None
+    extra = {"albedo": field_of(("albedo", "Cd", "color"), origin), "normal": field_of(("normal",), origin)}
+    diag, off = field_of(("sggx_diag",), origin), field_of(("sggx_offdiag",), origin)
+    if diag is not None and off is not None:
+        extra["sggx"] = np.concatenate([diag, off], axis=-1)
+    for name, a in extra.items():
+        if a is None:
+            continue
+        out[name] = _paste(a, origin, n) if exact else np.stack(
+            [_resample(a[..., c], n, f, offset) for c in range(a.shape[-1])], -1)
+    if "albedo" in out:
+        out["albedo"] = np.clip(out["albedo"], 0, 1)
+    if not exact:
+        out.pop("sggx", None)  # resampled SGGX and normals come from the density's gradient instead
+        out.pop("normal", None)
+        meta["texel_per_world"] = f / s
+        meta["world_offset"] = (np.asarray(g["matrix"])[3, :3] + (origin - 0.5) * s - offset / f * s).tolist()
+    meta["placement"] = "vtex texel cube" if exact else "active box fitted, aspect kept"
+    return {"fields": out, "resolution": n, "metadata": meta}
+
+
+def _paste(a: np.ndarray, origin, n: int) -> np.ndarray:
+    """`a` (file voxels from index `origin`) written into an n^3 (x channels) block at index 0."""
+    out = np.zeros((n, n, n) + a.shape[3:], np.float32)
+    lo = np.asarray(origin, np.int64)
+    src = tuple(slice(max(0, -lo[i]), min(a.shape[i], n - lo[i])) for i in range(3))
+    dst = tuple(slice(max(0, lo[i]), max(0, lo[i]) + (src[i].stop - src[i].start)) for i in range(3))
+    if all(x.stop > x.start for x in src):
+        out[dst] = a[src]
+    return out
+
+
+def _resample(a: np.ndarray, n: int, f: float, offset: np.ndarray) -> np.ndarray:
+    """`a` (file voxels) scaled by `f` into an n^3 block at `offset` (texel voxels), trilinear;
+    box-filtered first when it shrinks, so thin features keep their mass."""
+    from scipy import ndimage
+
+    a = np.asarray(a, np.float64)
+    if f < 1:
+        a = ndimage.uniform_filter(a, size=int(np.ceil(1 / f)), mode="constant")
+    centres = (np.arange(n) + 0.5)
+    coords = np.meshgrid(*[(centres - offset[i]) / f - 0.5 for i in range(3)], indexing="ij")
+    return ndimage.map_coordinates(a, coords, order=1, mode="grid-constant", cval=0.0).astype(np.float32)
