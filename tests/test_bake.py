@@ -112,3 +112,63 @@ def test_a_bake_that_will_not_fit_is_refused_before_the_work(ball, monkeypatch):
     cube = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])], ball)
     with pytest.raises(ValueError, match=r"baking a \(512, 512, 512\) grid needs about 28\.5 GiB .*lower resolution"):
         cube.bake(512)
+
+
+@pytest.mark.parametrize("filter", ["box", "transmittance"])
+def test_a_coarse_bake_reads_the_octree_level_of_its_spacing(filter, rng):
+    """With a spacing of 2^-2.5 texel units on a cell of scale 1, sample_points reads levels 2
+    and 3 half and half: trilinear between the voxel centres of each (helpers.trilinear_density,
+    scipy), of the nodes' mean density (box) or of the densities that keep their children's
+    transmittance (_octree.transmittance_density, kappa 40), blended by density."""
+    from vtex._octree import transmittance_density
+
+    d = (rng.random((16, 16, 16)) < 0.15).astype(float)  # sparse voxels: mean and light differ
+    tex = vtex.Texel.from_grid(d)
+    shell = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])], tex, kappa=40)
+    X = rng.uniform(0.2, 0.8, (200, 3))  # a coarse voxel (1/4) from the faces
+    settings = {"lod": 1.0} if filter == "transmittance" else {}
+    scene = pack(vtex.Scene(shells=[shell]), **settings)
+    n = len(X)
+    density, albedo, cell, U = np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32), \
+        np.empty((n, 3))
+    _core.sample_points(scene, X, 2, 2 ** -2.5, density, albedo, cell, U)
+    if filter == "transmittance":
+        rho = transmittance_density(tex.child, tex.level_of, tex.density, 40.0)
+        tex = vtex.Texel(tex.child, rho, tex.normal, tex.albedo, tex.level_of, tex.resolution, sggx=tex.sggx)
+    r2, r3 = (trilinear_density(tex.level(k)["density"], X) for k in (2, 3))
+    np.testing.assert_allclose(density, 0.5 * (r2 + r3), atol=1e-5)
+    assert np.all(r2 > 0) and np.ptp(r3) > 0.05  # a coarse read everywhere, not the voxels
+    if filter == "transmittance":
+        box2 = trilinear_density(vtex.Texel.from_grid(d).level(2)["density"], X)
+        assert np.all(r2 <= box2 + 1e-6) and np.mean(r2 < box2 - 1e-3) > 0.9  # Jensen: less opaque than the mean
+
+
+def test_bake_refuses_bad_holds_filter_and_eye(ball):
+    box = vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])], ball)
+    with pytest.raises(ValueError, match="holds must be one of"):
+        box.bake(resolution=4, holds="sigma")
+    with pytest.raises(ValueError, match="filter must be one of"):
+        box.bake(resolution=4, filter="gauss")
+    with pytest.raises(ValueError, match="give its position, eye="):
+        box.bake(resolution=4, holds="extinction")
+    with pytest.raises(ValueError, match="eye is for holds='extinction' only"):
+        box.bake(resolution=4, eye=(0, 0, 5))
+    with pytest.raises(ValueError, match=r"path must end in .vti, .vtk, .vol or .vdb"):
+        box.bake(resolution=4, path="grid.npy")
+
+
+def test_baked_sggx_is_the_texel_s_carried_by_j(ball):
+    """A cell stretched 3x along x: a normal n becomes J^-T n, so S -> J^-T S J^-1 (trace 1)."""
+    from vtex.sggx import sggx_matrix
+
+    shell = vtex.Shell([vtex.deform.Affine(np.diag([3.0, 1.0, 1.0]), [0, 0, 0])], ball)
+    grid = shell.bake(resolution=24, sggx=True)
+    S = np.asarray(grid["sggx"], np.float64)
+    filled = np.asarray(grid["density"]) > 0.5
+    Ji = np.diag([1 / 3, 1.0, 1.0])
+    U = np.asarray(grid.points)[filled] / [3, 1, 1]
+    i = np.clip(np.floor(U * 16).astype(int), 0, 15)
+    M = sggx_matrix(ball.level(4)["sggx"][i[:, 0], i[:, 1], i[:, 2]]).astype(np.float64)
+    M = Ji @ M @ Ji
+    M /= np.trace(M, axis1=1, axis2=2)[:, None, None]
+    np.testing.assert_allclose(sggx_matrix(S[filled]), M, atol=1e-5)

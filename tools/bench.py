@@ -1083,7 +1083,7 @@ class Bench:
         # Mitsuba's delta tracking steps at the grid's largest extinction (kappa 70 / a cell of ~0.1:
         # ~1000 per unit) through the whole box: ~250 us a sample here, so small sizes.
         size = 32 if a.quick else min(self.size, 64)
-        spp = 64
+        spp = 128
         res = 96 if a.quick else 256
         alone = vtex.Scene(camera=camera, shells=[shell], background=scene.background)  # no floor, no lights
         frame = Frame(alone, size, shading="normal", spp=16, seed=1)
@@ -1094,11 +1094,13 @@ class Bench:
         noise = 0.5 / spp ** 0.5
         rows.append(("vtex render, 16 spp", f"{fmt_s(t_vtex['best'])}   (best of {a.repeat}; curved rays, "
                                             f"shading='normal')"))
-        for label, eye, filt in (("camera's |J^-1 D|", camera.eye, "point"),
-                                 ("|J^-1 D|, transmittance filter", camera.eye, "transmittance"),
-                                 ("isotropic det(J)^-1/3", None, "point")):
+        sizes = (96,) if a.quick else (64, 128, 256)
+        cases = [(f"|J^-1 D|, {filt} filter, {r}^3", camera.eye, filt, r) for r in sizes
+                 for filt in ("point", "box", "transmittance")]
+        cases.append((f"isotropic det(J)^-1/3, point, {res}^3", None, "point", res))
+        for label, eye, filt, r in cases:
             t0 = time.perf_counter()
-            grid = extinction_grid(shell, resolution=res, eye=eye, threads=a.threads, filter=filt)
+            grid = extinction_grid(shell, resolution=r, eye=eye, threads=a.threads, filter=filt)
             t_bake = time.perf_counter() - t0
             t0 = time.perf_counter()
             theirs = mitsuba_alpha(grid, camera, size, size, spp=spp, seed=1)
@@ -1106,13 +1108,13 @@ class Bench:
             covered = np.maximum(ours, theirs) > 0.01
             diff = ours - theirs
             err = np.abs(diff[covered])
-            key = ("view" if filt == "point" else "view_transmittance") if eye is not None else "isotropic"
+            key = f"{'view' if eye is not None else 'isotropic'}_{filt}_{r}"
             out[key] = {"mean_abs": float(err.mean()), "p99_abs": float(np.percentile(err, 99)),
                         "mean_signed": float(diff[covered].mean()), "covered_pixels": int(covered.sum()),
                         "bake_seconds": t_bake, "mitsuba_seconds": t_mi, "grid": list(grid.sigma.shape[::-1]),
                         "spacing": grid.spacing}
-            rows += [(f"{label}: |alpha diff|", f"mean {err.mean():.4f}, p99 {np.percentile(err, 99):.4f}, signed "
-                      f"mean {diff[covered].mean():+.4f} over {covered.sum()} pixels"),
+            rows += [(f"{label}: alpha diff", f"signed mean {diff[covered].mean():+.4f}, mean |.| {err.mean():.4f}, "
+                      f"p99 {np.percentile(err, 99):.4f} over {covered.sum()} pixels"),
                      ("  bake, Mitsuba render", f"{fmt_s(t_bake)} bake ({'x'.join(map(str, grid.sigma.shape[::-1]))}"
                       f", spacing {grid.spacing:.4f}), {fmt_s(t_mi).strip()} Mitsuba at {spp} spp "
                       f"({t_mi / t_vtex['best']:.0f}x vtex's time)")]

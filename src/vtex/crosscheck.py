@@ -65,7 +65,7 @@ def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int 
         The camera's position, for the view-dependent extinction; isotropic if None.
     threads : int, optional
         Worker threads of the bake (default: all cores).
-    filter : {"point", "transmittance"}
+    filter : {"point", "box", "transmittance"}
         How the bake reads the texels at its spacing (:func:`vtex.explicit.bake`).
 
     Returns

@@ -65,7 +65,7 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None):
 
 
 BAKE_HOLDS = ("density", "extinction", "isotropic")
-BAKE_FILTERS = ("point", "transmittance")
+BAKE_FILTERS = ("point", "box", "transmittance")
 
 
 def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
@@ -91,11 +91,13 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
       similarity cells, off where the cells stretch (docs: "Getting texels in and out").
 
     `filter` says how a grid coarser than the texel's voxels reads it: ``"point"`` samples the
-    finest level at the grid points (strands thinner than the spacing fall between them and
-    the bake is too transparent); ``"transmittance"`` reads the octree level whose voxel spans
-    the grid spacing in the scene (two levels blended), whose inner nodes hold the densities
-    that keep their children's mean transmittance (as the renderer's level of detail reads
-    them), so a coarse bake keeps the fur's opacity.
+    finest level at the grid points (strands thinner than the spacing fall between them or
+    not, at random); ``"box"`` reads the octree level whose voxel spans the grid spacing in the
+    scene (two levels blended), its inner nodes' mean density (the mass kept, the light not:
+    by Jensen's inequality a mean density is more opaque than the voxels it stands for);
+    ``"transmittance"`` reads that level's densities that keep their children's mean
+    transmittance along the axes (as the renderer's level of detail reads them). The errors of
+    each against the renderer are measured in the docs ("Getting texels in and out").
 
     Parameters
     ----------
@@ -112,7 +114,7 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
         What the grid stores (above); ``"extinction"`` needs `eye`.
     eye : (3,) point, optional
         The camera position for ``holds="extinction"``.
-    filter : {"point", "transmittance"}
+    filter : {"point", "box", "transmittance"}
         How the texel is read at the grid's scale (above).
     sggx : bool
         Also bake the SGGX matrix at every point (``sggx``, 6 values, the voxel's own carried
@@ -169,7 +171,7 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     U = np.empty((len(P), 3))
     if filter == "transmittance":  # lod > 0 packs the transmittance densities of the inner nodes
         settings = settings.replace(lod=1.0)
-    _core.sample_points(pack_shells([shell], settings), P, threads, h if filter == "transmittance" else 0.0,
+    _core.sample_points(pack_shells([shell], settings), P, threads, 0.0 if filter == "point" else h,
                         density, albedo, cell, U)
     grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
     grid.point_data["density"] = density
