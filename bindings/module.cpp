@@ -75,6 +75,11 @@ NB_MODULE(_core, m) {
     // The core's limits, for Python to check against rather than copy.
     m.attr("MAX_PARAMS") = kMaxParams;
     m.attr("AOVS") = kAovs;
+    // Where the aov buffer's three-component AOVs start (cpp/render.h).
+    m.attr("AOV_COLOUR") = kAovColour;
+    m.attr("AOV_NORMAL") = kAovNormal;
+    m.attr("AOV_POSITION") = kAovPosition;
+    m.attr("AOV_ALBEDO") = kAovAlbedo;
     m.attr("MAX_LIGHTS") = kMaxLights;
     m.attr("MAX_ELLIPSE_SAMPLES") = kMaxEllipseSamples;
 

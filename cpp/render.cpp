@@ -144,7 +144,15 @@ struct ShadingSink {
         const double T = w.acc.T * (1 - ahead);  // in front of the piece
         w.acc.rgb = w.acc.rgb + (w.acc.T * weight) * c;
         ahead += weight;
-        if (T > 0.5 && w.acc.T * (1 - ahead) <= 0.5) w.acc.depth = tm;
+        if (T > 0.5 && w.acc.T * (1 - ahead) <= 0.5) {  // half covered here: what the AOVs record
+            w.acc.depth = tm;
+            w.acc.position = P;
+            w.acc.albedo = albedo;
+            // The normal of the shading model Normal (the voxel's own by J^-T, else the view
+            // direction), whatever the model: the one normal a denoiser's guide can take.
+            Vec3 Ns = dot(No, No) > 1e-12 ? normalize(transpose(Ji) * No) : d;
+            w.acc.normal = dot(Ns, d) < 0 ? -Ns : Ns;
+        }
     }
 };
 
@@ -166,10 +174,15 @@ Accum trace(const Scene &s, Vec3 O, Vec3 D, std::vector<BoundaryHit> &scratch, s
         const float *m = &s.mesh_material[5 * size_t(prim)];
         Vec3 N = normalize(cross(tri.b - tri.a, tri.c - tri.a)), P = O + tmax * D;
         if (dot(N, D) > 0) N = -N;
+        if (acc.T > 0.5) {
+            acc.depth = tmax;
+            acc.position = P;
+            acc.normal = N;
+            acc.albedo = Vec3{m[0], m[1], m[2]};
+        }
         P = P + (1e-7 * (s.extent + max_abs(P))) * N;  // lift off the surface before casting shadow rays
         Vec3 c = phong(s, scratch, P, &N, 1, nullptr, -D, Vec3{m[0], m[1], m[2]}, m[3], m[4], &acc, nullptr, cache);
         acc.rgb = acc.rgb + acc.T * c;
-        if (acc.T > 0.5) acc.depth = tmax;
         acc.T = 0;
     }
     return acc;
@@ -244,11 +257,20 @@ inline double jitter(uint32_t x, uint32_t y, uint32_t k, uint32_t seed, uint32_t
 namespace {
 
 // What a pixel's samples add up to.
+// rgb is over the background, colour the content's alone; the first sample (the centre's in
+// adaptive refinement) gives depth, the first cell and what was hit at depth.
 struct PixelSum {
-    Vec3 rgb;
+    Vec3 rgb, colour, normal, position, albedo;
     double alpha = 0, evals = 0, crossings = 0, depth = INFINITY, first = -1, stuck = 0;
     int samples = 0;
 
+    void take_first(const PixelSum &o) {
+        depth = o.depth;
+        first = o.first;
+        normal = o.normal;
+        position = o.position;
+        albedo = o.albedo;
+    }
     void write(size_t p, float *rgba, float *aov) const {
         const double inv = 1.0 / samples;
         rgba[4 * p + 0] = float(inv * rgb.x);
@@ -261,6 +283,12 @@ struct PixelSum {
         out[2] = float(crossings);
         out[3] = float(first);
         out[4] = float(stuck);
+        for (int i = 0; i < 3; ++i) {
+            out[kAovColour + i] = float(inv * colour[i]);
+            out[kAovNormal + i] = float(normal[i]);
+            out[kAovPosition + i] = float(position[i]);
+            out[kAovAlbedo + i] = float(albedo[i]);
+        }
     }
 };
 
@@ -281,6 +309,7 @@ PixelSum trace_pixel(const Scene &s, const ShadowCache *cache, int width, int he
             Vec3 D = normalize(cam.forward + sx * cam.right + sy * cam.up);
             Accum a = trace(s, cam.eye, D, scratch, nullptr, cache, cone);
             sum.rgb = sum.rgb + a.rgb + a.T * s.background;
+            sum.colour = sum.colour + a.rgb;
             sum.alpha += 1 - a.T;
             sum.evals += a.evals;
             sum.crossings += a.crossings;
@@ -288,6 +317,9 @@ PixelSum trace_pixel(const Scene &s, const ShadowCache *cache, int width, int he
             if (i == 0 && j == 0) {
                 sum.depth = a.depth;
                 sum.first = a.first_cell;
+                sum.normal = a.normal;
+                sum.position = a.position;
+                sum.albedo = a.albedo;
             }
         }
     sum.samples = k * k;
@@ -344,8 +376,7 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
             out.evals += c.evals;  // the work of the centre's sample counts too
             out.crossings += c.crossings;
             out.stuck += c.stuck;
-            out.depth = c.depth;
-            out.first = c.first;
+            out.take_first(c);
         }
         out.write(size_t(y) * width + x, rgba, aov);
     });

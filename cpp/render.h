@@ -13,9 +13,14 @@
 
 namespace vtex {
 
-constexpr int kAovs = 5;  // per pixel: depth, evaluations, crossings, first cell id, stuck walks
+// Per pixel: depth, evaluations, crossings, first cell id, stuck walks; then the colour of the
+// content alone (premultiplied: what rgba holds less the background's share), and where the
+// pixel became half covered (as depth) its scene-space normal, position and albedo.
+constexpr int kAovs = 17;
+constexpr int kAovColour = 5, kAovNormal = 8, kAovPosition = 11, kAovAlbedo = 14;
 
-// Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4) and aov (H*W*kAovs),
+// Renders image rows [y0, y1) of a width x height frame into rgba (H*W*4: the colour over the
+// scene's background, and the coverage) and aov (H*W*kAovs),
 // using `threads` workers over 16x16 tiles. With ShadowMode::Cache the voxels and meshes read
 // `shadows` (build_shadow_cache, shadowcache.h); null, they cast exact shadow rays.
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,

@@ -64,6 +64,9 @@ struct Accum {
     Vec3 rgb;
     double T = 1;  // transmittance so far
     double depth = INFINITY;
+    // Where the ray became half covered (at `depth`; zero while it has not): the scene-space
+    // point, the unit normal the shading used there (facing the viewer) and the albedo.
+    Vec3 position, normal, albedo;
     int64_t evals = 0, crossings = 0;
     int64_t fallbacks = 0;  // crossings of closed-form cells (stepper.h) that Newton had to find
     int32_t first_cell = -1;

@@ -66,7 +66,9 @@ def test_param_count_and_max_params():
 
 def test_the_core_exports_its_limits():
     """Python checks against the core's own constants (cpp/render.h, scene.h, shading.h), not copies."""
-    assert (_core.MAX_LIGHTS, _core.MAX_ELLIPSE_SAMPLES, _core.AOVS) == (64, 256, 5)
+    assert (_core.MAX_LIGHTS, _core.MAX_ELLIPSE_SAMPLES, _core.AOVS) == (64, 256, 17)
+    # the three-component AOVs after the five scalars: colour without background, normal, position, albedo
+    assert (_core.AOV_COLOUR, _core.AOV_NORMAL, _core.AOV_POSITION, _core.AOV_ALBEDO) == (5, 8, 11, 14)
 
 
 def read_only(a: np.ndarray) -> np.ndarray:

@@ -29,10 +29,11 @@ def test_demo_writes_png_and_exr(tmp_path, capsys):
 
     with OpenEXR.File(str(out / "demo.exr"), separate_channels=True) as f:
         channels = {name: ch.pixels for name, ch in f.channels().items()}
-    assert {"R", "G", "B", "A", "depth", "alpha", "evals", "crossings", "cell_id"} <= set(channels)
+    assert {"R", "G", "B", "A", "Z", "N.X", "P.X", "albedo.R", "alpha", "evals", "crossings",
+            "cell_id"} <= set(channels)
     assert channels["R"].shape == (32, 64)
     # both demo cells show, over a floor that fills the rest of the lower picture
-    assert set(np.unique(channels["cell_id"])) >= {-1.0, 0.0, 1.0}
+    assert set(np.unique(channels["cell_id"]).tolist()) >= {0xFFFFFFFF, 0, 1}  # 0xFFFFFFFF: no cell
     assert np.all(np.isfinite(channels["R"]))
     printed = capsys.readouterr().out
     assert str((out / "demo.png").resolve()) in printed and str((out / "demo.exr").resolve()) in printed

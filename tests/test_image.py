@@ -15,6 +15,11 @@ import vtex
 from vtex import deform
 
 AOV_NAMES = ("depth", "alpha", "evals", "crossings", "cell_id", "stuck")
+# The EXR's channel of each scalar AOV (depth under the standard name Z), and of the renders' vectors.
+EXR_NAMES = {"depth": "Z", "alpha": "alpha", "evals": "evals", "crossings": "crossings", "cell_id": "cell_id",
+             "stuck": "stuck"}
+VECTOR_LAYERS = {"normal": ("N.X", "N.Y", "N.Z"), "position": ("P.X", "P.Y", "P.Z"),
+                 "albedo": ("albedo.R", "albedo.G", "albedo.B")}
 
 
 def srgb_encode(x: np.ndarray) -> np.ndarray:
@@ -100,28 +105,44 @@ def read_exr(path) -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("which", ["random", "rendered"])
 def test_exr_round_trips_every_channel_exactly(which, random_image, rendered, tmp_path):
+    """Every channel under its standard or vtex name: float but cell_id (32-bit unsigned, -1 as
+    0xFFFFFFFF); an opaque film's A is 1 and its coverage the alpha layer."""
     import OpenEXR
 
     img = random_image if which == "random" else rendered
     path = img.save(tmp_path / "frame.exr")
     assert Path(path) == tmp_path / "frame.exr"
     channels, header = read_exr(path)
-    assert set(channels) == {"R", "G", "B", "A", *AOV_NAMES}
-    for i, name in enumerate("RGBA"):
+    vectors = [c for name in img.aovs if name in VECTOR_LAYERS for c in VECTOR_LAYERS[name]]
+    assert set(channels) == {"R", "G", "B", "A", *EXR_NAMES.values(), *vectors}
+    assert img.film == "opaque" and header["vtex_film"] == "opaque"
+    for i, name in enumerate("RGB"):
         pixels, kind = channels[name]
         assert kind == OpenEXR.FLOAT and pixels.dtype == np.float32 and pixels.shape == img.rgba.shape[:2]
         np.testing.assert_array_equal(pixels, img.rgba[..., i])
+    np.testing.assert_array_equal(channels["A"][0], 1.0)
+    np.testing.assert_array_equal(channels["alpha"][0], img.rgba[..., 3])
     for name in AOV_NAMES:
-        pixels, kind = channels[name]
-        assert kind == OpenEXR.FLOAT
-        np.testing.assert_array_equal(pixels, img.aovs[name])  # inf depth survives too
+        pixels, kind = channels[EXR_NAMES[name]]
+        if name == "cell_id":
+            assert kind == OpenEXR.UINT and pixels.dtype == np.uint32
+            ids = img.aovs[name].astype(np.int64)
+            np.testing.assert_array_equal(pixels.astype(np.int64), np.where(ids < 0, 0xFFFFFFFF, ids))
+        else:
+            assert kind == OpenEXR.FLOAT
+            np.testing.assert_array_equal(pixels, img.aovs[name])  # inf depth survives too
+    for name in VECTOR_LAYERS.keys() & img.aovs.keys():
+        for i, c in enumerate(VECTOR_LAYERS[name]):
+            np.testing.assert_array_equal(channels[c][0], img.aovs[name][..., i])
     assert header["vtex_mode"] == img.metadata["mode"]
 
 
 def test_exr_of_a_render_has_inf_depth_where_nothing_was_hit(rendered, tmp_path):
     channels, _ = read_exr(rendered.save(tmp_path / "r.exr"))
-    depth, alpha = channels["depth"][0], channels["A"][0]
+    depth, alpha = channels["Z"][0], channels["alpha"][0]
     assert np.isinf(depth).any() and np.all(np.isinf(depth[alpha == 0]))
+    for c in (*VECTOR_LAYERS["normal"], *VECTOR_LAYERS["position"], *VECTOR_LAYERS["albedo"]):
+        assert np.all(channels[c][0][np.isinf(depth)] == 0)  # nothing recorded where nothing was hit
 
 
 # == 9. PNG and the sRGB curve ====================================================================
@@ -204,7 +225,7 @@ def test_successful_write_replaces_the_previous_file(random_image, tmp_path):
     target = tmp_path / "frame.png"
     target.write_bytes(b"previous picture")
     random_image.save(target)
-    np.testing.assert_array_equal(decode_png(target.read_bytes()), random_image.to_srgb8())
+    np.testing.assert_array_equal(decode_png(target.read_bytes()), random_image.to_srgba8())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frame.png"]
 
 
@@ -246,7 +267,7 @@ def test_folder_as_target_is_refused(random_image, tmp_path):
 
 def test_extension_case_is_ignored(random_image, tmp_path):
     path = random_image.save(tmp_path / "FRAME.PNG")
-    np.testing.assert_array_equal(decode_png(Path(path).read_bytes()), random_image.to_srgb8())
+    np.testing.assert_array_equal(decode_png(Path(path).read_bytes()), random_image.to_srgba8())
 
 
 # == Image construction ===========================================================================

@@ -191,7 +191,9 @@ def test_thread_count_does_not_change_the_image(rng, sphere32):
 def test_image_has_the_documented_aovs(sphere32):
     img = vtex.render(sphere_scene(deform.Twist(1.0), sphere32), 40, 30)
     assert img.rgba.shape == (30, 40, 4) and img.rgba.dtype == np.float32
-    assert set(img.aovs) == {"depth", "alpha", "evals", "crossings", "cell_id", "stuck"}
+    assert set(img.aovs) == {"depth", "normal", "position", "albedo", "alpha", "evals", "crossings", "cell_id",
+                             "stuck"}
+    assert all(img.aovs[name].shape == (30, 40, 3) for name in ("normal", "position", "albedo"))
     assert not img.aovs["stuck"].any() and img.metadata["stuck_pixels"] == 0
     np.testing.assert_array_equal(img.aovs["alpha"], img.rgba[..., 3])
     miss = img.aovs["cell_id"] < 0

@@ -143,6 +143,60 @@ class Camera:
         D = fwd + sx[..., None] * right + sy[..., None] * up
         return np.array(self.eye, np.float64), D / np.linalg.norm(D, axis=-1, keepdims=True)
 
+    def world_to_camera(self) -> np.ndarray:
+        """(4, 4) float64: scene (world) space to the camera's, as OpenEXR's standard
+        ``worldToCamera`` attribute holds it (:meth:`vtex.Image.save` writes it).
+
+        OpenEXR's camera space is RenderMan's: the eye at the origin, +x to the right of the
+        picture, +y up and +z the viewing direction (left-handed; points in front of the camera
+        have z > 0). The matrix is Imath's, for row vectors: ``[x, y, z, 1] @ M`` (the
+        translation is its last row).
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> cam = vtex.Camera(eye=(0, -3, 0), target=(0, 0, 0))
+        >>> (np.array([1.0, 0.0, 0.5, 1.0]) @ cam.world_to_camera()).round(6).tolist()
+        [1.0, 0.5, 3.0, 1.0]
+        """
+        fwd, right, up, _ = self.frame()
+        R = np.column_stack([right, up, fwd])  # row vectors: p @ R = (p.right, p.up, p.fwd)
+        M = np.eye(4)
+        M[:3, :3] = R
+        M[3, :3] = -np.array(self.eye) @ R
+        return M
+
+    def world_to_ndc(self, size) -> np.ndarray:
+        """(4, 4) float64: scene space to the Normalized Device Coordinates of a
+        ``size = (width, height)`` render, as OpenEXR's standard ``worldToNDC`` attribute holds it.
+
+        NDC (RenderMan's, as OpenEXR defines it) is the picture's plane: ``(0, 0)`` its upper
+        left corner and ``(1, 1)`` its lower right, x to the right and y down. A point ``p``
+        maps to ``h = [x, y, z, 1] @ M`` and its NDC are ``h[:2] / h[3]``; pixel ``(i, j)``
+        (row 0 at the top) spans ``[i, i + 1) / width`` by ``[j, j + 1) / height``, so the
+        point is seen at pixel ``floor(ndc * (width, height))``, as :meth:`ray` traces it.
+        ``h[2] / h[3]`` is 1 over the point's distance along the view axis (OpenEXR discards it;
+        it keeps the matrix invertible).
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> cam = vtex.Camera(eye=(0, -3, 0), target=(0, 0, 0))
+        >>> h = np.array([0.0, 0.0, 0.0, 1.0]) @ cam.world_to_ndc((64, 48))
+        >>> (h[:2] / h[3]).tolist()  # the target is seen at the picture's centre
+        [0.5, 0.5]
+        """
+        width, height = as_size(size)
+        tan_half = self.frame()[3]
+        # Camera space (row vectors) to homogeneous NDC: x' = (x / (t a) + z) / 2, y' = (z - y / t) / 2, w = z.
+        P = np.zeros((4, 4))
+        P[0, 0] = 1 / (2 * tan_half * width / height)
+        P[1, 1] = -1 / (2 * tan_half)
+        P[2, 0] = P[2, 1] = 0.5
+        P[2, 3] = 1.0
+        P[3, 2] = 1.0
+        return self.world_to_camera() @ P
+
 
 @dataclass(frozen=True)
 class DirectionalLight:

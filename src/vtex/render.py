@@ -46,9 +46,13 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     Returns
     -------
     Image
-        RGBA and the AOVs ``depth``, ``alpha``, ``evals``, ``crossings``, ``cell_id`` and ``stuck``
-        (walks, primary or shadow, that a guard ended: a walk that stopped moving along its ray
+        RGBA (over the scene's background, or with ``film="transparent"`` the content's
+        premultiplied colour alone; A the coverage either way), the camera's matrices, and the
+        AOVs ``depth``, ``normal``, ``position``, ``albedo`` (the last three (H, W, 3), where the
+        pixel became half covered, as ``depth``), ``alpha``, ``evals``, ``crossings``, ``cell_id``
+        and ``stuck`` (walks, primary or shadow, that a guard ended: a walk that stopped moving along its ray
         or spent more Newton evaluations than its crossings allow; 0 on a healthy render).
+        :class:`vtex.Image` says what each holds and how the EXR names them.
         ``metadata["stuck_pixels"]`` counts the pixels with one, and a :class:`StuckRayWarning`
         names the first of them.
 
@@ -81,8 +85,12 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     for y0, y1 in bands:
         _core.render_rows(core, y0, y1, threads, rgba, aov)
     seconds = time.perf_counter() - start
-    aovs = {"depth": aov[..., 0], "alpha": rgba[..., 3].copy(), "evals": aov[..., 1], "crossings": aov[..., 2],
-            "cell_id": aov[..., 3], "stuck": aov[..., 4]}
+    if settings.film == "transparent":  # the content's own colour, premultiplied; the same coverage
+        rgba[..., :3] = aov[..., _core.AOV_COLOUR:_core.AOV_COLOUR + 3]
+    three = lambda at: np.ascontiguousarray(aov[..., at:at + 3])
+    aovs = {"depth": aov[..., 0], "normal": three(_core.AOV_NORMAL), "position": three(_core.AOV_POSITION),
+            "albedo": three(_core.AOV_ALBEDO), "alpha": rgba[..., 3].copy(), "evals": aov[..., 1],
+            "crossings": aov[..., 2], "cell_id": aov[..., 3], "stuck": aov[..., 4]}
     stuck = int(np.count_nonzero(aovs["stuck"]))
     if stuck:
         ys, xs = np.nonzero(aovs["stuck"])
@@ -94,4 +102,7 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
                       stacklevel=2)
     return Image(rgba, aovs, {"mode": settings.mode, "shading": settings.shading,
                               "interpolation": settings.interpolation, "seconds": f"{seconds:.3f}",
-                              "threads": threads, "stuck_pixels": stuck})
+                              "threads": threads, "stuck_pixels": stuck,
+                              "background": " ".join(f"{c:g}" for c in scene.background)},
+                 film=settings.film, world_to_camera=scene.camera.world_to_camera(),
+                 world_to_ndc=scene.camera.world_to_ndc((width, height)))

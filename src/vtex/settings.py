@@ -13,14 +13,15 @@ from ._checks import as_int, as_number, as_size
 from .shading import MEANS
 
 __all__ = ["RenderSettings", "check_size", "MAX_PIXELS", "MAX_SHADOW_LOD", "MODES", "SHADINGS", "INTERPOLATIONS",
-           "VOLUME_SHADOWS"]
+           "VOLUME_SHADOWS", "FILMS"]
 
-MAX_PIXELS = 64 * 1024 * 1024  # 2 GiB of buffers at 36 bytes a pixel
+MAX_PIXELS = 64 * 1024 * 1024  # 5.3 GiB of the core's buffers at 84 bytes a pixel (rgba and 17 AOV floats)
 MAX_SHADOW_LOD = 16  # coarser than 16 levels above a voxel is above any texel's root
 MODES = ("curved", "straight")
 SHADINGS = ("auto", "normal", "ellipsoid", "sggx")
 INTERPOLATIONS = ("trilinear", "nearest")
 VOLUME_SHADOWS = ("cache", "exact")  # and False
+FILMS = ("opaque", "transparent")
 
 
 def check_size(width, height) -> tuple[int, int]:
@@ -131,6 +132,16 @@ class RenderSettings:
         more than `refine` in a channel (red, green, blue or alpha) get the `spp` stratified
         samples: silhouettes and edges are antialiased at a fraction of the cost. ``0`` (the
         default): every pixel gets `spp` samples. The same image whatever the bands or threads.
+        The neighbours are compared over the scene's background, whatever the `film`: the same
+        samples either way.
+    film : {"opaque", "transparent"}
+        Whether the scene's background is part of the picture. ``"opaque"`` (the default): the
+        colour is composited over :attr:`vtex.Scene.background` (``Image.rgba``, the PNG, and
+        the EXR, whose A is then 1). ``"transparent"``: the background is left out, for
+        compositing: ``Image.rgba`` and the EXR hold the content's premultiplied colour and its
+        coverage (``C + (1 - A) bg`` over a background ``bg`` is the opaque film's picture), and
+        the PNG straight colour with that alpha. The same render either way
+        (:meth:`vtex.Image.over` turns one into the other); see :class:`vtex.Image`.
 
     Examples
     --------
@@ -157,6 +168,7 @@ class RenderSettings:
     seed: int = 0
     interpolation: str = "trilinear"
     refine: float = 0.0
+    film: str = "opaque"
 
     def __post_init__(self):
         put = lambda name, value: object.__setattr__(self, name, value)  # frozen: normalise in place once
@@ -177,6 +189,7 @@ class RenderSettings:
         put("spp", spp)
         put("seed", as_int(self.seed, "seed", 0, 2 ** 32 - 1))
         put("refine", as_number(self.refine, "refine", low=0))
+        put("film", _choice(self.film, "film", FILMS))
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -34,7 +34,8 @@ def aov(image, name: str = "evals"):
         The array to show (the active scalars): ``evals`` (T/J evaluations, Newton's and the
         entries'), ``crossings`` (slice crossings), ``cell_id`` (first cell entered, -1 none),
         ``depth``, ``alpha``, ``evals_per_crossing`` or ``stuck`` (walks a guard ended). Every
-        one is stored.
+        one is stored, and the three-component AOVs (``normal``, ``position``, ``albedo``) as
+        vectors.
 
     Examples
     --------
@@ -59,7 +60,8 @@ def aov(image, name: str = "evals"):
     h, w = image.rgba.shape[:2]
     grid = pv.ImageData(dimensions=(w + 1, h + 1, 1), spacing=(1, 1, 1), origin=(0, 0, 0))
     for key, a in aovs.items():
-        grid.cell_data[key] = np.asarray(a, np.float32)[::-1].ravel()  # VTK: x fastest, y up
+        a = np.asarray(a, np.float32)[::-1]  # VTK: x fastest, y up
+        grid.cell_data[key] = a.reshape(h * w, -1) if a.ndim == 3 else a.ravel()
     grid.set_active_scalars(name, preference="cell")
     grid.field_data["aov"] = np.array([name])
     return tag(grid, "aov")
