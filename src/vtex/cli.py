@@ -1,14 +1,18 @@
 """The ``vtex`` command line.
 
 - ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]
-  [--volume-shadows off|cache|exact]``: the paper's figure.
+  [--volume-shadows off|cache|exact] [--film opaque|transparent]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
-  [--lod X] [--refine X] [--volume-shadows off|cache|exact]``: a scene file (see
-  :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames`` renders an
-  animation (shells with ``wind``) frame by frame.
+  [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film opaque|transparent]``: a
+  scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
+  renders an animation (shells with ``wind``) frame by frame, to ``OUT_0000.exr`` and on, or
+  where ``OUT`` holds a run of ``#`` (``shot_####.exr``, as Blender and Nuke name sequences)
+  to that name with the frame number in place of the last run, zero-padded to its length
+  (``shot_0001.exr``). Each EXR holds every AOV (see :class:`vtex.Image`); ``--film
+  transparent`` leaves the background out, for compositing.
 
 ``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
 file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
@@ -40,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import time
@@ -110,6 +115,11 @@ def _shadows(settings, args):
     return settings if args.volume_shadows is None else settings.replace(volume_shadows=args.volume_shadows)
 
 
+def _film(settings, args):
+    """`settings` with --film in place of theirs, where given."""
+    return settings if args.film is None else settings.replace(film=args.film)
+
+
 def _volume_shadows(text: str):
     """What --volume-shadows means: off (or false) and on (or true) as RenderSettings' False and True,
     other words as typed (cache, exact; the rest refused there)."""
@@ -135,7 +145,7 @@ def _out_dir(text: str) -> Path:
 
 def _demo(args) -> int:
     _writable([args.output / "demo.png", args.output / "demo.exr"])
-    settings = _shadows(_antialiasing(RENDER, args), args)
+    settings = _film(_shadows(_antialiasing(RENDER, args), args), args)
     t0 = time.perf_counter()
     print(f"building the demo texel ({args.resolution}^3 voxels) ...", flush=True)
     scene = demo_scene(args.resolution, progress=True)
@@ -219,8 +229,26 @@ def _readable(paths, what: str) -> None:
         check_regular_file(path, what)
 
 
+_HASHES = re.compile(r"#+")
+
+
 def _frame_path(out: Path, k: int) -> Path:
-    return out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+    """Frame `k` of the sequence `out`: the last run of ``#`` in its name replaced by `k`
+    zero-padded to the run's length (``shot_####.exr`` -> ``shot_0007.exr``; a wider number is
+    written whole), else ``OUT_0007.exr``.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> from vtex.cli import _frame_path
+    >>> [_frame_path(Path(p), 7).name for p in ("shot_####.exr", "v#_##.png", "grass.png")]
+    ['shot_0007.exr', 'v#_07.png', 'grass_0007.png']
+    """
+    runs = list(_HASHES.finditer(out.name))
+    if not runs:
+        return out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+    run = runs[-1]
+    return out.with_name(f"{out.name[:run.start()]}{k:0{len(run.group())}d}{out.name[run.end():]}")
 
 
 def _render(args) -> int:
@@ -232,8 +260,11 @@ def _render(args) -> int:
     options = checked.options
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
+    if frames is None and "#" in out.name:
+        raise ValueError(f"-o {out} names a frame sequence (its # stand for the frame number): give --frames "
+                         "FIRST:END (or the scene's [animation] frames), or a name without #")
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
-    settings = _shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args)
+    settings = _film(_shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args), args)
     scene, _ = build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
@@ -334,6 +365,13 @@ def _shadow_argument(parser, where: str) -> None:
                              f"frame) or exact (a shadow ray from every voxel) (default: {where})")
 
 
+def _film_argument(parser, where: str) -> None:
+    parser.add_argument("--film", type=_setting("film", str), default=None, metavar="{opaque,transparent}",
+                        help=f"opaque: the picture over the scene's background; transparent: the background left "
+                             f"out (premultiplied EXR colour and alpha, PNG with alpha), for compositing "
+                             f"(default: {where})")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -345,6 +383,7 @@ def main(argv=None) -> int:
     demo.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     _aa_arguments(demo, "vtex.antialias.DEFAULT's")
     _shadow_argument(demo, "cache")
+    _film_argument(demo, "opaque")
     demo.set_defaults(run=_demo)
     vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
     vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF)")
@@ -365,10 +404,12 @@ def main(argv=None) -> int:
     ren.add_argument("--size", type=_size, default=None, help="image size WxH (default: the scene's, else 512x512)")
     ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     ren.add_argument("--frames", type=_frames, default=None, metavar="FIRST:END",
-                     help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ... (default: the "
-                          "scene's [animation] frames, else one still)")
+                     help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ..., or with -o "
+                          "shot_####.exr to shot_0000.exr, ... (default: the scene's [animation] frames, else "
+                          "one still)")
     _aa_arguments(ren, "the scene file's, else vtex.antialias.DEFAULT's")
     _shadow_argument(ren, "the scene file's, else off")
+    _film_argument(ren, "the scene file's, else opaque")
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")
