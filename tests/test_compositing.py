@@ -47,9 +47,15 @@ def scene(request):
 def test_transparent_exr_over_the_background_is_the_opaque_render(scene, tmp_path, spp, refine):
     """C + (1 - A) bg, the standard over, of the transparent film's EXR is the opaque film's
     picture to float precision (adaptive refinement too: it decides over the background)."""
-    opaque = vtex.render(scene, W, H, spp=spp, refine=refine)
+    opaque = vtex.render(scene, W, H, spp=spp, refine=refine, film="opaque")
     transparent = vtex.render(scene, W, H, spp=spp, refine=refine, film="transparent")
+    auto = vtex.render(scene, W, H, spp=spp, refine=refine)  # the default: the PNG's background, the EXR's none
+    np.testing.assert_array_equal(auto.rgba, opaque.rgba)
     ch, header = read_exr(transparent.save(tmp_path / "t.exr"))
+    ch_auto, header_auto = read_exr(auto.save(tmp_path / "a.exr"))
+    assert header_auto["vtex_film"] == "transparent"
+    for c in "RGBA":
+        np.testing.assert_array_equal(ch_auto[c], ch[c], err_msg=c)
     assert header["vtex_film"] == "transparent"
     C, A = np.stack([ch["R"], ch["G"], ch["B"]], axis=2), ch["A"][..., None]
     sky = A[..., 0] == 0
@@ -72,14 +78,17 @@ def test_over_another_background_is_the_render_with_that_background(scene, tmp_p
 
 
 def test_the_film_changes_only_the_colour(scene):
-    opaque, transparent = vtex.render(scene, W, H), vtex.render(scene, W, H, film="transparent")
-    assert (opaque.film, transparent.film) == ("opaque", "transparent")
+    opaque, transparent = vtex.render(scene, W, H, film="opaque"), vtex.render(scene, W, H, film="transparent")
+    auto = vtex.render(scene, W, H)
+    assert (opaque.film, transparent.film, auto.film) == ("opaque", "transparent", "auto")
     for name in opaque.aovs:
         np.testing.assert_array_equal(opaque.aovs[name], transparent.aovs[name], err_msg=name)
+        np.testing.assert_array_equal(opaque.aovs[name], auto.aovs[name], err_msg=name)
+    np.testing.assert_array_equal(auto.content, transparent.rgba[..., :3])
 
 
 def test_opaque_film_exr_is_an_opaque_plate_with_the_coverage_as_alpha(scene, tmp_path):
-    img = vtex.render(scene, W, H)
+    img = vtex.render(scene, W, H, film="opaque")
     ch, header = read_exr(img.save(tmp_path / "o.exr"))
     assert header["vtex_film"] == "opaque"
     np.testing.assert_array_equal(ch["A"], 1.0)  # the background fills every pixel
@@ -88,7 +97,7 @@ def test_opaque_film_exr_is_an_opaque_plate_with_the_coverage_as_alpha(scene, tm
 
 
 def test_film_is_checked_where_the_settings_are():
-    with pytest.raises(ValueError, match=r"film must be one of \['opaque', 'transparent'\], got 'clear'"):
+    with pytest.raises(ValueError, match=r"film must be one of \['auto', 'opaque', 'transparent'\], got 'clear'"):
         vtex.RenderSettings(film="clear")
     with pytest.raises(ValueError, match="film"):
         vtex.Image(np.zeros((1, 1, 4)), film="premultiplied")
@@ -168,7 +177,8 @@ def test_world_to_ndc_projects_a_known_point_to_where_it_renders(sphere32, tmp_p
     hom = np.append(c, 1.0) @ M
     u, v = hom[:2] / hom[3] * (w, h)  # pixel coordinates: pixel (x, y) spans [x, x + 1) x [y, y + 1)
     assert u > w / 2 and v < h / 2  # up and to the right
-    A = ch["alpha"]  # the coverage (an opaque film's A is 1)
+    A = ch["alpha"]  # the coverage (the A of the default film's EXR too)
+    np.testing.assert_array_equal(ch["A"], A)
     ys, xs = np.nonzero(A > 0.5)
     assert len(xs) > 20 and A[int(v), int(u)] > 0.5
     weight = A[ys, xs]
@@ -209,7 +219,7 @@ def test_png_is_rgba_marked_srgb(scene, tmp_path):
         assert im.mode == "RGBA" and im.info.get("srgb") == 0
         pixels = np.asarray(im)
     np.testing.assert_array_equal(pixels[..., :3], img.to_srgb8())  # the picture as before
-    assert np.all(pixels[..., 3] == 255)  # an opaque film covers every pixel
+    assert np.all(pixels[..., 3] == 255)  # the default film's PNG shows the background
 
 
 def test_transparent_png_holds_straight_colour_and_coverage(scene, tmp_path):
@@ -228,12 +238,17 @@ def test_transparent_png_holds_straight_colour_and_coverage(scene, tmp_path):
 
 
 # == 4. Image.load ==================================================================================
-@pytest.mark.parametrize("film", ["opaque", "transparent"])
+@pytest.mark.parametrize("film", ["auto", "opaque", "transparent"])
 def test_exr_load_round_trips_every_channel(scene, tmp_path, film):
     img = vtex.render(scene, W, H, film=film)
     back = vtex.Image.load(img.save(tmp_path / "r.exr"))
-    assert back.film == film
-    np.testing.assert_array_equal(back.rgba, img.rgba)
+    if film == "auto":  # the file holds a transparent film's colour
+        assert back.film == "transparent"
+        np.testing.assert_array_equal(back.rgba[..., :3], img.content)
+        np.testing.assert_array_equal(back.rgba[..., 3], img.rgba[..., 3])
+    else:
+        assert back.film == film
+        np.testing.assert_array_equal(back.rgba, img.rgba)
     assert set(back.aovs) == set(img.aovs)
     for name, a in img.aovs.items():
         assert back.aovs[name].shape == a.shape

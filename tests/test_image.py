@@ -90,7 +90,7 @@ def rendered(request) -> vtex.Image:
     scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2.0, 0.9), target=(0.5, 0.5, 0.5)),
                        shells=[vtex.Shell.from_cells(deform.Twist(1.0), sphere32)],
                        lights=[vtex.DirectionalLight()], meshes=[vtex.Mesh.plane(center=(0, 0, -0.1))])
-    return vtex.render(scene, 24, 16)
+    return vtex.render(scene, 24, 16, film="opaque")  # the plate: the default film's EXR is tests/test_compositing.py's
 
 
 # == 9. EXR =====================================================================================

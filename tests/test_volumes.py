@@ -127,8 +127,7 @@ def test_texel_vol_files_hold_the_level_and_its_box(ball, tmp_path):
         _, lo, hi = volumes.read_vol(tmp_path / name)
         assert lo.tolist() == [0, 0, 0] and hi.tolist() == [1, 1, 1]
     # the snippet's cube and grids cover that box in Mitsuba's scene
-    scene = mi.load_string(f'<scene version="3.0.0">{(tmp_path / "ball.xml").read_text()}</scene>'.replace(
-        'value="ball', f'value="{tmp_path}/ball'))
+    scene = mi.load_file(str(tmp_path / "ball.xml"))
     box = scene.shapes()[0].bbox()
     np.testing.assert_allclose([list(box.min), list(box.max)], [[0, 0, 0], [1, 1, 1]], atol=1e-6)
 
@@ -144,16 +143,14 @@ def test_mitsuba_renders_the_vol_export_of_a_curved_shell(ball, tmp_path):
     """A smooth texel on tricubic cells, baked with the camera's extinction and written as .vol:
     Mitsuba's transmittance of the file (mi.VolumeGrid reads it) against vtex's alpha at 64x64."""
     pytest.importorskip("mitsuba")
+    from test_mitsuba import soft_blob
     from vtex.crosscheck import mitsuba_alpha
 
-    P = np.zeros((4, 4, 3))
-    g = np.linspace(0, 1.2, 4)
-    P[..., 0], P[..., 1] = np.meshgrid(g, g, indexing="ij")
-    P[..., 2] = 0.15 * np.sin(2.2 * P[..., 0]) * np.cos(1.7 * P[..., 1])
-    smooth = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.45), 16)
-    shell = vtex.Shell.from_surface(vtex.surfaces.grid(P), 0.35, smooth, kind="tricubic")
-    camera = vtex.Camera(eye=(0.6, -1.6, 1.4), target=(0.6, 0.6, 0.1), fov=45)
-    lo, hi = shell.bounds()
+    g = np.linspace(-0.6, 0.6, 4)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    surface = vtex.surfaces.heightfield(0.15 * np.sin(2.2 * X) * np.cos(1.7 * Y), size=1.2)
+    shell = vtex.Shell.from_surface(surface, 0.4, soft_blob(), kind="tricubic", kappa=6.0)
+    camera = vtex.Camera(eye=(0.9, -2.0, 1.6), target=(0.0, 0.0, 0.15), fov=32)
     shell.bake(resolution=160, holds="extinction", eye=camera.eye, path=tmp_path / "shell.vol")
     ours = vtex.render(vtex.Scene(camera=camera, shells=[shell]), 64, 64, spp=16, seed=1).aovs["alpha"]
     theirs = mitsuba_alpha(tmp_path / "shell.vol", camera, 64, 64, spp=1024, seed=2)

@@ -1,18 +1,19 @@
 """The ``vtex`` command line.
 
 - ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]
-  [--volume-shadows off|cache|exact] [--film opaque|transparent]``: the paper's figure.
+  [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
   (voxelized together, as one) into a texel file.
 - ``vtex info FILE.vtex``: what a texel file holds.
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
-  [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film opaque|transparent]``: a
+  [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]``: a
   scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
   renders an animation (shells with ``wind``) frame by frame, to ``OUT_0000.exr`` and on, or
   where ``OUT`` holds a run of ``#`` (``shot_####.exr``, as Blender and Nuke name sequences)
   to that name with the frame number in place of the last run, zero-padded to its length
-  (``shot_0001.exr``). Each EXR holds every AOV (see :class:`vtex.Image`); ``--film
-  transparent`` leaves the background out, for compositing.
+  (``shot_0001.exr``). Each EXR holds every AOV (see :class:`vtex.Image`), its colour ready to
+  composite (``--film opaque`` puts the background in it; ``--film transparent`` leaves it out
+  of the PNG too).
 
 ``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
 file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
@@ -416,10 +417,10 @@ def _shadow_argument(parser, where: str) -> None:
 
 
 def _film_argument(parser, where: str) -> None:
-    parser.add_argument("--film", type=_setting("film", str), default=None, metavar="{opaque,transparent}",
-                        help=f"opaque: the picture over the scene's background; transparent: the background left "
-                             f"out (premultiplied EXR colour and alpha, PNG with alpha), for compositing "
-                             f"(default: {where})")
+    parser.add_argument("--film", type=_setting("film", str), default=None, metavar="{auto,opaque,transparent}",
+                        help=f"auto: EXR ready to composite (premultiplied colour and alpha, no background), PNG "
+                             f"over the scene's background; opaque: the background in both; transparent: the "
+                             f"background left out of both (PNG with alpha) (default: {where})")
 
 
 def main(argv=None) -> int:
@@ -433,7 +434,7 @@ def main(argv=None) -> int:
     demo.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     _aa_arguments(demo, "vtex.antialias.DEFAULT's")
     _shadow_argument(demo, "cache")
-    _film_argument(demo, "opaque")
+    _film_argument(demo, "auto")
     demo.set_defaults(run=_demo)
     vox = sub.add_parser("voxelize", help="voxelize meshes (together, as one) into a .vtex texel file")
     vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF), or "
@@ -472,7 +473,7 @@ def main(argv=None) -> int:
                           "one still)")
     _aa_arguments(ren, "the scene file's, else vtex.antialias.DEFAULT's")
     _shadow_argument(ren, "the scene file's, else off")
-    _film_argument(ren, "the scene file's, else opaque")
+    _film_argument(ren, "the scene file's, else auto")
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")

@@ -17,7 +17,7 @@ from ._io import read_regular_file as _read_regular_file
 
 __all__ = ["Image", "png_bytes", "FILMS", "NO_CELL"]
 
-FILMS = ("opaque", "transparent")  # what Image.film may be (RenderSettings.film's choices)
+FILMS = ("auto", "opaque", "transparent")  # what Image.film may be (RenderSettings.film's choices)
 
 #: The ``cell_id`` layer's value, in an EXR's 32-bit unsigned channel, for "no cell" (the AOV's -1).
 NO_CELL = 0xFFFFFFFF
@@ -110,9 +110,9 @@ class Image:
     ----------
     rgba : (H, W, 4) array
         Linear RGB and A, the coverage of the content (1 where something opaque or dense was
-        hit, 0 where the ray saw nothing). With ``film="opaque"`` the RGB is the colour as
-        shown, composited over the scene's background; with ``film="transparent"`` it is the
-        content's own contribution, premultiplied by its coverage (0 where A is 0).
+        hit, 0 where the ray saw nothing). With ``film="opaque"`` or ``"auto"`` the RGB is the
+        colour as shown, composited over the scene's background; with ``film="transparent"``
+        it is the content's own contribution, premultiplied by its coverage (0 where A is 0).
     aovs : dict of (H, W) or (H, W, 3) arrays, optional
         Kept as float32. A render's (:func:`vtex.render`): ``depth`` (distance along the ray
         where the pixel became half covered, inf if never), ``normal`` (the unit scene-space
@@ -122,8 +122,12 @@ class Image:
         ``cell_id`` (the first cell the ray entered, -1 for none: whole numbers) and ``stuck``.
     metadata : dict, optional
         Written into the EXR header as strings ``vtex_<key>``.
-    film : {"opaque", "transparent"}
-        How the colour relates to the background: see `rgba`.
+    film : {"auto", "opaque", "transparent"}
+        How the colour relates to the background: see `rgba`. ``"auto"`` images also hold
+        `content` and write it to the EXR, which is then a transparent film's.
+    content : (H, W, 3) array, optional
+        With ``film="auto"`` (required there): the content's premultiplied colour without the
+        background, what the EXR's ``R G B`` hold (A the coverage).
     world_to_camera, world_to_ndc : (4, 4) arrays, optional
         The camera's matrices as OpenEXR's standard attributes hold them
         (:meth:`vtex.Camera.world_to_camera`, :meth:`vtex.Camera.world_to_ndc`); a render
@@ -131,13 +135,14 @@ class Image:
 
     Notes
     -----
-    The EXR's channels: ``R G B A`` (premultiplied by A; with an opaque film the background
-    fills every pixel, so A is 1 and the content's coverage is the ``alpha`` layer), ``Z``
+    The EXR's channels: ``R G B A`` (premultiplied by A: with an auto film the content without
+    the background; with an opaque film the background fills every pixel, so A is 1 and the
+    content's coverage is the ``alpha`` layer), ``Z``
     (depth), ``N.X N.Y N.Z`` (normal), ``P.X P.Y P.Z`` (position), ``albedo.R albedo.G albedo.B``,
     and vtex's own ``alpha``, ``evals``, ``crossings``, ``stuck`` (float) and ``cell_id`` (32-bit
     unsigned: the cell's index, :data:`NO_CELL` = 0xFFFFFFFF for -1); any other AOV keeps its
     name (a three-component one as ``<name>.R .G .B``). The PNG is 8-bit sRGB RGBA: with an
-    opaque film the colour as shown and alpha 255; with a transparent film the straight
+    auto or opaque film the colour as shown and alpha 255; with a transparent film the straight
     (un-premultiplied) colour and the coverage as alpha.
 
     Examples
@@ -152,7 +157,7 @@ class Image:
     """
 
     def __init__(self, rgba: np.ndarray, aovs: dict | None = None, metadata: dict | None = None, *,
-                 film: str = "opaque", world_to_camera=None, world_to_ndc=None):
+                 film: str = "opaque", content=None, world_to_camera=None, world_to_ndc=None):
         rgba = np.asarray(rgba, dtype=np.float32)
         if rgba.ndim != 3 or rgba.shape[2] != 4:
             raise ValueError(f"rgba must have shape (H, W, 4), got {rgba.shape}")
@@ -160,6 +165,12 @@ class Image:
             raise ValueError(f"film must be one of {list(FILMS)}, got {film!r}")
         self.rgba = rgba
         self.film = film
+        if (content is None) != (film != "auto"):
+            raise ValueError("content (the premultiplied colour without background) is given with film='auto' "
+                             f"and only then; got film={film!r} and content {'None' if content is None else 'given'}")
+        self.content = None if content is None else np.asarray(content, np.float32)
+        if self.content is not None and self.content.shape != (*rgba.shape[:2], 3):
+            raise ValueError(f"content must have shape {(*rgba.shape[:2], 3)}, got {self.content.shape}")
         self.aovs = {}
         channels = {"R", "G", "B", "A"}
         for name, a in (aovs or {}).items():
@@ -215,13 +226,15 @@ class Image:
         >>> img.over((0.0, 0.0, 1.0)).rgba.tolist()
         [[[0.25, 0.0, 0.5, 0.5]]]
         """
-        if self.film != "transparent":
+        if self.film == "opaque":
             raise ValueError("over: this image's film is opaque (its colour has a background already); render "
-                             "with film='transparent' to composite it")
+                             "with film='auto' or 'transparent' to composite it")
         bg = np.asarray(background, np.float32)
         if bg.shape != (3,) or not np.all(np.isfinite(bg)):
             raise ValueError(f"background must be a finite RGB colour (3 numbers), got {background!r}")
         rgba = self.rgba.copy()
+        if self.film == "auto":
+            rgba[..., :3] = self.content
         rgba[..., :3] += (1 - rgba[..., 3:]) * bg
         return Image(rgba, self.aovs, self.metadata, film="opaque", world_to_camera=self.world_to_camera,
                      world_to_ndc=self.world_to_ndc)
@@ -234,7 +247,7 @@ class Image:
         """(H, W, 4) uint8, the PNG's pixels: with an opaque film :meth:`to_srgb8` and alpha 255;
         with a transparent one the straight colour (RGB over A, 0 where A is 0) in sRGB and the
         coverage as alpha."""
-        if self.film == "opaque":
+        if self.film != "transparent":
             return np.concatenate([self.to_srgb8(), np.full((*self.rgba.shape[:2], 1), 255, np.uint8)], axis=2)
         a = np.clip(self.rgba[..., 3:], 0, 1)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -277,7 +290,8 @@ class Image:
         import OpenEXR
 
         rgba = self.rgba
-        channels = {name: np.ascontiguousarray(rgba[..., i]) for i, name in enumerate("RGB")}
+        colour = self.content if self.film == "auto" else rgba[..., :3]
+        channels = {name: np.ascontiguousarray(colour[..., i]) for i, name in enumerate("RGB")}
         if self.film == "opaque":  # the background covers every pixel; the content's coverage is `alpha`
             channels["A"] = np.ones(rgba.shape[:2], np.float32)
             channels["alpha"] = np.ascontiguousarray(rgba[..., 3])
@@ -296,7 +310,7 @@ class Image:
         for attr, m in (("worldToCamera", self.world_to_camera), ("worldToNDC", self.world_to_ndc)):
             if m is not None:
                 header[attr] = np.asarray(m, np.float32)
-        header[f"{_META_PREFIX}film"] = self.film
+        header[f"{_META_PREFIX}film"] = "transparent" if self.film == "auto" else self.film  # what the file holds
         for k, v in self.metadata.items():
             header[f"{_META_PREFIX}{k}"] = str(v)
         return channels, header

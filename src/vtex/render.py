@@ -47,7 +47,8 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     -------
     Image
         RGBA (over the scene's background, or with ``film="transparent"`` the content's
-        premultiplied colour alone; A the coverage either way), the camera's matrices, and the
+        premultiplied colour alone; A the coverage either way; with ``film="auto"``, the
+        default, the premultiplied colour is kept too, for the EXR), the camera's matrices, and the
         AOVs ``depth``, ``normal``, ``position``, ``albedo`` (the last three (H, W, 3), where the
         pixel became half covered, as ``depth``), ``alpha``, ``evals``, ``crossings``, ``cell_id``
         and ``stuck`` (walks, primary or shadow, that a guard ended: a walk that stopped moving along its ray
@@ -85,8 +86,9 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     for y0, y1 in bands:
         _core.render_rows(core, y0, y1, threads, rgba, aov)
     seconds = time.perf_counter() - start
-    if settings.film == "transparent":  # the content's own colour, premultiplied; the same coverage
-        rgba[..., :3] = aov[..., _core.AOV_COLOUR:_core.AOV_COLOUR + 3]
+    content = np.ascontiguousarray(aov[..., _core.AOV_COLOUR:_core.AOV_COLOUR + 3])  # premultiplied, no background
+    if settings.film == "transparent":
+        rgba[..., :3] = content
     three = lambda at: np.ascontiguousarray(aov[..., at:at + 3])
     aovs = {"depth": aov[..., 0], "normal": three(_core.AOV_NORMAL), "position": three(_core.AOV_POSITION),
             "albedo": three(_core.AOV_ALBEDO), "alpha": rgba[..., 3].copy(), "evals": aov[..., 1],
@@ -104,5 +106,6 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
                               "interpolation": settings.interpolation, "seconds": f"{seconds:.3f}",
                               "threads": threads, "stuck_pixels": stuck,
                               "background": " ".join(f"{c:g}" for c in scene.background)},
-                 film=settings.film, world_to_camera=scene.camera.world_to_camera(),
+                 film=settings.film, content=content if settings.film == "auto" else None,
+                 world_to_camera=scene.camera.world_to_camera(),
                  world_to_ndc=scene.camera.world_to_ndc((width, height)))

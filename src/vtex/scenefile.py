@@ -34,8 +34,8 @@ The ``[render]`` table may set ``size = [w, h]``, ``ambient`` and ``background``
 render: ``shading = "ellipsoid"`` (or ``"sggx"``, ``"normal"``; ``"auto"`` by default),
 ``samples``, ``mean``, ``volume_shadows = true`` (or ``"cache"``, what true means, ``"exact"``,
 ``false``), ``shadow_lod``, ``lod``, ``spp``, ``refine``,
-``interpolation = "nearest"`` (``"trilinear"`` by default), ``seed`` and ``film =
-"transparent"`` (``"opaque"`` by default: the background left out, for compositing) (the arguments of
+``interpolation = "nearest"`` (``"trilinear"`` by default), ``seed`` and ``film`` (``"auto"``
+by default: the EXR without the background, the PNG with it; ``"opaque"``, ``"transparent"``) (the arguments of
 :func:`vtex.render`); where it does not set ``spp``, ``lod`` or ``refine``, they are
 antialiasing's defaults, :data:`vtex.antialias.DEFAULT` (``spp = 1`` and ``lod = 0`` turn it
 off; an ``spp`` set alone puts that many samples in every pixel). A shell

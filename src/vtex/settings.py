@@ -21,7 +21,7 @@ MODES = ("curved", "straight")
 SHADINGS = ("auto", "normal", "ellipsoid", "sggx")
 INTERPOLATIONS = ("trilinear", "nearest")
 VOLUME_SHADOWS = ("cache", "exact")  # and False
-FILMS = ("opaque", "transparent")
+FILMS = ("auto", "opaque", "transparent")
 
 
 def check_size(width, height) -> tuple[int, int]:
@@ -128,14 +128,16 @@ class RenderSettings:
         default): every pixel gets `spp` samples. The same image whatever the bands or threads.
         The neighbours are compared over the scene's background, whatever the `film`: the same
         samples either way.
-    film : {"opaque", "transparent"}
-        Whether the scene's background is part of the picture. ``"opaque"`` (the default): the
-        colour is composited over :attr:`vtex.Scene.background` (``Image.rgba``, the PNG, and
-        the EXR, whose A is then 1). ``"transparent"``: the background is left out, for
-        compositing: ``Image.rgba`` and the EXR hold the content's premultiplied colour and its
-        coverage (``C + (1 - A) bg`` over a background ``bg`` is the opaque film's picture), and
-        the PNG straight colour with that alpha. The same render either way
-        (:meth:`vtex.Image.over` turns one into the other); see :class:`vtex.Image`.
+    film : {"auto", "opaque", "transparent"}
+        Whether the scene's background is part of the picture. ``"auto"`` (the default): the
+        EXR is ready to composite (the content's premultiplied colour and its coverage A, over
+        no background) while ``Image.rgba`` and the PNG show the colour over
+        :attr:`vtex.Scene.background`. ``"opaque"``: the background everywhere, the EXR too
+        (a plate: A = 1, the coverage in its ``alpha`` layer). ``"transparent"``: the
+        background left out everywhere: ``Image.rgba`` holds the premultiplied colour, the PNG
+        the straight colour with the coverage as alpha. ``C + (1 - A) bg`` over the background
+        ``bg`` is the opaque picture: the same render in every case (:meth:`vtex.Image.over`);
+        see :class:`vtex.Image`.
 
     Examples
     --------
@@ -162,7 +164,7 @@ class RenderSettings:
     seed: int = 0
     interpolation: str = "trilinear"
     refine: float = 0.0
-    film: str = "opaque"
+    film: str = "auto"
 
     def __post_init__(self):
         put = lambda name, value: object.__setattr__(self, name, value)  # frozen: normalise in place once
@@ -183,7 +185,7 @@ class RenderSettings:
         put("spp", spp)
         put("seed", as_int(self.seed, "seed", 0, 2 ** 32 - 1))
         put("refine", as_number(self.refine, "refine", low=0))
-        put("film", _choice(self.film, "film", FILMS))
+        put("film", as_choice(self.film, "film", FILMS))
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -215,8 +215,9 @@ def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "densi
     """Mitsuba 3 scene XML for grids written by :func:`write_vol`: a ``heterogeneous`` medium
     (``sigma_t`` from ``files["medium"]``, ``albedo`` from ``files["albedo"]`` or 0.8, an
     ``sggx`` phase from ``files["sggx"]`` or isotropic), the interior of a ``cube`` with a
-    ``null`` BSDF over the box ``lo..hi``. Paste it into a scene (inside ``<scene>``), or
-    ``<include>`` it.
+    ``null`` BSDF over the box ``lo..hi``, as a scene file of its own: ``<include
+    filename="X.xml"/>`` it in a scene with a sensor and emitters (file names are relative to
+    the snippet's folder, as Mitsuba resolves them).
 
     Examples
     --------
@@ -242,6 +243,7 @@ def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "densi
             "extinction": "extinction per scene unit, exact for camera rays from the bake's eye",
             "isotropic": "extinction per scene unit, the isotropic det(J)^(-1/3) approximation"}[holds]
     return (f'<!-- vtex: {files["medium"]} holds {what} -->\n'
+            f'<scene version="3.0.0">\n'
             f'<shape type="cube" id="{name}_box">\n'
             f'    <transform name="to_world"><scale value="{fmt(size / 2)}"/>'
             f'<translate value="{fmt(mid)}"/></transform>\n'
@@ -250,7 +252,8 @@ def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "densi
             f'{grid("sigma_t", files["medium"])}{albedo}'
             f'        <float name="scale" value="{scale:.9g}"/>\n{phase}'
             f'    </medium>\n'
-            f'</shape>\n')
+            f'</shape>\n'
+            f'</scene>\n')
 
 
 # -- OpenVDB ----------------------------------------------------------------------------------
