@@ -219,6 +219,51 @@ class Mesh:
         self.shininess = as_number(shininess, "shininess", low=0)
 
     @classmethod
+    def from_mesh(cls, mesh, color=None, specular: float = 0.0, shininess: float = 16.0) -> "Mesh":
+        """A mesh of another tool, or a mesh file, as an opaque :class:`Mesh`.
+
+        Parameters
+        ----------
+        mesh : trimesh.Trimesh, pyvista mesh, or path
+            A `trimesh.Trimesh`; a pyvista mesh (`pyvista.PolyData` or any dataset: its surface),
+            its polygons triangulated; or a file trimesh reads (``.ply``, ``.obj``, ``.glb``,
+            ``.stl``, ``.off``, ...; checked and its duplicate vertices merged as
+            :meth:`vtex.Texel.from_mesh` reads it).
+        color : (3,) or (F, 3), optional
+            The albedo (linear). By default the mesh's own colours: its face colours, or its
+            vertex colours averaged per face (in linear light; a trimesh texture is sampled at
+            the vertices by trimesh), 8-bit colours read as sRGB and alpha dropped; pyvista
+            colours are uint8 arrays of 3 or 4 components (the active scalars, else the first
+            cell array, else the first point array). A mesh without colours is grey (0.7).
+            A `color` given wins over the mesh's own.
+        specular, shininess : float
+            As for :class:`Mesh`.
+
+        Examples
+        --------
+        >>> import numpy as np, trimesh, vtex
+        >>> box = trimesh.creation.box()
+        >>> box.visual.face_colors = [255, 128, 0, 255]
+        >>> m = vtex.Mesh.from_mesh(box)
+        >>> m.faces.shape, m.color[0].round(3).tolist()  # sRGB 128 is linear 0.216
+        ((12, 3), [1.0, 0.216, 0.0])
+        >>> vtex.Mesh.from_mesh(box, color=(0.2, 0.3, 0.4)).color.tolist()
+        [0.2, 0.3, 0.4]
+        """
+        from pathlib import Path
+
+        from ._meshio import mesh_data
+
+        if isinstance(mesh, (str, Path)):
+            from ._voxelize import load_mesh
+
+            mesh = load_mesh(mesh)
+        V, F, own = mesh_data(mesh)
+        if color is None:
+            color = (0.7, 0.7, 0.7) if own is None else own
+        return cls(V, F, color, specular, shininess)
+
+    @classmethod
     def plane(cls, center=(0, 0, 0), size: float = 10.0, tiles: int = 1,
               colors=((0.75, 0.75, 0.75), (0.45, 0.45, 0.5)), **kw) -> "Mesh":
         """A horizontal square (normal +z) of side `size`, checkered in ``tiles x tiles``.

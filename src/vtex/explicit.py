@@ -1,9 +1,12 @@
 """The explicit route: a shell's texels carried into the scene as geometry or as a grid.
 
 The curved-ray renderer never deforms the texels; these functions do, for other tools and as
-the renderer's oracle: :func:`extract_mesh` (the iso-surface of every cell, one triangle mesh),
+the renderer's oracle: :func:`extract_mesh` (the iso-surface of every cell, one triangle mesh
+with the texels' albedo as vertex colours, decimated and written to a mesh file on request),
 :func:`bake` (the deformed shell resampled on a scene-space grid) and :func:`base_mesh` (the
-surface the shell grows from). :class:`vtex.Shell`'s methods of the same names call them.
+surface the shell grows from). :class:`vtex.Shell`'s methods of the same names call them;
+:meth:`vtex.Texel.extract_mesh` is one texel's surface in texel space (the same colours), and
+:func:`albedo_at` the albedo the colours are read from.
 
 They take the shell duck-typed (its ``deformations``, ``texels``, ``texel_ids`` and
 ``bounds()``): this module sits below :mod:`vtex.shell` and never imports it, as trimesh's
@@ -16,52 +19,122 @@ import os
 
 import numpy as np
 
-from . import _core
-from ._checks import as_int, as_number
+from . import _core, _meshio
+from ._checks import as_int, as_number, as_points
 from ._io import atomic_write, check_writable
 from ._limits import check_memory
+from ._meshio import MESH_FORMATS, check_level, check_mesh_path, check_target_faces, finish, srgb8
 from ._pack import pack_shells
 from ._parts import Mesh
 from .deform import Prism
 from .settings import RenderSettings
 from .surfaces import grid_faces
 
-__all__ = ["extract_mesh", "bake", "base_mesh", "iso_surface", "BAKE_POINT_BYTES"]
+__all__ = ["extract_mesh", "albedo_at", "bake", "base_mesh", "iso_surface", "MESH_FORMATS",
+           "BAKE_POINT_BYTES"]
 
 BAKE_POINT_BYTES = 228  # bake's peak per grid point (points, samples, pyvista's copy), measured
 
 
-def extract_mesh(shell, iso: float = 0.5, level: int | None = None):
+def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
     """The explicit route: the iso-surface ``density = iso`` of each texel (marching cubes
     through pyvista, once per texel) carried into scene space by every cell's ``T``, as one
-    `trimesh.Trimesh` (export with ``.export("fur.ply")``). Memory grows with cells x the
+    `trimesh.Trimesh` with the texel's albedo as vertex colours. Memory grows with cells x the
     triangles of a texel, which is what the curved-ray route avoids.
+
+    Parameters
+    ----------
+    shell : vtex.Shell
+    iso : float
+        The density of the surface, above 0 (densities run from 0 to 1).
+    level : int, optional
+        The texel level the surface is extracted at (default: the finest; coarser levels give
+        fewer triangles), from 0 to the levels of the shell's coarsest texel.
+    target_faces : int, optional
+        Decimate the mesh to about this many faces (quadric edge collapse by fast-simplification,
+        ``pip install 'vtex[mesh]'``); each vertex left takes the colour of the nearest vertex
+        before. At most the faces the extraction gives (ValueError otherwise).
+    path : str or Path, optional
+        Also write the mesh there, atomically, in the format of its extension (checked before
+        anything is extracted): ``.ply``, ``.obj`` (the colours as extra ``v`` columns) and ``.glb``
+        keep the vertex colours; ``.off`` and ``.stl`` keep none.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Unmerged (``process=False``: cells that share a face share no vertex), with
+        ``visual.vertex_colors`` (V, 4) uint8: the albedo read as the renderer reads it (see
+        :func:`albedo_at`) at each vertex, clipped to [0, 1] and sRGB-encoded (the 8-bit colours
+        mesh files and viewers take), alpha 255. (glTF defines its vertex colours as linear:
+        ``.glb`` files hold these sRGB values as they are.)
 
     Examples
     --------
     >>> import vtex
-    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16, albedo=(0.2159, 0.0, 1.0))
     >>> ball = vtex.explicit.extract_mesh(vtex.Shell([vtex.deform.Affine.box([0, 0, 0], [2, 2, 2])], tex))
     >>> bool(ball.is_watertight), [round(float(x), 1) for x in ball.bounds[1]]  # a ball of radius 0.8 about (1, 1, 1)
     (True, [1.8, 1.8, 1.8])
+    >>> ball.visual.vertex_colors[0].tolist()  # linear 0.2159 is sRGB 128
+    [128, 0, 255, 255]
+    >>> len(vtex.explicit.extract_mesh(vtex.Shell([vtex.deform.Affine.box([0, 0, 0], [2, 2, 2])], tex),
+    ...                                target_faces=500).faces)
+    500
     """
     import trimesh
 
     iso = as_number(iso, "iso", low=0, low_open=True)
-    surfaces = [iso_surface(t, iso, level) for t in shell.texels]
-    verts, faces, start = [], [], 0
+    level = check_level(level, shell.texels)
+    target = check_target_faces(target_faces)
+    path = None if path is None else check_mesh_path(path)
+    fields = [t.level(t.levels if level is None else level) for t in shell.texels]
+    surfaces = [_meshio.iso_points(f["density"], iso) for f in fields]
+    colours = [srgb8(_meshio.albedo_of(f, P)) for f, (P, _) in zip(fields, surfaces)]  # once a texel, for hexahedra
+    verts, faces, cols, start = [], [], [], 0
     for T, tid in zip(shell.deformations, shell.texel_ids):
         P, F = surfaces[tid]
+        C = colours[tid]
         if isinstance(T, Prism) and len(F):
             P, F = _prism_piece(P, F, T.uvs)
+            C = srgb8(_meshio.albedo_of(fields[tid], P))  # the texel is periodic in u, v: read where the piece lies
         if len(F) == 0:
             continue
         verts.append(T.forward(P))
         faces.append(F + start)
+        cols.append(C)
         start += len(P)
     if not faces:
         raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
-    return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+    mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), vertex_colors=np.concatenate(cols),
+                           process=False)
+    return finish(mesh, target, path)
+
+
+def albedo_at(texel, points, level: int | None = None) -> np.ndarray:
+    """The albedo at texel-space `points` as the renderer (and :func:`bake`) reads it: trilinear
+    between the voxel centres of level `level` (default: the finest), each voxel weighted by its
+    density, texel space wrapping in ``u, v`` (periodic, as tiles and prisms read it) and
+    clamped in ``w``; where all eight voxels are empty, the nearest voxel's albedo.
+
+    Returns
+    -------
+    (N, 3) float64 array of linear albedo.
+
+    Examples
+    --------
+    >>> import numpy as np, vtex
+    >>> a = np.zeros((4, 4, 4, 3)); a[..., 0] = 1; a[:, :, 2:] = [0, 0, 1]  # red below w = 1/2, blue above
+    >>> tex = vtex.Texel.from_grid(np.ones((4, 4, 4)), albedo=a)
+    >>> vtex.explicit.albedo_at(tex, [[0.5, 0.5, 0.1], [0.5, 0.5, 0.5], [0.5, 0.5, 0.9]]).tolist()
+    [[1.0, 0.0, 0.0], [0.5, 0.0, 0.5], [0.0, 0.0, 1.0]]
+    """
+    if not callable(getattr(texel, "level", None)) or not hasattr(texel, "levels"):  # duck-typed, as shells are
+        raise TypeError(f"texel must be a vtex.Texel, got {type(texel).__name__}")
+    U = as_points(points, "points")
+    if not np.all(np.isfinite(U)):
+        raise ValueError("points must be finite texel coordinates")
+    level = check_level(level, [texel])
+    return _meshio.albedo_of(texel.level(texel.levels if level is None else level), U)
 
 
 def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
@@ -191,16 +264,5 @@ def iso_surface(texel, iso: float, level: int | None) -> tuple[np.ndarray, np.nd
     >>> P.min(0).tolist(), P.max(0).tolist()  # halfway between its centre and the empty padding
     ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
     """
-    try:
-        import pyvista as pv
-    except ImportError as exc:
-        raise ImportError("the explicit route needs pyvista: pip install 'vtex[viz]'") from exc
-    k = texel.levels if level is None else level
-    d = np.pad(texel.level(k)["density"], 1)
-    r = 2 ** k
-    grid = pv.ImageData(dimensions=d.shape, spacing=(1 / r,) * 3, origin=(-0.5 / r,) * 3)
-    grid.point_data["density"] = d.ravel(order="F")  # VTK runs x fastest
-    surf = grid.contour([iso], scalars="density").triangulate()
-    if surf.n_cells == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    return np.asarray(surf.points, np.float64), surf.regular_faces.astype(np.int64)
+    k = texel.levels if level is None else check_level(level, [texel])
+    return _meshio.iso_points(texel.level(k)["density"], as_number(iso, "iso", low=0, low_open=True))

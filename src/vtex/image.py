@@ -11,13 +11,9 @@ import numpy as np
 
 from ._io import atomic_write as _atomic_write
 from ._io import check_writable as _check_writable
+from ._meshio import encode_srgb as _srgb
 
 __all__ = ["Image", "png_bytes"]
-
-
-def _srgb(linear: np.ndarray) -> np.ndarray:
-    x = np.clip(linear, 0, 1)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def png_bytes(rgb8: np.ndarray) -> bytes:

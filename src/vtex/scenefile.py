@@ -26,7 +26,7 @@ file, the key and its line, and says what was expected::
     base_color = [0.35, 0.25, 0.18]
 
     [[meshes]]
-    type = "plane"                # or file = "bunny.ply"
+    type = "plane"                # or file = "bunny.ply" (its own colours unless color is given)
     center = [0, 0, -0.5]
     size = 8
 
@@ -668,5 +668,5 @@ def _mesh(m: dict):
         return Mesh.plane(center=m.get("center", (0.0, 0.0, 0.0)), size=m.get("size", 10.0),
                                tiles=m.get("tiles", 1), **({"colors": [m["color"]]} if "color" in m else {}), **kw)
     mesh = load_mesh(m["file"])
-    V = _scaled(np.asarray(mesh.vertices), m)
-    return Mesh(V, np.asarray(mesh.faces), m.get("color", (0.7, 0.7, 0.7)), **kw)
+    mesh.vertices = _scaled(np.asarray(mesh.vertices), m)
+    return Mesh.from_mesh(mesh, m.get("color"), **kw)  # the file's own colours where no color is given

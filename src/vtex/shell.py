@@ -321,9 +321,23 @@ class Shell:
         pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
         return lo - pad, hi + pad
 
-    def extract_mesh(self, iso: float = 0.5, level: int | None = None):
-        """The explicit route's triangles: :func:`vtex.explicit.extract_mesh` of this shell."""
-        return explicit.extract_mesh(self, iso, level)
+    def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
+        """The explicit route's triangles, with the texels' albedo as vertex colours (sRGB
+        uint8), decimated to `target_faces` and written to `path` (``.ply``, ``.obj``, ``.glb``,
+        ``.off``, ``.stl``) when given: :func:`vtex.explicit.extract_mesh` of this shell.
+
+        Examples
+        --------
+        >>> import os, tempfile, trimesh, vtex
+        >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16, albedo=(1.0, 0.5, 0.0))
+        >>> shell = vtex.Shell([vtex.deform.Affine.box([0, 0, 0], [2, 2, 2])], tex)
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     mesh = shell.extract_mesh(target_faces=400, path=os.path.join(d, "ball.ply"))
+        ...     back = trimesh.load(os.path.join(d, "ball.ply"), process=False)
+        >>> len(back.faces), back.visual.vertex_colors[0].tolist()  # sRGB of the linear (1, 0.5, 0)
+        (400, [255, 188, 0, 255])
+        """
+        return explicit.extract_mesh(self, iso, level, target_faces, path)
 
     def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear"):
         """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell.

@@ -20,6 +20,7 @@ import numpy as np
 from . import _octree, _vtexfile
 from ._checks import as_array, as_colour, as_int, as_number
 from ._io import atomic_write, check_writable
+from ._meshio import texel_mesh
 from ._octree import normalize
 from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
@@ -444,6 +445,24 @@ class Texel:
         grid = self.to_pyvista(k)
         atomic_write(path, grid.save, suffix=".vti")  # VTK picks the writer by extension
         return path
+
+    def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
+        """The iso-surface ``density = iso`` in texel space (the unit cube) with the albedo as
+        vertex colours (sRGB uint8), decimated to `target_faces` and written to `path` (``.ply``,
+        ``.obj``, ``.glb``, ``.off``, ``.stl``) when given. The arguments and the colours are
+        those of :func:`vtex.explicit.extract_mesh` (the albedo read as
+        :func:`vtex.explicit.albedo_at` reads it, sRGB-encoded); the surface is padded by
+        empty voxels, so it closes at the cube's faces, up to half a voxel outside them.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16, albedo=(0.2159,) * 3)
+        >>> m = t.extract_mesh()
+        >>> bool(m.is_watertight), m.visual.vertex_colors[0].tolist()
+        (True, [128, 128, 128, 255])
+        """
+        return texel_mesh(self, iso, level, target_faces, path)
 
     def stats(self) -> dict:
         """Node count, bytes used and the ratio to a dense grid at full resolution."""
