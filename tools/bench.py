@@ -51,6 +51,14 @@ shadows             the fur-torus scene at 384x384 without volume shadows, with 
                     (volume_shadows="cache", its build included) and with the exact shadow rays,
                     rendered in turn: the ratios cache/none and exact/none, and the mean absolute
                     difference of the cache's picture from the exact one.
+meshes              the explicit route's mesh files: the fur of gallery/scenes/fur_closeup.toml (its pelt
+                    at 32^3, strands twice as thick to keep them a voxel wide) on a 16 x 12 tricubic
+                    cylinder (192 cells): Shell.extract_mesh's faces and time, then each format
+                    written (.ply, .obj, .glb, .stl: size and time), then decimated to 500k, 100k and
+                    20k faces (time, sizes, and how far either surface strays from the other, in
+                    voxels: the distance to the nearest of the 16 triangles with the nearest
+                    centroids, an upper bound). One run each (the extraction is seconds, the writes
+                    are I/O).
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -83,7 +91,7 @@ import numpy as np
 
 CRAWL_SCENES = ("demo", "fur_torus", "grass_terrain", "fur_closeup")
 SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "crawl",
-            "viz", "mitsuba", "shadows")
+            "viz", "mitsuba", "shadows", "meshes")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1170,6 +1178,86 @@ class Bench:
                                "cache": cache}
         table(f"shadows: fur_torus.toml at {size}x{size}, ellipsoid shading, {a.threads} thread(s), best of "
               f"{a.repeat}   [{self.reproduce('shadows')}]", rows)
+
+
+    # -- 14 -----------------------------------------------------------------------------------
+    def meshes(self):
+        """Faces, file sizes and times of the explicit route's mesh, before and after decimation."""
+        from vtex.author import pelt, strands
+
+        a = self.args
+        cells = (8, 6) if a.quick else (16, 12)
+        targets = (20_000,) if a.quick else (500_000, 100_000, 20_000)
+        res = 32
+        fur = strands(pelt(count=260, seed=11, length=0.92, length_variation=0.25, lean=0.45, droop=0.3, curl=0.5,
+                           curl_radius=0.015, clumps=20, clumping=0.45), radius=0.014, resolution=res,
+                      albedo_root=(0.18, 0.10, 0.05), albedo_tip=(0.75, 0.52, 0.28))
+        shell = vtex.Shell.from_surface(vtex.surfaces.cylinder(radius=0.5, height=1.4, cells=cells), 0.18, fur,
+                                        kind="tricubic", comb=(0.0, 0.0, -1.0), seed=3)
+        voxel = max(0.18, 2 * np.pi * 0.5 / cells[0], 1.4 / cells[1]) / res  # the longest cell side over 32
+        formats = (".ply", ".obj", ".glb", ".stl")
+        out, rows = {"cells": len(shell.deformations), "texel": res, "voxel": voxel}, []
+
+        def write_all(mesh, folder, stem):
+            fig = {}
+            for ext in formats:
+                path = os.path.join(folder, stem + ext)
+                t0 = time.perf_counter()
+                vtex._meshio.write_mesh(mesh, vtex._meshio.check_mesh_path(path))
+                fig[ext] = {"seconds": time.perf_counter() - t0, "bytes": os.path.getsize(path)}
+                os.unlink(path)
+            return fig
+
+        def sizes(fig):
+            return ", ".join(f"{ext} {f['bytes'] / 1e6:.1f} MB ({f['seconds']:.1f} s)" for ext, f in fig.items())
+
+        with tempfile.TemporaryDirectory() as folder:
+            t0 = time.perf_counter()
+            full = shell.extract_mesh()
+            t_extract = time.perf_counter() - t0
+            files = write_all(full, folder, "full")
+            out["full"] = {"faces": len(full.faces), "vertices": len(full.vertices), "extract_seconds": t_extract,
+                           "files": files}
+            rows += [("full mesh", f"{len(full.faces):,} faces, {len(full.vertices):,} vertices, extracted in "
+                                   f"{t_extract:.1f} s"), ("  files", sizes(files))]
+            for n in targets:
+                t0 = time.perf_counter()
+                small = vtex._meshio.decimate(full, n)
+                t_dec = time.perf_counter() - t0
+                files = write_all(small, folder, f"small{n}")
+                out_d = _distance_to_surface(small.vertices, full) / voxel
+                in_d = _distance_to_surface(full.vertices, small) / voxel
+                out[n] = {"faces": len(small.faces), "vertices": len(small.vertices), "decimate_seconds": t_dec,
+                          "files": files, "max_to_full_voxels": float(out_d.max()),
+                          "max_from_full_voxels": float(in_d.max()),
+                          "p99_from_full_voxels": float(np.quantile(in_d, 0.99)),
+                          "mean_from_full_voxels": float(in_d.mean())}
+                rows += [(f"decimated to {n:,}", f"{len(small.faces):,} faces in {t_dec:.1f} s (+ {t_extract:.1f} s "
+                                                 f"extraction)"),
+                         ("  distances", f"its vertices within {out_d.max():.2f} voxel of the full surface; the full "
+                                         f"one's from it: mean {in_d.mean():.3f}, 99 % within "
+                                         f"{np.quantile(in_d, 0.99):.2f}, all within {in_d.max():.2f} voxel"),
+                         ("  files", sizes(files))]
+        self.out["meshes"] = out
+        table(f"meshes: fur_closeup's pelt at {res}^3 on {len(shell.deformations)} tricubic cells (voxel "
+              f"{voxel:.4f})   [{self.reproduce('meshes')}]", rows)
+
+def _distance_to_surface(points: np.ndarray, mesh, k: int = 16, chunk: int = 100_000) -> np.ndarray:
+    """An upper bound on each point's distance to `mesh`'s surface: the nearest of the `k`
+    triangles whose centroids are nearest (exact point-triangle distances; no rtree needed)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    tri = mesh.triangles
+    tree = cKDTree(tri.mean(1))
+    k = min(k, len(tri))
+    out = np.empty(len(points))
+    for s in range(0, len(points), chunk):
+        P = points[s:s + chunk]
+        idx = tree.query(P, k)[1].reshape(len(P), k)
+        Q = trimesh.triangles.closest_point(tri[idx.ravel()], np.repeat(P, k, axis=0))
+        out[s:s + chunk] = np.linalg.norm(Q - np.repeat(P, k, axis=0), axis=1).reshape(len(P), k).min(1)
+    return out
 
 
 def run_child(code: str) -> tuple[dict | None, str | None]:
