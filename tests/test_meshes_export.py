@@ -326,6 +326,8 @@ def test_an_extracted_mesh_comes_back_as_a_mesh_of_its_colour(grid_shell, tmp_pa
     (42, TypeError, "mesh must be a trimesh.Trimesh, a pyvista mesh or a mesh file path, got int"),
     ([[0, 0, 0]], TypeError, "got list"),
     ("missing.ply", ValueError, "mesh file missing.ply does not exist"),
+    (trimesh.Scene(), TypeError, "got Scene; for a trimesh.Scene give its file's path, or trimesh.load(path, "
+                                 "force='mesh')"),
 ])
 def test_bad_meshes_are_refused_by_name(bad, error, words):
     with pytest.raises(error, match=re.escape(words)):

@@ -266,4 +266,7 @@ def mesh_data(mesh):
                 if c is not None:
                     return V, F, linear(c)[F].mean(1)
         return V, F, None
-    raise TypeError(f"mesh must be a trimesh.Trimesh, a pyvista mesh or a mesh file path, got {type(mesh).__name__}")
+    hint = ("; for a trimesh.Scene give its file's path, or trimesh.load(path, force='mesh')"
+            if trimesh is not None and isinstance(mesh, trimesh.Scene) else "")
+    raise TypeError(f"mesh must be a trimesh.Trimesh, a pyvista mesh or a mesh file path, got "
+                    f"{type(mesh).__name__}{hint}")
