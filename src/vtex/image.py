@@ -14,6 +14,8 @@ from ._io import atomic_write as _atomic_write
 from ._io import check_regular_file as _check_regular_file
 from ._io import check_writable as _check_writable
 from ._io import read_regular_file as _read_regular_file
+from ._meshio import decode_srgb as _linear
+from ._meshio import encode_srgb as _srgb
 
 __all__ = ["Image", "png_bytes", "FILMS", "NO_CELL"]
 
@@ -21,17 +23,6 @@ FILMS = ("auto", "opaque", "transparent")  # what Image.film may be (RenderSetti
 
 #: The ``cell_id`` layer's value, in an EXR's 32-bit unsigned channel, for "no cell" (the AOV's -1).
 NO_CELL = 0xFFFFFFFF
-
-
-def _srgb(linear: np.ndarray) -> np.ndarray:
-    x = np.clip(linear, 0, 1)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-
-
-def _linear(encoded: np.ndarray) -> np.ndarray:
-    """The sRGB curve undone (IEC 61966-2-1), on values in [0, 1]."""
-    x = np.asarray(encoded, np.float64)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
 def png_bytes(pixels8: np.ndarray) -> bytes:
