@@ -17,7 +17,9 @@ SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
            "08_grass_in_the_wind.py": ["wind_0000.png", "wind_0011.png", "wind.gif"],
            "09_fur_closeup.py": ["fur_closeup.png"],
            "10_debugging_a_shell.py": ["debug_render.png", "debug_cells.png", "debug_ray.png", "debug_leaves.png",
-                                       "debug_fixed.png"]}
+                                       "debug_fixed.png"],
+           "11_export_volumes.py": ["fur.vol", "fur.albedo.vol", "fur.sggx.vol", "fur.xml", "fur_mitsuba.png",
+                                    "fur_vtex.png"]}
 
 
 @pytest.mark.slow
