@@ -115,7 +115,7 @@ def test_the_colours_are_the_albedo_the_renderer_reads(two_colour):
     n = len(P)
     density, albedo, cell, U = np.empty(n, np.float32), np.empty((n, 3), np.float32), np.empty(n, np.int32), \
         np.empty((n, 3))
-    _core.sample_points(pack(vtex.Scene(shells=[shell])), P, 2, density, albedo, cell, U)
+    _core.sample_points(pack(vtex.Scene(shells=[shell])), P, 2, 0.0, density, albedo, cell, U)
     assert np.all(cell == 0)
     np.testing.assert_allclose(explicit.albedo_at(two_colour, P), albedo, atol=1e-5)
     np.testing.assert_allclose(density, 0.5, atol=1e-4)  # the iso-surface is where the renderer reads 1/2

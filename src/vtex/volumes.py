@@ -34,7 +34,8 @@ from ._checks import as_int
 from ._io import atomic_write, check_regular_file, check_writable
 
 __all__ = ["Volume", "texel_volume", "bake_volume", "write_vol", "write_vdb", "read_vdb", "read_vol",
-           "mitsuba_snippet", "vdb_backends", "VOLUME_EXTENSIONS"]
+           "mitsuba_snippet", "vdb_backends", "texel_fields_from_vdb", "save_texel", "save_bake", "check_bake_path",
+           "VOLUME_EXTENSIONS"]
 
 VOLUME_EXTENSIONS = (".vdb", ".vol")
 _BRIDGE = Path(_openvdb_bridge.__file__)
@@ -292,8 +293,11 @@ def vdb_backends() -> dict[str, str | None]:
 
 
 def _version(dist: str) -> str:
-    from importlib.metadata import version
-    return version(dist)
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(dist)
+    except PackageNotFoundError:  # run from a source tree
+        return "(not installed)"
 
 
 _NO_OPENVDB = ("OpenVDB's Python module is needed to {what} .vdb files and none was found: on Debian or Ubuntu "
@@ -340,8 +344,7 @@ def write_vdb(path, volume: Volume) -> Path:
         if values is not None:
             grids.append({"name": name, "kind": "vec3", "class": "unknown", "matrix": M,
                           "origin": np.zeros(3, np.int64), "values": values, "background": 0.0, "meta": {}})
-    from . import __version__
-    meta = {"creator": f"vtex {__version__}", "vtex_fields": _FIELDS_NOTE, "vtex_holds": volume.holds}
+    meta = {"creator": f"vtex {_version('vtex')}", "vtex_fields": _FIELDS_NOTE, "vtex_holds": volume.holds}
     meta.update({f"vtex_{k}": v for k, v in volume.metadata.items()})
 
     def write(tmp):
@@ -483,7 +486,7 @@ def save_texel(texel, path: Path, level: int | None = None) -> list[Path]:
     return write_vol(path, vol) if path.suffix.lower() == ".vol" else [write_vdb(path, vol)]
 
 
-def main_field(grids: list[dict], path, name: str) -> dict:
+def _main_field(grids: list[dict], path, name: str) -> dict:
     """The float grid `name` of a file's grids, or ValueError naming the file and what it holds."""
     floats = [g["name"] for g in grids if g["kind"] == "float"]
     if not floats:
@@ -508,7 +511,7 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
     if n_asked is not None and n_asked & (n_asked - 1):
         raise ValueError(f"resolution must be a power of two up to 512, got {n_asked}")
     grids, file_meta = read_vdb(path, backend)
-    g = main_field(grids, path, grid)
+    g = _main_field(grids, path, grid)
     if not g.get("linear", True):
         raise ValueError(f"grid {grid!r} of {path} has a non-linear (frustum) transform; resample it to a "
                          "uniform grid first")
