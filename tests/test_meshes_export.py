@@ -55,8 +55,9 @@ def _load(path):
 # -- writing: every format, round trips through trimesh.load -------------------------------
 @pytest.mark.parametrize("ext", sorted(MESH_FORMATS))
 def test_each_format_round_trips_through_trimesh(ext, grid_shell, tmp_path):
-    """Faces, vertices and bounds come back from every format; the colours from .ply, .obj and
-    .glb exactly (uint8), none from .off and .stl (STL repeats every corner)."""
+    """Faces, vertices and bounds come back from every format; the colours from .ply and .obj
+    exactly (sRGB uint8), from .glb as glTF defines them (linear uint8), none from .off and
+    .stl (STL repeats every corner)."""
     mesh = grid_shell.extract_mesh(path=tmp_path / f"fur{ext}")
     back = _load(tmp_path / f"fur{ext}")
     assert len(back.faces) == len(mesh.faces) > 1000
@@ -64,7 +65,10 @@ def test_each_format_round_trips_through_trimesh(ext, grid_shell, tmp_path):
     assert len(back.vertices) == (3 * len(mesh.faces) if ext == ".stl" else len(mesh.vertices))
     if ext in COLOURED:
         assert back.visual.kind == "vertex"
-        np.testing.assert_array_equal(back.visual.vertex_colors, mesh.visual.vertex_colors)
+        want = mesh.visual.vertex_colors
+        if ext == ".glb":
+            want = np.concatenate([np.round(linear(want) * 255), want[:, 3:]], axis=1).astype(np.uint8)
+        np.testing.assert_array_equal(back.visual.vertex_colors, want)
         np.testing.assert_allclose(back.vertices, mesh.vertices, atol=1e-5)
     else:
         assert back.visual.kind is None  # no colour in the file
@@ -74,10 +78,10 @@ def test_each_format_round_trips_through_trimesh(ext, grid_shell, tmp_path):
 def test_the_texel_surface_round_trips_in_texel_space(two_colour, tmp_path):
     """Texel.extract_mesh: the unit cube's surface (up to half a voxel outside it) with its
     colours, written and read back."""
-    mesh = two_colour.extract_mesh(path=tmp_path / "ball.glb")
+    mesh = two_colour.extract_mesh(path=tmp_path / "ball.ply")
     assert mesh.is_watertight
     np.testing.assert_allclose(mesh.bounds, [[0.15] * 3, [0.85] * 3], atol=1 / 16)
-    back = _load(tmp_path / "ball.glb")
+    back = _load(tmp_path / "ball.ply")
     np.testing.assert_array_equal(back.visual.vertex_colors, mesh.visual.vertex_colors)
     assert {tuple(c) for c in mesh.visual.vertex_colors[:, :3].tolist()} >= \
         {tuple(srgb8(RED)[:3].tolist()), tuple(srgb8(BLUE)[:3].tolist())}

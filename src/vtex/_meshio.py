@@ -22,7 +22,7 @@ from ._io import atomic_write, check_writable
 MESH_FORMATS = {
     ".ply": "vertex colours (uchar red, green, blue, alpha)",
     ".obj": "vertex colours (as extra v columns, in [0, 1])",
-    ".glb": "vertex colours (COLOR_0)",
+    ".glb": "vertex colours (COLOR_0, linear as glTF defines it)",
     ".off": "no colour",
     ".stl": "no colour",
 }
@@ -44,6 +44,11 @@ def write_mesh(mesh, path: Path) -> Path:
     """Write the trimesh `mesh` to `path` (checked by :func:`check_mesh_path`) atomically: the
     old file or the new one, whole, never a part."""
     kind = path.suffix.lower()[1:]
+    if kind == "glb" and getattr(mesh.visual, "kind", None) == "vertex":
+        # glTF's COLOR_0 is linear (the PLY and OBJ readers take sRGB bytes): decode for it alone
+        mesh = mesh.copy()
+        c = np.asarray(mesh.visual.vertex_colors)
+        mesh.visual.vertex_colors = np.concatenate([np.round(linear(c) * 255), c[:, 3:]], axis=1).astype(np.uint8)
     atomic_write(path, lambda tmp: mesh.export(tmp, file_type=kind), suffix=path.suffix)
     return path
 
@@ -213,10 +218,11 @@ def _colour_array(a, n: int):
     return a
 
 
-def mesh_data(mesh):
+def mesh_data(mesh, srgb: bool = True):
     """``(vertices, faces, per-face linear colours or None)`` of a `trimesh.Trimesh` or a pyvista
     mesh (its surface, triangulated). Colours: the mesh's face colours, or its vertex colours
-    averaged per face (in linear light); 8-bit sRGB colours are decoded, alpha dropped. A trimesh
+    averaged per face (in linear light); 8-bit sRGB colours are decoded (8-bit linear ones, as
+    glTF files hold them, with ``srgb=False``), alpha dropped. A trimesh
     with a texture takes the colours trimesh samples from it at the vertices; pyvista colours
     are uint8 arrays of 3 or 4 components (the active scalars first, then the cell data, then
     the point data)."""
@@ -234,10 +240,11 @@ def mesh_data(mesh):
                 main = getattr(getattr(visual, "material", None), "main_color", None)
                 colours = None if main is None else np.broadcast_to(linear(main), (len(F), 3))
                 return V, F, colours
+        decode = linear if srgb else (lambda c: np.asarray(c, np.float64)[..., :3] / 255)
         if visual.kind == "face":
-            return V, F, linear(visual.face_colors)
+            return V, F, decode(visual.face_colors)
         if visual.kind == "vertex":
-            return V, F, linear(visual.vertex_colors)[F].mean(1) if len(F) else np.zeros((0, 3))
+            return V, F, decode(visual.vertex_colors)[F].mean(1) if len(F) else np.zeros((0, 3))
         return V, F, None
     try:
         import pyvista as pv

@@ -308,11 +308,13 @@ class Mesh:
 
         from ._meshio import mesh_data
 
+        srgb = True
         if isinstance(mesh, (str, Path)):
             from ._voxelize import load_mesh
 
+            srgb = Path(mesh).suffix.lower() not in (".glb", ".gltf")  # glTF's COLOR_0 is linear
             mesh = load_mesh(mesh)
-        V, F, own = mesh_data(mesh)
+        V, F, own = mesh_data(mesh, srgb)
         if color is None:
             color = (0.7, 0.7, 0.7) if own is None else own
         return cls(V, F, color, specular, shininess)

@@ -65,8 +65,8 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
         Unmerged (``process=False``: cells that share a face share no vertex), with
         ``visual.vertex_colors`` (V, 4) uint8: the albedo read as the renderer reads it (see
         :func:`albedo_at`) at each vertex, clipped to [0, 1] and sRGB-encoded (the 8-bit colours
-        mesh files and viewers take), alpha 255. (glTF defines its vertex colours as linear:
-        ``.glb`` files hold these sRGB values as they are.)
+        mesh files and viewers take), alpha 255. (glTF defines its vertex colours as linear: a
+        ``.glb`` file gets the linear values' bytes instead.)
 
     Examples
     --------
