@@ -139,6 +139,30 @@ def _over_pixels(ours, theirs):
 
 
 @pytest.mark.slow
+def test_mitsuba_renders_the_transmittance_bake_of_fur(tmp_path):
+    """The fur torus (gallery/scenes/fur_torus.toml) baked at 256 points a side with the
+    camera's extinction and the transmittance filter, written as .vol: Mitsuba's
+    transmittance of the file within 0.01 of vtex's alpha on the mean over the covered pixels
+    (64x64; measured -0.006, point samples -0.003: docs/interop.md)."""
+    pytest.importorskip("mitsuba")
+    from vtex.crosscheck import mitsuba_alpha
+    from vtex.scenefile import load_scene
+
+    scene, _ = load_scene(Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "fur_torus.toml")
+    shell, camera = scene.shells[0], scene.camera
+    shell.bake(resolution=256, holds="extinction", eye=camera.eye, filter="transmittance",
+               path=tmp_path / "fur.vol")
+    alone = vtex.Scene(camera=camera, shells=[shell])
+    ours = vtex.render(alone, 64, 64, shading="normal", spp=16, seed=1).aovs["alpha"]
+    theirs = mitsuba_alpha(tmp_path / "fur.vol", camera, 64, 64, spp=128, seed=1)
+    covered, diff = _over_pixels(ours, theirs)
+    print(f"mean signed {diff[covered].mean():+.4f}, mean |.| {np.abs(diff[covered]).mean():.4f} over "
+          f"{covered.sum()} pixels")
+    assert covered.sum() > 2000
+    assert abs(diff[covered].mean()) < 0.01  # noise on the mean: 0.044 / sqrt(2600) = 0.001
+
+
+@pytest.mark.slow
 def test_mitsuba_renders_the_vol_export_of_a_curved_shell(ball, tmp_path):
     """A smooth texel on tricubic cells, baked with the camera's extinction and written as .vol:
     Mitsuba's transmittance of the file (mi.VolumeGrid reads it) against vtex's alpha at 64x64."""
@@ -288,6 +312,12 @@ def test_cli_convert_and_voxelize_take_vdb(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "box.xml").exists()
+    out = subprocess.run(["vtex", "convert", str(tmp_path / "box.vtex"), str(tmp_path / "box.ply")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    import trimesh
+    mesh = trimesh.load(tmp_path / "box.ply", process=False)
+    np.testing.assert_allclose(mesh.bounds, [[0, 0.25, 0], [1, 0.75, 0.25]], atol=1 / 16)  # the block's surface
     bad = subprocess.run(["vtex", "convert", str(tmp_path / "box.vtex"), str(tmp_path / "box.xyz")],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and ".xyz" in bad.stderr and not (tmp_path / "box.xyz").exists()

@@ -205,7 +205,7 @@ def _voxelize(args) -> int:
 
 
 _CONVERT_IN = (".vtex", ".vdb")
-_CONVERT_OUT = (".vtex", ".vdb", ".vol", ".vti")
+_CONVERT_OUT = (".vtex", ".vdb", ".vol", ".vti", ".ply", ".obj", ".glb", ".off", ".stl")
 
 
 def _convert(args) -> int:
@@ -227,6 +227,9 @@ def _convert(args) -> int:
         texel = Texel.load(src)
     if out.suffix.lower() == ".vti":
         written = [texel.save_vti(out, args.level)]
+    elif out.suffix.lower() in (".ply", ".obj", ".glb", ".off", ".stl"):  # the iso-surface, coloured
+        texel.extract_mesh(iso=args.iso, level=args.level, path=out)
+        written = [out]
     elif out.suffix.lower() == ".vtex":
         written = [texel.save(out)]
     else:
@@ -450,9 +453,11 @@ def main(argv=None) -> int:
                                                                    "texel units (default: one voxel)")
     vox.set_defaults(run=_voxelize)
     conv = sub.add_parser("convert", help="convert a texel between .vtex, OpenVDB (.vdb), Mitsuba 3 (.vol and a "
-                                          "scene snippet) and VTK (.vti)")
+                                          "scene snippet) and VTK (.vti), or to its iso-surface mesh")
     conv.add_argument("input", help="a .vtex or .vdb file")
-    conv.add_argument("output", help="the file to write: .vtex, .vdb, .vol or .vti")
+    conv.add_argument("output", help="the file to write: .vtex, .vdb, .vol or .vti, or the iso-surface as a "
+                                     "mesh (.ply, .obj, .glb keep the albedo as vertex colours; .off, .stl)")
+    conv.add_argument("--iso", type=float, default=0.5, help="the density of a mesh output's surface (default 0.5)")
     conv.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
     conv.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
                       help="voxels per axis of a .vdb input (default: the power of two that holds its box)")
