@@ -222,12 +222,12 @@ def test_densities_above_one_are_scaled_and_said(backend):
     d = t.level(t.levels)["density"]
     assert t.resolution == 16 and abs(d.max() - 1.0) < 1e-6
     # the ball's active box, 12 voxels a side, is scaled by f = 16/12 into the texel: its mass (in
-    # file voxels) is kept to the trilinear resampling's error
-    f = t.metadata["texel_per_world"] * t.metadata["voxel_size"]
+    # file voxels) is kept, the resampling averaging the file's voxel boxes over the texel's
+    f = t.metadata["texel_per_world"] * t.metadata["voxel_size"] * t.resolution
     assert abs(f - 16 / 12) < 1e-9
     i = np.arange(16) - 7.5
     inside = np.count_nonzero(i[:, None, None] ** 2 + i[None, :, None] ** 2 + i[None, None, :] ** 2 < 36)
-    assert abs(d.sum() / f ** 3 / inside - 1) < 0.02
+    assert abs(d.sum() / f ** 3 / inside - 1) < 1e-5
 
 
 @pytest.mark.parametrize("backend", readers)
@@ -238,7 +238,7 @@ def test_a_level_set_becomes_coverage(backend):
     t = vtex.Texel.from_vdb(DATA / "level_set.vdb", grid="surface", backend=backend)
     d = t.level(t.levels)["density"].astype(np.float64)
     assert t.metadata["class"] == "level set"
-    f = t.metadata["texel_per_world"] * t.metadata["voxel_size"]
+    f = t.metadata["texel_per_world"] * t.metadata["voxel_size"] * t.resolution
     assert abs(d.sum() / f ** 3 / (4 / 3 * np.pi * 5 ** 3) - 1) < 0.05
     c = np.array(d.shape) // 2
     assert d[c[0], c[1], c[2] - 2] == 1.0 and d[0, 0, 0] == 0.0
@@ -321,3 +321,23 @@ def test_cli_convert_and_voxelize_take_vdb(tmp_path):
     bad = subprocess.run(["vtex", "convert", str(tmp_path / "box.vtex"), str(tmp_path / "box.xyz")],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and ".xyz" in bad.stderr and not (tmp_path / "box.xyz").exists()
+
+
+@pytest.mark.parametrize("backend", readers)
+def test_a_resampled_grid_says_where_it_came_from(backend):
+    """The fog box at 16^3 (f = 2 texel voxels per file voxel): the texel cube's corner and scale
+    in the file's world (its 8 x 4 x 2 voxels of 0.5 from index (3, -2, 5), translation
+    (1, 2, 3)), and, where OpenVDB reads the Cd grid, its colour kept to the block's edges."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tinyvdb's note that it cannot read the Cd grid
+        t = vtex.Texel.from_vdb(DATA / "fog_box.vdb", resolution=16, backend=backend)
+    assert t.metadata["placement"] == "active box fitted, aspect kept"
+    assert t.metadata["texel_per_world"] == pytest.approx(0.25)  # the cube spans 4 world units, 8 file voxels
+    np.testing.assert_allclose(t.metadata["world_offset"], [2.25, -0.25, 5.25], atol=1e-6)
+    d = t.level(4)["density"]
+    assert abs(d.sum() / 8 - 64) < 1e-3  # the file's 64 full voxels, each 2^3 texel voxels
+    if backend == "openvdb":
+        filled = d > 0.01
+        np.testing.assert_allclose(t.level(4)["albedo"][filled], np.broadcast_to([0.9, 0.2, 0.1], (filled.sum(), 3)),
+                                   atol=1e-5)

@@ -581,14 +581,19 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
     for name, a in extra.items():
         if a is None:
             continue
-        out[name] = _paste(a, origin, n) if exact else np.stack(
-            [_resample(a[..., c], n, f, offset) for c in range(a.shape[-1])], -1)
+        if exact:
+            out[name] = _paste(a, origin, n)
+        elif name == "albedo":  # weighted by density, as the octree filters it: no darkening at the edges
+            weight = np.maximum(out["density"], 1e-12)
+            out[name] = np.stack([_resample(a[..., c] * density, n, f, offset) / weight for c in range(3)], -1)
+        else:
+            out[name] = np.stack([_resample(a[..., c], n, f, offset) for c in range(a.shape[-1])], -1)
     if "albedo" in out:
         out["albedo"] = np.clip(out["albedo"], 0, 1)
     if not exact:
         out.pop("sggx", None)  # resampled SGGX and normals come from the density's gradient instead
         out.pop("normal", None)
-        meta["texel_per_world"] = f / s
+        meta["texel_per_world"] = f / (s * n)  # texel units (the cube's side is 1) per world unit
         meta["world_offset"] = (np.asarray(g["matrix"])[3, :3] + (origin - 0.5) * s - offset / f * s).tolist()
     meta["placement"] = "vtex texel cube" if exact else "active box fitted, aspect kept"
     return {"fields": out, "resolution": n, "metadata": meta}
@@ -606,13 +611,14 @@ def _paste(a: np.ndarray, origin, n: int) -> np.ndarray:
 
 
 def _resample(a: np.ndarray, n: int, f: float, offset: np.ndarray) -> np.ndarray:
-    """`a` (file voxels) scaled by `f` into an n^3 block at `offset` (texel voxels), trilinear;
-    box-filtered first when it shrinks, so thin features keep their mass."""
-    from scipy import ndimage
-
-    a = np.asarray(a, np.float64)
-    if f < 1:
-        a = ndimage.uniform_filter(a, size=int(np.ceil(1 / f)), mode="constant")
-    centres = (np.arange(n) + 0.5)
-    coords = np.meshgrid(*[(centres - offset[i]) / f - 0.5 for i in range(3)], indexing="ij")
-    return ndimage.map_coordinates(a, coords, order=1, mode="grid-constant", cval=0.0).astype(np.float32)
+    """`a` (file voxels, each a box) scaled by `f` into an n^3 block at `offset` (texel voxels):
+    each texel voxel the mean of the file's boxes over it, axis by axis (exact overlaps), so
+    the mass is kept whether the grid grows or shrinks (a shrink is a box filter, no aliasing)."""
+    out = np.asarray(a, np.float64)
+    for axis in range(3):
+        m = out.shape[axis]
+        lo = (np.arange(n)[:, None] - offset[axis]) / f  # texel voxel I spans [lo, lo + 1/f) in file voxels
+        overlap = np.clip(np.minimum(lo + 1 / f, np.arange(1, m + 1)[None]) - np.maximum(lo, np.arange(m)[None]), 0,
+                          None)
+        out = np.moveaxis(np.tensordot(overlap * f, out, axes=([1], [axis])), 0, axis)
+    return out.astype(np.float32)
