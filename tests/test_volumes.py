@@ -341,3 +341,18 @@ def test_a_resampled_grid_says_where_it_came_from(backend):
         filled = d > 0.01
         np.testing.assert_allclose(t.level(4)["albedo"][filled], np.broadcast_to([0.9, 0.2, 0.1], (filled.sum(), 3)),
                                    atol=1e-5)
+
+
+def test_a_vol_export_that_fails_part_way_leaves_no_file(ball, tmp_path, monkeypatch):
+    calls = []
+    real = volumes.atomic_write
+
+    def failing(path, write, suffix=""):
+        calls.append(path)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        real(path, write, suffix)
+    monkeypatch.setattr(volumes, "atomic_write", failing)
+    with pytest.raises(OSError, match="No space left"):
+        ball.save(tmp_path / "ball.vol")
+    assert list(tmp_path.iterdir()) == []

@@ -182,7 +182,8 @@ def write_vol(path, volume: Volume, kappa: float | None = None) -> list[Path]:
     (one channel), ``X.albedo.vol`` (three) and ``X.sggx.vol`` (six, for Mitsuba's ``sggx``
     phase function) when the volume has them, and ``X.xml``, a scene snippet of a
     ``heterogeneous`` medium of those grids inside a cube of their box
-    (:func:`mitsuba_snippet`). Each file atomically; all are checked writable first.
+    (:func:`mitsuba_snippet`). Each file atomically; all are checked writable first, and a
+    failure part-way removes the files this call wrote (the set is whole or absent).
 
     `kappa` is the snippet's ``scale``: the extinction of density 1, for volumes that hold
     ``density`` (default 1; a shell's ``kappa`` over its cells' size in the scene for an
@@ -202,14 +203,20 @@ def write_vol(path, volume: Volume, kappa: float | None = None) -> list[Path]:
     for p in [p for _, p, _ in todo] + [paths["xml"]]:
         check_writable(p)
     lo, hi = volume.bbox
-    for _, p, values in todo:
-        blob = _vol_bytes(values, lo, hi)
-        atomic_write(p, lambda tmp, b=blob: Path(tmp).write_bytes(b))
     names = {key: p.name for key, p, _ in todo}
     scale = 1.0 if volume.holds != "density" else (1.0 if kappa is None else float(kappa))
-    xml = mitsuba_snippet(names, lo, hi, scale, volume.holds)
-    atomic_write(paths["xml"], lambda tmp: Path(tmp).write_text(xml))
-    return [p for _, p, _ in todo] + [paths["xml"]]
+    files = [(p, _vol_bytes(values, lo, hi)) for _, p, values in todo]  # every file made before any is written
+    files.append((paths["xml"], mitsuba_snippet(names, lo, hi, scale, volume.holds).encode()))
+    done = []
+    try:
+        for p, blob in files:
+            atomic_write(p, lambda tmp, b=blob: Path(tmp).write_bytes(b))
+            done.append(p)
+    except BaseException:  # a set of grids is whole or absent: no snippet naming a grid that is not there
+        for p in done:
+            p.unlink(missing_ok=True)
+        raise
+    return [p for p, _ in files]
 
 
 def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "density", name: str = "vtex") -> str:
