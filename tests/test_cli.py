@@ -202,3 +202,58 @@ def test_info_and_voxelize_say_what_a_path_that_is_not_a_file_is(tmp_path, capsy
     assert "is a named pipe (FIFO), not a regular file" in capsys.readouterr().err
     assert cli.main(["voxelize", str(tmp_path), "-o", str(tmp_path / "t.vtex")]) == 2
     assert "mesh file" in capsys.readouterr().err and not (tmp_path / "t.vtex").exists()
+
+
+FOLDED = """[render]
+size = [24, 16]
+[camera]
+eye = [0.0, -3.0, 2.0]
+target = [0.0, 0.0, 0.0]
+[texels.fur]
+pelt = { count = 40, seed = 1, radius = 0.03, resolution = 16 }
+[[shells]]
+surface = { type = "torus", major = 1.0, minor = 0.38, cells = [12, 6] }
+height = 0.9
+texels = ["fur"]
+kind = "trilinear"
+"""
+
+
+@pytest.fixture
+def folded_scene(tmp_path):
+    """A torus whose height (0.9) is past its hole's radius (0.62): the inner cells fold."""
+    (tmp_path / "folded.toml").write_text(FOLDED)
+    return tmp_path / "folded.toml"
+
+
+def test_render_folds_option_overrides_the_scene_file(folded_scene, tmp_path, capsys):
+    assert cli.main(["render", str(folded_scene), "-o", str(tmp_path / "a.png"), "--spp", "1"]) == 2
+    assert "fold" in capsys.readouterr().err
+    assert cli.main(["render", str(folded_scene), "-o", str(tmp_path / "c.png"), "--spp", "1", "--folds",
+                     "clamp"]) == 0
+    with pytest.warns(vtex.mapping.FoldWarning):
+        assert cli.main(["render", str(folded_scene), "-o", str(tmp_path / "i.png"), "--spp", "1", "--folds",
+                         "ignore"]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 100 and (tmp_path / "i.png").stat().st_size > 100
+
+
+def test_render_shading_option_overrides_the_scene_file(tmp_path):
+    scene = tmp_path / "ball.toml"
+    scene.write_text(FOLDED.replace("height = 0.9", "height = 0.2") + '[[lights]]\ntype = "directional"\n')
+    outs = {}
+    for shading in ("ellipsoid", "normal"):
+        out = tmp_path / f"{shading}.exr"
+        assert cli.main(["render", str(scene), "-o", str(out), "--spp", "1", "--shading", shading]) == 0
+        img = vtex.Image.load(out)
+        assert img.metadata["shading"] == shading
+        outs[shading] = img.rgba
+    assert np.abs(outs["ellipsoid"] - outs["normal"]).max() > 0.01  # the model changed the picture
+
+
+def test_a_bad_shading_or_folds_is_a_usage_error(folded_scene, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["render", str(folded_scene), "-o", str(tmp_path / "x.png"), "--shading", "phong"])
+    assert exc.value.code == 2 and "shading must be one of" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["render", str(folded_scene), "-o", str(tmp_path / "x.png"), "--folds", "fix"])
+    assert exc.value.code == 2 and "--folds" in capsys.readouterr().err

@@ -3,10 +3,14 @@
 - ``vtex demo [-o DIR] [--size WxH] [--threads N] [--spp N] [--lod X] [--refine X]
   [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]``: the paper's figure.
 - ``vtex voxelize MESH... -o OUT.vtex [--resolution N] [--mode auto|volume|surface]``: meshes
-  (voxelized together, as one) into a texel file.
+  (voxelized together, as one) into a texel file; or one OpenVDB file (``X.vdb [--grid NAME]``).
+- ``vtex convert IN OUT [--grid NAME] [--resolution N] [--level K] [--iso X]``: a texel between
+  ``.vtex``, ``.vdb``, ``.vol`` (Mitsuba 3) and ``.vti``, or to its iso-surface mesh
+  (``.ply .obj .glb .off .stl``): see ``docs/interop.md``.
 - ``vtex info FILE.vtex``: what a texel file holds.
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
-  [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]``: a
+  [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]
+  [--shading ellipsoid|sggx|normal] [--folds raise|clamp|ignore]``: a
   scene file (see :mod:`vtex.scenefile`), checked whole before rendering starts; ``--frames``
   renders an animation (shells with ``wind``) frame by frame, to ``OUT_0000.exr`` and on, or
   where ``OUT`` holds a run of ``#`` (``shot_####.exr``, as Blender and Nuke name sequences)
@@ -19,7 +23,8 @@
 file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
 ``--spp 1 --lod 0`` turns antialiasing off.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
-  [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N]``: the debugging views of
+  [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N] [--folds raise|clamp|ignore]``:
+  the debugging views of
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
@@ -59,7 +64,7 @@ from .antialias import DEFAULT
 from .author import load_mesh
 from .demo import RENDER, demo_scene
 from .render import render
-from .scenefile import build, check, load_scene
+from .scenefile import build, check
 from .settings import RenderSettings, check_size
 from .texel import Texel
 
@@ -114,6 +119,19 @@ def _antialiasing(settings, args):
 def _shadows(settings, args):
     """`settings` with --volume-shadows in place of theirs, where given."""
     return settings if args.volume_shadows is None else settings.replace(volume_shadows=args.volume_shadows)
+
+
+def _shading(settings, args):
+    """`settings` with --shading in place of theirs, where given."""
+    return settings if args.shading is None else settings.replace(shading=args.shading)
+
+
+def _folds(checked, args):
+    """The checked scene with --folds in place of every shell's ``folds``, where given."""
+    if getattr(args, "folds", None) is not None:
+        for shell in checked.shells:
+            shell["folds"] = args.folds
+    return checked
 
 
 def _film(settings, args):
@@ -310,7 +328,7 @@ def _render(args) -> int:
     if out.suffix.lower() not in (".png", ".exr"):
         raise ValueError(f"-o must end in .png or .exr, got {out}")
     t0 = time.perf_counter()
-    checked = check(args.scene)  # the whole file checked, nothing built yet
+    checked = _folds(check(args.scene), args)  # the whole file checked, nothing built yet
     options = checked.options
     w, h = args.size or options.get("size", (512, 512))
     frames = args.frames or options.get("frames")
@@ -318,7 +336,8 @@ def _render(args) -> int:
         raise ValueError(f"-o {out} names a frame sequence (its # stand for the frame number): give --frames "
                          "FIRST:END (or the scene's [animation] frames), or a name without #")
     _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
-    settings = _film(_shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args), args)
+    settings = _shading(_film(_shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args), args),
+                        args)
     scene, _ = build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
@@ -358,7 +377,7 @@ def _show(args) -> int:
     if args.level is not None and args.leaves is None:
         raise ValueError("--level goes with --leaves CELL")
     t0 = time.perf_counter()
-    scene, options = load_scene(args.scene)
+    scene, options = build(_folds(check(args.scene), args))
     w, h = args.size or options.get("size", (512, 512))
     total = sum(len(s.deformations) for s in scene.shells)
     if not scene.shells:
@@ -426,6 +445,14 @@ def _film_argument(parser, where: str) -> None:
                              f"background left out of both (PNG with alpha) (default: {where})")
 
 
+def _folds_argument(parser) -> None:
+    parser.add_argument("--folds", choices=["raise", "clamp", "ignore"], default=None,
+                        help="what every shell does with cells its height folds (det J <= 0): raise (refuse, "
+                             "naming them), clamp (lower the height there until none folds) or ignore (keep them, "
+                             "with a warning, to look at them; renders through them are wrong) (default: the "
+                             "scene file's, else raise)")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -479,6 +506,10 @@ def main(argv=None) -> int:
     _aa_arguments(ren, "the scene file's, else vtex.antialias.DEFAULT's")
     _shadow_argument(ren, "the scene file's, else off")
     _film_argument(ren, "the scene file's, else auto")
+    ren.add_argument("--shading", type=_setting("shading", str), default=None, metavar="{ellipsoid,sggx,normal}",
+                     help="the reflectance model: the paper's ellipsoids, analytic SGGX, or a normal per voxel "
+                          "(default: the scene file's, else ellipsoid)")
+    _folds_argument(ren)
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")
@@ -502,6 +533,7 @@ def main(argv=None) -> int:
                       help="write the view there, off screen, instead of opening a window (required without "
                            "a display)")
     show.add_argument("--threads", type=int, default=None, help="worker threads for --aov (default: all cores)")
+    _folds_argument(show)
     show.set_defaults(run=_show)
     args = parser.parse_args(argv)
     try:
