@@ -325,3 +325,17 @@ def test_metadata_keys_added_after_construction_are_checked_at_save(tmp_path):
     with pytest.raises(ValueError, match="metadata key"):
         img.save(tmp_path / "x.exr")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_image_shows_inline_and_says_what_it_holds(rendered):
+    """Jupyter's inline picture is the PNG save writes; the repr names size, film and AOVs."""
+    import io
+
+    from PIL import Image as PILImage
+
+    png = rendered._repr_png_()
+    with PILImage.open(io.BytesIO(png)) as im:
+        assert im.size == (rendered.width, rendered.height) and im.mode == "RGBA"
+        np.testing.assert_array_equal(np.asarray(im), rendered.to_srgba8())
+    text = repr(rendered)
+    assert text.startswith("vtex.Image(24x16, film='opaque', aovs=['depth'") and text.endswith(" s)")

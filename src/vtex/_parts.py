@@ -348,6 +348,23 @@ class Mesh:
                 cols += [cols_in[(i + j) % len(cols_in)]] * 2
         return cls(verts, np.array(faces), np.array(cols), **kw)
 
+    def __repr__(self) -> str:
+        """One line: sizes, colour, highlight.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> vtex.Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+        vtex.Mesh(3 vertices, 1 face, color=(0.7, 0.7, 0.7), specular=0, shininess=16)
+        >>> vtex.Mesh.plane(size=2, tiles=2)
+        vtex.Mesh(9 vertices, 8 faces, a color per face, specular=0, shininess=16)
+        """
+        c = self.color
+        colour = f"color=({', '.join(f'{x:g}' for x in c)})" if c.ndim == 1 else "a color per face"
+        nv, nf = len(self.vertices), len(self.faces)
+        return (f"vtex.Mesh({nv} vert{'ices' if nv != 1 else 'ex'}, {nf} face{'s' * (nf != 1)}, {colour}, "
+                f"specular={self.specular:g}, shininess={self.shininess:g})")
+
     def triangles(self) -> np.ndarray:
         return self.vertices[self.faces]
 

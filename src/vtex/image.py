@@ -234,6 +234,22 @@ class Image:
         """(H, W, 3) uint8: linear RGB clipped to [0, 1] and encoded with the sRGB curve."""
         return np.round(_srgb(self.rgba[..., :3]) * 255).astype(np.uint8)
 
+    def __repr__(self) -> str:
+        """One line: size, film, AOVs, render time.
+
+        Examples
+        --------
+        >>> import numpy as np, vtex
+        >>> vtex.Image(np.zeros((2, 3, 4)), {"depth": np.zeros((2, 3))})
+        vtex.Image(3x2, film='opaque', aovs=['depth'])
+        """
+        took = f", {self.metadata['seconds']} s" if "seconds" in self.metadata else ""
+        return f"vtex.Image({self.width}x{self.height}, film={self.film!r}, aovs={list(self.aovs)}{took})"
+
+    def _repr_png_(self) -> bytes:
+        """The PNG of the picture, as Jupyter shows an image inline (:meth:`save`'s ``.png``)."""
+        return png_bytes(self.to_srgba8())
+
     def to_srgba8(self) -> np.ndarray:
         """(H, W, 4) uint8, the PNG's pixels: with an opaque film :meth:`to_srgb8` and alpha 255;
         with a transparent one the straight colour (RGB over A, 0 where A is 0) in sRGB and the

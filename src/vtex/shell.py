@@ -355,6 +355,24 @@ class Shell:
         """
         return explicit.bake(self, resolution, path, threads, interpolation, holds, eye, filter, sggx)
 
+    def __repr__(self) -> str:
+        """One line: cells by kind, texels, the material.
+
+        Examples
+        --------
+        >>> import vtex
+        >>> vtex.Shell([vtex.deform.Trilinear.box([0, 0, 0], [1, 1, 1])] * 2, vtex.Texel.from_grid([[[1.0]]]))
+        vtex.Shell(2 cells (2 Trilinear), 1 texel, kappa=400, specular=0.3, shininess=32)
+        """
+        kinds: dict[str, int] = {}
+        for T in self.deformations:
+            kinds[type(T).__name__] = kinds.get(type(T).__name__, 0) + 1
+        n, t = len(self.deformations), len(self.texels)
+        scale = "" if self.density_scale is None else ", density_scale per cell"
+        return (f"vtex.Shell({n} cell{'s' * (n != 1)} ({', '.join(f'{v} {k}' for k, v in kinds.items())}), "
+                f"{t} texel{'s' * (t != 1)}, kappa={self.kappa:g}, specular={self.specular:g}, "
+                f"shininess={self.shininess:g}{scale})")
+
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
         """The shell's base as an opaque :class:`~vtex.Mesh`: :func:`vtex.explicit.base_mesh` of this shell."""
         return explicit.base_mesh(self, color, resolution, **kw)
