@@ -257,3 +257,22 @@ def test_a_bad_shading_or_folds_is_a_usage_error(folded_scene, tmp_path, capsys)
     with pytest.raises(SystemExit) as exc:
         cli.main(["render", str(folded_scene), "-o", str(tmp_path / "x.png"), "--folds", "fix"])
     assert exc.value.code == 2 and "--folds" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["garden.vtexlib", "garden"])
+def test_info_lists_every_texel_of_a_library(where, tmp_path, capsys):
+    lib = vtex.TexelLibrary()
+    lib.add("ball", vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16), kind="pebble")
+    lib.add("box", vtex.Texel.from_grid(np.ones((8, 8, 8))))
+    path = lib.save(tmp_path / where)
+    assert cli.main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "library     2 texels" in out
+    assert "\n  ball\n    resolution  16^3" in out and "\n  box\n    resolution  8^3" in out
+    assert "kind        pebble" in out
+
+
+def test_info_on_a_broken_library_is_a_clean_error(tmp_path, capsys):
+    (tmp_path / "bad.vtexlib").write_bytes(b"not a zip")
+    assert cli.main(["info", str(tmp_path / "bad.vtexlib")]) == 2
+    assert "bad.vtexlib" in capsys.readouterr().err

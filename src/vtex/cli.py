@@ -7,7 +7,8 @@
 - ``vtex convert IN OUT [--grid NAME] [--resolution N] [--level K] [--iso X]``: a texel between
   ``.vtex``, ``.vdb``, ``.vol`` (Mitsuba 3) and ``.vti``, or to its iso-surface mesh
   (``.ply .obj .glb .off .stl``): see ``docs/interop.md``.
-- ``vtex info FILE.vtex``: what a texel file holds.
+- ``vtex info FILE.vtex|LIB.vtexlib|LIBRARY_FOLDER``: what a texel file holds (of a library:
+  each texel's, by name).
 - ``vtex render SCENE.toml -o OUT.png|OUT.exr [--size WxH] [--frames FIRST:END] [--spp N]
   [--lod X] [--refine X] [--volume-shadows off|cache|exact] [--film auto|opaque|transparent]
   [--shading ellipsoid|sggx|normal] [--folds raise|clamp|ignore]``: a
@@ -259,24 +260,48 @@ def _convert(args) -> int:
     return 0
 
 
-def _info(args) -> int:
-    _readable([args.file], "texel file")
-    texel = Texel.load(args.file)
+def _texel_lines(texel, indent: str = "  ") -> list[str]:
+    """What `vtex info` says of one texel: resolution, nodes, density, bounds, metadata."""
     st = texel.stats()
     finest = texel.level(texel.levels)["density"]
     filled = np.argwhere(finest > 0)
-    print(f"{args.file}")
-    print(f"  resolution  {texel.resolution}^3 ({texel.levels} levels below the root)")
-    print(f"  nodes       {st['nodes']} ({st['leaves']} leaves), {st['bytes'] / 2**20:.2f} MiB, "
-          f"{st['ratio']:.1%} of a dense grid")
-    print(f"  density     mean {float(texel.density[0]):.4f}")
+    lines = [f"resolution  {texel.resolution}^3 ({texel.levels} levels below the root)",
+             f"nodes       {st['nodes']} ({st['leaves']} leaves), {st['bytes'] / 2**20:.2f} MiB, "
+             f"{st['ratio']:.1%} of a dense grid",
+             f"density     mean {float(texel.density[0]):.4f}"]
     if len(filled):
         lo, hi = filled.min(0) / texel.resolution, (filled.max(0) + 1) / texel.resolution
-        print(f"  bounds      u [{lo[0]:.3f}, {hi[0]:.3f}]  v [{lo[1]:.3f}, {hi[1]:.3f}]  w [{lo[2]:.3f}, {hi[2]:.3f}]")
+        lines.append(f"bounds      u [{lo[0]:.3f}, {hi[0]:.3f}]  v [{lo[1]:.3f}, {hi[1]:.3f}]  "
+                     f"w [{lo[2]:.3f}, {hi[2]:.3f}]")
     else:
-        print("  bounds      empty")
-    for key, value in sorted(texel.metadata.items()):
-        print(f"  {key:<11} {value}")
+        lines.append("bounds      empty")
+    lines += [f"{key:<11} {value}" for key, value in sorted(texel.metadata.items())]
+    return [indent + line for line in lines]
+
+
+def _info(args) -> int:
+    path = Path(args.file)
+    if path.is_dir() or path.suffix.lower() == ".vtexlib":  # a library: every texel, by name
+        from .library import TexelLibrary
+
+        if not path.is_dir():
+            _readable([path], "texel library")
+        elif not (path / "index.json").is_file():
+            raise ValueError(f"{path} is a directory, not a texel file, and not a library folder (it has no "
+                             "index.json)")
+        lib = TexelLibrary.load(path)
+        total = sum(t.stats()["bytes"] for t in lib.texels())
+        print(f"{args.file}")
+        print(f"  library     {len(lib)} texel{'s' * (len(lib) != 1)}, {total / 2**20:.2f} MiB of nodes")
+        for name in lib.names():
+            print(f"  {name}")
+            for line in _texel_lines(lib[name], "    "):
+                print(line)
+        return 0
+    _readable([args.file], "texel file")
+    print(f"{args.file}")
+    for line in _texel_lines(Texel.load(args.file)):
+        print(line)
     return 0
 
 
@@ -491,8 +516,9 @@ def main(argv=None) -> int:
     conv.add_argument("--level", type=int, default=None, help="octree level written to .vdb/.vol/.vti "
                                                               "(default: the finest)")
     conv.set_defaults(run=_convert)
-    info = sub.add_parser("info", help="what a .vtex file holds: levels, nodes, memory, bounds, source")
-    info.add_argument("file", help="a .vtex file")
+    info = sub.add_parser("info", help="what a .vtex file (or each texel of a .vtexlib library or library "
+                                       "folder) holds: levels, nodes, memory, bounds, source")
+    info.add_argument("file", help="a .vtex file, a .vtexlib file or a library folder")
     info.set_defaults(run=_info)
     ren = sub.add_parser("render", help="render a scene file (TOML: camera, lights, texels, shells, meshes)")
     ren.add_argument("scene", help="a .toml scene file")
