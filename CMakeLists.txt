@@ -22,3 +22,7 @@ target_link_libraries(vtex_core PUBLIC Threads::Threads)
 nanobind_add_module(_core NB_STATIC bindings/module.cpp)
 target_link_libraries(_core PRIVATE vtex_core)
 install(TARGETS _core LIBRARY DESTINATION vtex)
+
+# The gallery's scene files travel in the wheel (vtex.examples), so that `vtex render fur_torus`
+# works from `pip install` alone.
+install(DIRECTORY gallery/scenes/ DESTINATION vtex/scenes FILES_MATCHING PATTERN "*.toml")

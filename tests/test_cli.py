@@ -276,3 +276,24 @@ def test_info_on_a_broken_library_is_a_clean_error(tmp_path, capsys):
     (tmp_path / "bad.vtexlib").write_bytes(b"not a zip")
     assert cli.main(["info", str(tmp_path / "bad.vtexlib")]) == 2
     assert "bad.vtexlib" in capsys.readouterr().err
+
+
+def test_render_takes_an_example_scene_by_name(tmp_path, capsys):
+    assert cli.main(["render", "fur_torus", "-o", str(tmp_path / "fur.png"), "--size", "32x24", "--spp", "1"]) == 0
+    assert (tmp_path / "fur.png").stat().st_size > 500
+    assert cli.main(["render", "no_such_scene", "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "no example scene 'no_such_scene'" in err and "fur_torus" in err
+
+
+def test_the_example_scenes_are_the_gallery_s_and_ship_in_the_package():
+    """Every gallery scene is an example; an installed (not editable) vtex holds them itself."""
+    from pathlib import Path
+
+    gallery = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
+    assert vtex.examples.names() == sorted(p.stem for p in gallery.glob("*.toml"))
+    installed = Path(vtex.__file__).resolve().parent
+    if installed != gallery.parent.parent / "src" / "vtex":  # a wheel's install, as CI's
+        assert vtex.examples.folder() == installed / "scenes"
+        for p in gallery.glob("*.toml"):
+            assert (installed / "scenes" / p.name).read_text() == p.read_text()

@@ -9,7 +9,7 @@ The data flow: implicit shapes or dense grids become :class:`Texel` octrees; cel
 from . import _core  # noqa: F401 (imported first: a broken build says so at once)
 
 # isort: split
-from . import antialias, author, deform, explicit, implicit, mapping, surfaces, volumes
+from . import antialias, author, deform, examples, explicit, implicit, mapping, surfaces, volumes
 from .image import Image
 from .library import TexelLibrary
 from .render import StuckRayWarning, render
@@ -18,6 +18,6 @@ from .settings import RenderSettings
 from .texel import Texel
 
 __version__ = "0.1.0"
-__all__ = ["antialias", "author", "deform", "explicit", "implicit", "mapping", "surfaces", "volumes", "Texel",
-           "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh", "Scene", "render",
+__all__ = ["antialias", "author", "deform", "examples", "explicit", "implicit", "mapping", "surfaces", "volumes",
+           "Texel", "TexelLibrary", "Shell", "Camera", "DirectionalLight", "PointLight", "Mesh", "Scene", "render",
            "RenderSettings", "StuckRayWarning", "Image"]

@@ -305,6 +305,16 @@ def _info(args) -> int:
     return 0
 
 
+def _scene_file(text: str) -> str:
+    """A scene file's path, or the file of the example scene of that name (``fur_torus``)."""
+    from . import examples
+
+    p = Path(text)
+    if p.suffix == "" and not p.exists() and "/" not in text and "\\" not in text:
+        return str(examples.path(text))
+    return text
+
+
 def _writable(paths) -> None:
     """Refuse, before any work, output paths that cannot be written: check_writable's checks,
     then a file actually created in each folder (root passes os.access for /sys and /proc)."""
@@ -353,6 +363,7 @@ def _render(args) -> int:
     if out.suffix.lower() not in (".png", ".exr"):
         raise ValueError(f"-o must end in .png or .exr, got {out}")
     t0 = time.perf_counter()
+    args.scene = _scene_file(args.scene)
     checked = _folds(check(args.scene), args)  # the whole file checked, nothing built yet
     options = checked.options
     w, h = args.size or options.get("size", (512, 512))
@@ -402,6 +413,7 @@ def _show(args) -> int:
     if args.level is not None and args.leaves is None:
         raise ValueError("--level goes with --leaves CELL")
     t0 = time.perf_counter()
+    args.scene = _scene_file(args.scene)
     scene, options = build(_folds(check(args.scene), args))
     w, h = args.size or options.get("size", (512, 512))
     total = sum(len(s.deformations) for s in scene.shells)
@@ -521,7 +533,8 @@ def main(argv=None) -> int:
     info.add_argument("file", help="a .vtex file, a .vtexlib file or a library folder")
     info.set_defaults(run=_info)
     ren = sub.add_parser("render", help="render a scene file (TOML: camera, lights, texels, shells, meshes)")
-    ren.add_argument("scene", help="a .toml scene file")
+    ren.add_argument("scene", help="a .toml scene file, or an example scene's name (fur_torus, grass_terrain, ...: "
+                                   "vtex.examples.names())")
     ren.add_argument("-o", "--output", required=True, help="the image to write (.png, or .exr with AOVs)")
     ren.add_argument("--size", type=_size, default=None, help="image size WxH (default: the scene's, else 512x512)")
     ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
@@ -539,7 +552,7 @@ def main(argv=None) -> int:
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")
-    show.add_argument("scene", help="a .toml scene file")
+    show.add_argument("scene", help="a .toml scene file, or an example scene's name")
     show.add_argument("--cells", action="store_true", help="the deformed cells, coloured by min det J, folds "
                                                            "outlined (the default view)")
     show.add_argument("--ray", type=int, nargs=2, metavar=("X", "Y"), default=None,
