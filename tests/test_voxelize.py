@@ -221,3 +221,23 @@ def test_every_wall_voxel_of_a_unit_box_has_an_outward_normal():
             assert np.all(outward * wall[..., axis] > 0.5), (axis, index)
     inner = N[1:-1, 1:-1, 1:-1]
     assert not np.any(inner), "only the voxels on the walls hold the surface"
+
+
+def test_progress_shows_the_stages_and_the_octree(capsys):
+    """progress=True: bars on stderr for the voxelizer's stages and the octree build (the long
+    steps of from_mesh, from_implicit and strands), nothing on stdout; nothing without it."""
+    import trimesh
+
+    from vtex.author import strands
+
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    vtex.Texel.from_mesh(ball, resolution=16)
+    assert capsys.readouterr().err == ""
+    vtex.Texel.from_mesh(ball, resolution=16, progress=True)
+    err = capsys.readouterr().err
+    assert "voxelize" in err and "coverage" in err and "octree build, 16^3" in err
+    vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16, progress=True)
+    assert "octree build, 16^3" in capsys.readouterr().err
+    strands([np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]])], radius=0.01, resolution=16, progress=True)
+    out = capsys.readouterr()
+    assert "strands" in out.err and "samples" in out.err and "octree build" in out.err and out.out == ""

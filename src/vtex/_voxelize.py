@@ -217,6 +217,10 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     # several: they give the surface voxels, the normals, the colours and (surface mode) areas.
     import trimesh
 
+    from ._progress import Stages
+
+    bar = Stages("voxelize", ["samples", "voxels"] + (["coverage"] if mode == "volume" else []), progress)
+    bar.next(f"surface samples, {len(F)} triangles")
     texel_mesh = trimesh.Trimesh(V, F, process=False)
     # Surface mode measures areas with the samples: 64 per voxel face area; 16 suffice for normals.
     points, faces, bary, sample_area = _stratified_samples(texel_mesh, (64 if mode == "surface" else 16) / (h * h),
@@ -234,6 +238,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     if len(points) == 0 and mode == "surface":
         raise ValueError("the mesh's surface lies entirely outside the texel box (check bounds)")
     colours = _colour_samples(mesh, faces, bary, default)
+    bar.next(f"surface voxels, {len(points)} samples")
     idx = np.clip(np.floor(points * n).astype(np.int64), 0, n - 1)
     # Means per surface voxel: the normal, the SGGX matrix E[n n^T] of the samples' normals (the
     # voxel's reflectance ellipsoid) and the colour.
@@ -254,6 +259,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
         index = occupied
         density = np.clip(np.bincount(inverse, weights=sample_area, minlength=len(occupied)) * thick / h ** 3, 0, 1)
     else:
+        bar.next(f"coverage, {n}x{n} columns of {subsamples}x{subsamples}")
         coverage = _volume_fraction(V, F, n, subsamples, progress)
         classes = np.full((n, n, n), 2, np.uint8)
         classes[coverage == 0] = 0
@@ -267,6 +273,7 @@ def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_a
     alb[:], S[:] = default.astype(np.float32), ISOTROPIC  # float32 values, as the class-0/1 voxels hold them
     at = np.searchsorted(index, occupied)
     nrm[at], alb[at], S[at] = normal, colour, sggx
+    bar.close()
     return SparseFields(classes, index, np.asarray(density, np.float64), nrm, alb, S, default, mode, scale, offset)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ._checks import as_array, as_colour, as_int, as_number
 from ._limits import check_memory
+from ._progress import Stages
 from ._voxelize import MODES, SparseFields, fit_to_texel, load_mesh, voxelize_mesh  # noqa: F401 (re-exported)
 from .sggx import sggx_pack
 from .texel import Texel
@@ -337,6 +338,8 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     if not curves:
         raise ValueError("curves is empty: give at least one polyline")
     h = 1.0 / n
+    bar = Stages("strands", ["check", "sample", "bin"], progress)
+    bar.next(f"{len(curves)} curves")
     polylines = []  # (points, segments, lengths, arc length at each point) of each curve
     for i, c in enumerate(curves):
         c = np.asarray(c, dtype=np.float64)
@@ -357,6 +360,7 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     check_memory(620.0 * samples + 3.0 * n ** 3, f"strands of {len(curves)} curves at resolution {n} "
                  f"({samples} samples)", "use fewer or shorter curves, or a lower resolution")
     pts, tan, ds, frac = [], [], [], []
+    bar.next(f"{samples} samples")
     for c, seg, L, cum in polylines:
         if cum[-1] <= 0:
             continue
@@ -376,6 +380,7 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     # exact). Only what leaves through the bottom or the top (w < 0 or w >= 1) is dropped.
     inside = (P[:, 2] >= 0) & (P[:, 2] < 1)
     P, T, dS, F = P[inside], T[inside], dS[inside], F[inside]
+    bar.next("voxels")
     voxel = np.floor(P * n).astype(np.int64)
     voxel[:, :2] %= n
     flat = np.ravel_multi_index(voxel.T, (n, n, n))
@@ -390,7 +395,8 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     classes.flat[occupied] = 2  # only voxels a fibre passes through hold anything
     density = np.clip(length * np.pi * radius ** 2 / h ** 3, 0, 1)
     no_normal = np.zeros((len(occupied), 3))  # fibres have ellipsoids, not normals
+    bar.close()
     texel = Texel.from_sparse(SparseFields(classes, occupied, density, no_normal, C / length[:, None],
-                                           S / length[:, None], root))
+                                           S / length[:, None], root), progress=progress)
     texel.metadata.update(source="strands", mode="fibres", curves=len(curves), radius=radius)
     return texel

@@ -22,6 +22,7 @@ from ._checks import as_array, as_colour, as_int, as_number
 from ._io import atomic_write, check_writable
 from ._meshio import texel_mesh
 from ._octree import normalize
+from ._progress import Stages
 from ._voxelize import SparseFields, voxelize_mesh
 from .implicit import Implicit
 
@@ -217,7 +218,8 @@ class Texel:
             colour.append(cl)
         nrm = np.concatenate(normal)
         return cls.from_sparse(SparseFields(classes, np.concatenate(index), np.concatenate(density), nrm,
-                                            np.concatenate(colour), sggx_from_normals(nrm), background))
+                                            np.concatenate(colour), sggx_from_normals(nrm), background),
+                               progress=progress)
 
     @classmethod
     def from_mesh(cls, mesh, resolution: int = 128, mode: str = "auto", bounds=None, keep_aspect: bool = True,
@@ -261,13 +263,13 @@ class Texel:
         ('volume', True)
         """
         f = voxelize_mesh(mesh, resolution, mode, bounds, keep_aspect, thickness, albedo, subsamples, seed, progress)
-        texel = cls.from_sparse(f)
+        texel = cls.from_sparse(f, progress=progress)
         texel.metadata.update(source=str(mesh) if isinstance(mesh, (str, Path)) else "mesh", mode=f.mode,
                               scale=f.scale.tolist(), offset=f.offset.tolist())
         return texel
 
     @classmethod
-    def from_sparse(cls, sparse: SparseFields, tolerance: float = 1e-6) -> "Texel":
+    def from_sparse(cls, sparse: SparseFields, tolerance: float = 1e-6, progress: bool = False) -> "Texel":
         """Build a texel from the sparse fields of its finest level, bottom-up.
 
         What every other constructor ends in: memory follows the voxels listed, not the volume
@@ -283,6 +285,8 @@ class Texel:
             checks every node.
         tolerance : float
             Largest spread of values inside a node that still collapses it into a leaf.
+        progress : bool
+            Show a bar while the octree is built (seconds at 256^3 and above).
 
         Examples
         --------
@@ -316,7 +320,10 @@ class Texel:
         background = as_colour(background, "background")
         tolerance = as_number(tolerance, "tolerance", low=0)
         constants = np.stack([_octree.constant_fields(0, background), _octree.constant_fields(1, background)])
+        bar = Stages("texel", ["octree"], progress)
+        bar.next(f"octree build, {n}^3")
         a = _octree.build(classes, index, fields, constants, tolerance)
+        bar.close()
         return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------
