@@ -507,3 +507,21 @@ def test_show_errors(scene_file, tmp_path, monkeypatch, capsys):
     assert main(["show", str(scene_file), "--screenshot", str(tmp_path / "a.jpg")]) == 2
     assert ".png" in capsys.readouterr().err
     assert not (tmp_path / "a.png").exists()
+
+
+def test_a_fibre_texel_shows_its_strands(tmp_path):
+    """Fibres never fill half a voxel: the default iso (half the largest density) finds them,
+    and the screenshot shows the surface's colour where iso 0.5 showed an empty box."""
+    from vtex.author import strands
+
+    curves = [np.array([[x, y, 0.0], [x + 0.1, y, 0.9]]) for x in (0.2, 0.5, 0.8) for y in (0.3, 0.7)]
+    fur = strands(curves, radius=0.008, resolution=32)
+    peak = float(fur.level(5)["density"].max())
+    assert peak < 0.5  # iso 0.5 would find nothing
+    view = viz.texel(fur)
+    assert view.iso == pytest.approx(peak / 2) and view.surface.n_points > 100
+    img = viz.plot(view, window_size=SIZE)
+    orange = (img[..., 0].astype(int) - img[..., 2] > 40) & (img[..., 0] > 60)  # the surface's #d08040, shaded
+    assert orange.mean() > 0.001, f"only {orange.mean():.2%} of the screenshot shows the strands"
+    with pytest.raises(ValueError, match="empty"):
+        viz.texel(vtex.Texel.from_grid(np.zeros((4, 4, 4))))

@@ -126,7 +126,9 @@ def _add_ray(p, view: RayView, bars, style: Style):
 
 
 def _add_texel_volume(p, view: TexelView, style: Style):
-    p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, 1],
+    top = float(np.max(view.volume["density"])) if view.volume.n_cells else 1.0
+    # the colours and opacities span the texel's own densities: fibres' (below 0.2) show too
+    p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, top if top > 0 else 1.0],
                  scalar_bar_args=style.bar("texel density", 0))  # not the leaves' bar of another panel
     p.add_mesh(import_pyvista().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
     style.text(p, "texel: volume")

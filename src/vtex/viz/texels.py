@@ -133,12 +133,14 @@ class TexelView(NamedTuple):
 
     volume: object   #: ImageData over the unit cube, cell data density, normal, albedo, sggx (one voxel a cell)
     surface: object  #: PolyData: the iso-surface ``density = iso`` in texel space
+    iso: float = 0.5  #: the density of that surface
 
 
-def texel(tex: Texel, level: int | None = None, iso: float = 0.5) -> TexelView:
+def texel(tex: Texel, level: int | None = None, iso: float | None = None) -> TexelView:
     """A texel as a volume (its dense level, :meth:`vtex.Texel.to_pyvista`) and as the
     iso-surface ``density = iso`` (marching cubes on voxel centres, closed at the cube's
-    faces, as :meth:`vtex.Shell.extract_mesh` uses).
+    faces, as :meth:`vtex.Shell.extract_mesh` uses). By default `iso` is half the level's
+    largest density, so that thin fibres, whose voxels never reach 1/2, still show.
 
     Examples
     --------
@@ -146,16 +148,21 @@ def texel(tex: Texel, level: int | None = None, iso: float = 0.5) -> TexelView:
     >>> from vtex import viz
     >>> t = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.3), 16)
     >>> view = viz.texel(t)
-    >>> view.volume.n_cells, view.surface.n_points > 0
-    (4096, True)
+    >>> view.volume.n_cells, view.surface.n_points > 0, view.iso
+    (4096, True, 0.5)
     """
     if not isinstance(tex, Texel):
         raise TypeError(f"tex must be a vtex.Texel, got {type(tex).__name__}")
     level = tex.levels if level is None else as_int(level, "level", 0, tex.levels)
+    if iso is None:
+        peak = float(tex.level(level)["density"].max())
+        if peak <= 0:
+            raise ValueError("the texel is empty at this level: there is no surface to show")
+        iso = peak / 2
     iso = as_number(iso, "iso", low=0, low_open=True)
     pv = import_pyvista()
     volume = tex.to_pyvista(level)
     P, F = iso_surface(tex, iso, level)
     surface = pv.PolyData(P, np.column_stack([np.full(len(F), 3), F]).ravel()) if len(F) else pv.PolyData()
-    return TexelView(tag(volume, "texel_volume"), tag(surface, "texel_surface"))
+    return TexelView(tag(volume, "texel_volume"), tag(surface, "texel_surface"), iso)
 
