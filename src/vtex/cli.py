@@ -482,6 +482,12 @@ def _film_argument(parser, where: str) -> None:
                              f"background left out of both (PNG with alpha) (default: {where})")
 
 
+def _vdb_input_arguments(parser, resolution_help: str) -> None:
+    parser.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
+                        help=f"voxels per axis ({resolution_help})")
+    parser.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
+
+
 def _folds_argument(parser) -> None:
     parser.add_argument("--folds", choices=["raise", "clamp", "ignore"], default=None,
                         help="what every shell does with cells its height folds (det J <= 0): raise (refuse, "
@@ -507,10 +513,7 @@ def main(argv=None) -> int:
     vox.add_argument("meshes", nargs="+", metavar="MESH", help="mesh files (OBJ, PLY, STL, OFF, GLB/glTF), or "
                                                                "one OpenVDB file (.vdb: a fog volume or level set)")
     vox.add_argument("-o", "--output", required=True, help="the .vtex file to write")
-    vox.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
-                     help="voxels per axis (default 128 for meshes; for .vdb the power of two that holds its "
-                          "active box)")
-    vox.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
+    _vdb_input_arguments(vox, "default 128 for meshes; for .vdb the power of two that holds its active box")
     vox.add_argument("--mode", default="auto", choices=["auto", "volume", "surface"],
                      help="volume (closed meshes), surface (open sheets) or auto (by watertightness)")
     vox.add_argument("--thickness", type=float, default=None, help="sheet thickness for the surface mode, in "
@@ -522,9 +525,7 @@ def main(argv=None) -> int:
     conv.add_argument("output", help="the file to write: .vtex, .vdb, .vol or .vti, or the iso-surface as a "
                                      "mesh (.ply, .obj, .glb keep the albedo as vertex colours; .off, .stl)")
     conv.add_argument("--iso", type=float, default=0.5, help="the density of a mesh output's surface (default 0.5)")
-    conv.add_argument("--grid", default="density", help="the float grid of a .vdb input (default density)")
-    conv.add_argument("--resolution", type=int, default=None, choices=[16, 32, 64, 128, 256, 512],
-                      help="voxels per axis of a .vdb input (default: the power of two that holds its box)")
+    _vdb_input_arguments(conv, "of a .vdb input; default: the power of two that holds its active box")
     conv.add_argument("--level", type=int, default=None, help="octree level written to .vdb/.vol/.vti "
                                                               "(default: the finest)")
     conv.set_defaults(run=_convert)

@@ -224,7 +224,7 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
             raise ValueError(f"eye is for holds='extinction' only; holds={holds!r} does not depend on a camera")
         eye = as_vector(eye, "eye")
     if path is not None:
-        from . import volumes
+        from . import volumes  # above this module: imported where a file is written
         path = check_writable(path)
         volumes.check_bake_path(path)
         sggx = sggx or path.suffix.lower() in (".vdb", ".vol")
@@ -259,7 +259,6 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     grid.field_data["holds"] = [holds]
     grid.field_data["filter"] = [filter]
     if path is not None:
-        from . import volumes
         volumes.save_bake(grid, path)
     return grid
 
@@ -279,12 +278,13 @@ def _scene_fields(shell, P, density, cell, U, holds, eye, sggx):
     for c, idx in zip(cells, np.split(order, starts[1:])):
         T = shell.deformations[c]
         J = T.jacobian(U[idx])
+        Ji = np.linalg.inv(J) if holds == "extinction" or S is not None else None
         if holds == "isotropic":
             sigma[idx] = shell.kappa * ds[c] * np.abs(np.linalg.det(J)) ** (-1 / 3) * density[idx]
         elif holds == "extinction":
             D = P[idx] - eye
             D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
-            g = np.linalg.norm(np.linalg.solve(J, D[..., None])[..., 0], axis=1)
+            g = np.linalg.norm((Ji @ D[..., None])[..., 0], axis=1)
             sigma[idx] = shell.kappa * ds[c] * g * density[idx]
         if S is not None:
             tid = int(shell.texel_ids[c])
@@ -296,7 +296,6 @@ def _scene_fields(shell, P, density, cell, U, holds, eye, sggx):
             Uw = np.column_stack([U[idx, 0] % 1, U[idx, 1] % 1, U[idx, 2]])  # texels repeat in u, v
             i = np.clip(np.floor(Uw * r).astype(int), 0, r - 1)
             M = sggx_matrix(s[i[:, 0], i[:, 1], i[:, 2]]).astype(np.float64)
-            Ji = np.linalg.inv(J)
             M = np.swapaxes(Ji, 1, 2) @ M @ Ji  # normals go by J^-T: S -> J^-T S J^-1
             M /= np.maximum(np.trace(M, axis1=1, axis2=2), 1e-300)[:, None, None]
             S[idx] = sggx_pack(M)

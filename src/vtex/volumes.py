@@ -351,8 +351,7 @@ def write_vdb(path, volume: Volume) -> Path:
         if values is not None:
             grids.append({"name": name, "kind": "vec3", "class": "unknown", "matrix": M,
                           "origin": np.zeros(3, np.int64), "values": values, "background": 0.0, "meta": {}})
-    meta = {"creator": f"vtex {_version('vtex')}", "vtex_fields": _FIELDS_NOTE, "vtex_holds": volume.holds}
-    meta.update({f"vtex_{k}": v for k, v in volume.metadata.items()})
+    meta = {"creator": f"vtex {_version('vtex')}", "vtex_fields": _FIELDS_NOTE} | own
 
     def write(tmp):
         if vdb is not None:
@@ -367,8 +366,9 @@ def write_vdb(path, volume: Volume) -> Path:
 
 
 def _check_vdb_header(path: Path) -> None:
-    head = path.read_bytes()[:12] if path.stat().st_size >= 12 else b""
-    if len(head) < 12 or struct.unpack("<q", head[:8])[0] != 0x56444220:
+    with open(path, "rb") as fh:  # the magic number alone: the library reads the file
+        head = fh.read(8)
+    if len(head) < 8 or struct.unpack("<q", head)[0] != 0x56444220:
         raise ValueError(f"{path} is not an OpenVDB file (no VDB magic number at its start)")
 
 
@@ -551,7 +551,7 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
     # Where the voxels go: vtex's own files name their texel cube; others' active box is fitted
     # into the cube keeping its aspect, centred in u, v and resting on w = 0 (as from_mesh places a mesh).
     r_file = int(file_meta.get("vtex_texel_resolution", g["meta"].get("vtex_texel_resolution", 0)) or 0)
-    exact = (r_file > 0 and np.isclose(s, 1 / r_file) and np.allclose(A[:3, :3], np.eye(3) / r_file)
+    exact = (r_file > 0 and np.isclose(s, 1 / r_file) and np.allclose(A, np.eye(3) / r_file)
              and np.allclose(np.asarray(g["matrix"])[3, :3], 0.5 / r_file) and (n_asked in (None, r_file)))
     vec = {x["name"]: x for x in grids if x["kind"] == "vec3" and x["values"] is not None}
     unread = [x["name"] for x in grids if x.get("unread") and x["name"] in ("albedo", "Cd", "color", "normal",
@@ -567,19 +567,13 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
         n = n_asked or int(min(512, 2 ** int(np.ceil(np.log2(max(extent.max(), 1))))))
         f = n / extent.max()  # texel voxels per file voxel
         offset = np.array([(n - extent[0] * f) / 2, (n - extent[1] * f) / 2, 0.0])
-    out = {"density": _resample(density, n, f, offset) if not exact else _paste(density, origin, n)}
+    out = {"density": _resample(density, n, f, offset) if not exact else _paste(density, origin, (n, n, n))}
 
     def field_of(names, base):  # a vec3 grid on the density's voxels
         for name in names:
             v = vec.get(name)
             if v is not None and np.allclose(v["matrix"], g["matrix"]):
-                lo = np.asarray(v["origin"]) - base
-                a = np.zeros(density.shape + (3,), np.float32)
-                src = [slice(max(0, -lo[i]), min(v["values"].shape[i], density.shape[i] - lo[i])) for i in range(3)]
-                dst = [slice(max(0, lo[i]), max(0, lo[i]) + (src[i].stop - src[i].start)) for i in range(3)]
-                if all(x.stop > x.start for x in src):
-                    a[tuple(dst)] = v["values"][tuple(src)]
-                return a
+                return _paste(v["values"], np.asarray(v["origin"]) - base, density.shape)
         return None
     extra = {"albedo": field_of(("albedo", "Cd", "color"), origin), "normal": field_of(("normal",), origin)}
     diag, off = field_of(("sggx_diag",), origin), field_of(("sggx_offdiag",), origin)
@@ -589,7 +583,7 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
         if a is None:
             continue
         if exact:
-            out[name] = _paste(a, origin, n)
+            out[name] = _paste(a, origin, (n, n, n))
         elif name == "albedo":  # weighted by density, as the octree filters it: no darkening at the edges
             weight = np.maximum(out["density"], 1e-12)
             out[name] = np.stack([_resample(a[..., c] * density, n, f, offset) / weight for c in range(3)], -1)
@@ -606,11 +600,12 @@ def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = 
     return {"fields": out, "resolution": n, "metadata": meta}
 
 
-def _paste(a: np.ndarray, origin, n: int) -> np.ndarray:
-    """`a` (file voxels from index `origin`) written into an n^3 (x channels) block at index 0."""
-    out = np.zeros((n, n, n) + a.shape[3:], np.float32)
+def _paste(a: np.ndarray, origin, shape) -> np.ndarray:
+    """`a` (file voxels from index `origin`) written into a zero block of `shape` (x the
+    channels of `a`) whose index 0 is index 0 of the file; what lies outside is cut."""
+    out = np.zeros(tuple(shape) + a.shape[3:], np.float32)
     lo = np.asarray(origin, np.int64)
-    src = tuple(slice(max(0, -lo[i]), min(a.shape[i], n - lo[i])) for i in range(3))
+    src = tuple(slice(max(0, -lo[i]), min(a.shape[i], shape[i] - lo[i])) for i in range(3))
     dst = tuple(slice(max(0, lo[i]), max(0, lo[i]) + (src[i].stop - src[i].start)) for i in range(3))
     if all(x.stop > x.start for x in src):
         out[dst] = a[src]
