@@ -297,3 +297,14 @@ def test_the_example_scenes_are_the_gallery_s_and_ship_in_the_package():
         assert vtex.examples.folder() == installed / "scenes"
         for p in gallery.glob("*.toml"):
             assert (installed / "scenes" / p.name).read_text() == p.read_text()
+
+
+def test_a_scene_files_fold_warning_names_the_file_and_the_shells_line(folded_scene):
+    line = 1 + folded_scene.read_text().splitlines().index("[[shells]]")
+    text = folded_scene.read_text().replace("[[shells]]", '[[shells]]\nfolds = "ignore"', 1)
+    folded_scene.write_text(text)
+    with pytest.warns(vtex.mapping.FoldWarning) as warned:
+        vtex.scenefile.load_scene(folded_scene)
+    (w,) = [w for w in warned if issubclass(w.category, vtex.mapping.FoldWarning)]
+    assert w.filename == str(folded_scene) and w.lineno == line, (w.filename, w.lineno)
+    assert str(w.message).startswith(f"{folded_scene.name}, shells[0]: folds='ignore' keeps")

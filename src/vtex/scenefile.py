@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -518,11 +519,18 @@ def build(checked: CheckedScene):
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
     def make(where, tname, index, key, thing):
-        """thing(), its errors named by the file, the key and its line."""
+        """thing(), its errors named by the file, the key and its line, and so are its warnings
+        (a FoldWarning points at the shell's line of the scene file, not at vtex's code)."""
         try:
-            return thing()
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                made = thing()
         except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
+        for w in caught:  # re-issued under the caller's filters, located in the scene file
+            warnings.warn_explicit(f"{src.path.name}, {where}: {w.message}", w.category, str(src.path),
+                                   src.line(tname, index, key) or 1)
+        return made
 
     cam = make("camera", "camera", None, None, lambda: Camera(**{k: tuple(v) if k != "fov" else v
                                                                         for k, v in camera.items()}))
