@@ -5,7 +5,7 @@ Fur on a torus and grass on a terrain, from scene files
 Two scene files in ``gallery/scenes`` (TOML: camera, lights, texels, shells, meshes), each a
 shell of texels laid over a base surface by ``Shell.from_surface``: tricubic cells over a
 torus, combed upwards, and trilinear cells over a heightfield. The same files render from the
-command line: ``vtex render gallery/scenes/fur_torus.toml -o fur_torus.png``.
+command line: ``vtex render fur_torus -o fur_torus.png``.
 
 Run: ``python gallery/05_fur_and_grass.py [OUT_DIR]``.
 """
@@ -19,7 +19,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scenes = Path(__file__).resolve().parent / "scenes"
+scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 
 # %%
 for name in ("fur_torus", "grass_terrain"):

@@ -27,7 +27,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scenes = Path(__file__).resolve().parent / "scenes"
+scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 
 
 # %%

@@ -6,7 +6,7 @@ Fur on a real mesh
 UVs, so each triangle reads the strand texel through a box projection (the coordinate plane
 most facing it; see :class:`vtex.surfaces.TriMesh`). Heights that would fold a prism at the
 thin legs are lowered there (``folds = "clamp"``). The scene file is
-``gallery/scenes/fur_ant.toml``: ``vtex render gallery/scenes/fur_ant.toml -o fur_ant.png``.
+``gallery/scenes/fur_ant.toml``: ``vtex render fur_ant -o fur_ant.png``.
 
 Run: ``python gallery/07_fur_on_a_mesh.py [OUT_DIR]``.
 """
@@ -22,7 +22,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scenes = Path(__file__).resolve().parent / "scenes"
+scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 
 # %%
 scene, options = load_scene(scenes / "fur_ant.toml")

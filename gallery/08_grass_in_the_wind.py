@@ -6,7 +6,7 @@ An animated shell: :class:`vtex.mapping.Wind` tilts every blade by the tangentia
 comb that changes with time (gusts travelling across the field), ``Shell.at(time)`` rebuilds
 the cells' control points, and each frame renders the unchanged texel through them. The
 scene file ``gallery/scenes/grass_wind.toml`` holds the wind and the ``[animation]`` frames;
-the command line renders the same sequence: ``vtex render gallery/scenes/grass_wind.toml -o
+the command line renders the same sequence: ``vtex render grass_wind -o
 wind.png``. This script also assembles the frames into ``wind.gif`` (pillow).
 
 Run: ``python gallery/08_grass_in_the_wind.py [OUT_DIR]``.
@@ -22,7 +22,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scenes = Path(__file__).resolve().parent / "scenes"
+scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 
 # %%
 scene, options = load_scene(scenes / "grass_wind.toml")

@@ -8,7 +8,7 @@ reflectance ellipsoid (a long thin one along a strand) is carried into the scene
 Jacobian, its apparent ellipse is sampled and Phong is averaged over the visible normals, the
 strands are more transparent along their length than across it, and curved shadow rays from
 the voxels let the strands shadow each other. The highlight then runs across the strands
-where the combing bends them. ``vtex render gallery/scenes/fur_closeup.toml -o fur.png``
+where the combing bends them. ``vtex render fur_closeup -o fur.png``
 renders the second.
 
 Run: ``python gallery/09_fur_closeup.py [OUT_DIR]``.
@@ -26,7 +26,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scene, options = load_scene(Path(__file__).resolve().parent / "scenes" / "fur_closeup.toml")
+scene, options = load_scene(vtex.examples.path("fur_closeup"))
 w, h = options["size"]
 
 # %%

@@ -27,7 +27,7 @@ from vtex.scenefile import load_scene
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
-scene, _ = load_scene(Path(__file__).resolve().parent / "scenes" / "fur_torus.toml")
+scene, _ = load_scene(vtex.examples.path("fur_torus"))
 shell, camera = scene.shells[0], scene.camera
 
 # %%

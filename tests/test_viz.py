@@ -372,17 +372,79 @@ def views(folded, good_scene, sphere32):
         "leaves": lambda: viz.plot(viz.leaves(folded, 14, 3), window_size=SIZE),
         "texel": lambda: viz.plot(viz.texel(sphere32), window_size=SIZE),
         "aov": lambda: viz.plot(viz.aov(img, "evals"), viz.aov(img, "cell_id"), window_size=SIZE),
+        "ray_in_cells": lambda: viz.plot(viz.cells(good_scene.shells[0]), viz.ray(good_scene, (100, 75), (200, 150)),
+                                         window_size=SIZE),
     }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["cells", "ray", "leaves", "texel", "aov"])
+@pytest.mark.parametrize("name", ["cells", "ray", "leaves", "texel", "aov", "ray_in_cells"])
 def test_view_matches_its_reference_picture(views, name):
     img = views[name]()
     assert img.shape == (SIZE[1], SIZE[0], 3)
     again = views[name]()
     np.testing.assert_array_equal(img, again)  # deterministic, or a reference means nothing
     compare(name, img)
+
+
+def _near(img: np.ndarray, rgb, tol: int) -> np.ndarray:
+    return np.abs(img.astype(int) - np.asarray(rgb)).max(axis=-1) <= tol
+
+
+@pytest.mark.slow
+def test_a_ray_shows_through_the_cells_around_it(good_scene):
+    """The README's view (a shell's cells and one ray): the cells are drawn faint around the ray
+    and the picture looks from the ray's side, so that the ray's path is as visible as alone."""
+    view, size = viz.ray(good_scene, (100, 75), (200, 150)), (400, 300)
+    alone = viz.plot(view, window_size=size)
+    among = viz.plot(viz.cells(good_scene.shells[0]), view, window_size=size)
+    path = (255, 208, 0)  # the crossings' polyline
+    seen_alone, seen_among = _near(alone, path, 60).sum(), _near(among, path, 60).sum()
+    assert seen_alone > 150 and seen_among >= 0.6 * seen_alone, (seen_alone, seen_among)
+    background = (28, 30, 36)  # the default Style's
+    assert (~_near(among, background, 8)).sum() > 1.5 * (~_near(alone, background, 8)).sum()  # the cells show
+
+
+@pytest.mark.slow
+def test_legend_and_bars_are_drawn_beside_the_views(good_scene):
+    """The key (legend and scalar bars) has a panel of its own: no 2D actor over a view, and a
+    view's pixels are the same with or without the legend."""
+    views = (viz.cells(good_scene.shells[0]), viz.ray(good_scene, (100, 75), (200, 150)))
+    p = viz.plotter(*views, window_size=SIZE, off_screen=True)
+    try:
+        key, view = p.renderers[0], p.renderers[1]
+        def overlays(renderer):  # the 2D actors (legend, bars, text) a renderer draws over its view
+            props = renderer.GetViewProps()
+            items = [props.GetItemAsObject(i) for i in range(props.GetNumberOfItems())]
+            return [a.GetClassName() for a in items if a.IsA("vtkActor2D")]
+
+        kinds = overlays(key)
+        assert "vtkLegendBoxActor" in kinds and kinds.count("vtkScalarBarActor") == 3, kinds
+        assert overlays(view) == []
+        assert view.viewport[0] > 0.2 and key.viewport[2] <= view.viewport[0]
+    finally:
+        p.close()
+    with_legend, without = viz.plot(*views, window_size=SIZE), viz.plot(*views, window_size=SIZE, legend=False)
+    first = int(round(view.viewport[0] * SIZE[0])) + 1
+    np.testing.assert_array_equal(with_legend[:, first:], without[:, first:])
+    assert not np.array_equal(with_legend[:, :first], without[:, :first])
+
+
+@pytest.mark.slow
+def test_leaves_have_no_black_floor(folded):
+    """Empty and near-empty leaves are coloured, not black on the near-black background."""
+    from matplotlib.colors import to_rgb
+
+    from vtex.viz.plotting import _density_cmap
+
+    low = np.asarray(_density_cmap()(0.0)[:3])
+    assert low @ [0.2126, 0.7152, 0.0722] > 0.08 and np.abs(low - to_rgb(viz.Style().background)).max() > 0.3
+    img = viz.plot(viz.leaves(folded, 14, 3, empty=True), window_size=(400, 300))
+    panel = img[:, 110:]
+    background = (28, 30, 36)
+    leaf = ~_near(panel, background, 8)
+    assert leaf.mean() > 0.05
+    assert (panel[leaf].max(axis=-1) < 40).mean() < 0.05  # hardly any leaf pixel near black
 
 
 # -- the command line -----------------------------------------------------------------------

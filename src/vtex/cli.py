@@ -444,8 +444,8 @@ def _show(args) -> int:
         image = render(scene, w, h, RenderSettings(**options.get("render", {})), threads=args.threads)
         views.append(viz.aov(image, args.aov))
         notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
-    camera = None if (args.ray is not None and not args.cells) or (args.leaves is not None and not args.cells) \
-        else scene.camera
+    # A ray is looked at from its side (from the scene's camera it is a point), leaves from outside.
+    camera = None if args.ray is not None or (args.leaves is not None and not args.cells) else scene.camera
     for n in notes:
         print(n)
     path = viz.show(*views, screenshot=args.screenshot, camera=camera, window_size=args.window,

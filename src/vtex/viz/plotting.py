@@ -64,7 +64,11 @@ def _camera(plotter, camera, ray_view: RayView | None = None):
         focal = np.asarray(ray_view.cells.center)
         plotter.camera.focal_point, plotter.camera.position = focal, focal - e
         plotter.camera.up = np.cross(-e, D) if np.cross(-e, D) @ [0, 0, 1] >= 0 else -np.cross(-e, D)
-        plotter.reset_camera()
+        # Framed on the cells the ray crosses (a shell's other cells, drawn faint, are context).
+        lo, hi = np.reshape(ray_view.cells.bounds, (3, 2)).T
+        mid, half = (lo + hi) / 2, 0.65 * (hi - lo)
+        plotter.reset_camera(bounds=np.stack([mid - half, mid + half], axis=1).ravel())
+        plotter.reset_camera_clipping_range()
         return
     if camera is None:
         plotter.camera_position = "iso"
@@ -74,74 +78,114 @@ def _camera(plotter, camera, ray_view: RayView | None = None):
         raise TypeError(f"camera must be a vtex.Camera, got {type(camera).__name__}")
     plotter.camera.position, plotter.camera.focal_point = camera.eye, camera.target
     plotter.camera.up, plotter.camera.view_angle = camera.up, camera.fov
-    plotter.reset_camera_clipping_range()
+    plotter.reset_camera()  # the render's direction, framed to fit: the panel's aspect is not the render's
 
 
-def _add_cells(p, grid, scalars, bars, lines, style: Style):
+class _Key:
+    """The legend's entries and the scalar bars of a picture, gathered while its views are
+    added and drawn at the end in a panel of their own, beside the views (never over them)."""
+
+    def __init__(self):
+        self.entries: list[tuple[str, str]] = []  # (text, colour)
+        self.bars: dict[str, object] = {}  # title -> the mapper whose colours it explains
+
+    def entry(self, text: str, color) -> None:
+        self.entries.append((text, color))
+
+    def bar(self, title: str, actor) -> None:
+        self.bars.setdefault(title, actor.mapper)  # one bar per title (pyvista merges equal titles)
+
+
+_LEGEND_SWATCH = {"det_min": "#7b9ff9", "det_max": "#7b9ff9", "det": "#7b9ff9"}
+
+
+def _density_cmap():
+    """plasma without its darkest fifth: the emptiest leaves stay visible on the dark background."""
+    from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap
+
+    return ListedColormap(colormaps["plasma"](np.linspace(0.2, 1.0, 256)), name="vtex_density")
+
+
+def _add_cells(p, grid, scalars, key: _Key, lines, style: Style, see_through: bool = False):
+    """The cells coloured by `scalars`; `see_through` (a ray is drawn among them): only the
+    shell's outer faces, faint, so that the ray inside shows."""
     scalars = scalars or "det_min"
     d = np.asarray(grid[scalars], np.float64)
     clim = None
     kw = {}
     if scalars in ("det_min", "det_max", "det"):
         m = float(np.abs(d).max()) or 1.0
-        clim, kw = [-m, m], {"cmap": "RdBu"}  # zero, the fold, in the middle (white); folds red
+        clim, kw = [-m, m], {"cmap": "coolwarm_r"}  # zero, the fold, in the middle (grey); folds red
     else:
         kw = {"cmap": "viridis"}
-    # Edges of every cell, unless the cells are the many pieces of curved ones (a black mesh of them).
-    edges = not np.any(grid.celltypes == import_pyvista().CellType.HEXAHEDRON) or grid.n_cells < 2000
-    p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(edges), edge_color="#333333", line_width=1,
-               scalar_bar_args=style.bar(_TITLES.get(scalars, scalars), len(bars)),
-               label=f"cells ({_TITLES.get(scalars, scalars)})", **kw)
-    bars.append(scalars)
+    title = _TITLES.get(scalars, scalars)
+    if see_through:
+        surface = outer_faces(grid.clean(tolerance=1e-9 * max(grid.length, 1e-12)))  # interior faces go
+        actor = p.add_mesh(surface, scalars=scalars, clim=clim, opacity=0.25, show_scalar_bar=False, **kw)
+    else:
+        # Edges of every cell, unless the cells are the many pieces of curved ones (a black mesh of them).
+        edges = not np.any(grid.celltypes == import_pyvista().CellType.HEXAHEDRON) or grid.n_cells < 2000
+        actor = p.add_mesh(grid, scalars=scalars, clim=clim, show_edges=bool(edges), edge_color="#333333",
+                           line_width=1, show_scalar_bar=False, **kw)
+    key.entry(f"cells ({title})", _LEGEND_SWATCH.get(scalars, "#20908c"))
+    key.bar(title, actor)
     folded = np.asarray(grid["folded"], bool)
     if folded.any():
-        p.add_mesh(grid.extract_cells(np.flatnonzero(folded)).extract_feature_edges(), color="#ff2020", line_width=3,
-                   label=f"folded ({len(np.unique(np.asarray(grid['cell_id'])[folded]))} cells)")
+        p.add_mesh(grid.extract_cells(np.flatnonzero(folded)).extract_feature_edges(), color="#ff2020", line_width=3)
+        key.entry(f"folded ({len(np.unique(np.asarray(grid['cell_id'])[folded]))} cells)", "#ff2020")
     if lines:
         iso = iso_lines(grid)
         if iso.n_points:
-            p.add_mesh(iso, color="black", line_width=1, label="u, v, w iso-lines")
+            p.add_mesh(iso, color="black", line_width=1)
+            key.entry("u, v, w iso-lines", "black")
 
 
-def _add_leaves(p, grid, bars, style: Style, opacity=1.0, label="octree leaves"):
+def _add_leaves(p, grid, key: _Key, style: Style, opacity=1.0, label="octree leaves"):
     if grid.n_cells == 0:
         return
-    p.add_mesh(grid, scalars="density", cmap="magma", clim=[0, 1], show_edges=True, edge_color="#222222",
-               opacity=opacity, scalar_bar_args=style.bar("density", len(bars)), label=label)
-    bars.append("density")
+    actor = p.add_mesh(grid, scalars="density", cmap=_density_cmap(), clim=[0, 1], show_edges=True,
+                       edge_color="#606060", opacity=opacity, show_scalar_bar=False)
+    key.entry(label, "#cc4778")  # the map's middle
+    key.bar("density", actor)
 
 
-def _add_ray(p, view: RayView, bars, style: Style):
-    p.add_mesh(view.straight, color="#bbbbbb", line_width=2, label="straight ray")
+def _add_ray(p, view: RayView, key: _Key, style: Style):
+    p.add_mesh(view.straight, color="#bbbbbb", line_width=2)
+    key.entry("straight ray", "#bbbbbb")
     if view.cells.n_cells:
         outline = outer_faces(view.cells).extract_feature_edges(feature_angle=30, manifold_edges=False)
-        p.add_mesh(outline, color="#4060ff", line_width=1, label="cells crossed")
-    _add_leaves(p, view.leaves, bars, style, opacity=0.45, label="leaves crossed")
+        p.add_mesh(outline, color="#4060ff", line_width=2)
+        key.entry("cells crossed", "#4060ff")
+    _add_leaves(p, view.leaves, key, style, opacity=0.45, label="leaves crossed")
     if view.path.n_points > 1:
-        p.add_mesh(view.path, color="#ffd000", line_width=4, label="crossings T(U)")
+        p.add_mesh(view.path, color="#ffd000", line_width=4)
+        key.entry("crossings T(U)", "#ffd000")
     if view.crossings.n_points:
-        p.add_mesh(view.crossings, scalars="evals", cmap="viridis", point_size=11, render_points_as_spheres=True,
-                   scalar_bar_args=style.bar("Newton evaluations", len(bars)), label="slice crossings")
-        bars.append("evals")
+        actor = p.add_mesh(view.crossings, scalars="evals", cmap="viridis", point_size=11,
+                           render_points_as_spheres=True, show_scalar_bar=False)
+        key.entry("slice crossings", "#7ad151")
+        key.bar("Newton evaluations", actor)
 
 
-def _add_texel_volume(p, view: TexelView, style: Style):
+def _add_texel_volume(p, view: TexelView, key: _Key, style: Style):
     top = float(np.max(view.volume["density"])) if view.volume.n_cells else 1.0
     # the colours and opacities span the texel's own densities: fibres' (below 0.2) show too
-    p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear", clim=[0, top if top > 0 else 1.0],
-                 scalar_bar_args=style.bar("texel density", 0))  # not the leaves' bar of another panel
+    actor = p.add_volume(view.volume, scalars="density", cmap="bone", opacity="linear",
+                         clim=[0, top if top > 0 else 1.0], show_scalar_bar=False)
+    key.bar("texel density", actor)  # not the leaves' bar of another panel
     p.add_mesh(import_pyvista().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
     style.text(p, "texel: volume")
 
 
-def _add_texel_surface(p, view: TexelView, style: Style):
+def _add_texel_surface(p, view: TexelView, key: _Key, style: Style):
     if view.surface.n_points:
         p.add_mesh(view.surface, color="#d08040", smooth_shading=True)
     p.add_mesh(import_pyvista().Box((0, 1, 0, 1, 0, 1)), style="wireframe", color="white")
-    style.text(p, "texel: iso-surface")
+    style.text(p, f"texel: iso-surface {view.iso:.3g}")
 
 
-def _add_aov(p, grid, bars, style: Style):
+def _add_aov(p, grid, key: _Key, style: Style):
     name = str(grid.field_data["aov"][0])
     d = np.asarray(grid[name], np.float64)
     d = d[np.isfinite(d)]
@@ -149,13 +193,22 @@ def _add_aov(p, grid, bars, style: Style):
     kw = {"cmap": "inferno", "clim": [0, max(top, 1e-9)], "above_color": "white"}
     if name == "cell_id":  # categorical: a colour per cell, the background below the range
         kw = {"cmap": "tab20", "clim": [0, max(float(d.max()), 1.0)], "below_color": "black"}
+    actor = p.add_mesh(grid, scalars=name, lighting=False, show_scalar_bar=False, **kw)
     # Its own title: pyvista merges scalar bars of one title across panels (the ray's evaluations).
-    p.add_mesh(grid, scalars=name, scalar_bar_args=style.bar(_TITLES.get(name, name) + " per pixel", len(bars)),
-               lighting=False, **kw)
-    bars.append(name)
+    key.bar(_TITLES.get(name, name) + " per pixel", actor)
     p.view_xy()
     p.enable_parallel_projection()
     p.reset_camera()
+
+
+def _draw_key(p, key: _Key, style: Style, legend: bool) -> None:
+    """The legend (top) and the scalar bars (stacked from the bottom) in the current panel."""
+    if legend and key.entries:
+        n = len(key.entries)
+        p.add_legend(labels=[list(e) for e in key.entries], bcolor=style.background, border=False,
+                     loc="upper left", face="rectangle", size=(0.95, min(0.55, 0.07 * n)))
+    for k, (title, mapper) in enumerate(key.bars.items()):
+        p.add_scalar_bar(mapper=mapper, color=style.text_color, **style.bar(title, k))
 
 
 def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_screen: bool | None = None,
@@ -170,7 +223,9 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     views : datasets or view tuples
         From :func:`cells`, :func:`iso_lines`, :func:`ray`, :func:`leaves`, :func:`texel`, :func:`aov`.
     camera : vtex.Camera, optional
-        Look as the render does; default an isometric view of everything.
+        Look from the render's direction (and up), framed to fit the views; default an
+        isometric view of everything, or, with a :func:`ray`, a view from the ray's side framed
+        on the cells it crosses (the cells are then drawn faint, so that the ray shows).
     window_size : (width, height)
     off_screen : bool, optional
         Default: off screen when there is no display (:func:`has_display`).
@@ -179,6 +234,8 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     iso : bool
         Also draw the ``u, v, w`` iso-lines on the cells.
     legend : bool
+        Show the legend: with the scalar bars, it is drawn in the key panel, a column left of
+        the views, never over them.
     title : str, optional
     style : Style, optional
         Background, text and scalar bars (default :class:`Style`: text scaled to the window).
@@ -201,38 +258,42 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     scenes = [(k, v) for k, v in flat if k not in ("aov", "texel")]
     panels = [(k, v) for k, v in flat if k in ("aov", "texel")]
     n = (1 if scenes else 0) + sum(2 if k == "texel" else 1 for k, _ in panels)
-    p = pv.Plotter(off_screen=off_screen, window_size=(w, h), shape=(1, n), border=False)
-    p.set_background(style.background)
-    col = 0
+    # Column 0 is the key (legend and scalar bars), a third of a view's width: nothing covers a view.
+    p = pv.Plotter(off_screen=off_screen, window_size=(w, h), shape=(1, n + 1), col_weights=[1] + [3] * n,
+                   border=False)
+    for col in range(n + 1):
+        p.subplot(0, col)
+        p.set_background(style.background)
+    key, col = _Key(), 1
     if scenes:
-        bars = []
+        p.subplot(0, col)
+        ray_view = next((v for k, v in scenes if k == "ray"), None)
         for kind, v in scenes:
             if kind == "cells":
-                _add_cells(p, v, scalars, bars, iso, style)
+                _add_cells(p, v, scalars, key, iso, style, see_through=ray_view is not None)
             elif kind == "leaves":
-                _add_leaves(p, v, bars, style)
+                _add_leaves(p, v, key, style)
             elif kind == "ray":
-                _add_ray(p, v, bars, style)
+                _add_ray(p, v, key, style)
             elif kind == "iso_lines" and v.n_points:
-                p.add_mesh(v, color="black", line_width=1, label="u, v, w iso-lines")
-        _camera(p, camera, next((v for k, v in scenes if k == "ray"), None))
-        if legend and p.renderer._labels:
-            p.add_legend(bcolor=style.background, border=False, loc="upper left", face="rectangle",
-                         size=(0.3 * style.font_scale ** 0.5, 0.04 * len(p.renderer._labels)))
+                p.add_mesh(v, color="black", line_width=1)
+                key.entry("u, v, w iso-lines", "black")
+        _camera(p, camera, ray_view)
         if title:
             style.text(p, title)
-        col = 1
+        col += 1
     for kind, v in panels:
         for add in ((_add_texel_volume, _add_texel_surface) if kind == "texel" else (None,)):
             p.subplot(0, col)
-            p.set_background(style.background)
             if add is None:
-                _add_aov(p, v, [], style)
+                _add_aov(p, v, key, style)
                 style.text(p, _TITLES.get(str(v.field_data["aov"][0]), "aov"))
             else:
-                add(p, v, style)
+                add(p, v, key, style)
                 _camera(p, None)
             col += 1
+    p.subplot(0, 0)
+    _draw_key(p, key, style, legend)
     return p
 
 

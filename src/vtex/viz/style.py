@@ -64,13 +64,25 @@ class Style:
         return max(5, round(points * (1.0 if self.font_scale is None else self.font_scale)))
 
     def bar(self, title: str, position: int) -> dict:
-        """``scalar_bar_args`` of a horizontal scalar bar, the `position`-th stacked from the
-        bottom of the panel."""
-        f = 1.0 if self.font_scale is None else self.font_scale
-        return {"title": title, "vertical": False, "position_x": 0.3, "position_y": 0.03 + 0.11 * position,
-                "height": 0.06, "width": 0.62, "title_font_size": self._size(self.bar_title_size),
+        """``scalar_bar_args`` of a horizontal scalar bar in the key panel (the picture's left
+        column, beside the views), the `position`-th stacked from its bottom.
+
+        Parameters
+        ----------
+        title : str
+            The bar's title.
+        position : int
+            0 for the lowest bar, 1 for the one above it, ...
+
+        Returns
+        -------
+        dict
+            Keyword arguments of ``pyvista.Plotter.add_scalar_bar``.
+        """
+        return {"title": title, "vertical": False, "position_x": 0.1, "position_y": 0.04 + 0.15 * position,
+                "height": 0.07, "width": 0.8, "title_font_size": self._size(self.bar_title_size),
                 "label_font_size": self._size(self.bar_label_size), "fmt": self.bar_format,
-                "n_labels": 5 if f > 0.5 else 3}
+                "n_labels": 3}
 
     def text(self, plotter, text: str) -> None:
         """Write `text` at the upper edge of `plotter`'s current panel."""
