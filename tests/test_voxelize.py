@@ -241,3 +241,32 @@ def test_progress_shows_the_stages_and_the_octree(capsys):
     strands([np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]])], radius=0.01, resolution=16, progress=True)
     out = capsys.readouterr()
     assert "strands" in out.err and "samples" in out.err and "octree build" in out.err and out.out == ""
+
+
+def test_progress_bars_of_shells_meshes_bakes_and_cell_views(capsys, tmp_path):
+    """progress=True on from_surface, extract_mesh, bake and viz.cells: a bar on stderr naming
+    the step, the same results as without it (the bake samples in slabs then), nothing without."""
+    pytest.importorskip("pyvista")
+    from vtex import viz
+
+    tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+    grid = vtex.surfaces.plane(size=2, cells=(4, 4))
+    quiet = vtex.Shell.from_surface(grid, 0.3, tex, kind="tricubic")
+    shell = vtex.Shell.from_surface(grid, 0.3, tex, kind="tricubic", progress=True)
+    err = capsys.readouterr().err
+    assert "shell" in err and "4 x 4 tricubic cells" in err and "texels laid" in err
+    for a, b in zip(quiet.deformations, shell.deformations):
+        np.testing.assert_array_equal(a.params, b.params)
+    mesh = shell.extract_mesh(target_faces=300, path=tmp_path / "m.ply", progress=True)
+    err = capsys.readouterr().err
+    assert f"iso-surfaces of {len(shell.texels)} texel" in err and "16 cells" in err and "decimation to 300" in err
+    assert "writing m.ply" in err
+    assert len(mesh.faces) == 300
+    a, b = shell.bake(resolution=24), shell.bake(resolution=24, progress=True)
+    assert "bake" in capsys.readouterr().err
+    for name in ("density", "albedo", "cell"):
+        np.testing.assert_array_equal(a[name], b[name])
+    cells = viz.cells(shell, progress=True)
+    assert "cells" in capsys.readouterr().err and cells.n_cells > 0
+    viz.cells(shell), shell.bake(resolution=8), shell.extract_mesh()
+    assert capsys.readouterr().err == ""

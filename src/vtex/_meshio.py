@@ -99,11 +99,16 @@ def check_level(level, texels) -> int | None:
     return as_int(level, "level", 0, min(t.levels for t in texels))
 
 
-def finish(mesh, target: int | None, path):
-    """`mesh` decimated to `target` faces (if given), then written to `path` (if given)."""
+def finish(mesh, target: int | None, path, stages=None):
+    """`mesh` decimated to `target` faces (if given), then written to `path` (if given);
+    `stages` (a :class:`vtex._progress.Stages`) is told each step."""
     if target is not None:
+        if stages is not None:
+            stages.next(f"decimation to {target} faces")
         mesh = decimate(mesh, target)
     if path is not None:
+        if stages is not None:
+            stages.next(f"writing {Path(path).name}")
         write_mesh(mesh, path)
     return mesh
 

@@ -34,3 +34,33 @@ class Stages:
             if self._open:
                 self._bar.update(1)
             self._bar.close()
+
+
+class _Silent:
+    """What :func:`counter` gives when not asked for a bar: counts nothing, shows nothing."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix_str(self, text: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def counter(total: int, desc: str, unit: str, enabled: bool):
+    """A bar counting `total` `unit`s (tqdm's, on stderr, gone when done), or a silent stand-in
+    with the same ``update``/``set_postfix_str``/``close``.
+
+    Examples
+    --------
+    >>> from vtex._progress import counter
+    >>> bar = counter(3, "cells", "cell", enabled=False)
+    >>> bar.update(3); bar.close()
+    """
+    if not enabled:
+        return _Silent()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, leave=False)

@@ -427,7 +427,7 @@ def _show(args) -> int:
     views, notes = [], []
     if args.cells or (args.ray is None and args.leaves is None and args.aov is None):
         for s in scene.shells:
-            views.append(viz.cells(s))
+            views.append(viz.cells(s, progress=True))
         folded = sum(len(set(v["cell_id"][v["folded"].astype(bool)].tolist())) for v in views)
         notes.append(f"{total} cells, {folded} folded (det J <= 0 on the 9^3 lattice)")
     if args.ray is not None:

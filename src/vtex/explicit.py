@@ -25,6 +25,7 @@ from ._io import check_writable
 from ._limits import check_memory
 from ._meshio import MESH_FORMATS, check_level, check_mesh_path, check_target_faces, finish, srgb8
 from ._pack import pack_shells
+from ._progress import Stages, counter
 from ._parts import Mesh
 from .deform import Prism
 from .settings import RenderSettings
@@ -36,7 +37,8 @@ __all__ = ["extract_mesh", "albedo_at", "bake", "base_mesh", "iso_surface", "MES
 BAKE_POINT_BYTES = 228  # bake's peak per grid point (points, samples, pyvista's copy), measured
 
 
-def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
+def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None,
+                 progress: bool = False):
     """The explicit route: the iso-surface ``density = iso`` of each texel (marching cubes
     through pyvista, once per texel) carried into scene space by every cell's ``T``, as one
     `trimesh.Trimesh` with the texel's albedo as vertex colours. Memory grows with cells x the
@@ -58,6 +60,8 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
         Also write the mesh there, atomically, in the format of its extension (checked before
         anything is extracted): ``.ply``, ``.obj`` (the colours as extra ``v`` columns) and ``.glb``
         keep the vertex colours; ``.off`` and ``.stl`` keep none.
+    progress : bool
+        Show a bar over the steps (iso-surfaces, cells, decimation, file).
 
     Returns
     -------
@@ -87,9 +91,13 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
     level = check_level(level, shell.texels)
     target = check_target_faces(target_faces)
     path = None if path is None else check_mesh_path(path)
+    stages = Stages("mesh", ["iso-surfaces", "cells", "decimation", "file"][:2 + (target is not None)
+                                                                           + (path is not None)], progress)
+    stages.next(f"iso-surfaces of {len(shell.texels)} texel(s)")
     fields = [t.level(t.levels if level is None else level) for t in shell.texels]
     surfaces = [_meshio.iso_points(f["density"], iso) for f in fields]
     colours = [srgb8(_meshio.albedo_of(f, P)) for f, (P, _) in zip(fields, surfaces)]  # once a texel, for hexahedra
+    stages.next(f"{len(shell.deformations)} cells")
     verts, faces, cols, start = [], [], [], 0
     for T, tid in zip(shell.deformations, shell.texel_ids):
         P, F = surfaces[tid]
@@ -107,7 +115,10 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
         raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
     mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), vertex_colors=np.concatenate(cols),
                            process=False)
-    return finish(mesh, target, path)
+    try:
+        return finish(mesh, target, path, stages)
+    finally:
+        stages.close()
 
 
 def albedo_at(texel, points, level: int | None = None) -> np.ndarray:
@@ -142,7 +153,7 @@ BAKE_FILTERS = ("point", "box", "transmittance")
 
 
 def bake(shell, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
-         holds: str = "density", eye=None, filter: str = "point", sggx: bool = False):
+         holds: str = "density", eye=None, filter: str = "point", sggx: bool = False, progress: bool = False):
     """The explicit route's other half: the deformed shell resampled on a scene-space grid.
 
     Every grid point takes the density and albedo the renderer reads at its texel point
@@ -192,6 +203,8 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     sggx : bool
         Also bake the SGGX matrix at every point (``sggx``, 6 values, the voxel's own carried
         into the scene: ``J^-T S J^-1`` over its trace); ``.vdb`` and ``.vol`` files ask for it.
+    progress : bool
+        Show a bar over the grid's points (sampled in slabs of ``z``; the values are the same).
 
     Returns
     -------
@@ -244,8 +257,16 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     U = np.empty((len(P), 3))
     if filter == "transmittance":  # lod > 0 packs the transmittance densities of the inner nodes
         settings = settings.replace(lod=1.0)
-    _core.sample_points(pack_shells([shell], settings), P, threads, 0.0 if filter == "point" else h,
-                        density, albedo, cell, U)
+    packed, spacing = pack_shells([shell], settings), 0.0 if filter == "point" else h
+    # In slabs of z (the points' slowest axis) when a bar is shown, each slab on every thread.
+    slab = len(P) if not progress else max(1, -(-len(P) // 64))
+    bar = counter(len(P), "bake", "pt", progress)
+    bar.set_postfix_str(f"{tuple(int(d) for d in dims)} grid")
+    for a in range(0, len(P), slab):
+        b = min(a + slab, len(P))
+        _core.sample_points(packed, P[a:b], threads, spacing, density[a:b], albedo[a:b], cell[a:b], U[a:b])
+        bar.update(b - a)
+    bar.close()
     grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
     grid.point_data["density"] = density
     grid.point_data["albedo"] = albedo

@@ -15,6 +15,7 @@ import numpy as np
 from . import explicit, mapping
 from ._checks import as_array, as_counts, as_number, as_per_vertex
 from ._parts import Mesh, strength
+from ._progress import Stages
 from .deform import Deformation, Prism, curved_faces, folded_cells
 from .surfaces import QuadGrid, TriMesh
 from .texel import Texel
@@ -147,7 +148,7 @@ class Shell:
     def from_surface(cls, surface, height, texels, *, kind: str | None = None, tiling=(1, 1), comb=None,
                      seed: int = 0, rotations: bool | None = None, offsets: bool = False, variants: int | None = None,
                      density_scale=None, folds: str = "raise", motion=None, kappa: float = 400.0,
-                     specular: float = 0.3, shininess: float = 32.0) -> "Shell":
+                     specular: float = 0.3, shininess: float = 32.0, progress: bool = False) -> "Shell":
         """A shell of texels laid over a base surface (see :mod:`vtex.mapping`).
 
         Parameters
@@ -194,6 +195,17 @@ class Shell:
             ``motion(time, points) -> comb`` added to `comb` at each time, such as
             :class:`vtex.mapping.Wind`; :meth:`at` poses the shell (the shell returned is
             the pose at time 0).
+        kappa, specular, shininess : float
+            The shell's material: extinction per unit density in texel space, and the
+            highlight's weight and exponent.
+        progress : bool
+            Show a bar over the steps (the cells, then the texels laid on them).
+
+        Returns
+        -------
+        Shell
+            Its ``deformations``, one cell per quad (times the tiling) or triangle, with their
+            texels and neighbours.
 
         Examples
         --------
@@ -212,8 +224,13 @@ class Shell:
                                  f"triangle mesh (got offsets={offsets!r}, variants={variants!r}): a prism is a piece "
                                  "of one UV-periodic texel, and turning or shifting it per triangle would cut strands "
                                  "at every triangle edge; leave them out, and give several texels for variety")
-            shell = cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
-                                   density_scale, folds, motion, kappa, specular, shininess)
+            stages = Stages("shell", ["prisms"], progress)
+            stages.next("prisms")
+            try:
+                shell = cls._from_mesh(surface, height, texels, kind or "prism", tiling, comb, seed, bool(rotations),
+                                       density_scale, folds, motion, kappa, specular, shininess)
+            finally:
+                stages.close()
             if folds == "ignore":
                 mapping.warn_folds(shell.deformations, stacklevel=2)
             return shell
@@ -226,6 +243,8 @@ class Shell:
         a, b = as_counts(tiling, "tiling")
         mapping.check_shell_memory(kind, surface.cells[0] * a * surface.cells[1] * b,
                                    "lower the tiling (cells per quad) or the surface's cells")
+        stages = Stages("shell", ["cells", "texels"], progress)
+        stages.next(f"{surface.cells[0] * a} x {surface.cells[1] * b} {kind} cells")
         grid = surface.refined(a, b)
         at_points = lambda v: v(grid.points) if callable(v) else v
         comb0 = at_points(comb)
@@ -242,8 +261,12 @@ class Shell:
             scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
         if folds == "ignore":
             mapping.warn_folds(cells, stacklevel=2)
-        return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
-                         kappa, specular, shininess, offsets, variants)
+        stages.next("texels laid" + (" (their variants built)" if offsets or variants else ""))
+        try:
+            return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
+                             kappa, specular, shininess, offsets, variants)
+        finally:
+            stages.close()
 
     @classmethod
     def _laid(cls, cells, nb, surface, h, pose, texels, seed, rotations, scale, kappa, specular,
@@ -321,7 +344,8 @@ class Shell:
         pad = 0.02 * (hi - lo) if curved else 0.0  # curved cells may bulge between lattice points
         return lo - pad, hi + pad
 
-    def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
+    def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None,
+                     progress: bool = False):
         """The explicit route's triangles, with the texels' albedo as vertex colours (sRGB
         uint8), decimated to `target_faces` and written to `path` (``.ply``, ``.obj``, ``.glb``,
         ``.off``, ``.stl``) when given: :func:`vtex.explicit.extract_mesh` of this shell.
@@ -337,10 +361,10 @@ class Shell:
         >>> len(back.faces), back.visual.vertex_colors[0].tolist()  # sRGB of the linear (1, 0.5, 0)
         (400, [255, 188, 0, 255])
         """
-        return explicit.extract_mesh(self, iso, level, target_faces, path)
+        return explicit.extract_mesh(self, iso, level, target_faces, path, progress)
 
     def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
-             holds: str = "density", eye=None, filter: str = "point", sggx: bool = False):
+             holds: str = "density", eye=None, filter: str = "point", sggx: bool = False, progress: bool = False):
         """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell
         (what the grid holds, `holds`, and how it reads the texels, `filter`, are explained there).
 
@@ -353,7 +377,7 @@ class Shell:
         >>> grid.dimensions, float(grid["density"].mean())
         ((9, 5, 5), 1.0)
         """
-        return explicit.bake(self, resolution, path, threads, interpolation, holds, eye, filter, sggx)
+        return explicit.bake(self, resolution, path, threads, interpolation, holds, eye, filter, sggx, progress)
 
     def __repr__(self) -> str:
         """One line: cells by kind, texels, the material.

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import _core
 from .._checks import as_int
+from .._progress import counter
 from ..deform import Deformation, Prism, curved_faces, fold_lattice
 from ..scene import Shell
 from ._base import check_resolution, check_shell, import_pyvista, outer_faces, tag
@@ -88,7 +89,7 @@ def _lattice(T: Deformation, n: int) -> np.ndarray:
     return _prism_lattice(T, n) if isinstance(T, Prism) else _cube_lattice(n)
 
 
-def _det_range(deformations, samples: int, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
+def _det_range(deformations, samples: int, chunk: int = 256, bar=None) -> tuple[np.ndarray, np.ndarray]:
     """Min and max of det J per cell over the fold check's lattice (that of
     :meth:`Deformation.min_det` with the same `samples`), chunked to bound memory."""
     dmin, dmax = np.empty(len(deformations)), np.empty(len(deformations))
@@ -105,10 +106,12 @@ def _det_range(deformations, samples: int, chunk: int = 256) -> tuple[np.ndarray
         bounds = np.cumsum([0] + [len(L) for L in lattices])
         dmin[start:start + len(group)] = np.minimum.reduceat(d, bounds[:-1])
         dmax[start:start + len(group)] = np.maximum.reduceat(d, bounds[:-1])
+        if bar is not None:
+            bar.update(len(group))
     return dmin, dmax
 
 
-def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples: int):
+def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples: int, progress: bool = False):
     """The UnstructuredGrid of `deformations` (see :func:`cells`), `cell_ids` naming them.
 
     Parameters
@@ -120,6 +123,13 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
         Pieces per axis, as for :func:`cells`.
     samples : int
         Lattice of the fold check.
+    progress : bool
+        Show a bar over the cells (twice: their det J range, then their pieces).
+
+    Returns
+    -------
+    pyvista.UnstructuredGrid
+        The pieces, with the cell and point data :func:`cells` describes.
 
     Examples
     --------
@@ -132,7 +142,10 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
     pv = import_pyvista()
     from vtk import VTK_HEXAHEDRON, VTK_WEDGE
 
-    dmin, dmax = _det_range(deformations, samples)
+    bar = counter(2 * len(deformations), "cells", "cell", progress)
+    bar.set_postfix_str("det J")
+    dmin, dmax = _det_range(deformations, samples, bar=bar)
+    bar.set_postfix_str("pieces")
     curved = sum(_curved(T) for T in deformations)
     pieces = {}  # (is prism, n) -> cells of that tessellation
     for c, T in enumerate(deformations):
@@ -153,6 +166,7 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
             X.append(x)
             U.append(L)
             dets.append(_det(J))
+            bar.update(1)
         sizes = np.array([len(u) for u in U])
         offsets = start + np.concatenate([[0], np.cumsum(sizes)[:-1]])
         cells_here = (local[None] + offsets[:, None, None]).reshape(-1, local.shape[1])
@@ -175,6 +189,7 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
     grid.cell_data["det_max"] = dmax[owner]
     grid.cell_data["folded"] = ~(dmin[owner] > 0)
     grid.field_data["samples"] = np.array([samples])
+    bar.close()
     return tag(grid, "cells")
 
 
@@ -191,7 +206,7 @@ def _default_pieces(curved: int) -> int:
 
 
 # -- cells ----------------------------------------------------------------------------------
-def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=None):
+def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=None, progress: bool = False):
     """The deformed cells of a shell as a pyvista ``UnstructuredGrid``.
 
     Each cell's map ``T`` is evaluated on a lattice of its texel space: hexahedral cells
@@ -213,6 +228,8 @@ def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=N
         ``Shell(check=True, samples=8)`` does.
     which : sequence of int, optional
         Only these cells (indices into ``shell.deformations``).
+    progress : bool
+        Show a bar over the cells (seconds for tens of thousands of curved cells).
 
     Returns
     -------
@@ -244,7 +261,7 @@ def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=N
     if ids.min() < 0 or ids.max() >= len(shell.deformations):
         raise ValueError(f"which must index cells 0..{len(shell.deformations) - 1} of the shell, got "
                          f"[{ids.min()}, {ids.max()}]")
-    return cell_grid([shell.deformations[i] for i in ids], shell.texel_ids[ids], ids, resolution, samples)
+    return cell_grid([shell.deformations[i] for i in ids], shell.texel_ids[ids], ids, resolution, samples, progress)
 
 
 def iso_lines(grid, count: int = 4):
