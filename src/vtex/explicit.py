@@ -25,8 +25,8 @@ from ._io import check_writable
 from ._limits import check_memory
 from ._meshio import MESH_FORMATS, check_level, check_mesh_path, check_target_faces, finish, srgb8
 from ._pack import pack_shells
-from ._progress import Stages, counter
 from ._parts import Mesh
+from ._progress import Stages, counter
 from .deform import Prism
 from .settings import RenderSettings
 from .surfaces import grid_faces
