@@ -1,12 +1,19 @@
-"""The gallery scripts run from a clean folder and write what they promise."""
+"""The documentation site builds without warnings, and its gallery runs every script of
+``gallery/`` (from a copy of the docs, into folders of the build) showing what each wrote.
 
+One Sphinx build serves every test here (``site``, once per run: it is the whole gallery at full
+size, which CI runs in its newest-release job only)."""
+
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-GALLERY = Path(__file__).resolve().parent.parent / "gallery"
+ROOT = Path(__file__).resolve().parent.parent
+GALLERY = ROOT / "gallery"
 SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
            "01_barr_deformations.py": ["barr.png", "barr.exr", "barr_evals.png"],
            "02_texel_from_mesh.py": ["ant.png"], "03_fur_tuft.py": ["tuft.png"],
@@ -20,17 +27,68 @@ SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
                                        "debug_fixed.png"],
            "11_export_volumes.py": ["fur.vol", "fur.albedo.vol", "fur.sggx.vol", "fur.xml", "fur_mitsuba.png",
                                     "fur_vtex.png"]}
+FRAME = re.compile(r"_\d{4}\.png$")  # frame sequences: the gallery shows their GIF instead
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The site built from copies of docs/ and gallery/: (its docs source folder, its html folder)."""
+    tmp = tmp_path_factory.mktemp("site")
+    shutil.copytree(ROOT / "docs", tmp / "docs", ignore=shutil.ignore_patterns("_build", "auto_examples",
+                                                                                "sg_execution_times.rst"))
+    shutil.copytree(GALLERY, tmp / "gallery")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+                          str(tmp / "docs"), str(tmp / "html")], capture_output=True, text=True, timeout=1500)
+    assert run.returncode == 0, f"the docs site does not build without warnings:\n{run.stderr[-4000:]}"
+    return tmp / "docs", tmp / "html"
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # the whole gallery at full size: once in CI, in the newest-release run
+@pytest.mark.sweep
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
-def test_gallery_script_runs(script, tmp_path):
-    run = subprocess.run([sys.executable, str(GALLERY / script), str(tmp_path)], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr[-2000:]
+def test_gallery_script_runs_and_its_page_shows_its_pictures(script, site):
+    docs, html = site
+    stem = Path(script).stem
+    out = docs / "auto_examples" / "out" / stem
     for name in SCRIPTS[script]:
-        assert (tmp_path / name).stat().st_size > 1000, f"{script} did not write {name}"
+        assert (out / name).stat().st_size > 1000, f"{script} did not write {name}"
+    page = (html / "auto_examples" / f"{stem}.html").read_text()
+    shown = set(re.findall(rf"sphx_glr_{stem}_\d+\.(?:png|gif)", page))
+    pictures = [n for n in SCRIPTS[script] if n.endswith((".png", ".gif")) and not FRAME.search(n)]
+    assert len(shown) >= len(pictures), f"{stem}.html shows {sorted(shown)}; {script} wrote {pictures}"
+    for name in shown:
+        assert (html / "_images" / name).stat().st_size > 1000
+
+
+@pytest.mark.slow
+@pytest.mark.sweep
+def test_api_reference_lists_every_public_name(site):
+    import inspect
+    import types
+
+    from sphinx.util.inventory import InventoryFile
+
+    import vtex
+
+    _, html = site
+    with open(html / "objects.inv", "rb") as f:
+        inventory = InventoryFile.load(f, "", lambda base, uri: uri)
+    documented = {name for kind, entries in inventory.items() if kind.startswith("py:") for name in entries}
+    missing = []
+    for name in vtex.__all__:
+        obj = getattr(vtex, name)
+        if isinstance(obj, types.ModuleType):
+            for member in getattr(obj, "__all__", []):
+                thing = getattr(obj, member)
+                top = member in vtex.__all__ and getattr(vtex, member) is thing
+                qualified = f"{obj.__name__}.{member}"
+                if (inspect.isclass(thing) or callable(thing)) and not top and qualified not in documented:
+                    missing.append(qualified)
+        elif f"vtex.{name}" not in documented:
+            missing.append(f"vtex.{name}")
+    for module in ("vtex.viz", "vtex.library", "vtex.shading", "vtex.sggx", "vtex.scenefile", "vtex.fileformat"):
+        assert module in documented, f"the API reference has no page for {module}"
+    assert not missing, f"public names missing from the API reference: {missing}"
 
 
 def test_every_gallery_script_is_tested():
