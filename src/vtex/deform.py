@@ -35,7 +35,17 @@ __all__ = ["Deformation", "Affine", "Trilinear", "Tricubic", "Prism", "Twist", "
 
 
 class InverseResult(NamedTuple):
-    """What :meth:`Deformation.inverse` returns."""
+    """What :meth:`Deformation.inverse` returns.
+
+    Parameters
+    ----------
+    U : numpy.ndarray, shape (N, 3)
+        Texel coordinates found for the scene points.
+    iterations : numpy.ndarray of int32, shape (N,)
+        Evaluations of ``T``/``J`` spent per point (one per Newton step, plus halvings).
+    converged : numpy.ndarray of bool, shape (N,)
+        Whether the Newton step fell below ``tol`` within ``max_iter`` steps.
+    """
 
     U: np.ndarray           #: (N, 3) texel coordinates
     iterations: np.ndarray  #: (N,) evaluations of T/J spent per point (one per Newton step, plus halvings)
@@ -47,6 +57,13 @@ class Deformation:
 
     A deformation is a base map ``f`` followed by a placement ``X = A f(U) + b``; the
     parameters are one flat block shared with the core. Instances are immutable.
+
+    Parameters
+    ----------
+    params : array_like of float, shape (P,)
+        The flat parameter block: the placement ``A`` (9 values, row-major) and ``b`` (3), then the
+        kind's own values; ``P`` is the kind's parameter count. Subclasses build it from their own
+        arguments; it must be finite and ``A`` non-singular.
     """
 
     kind: "_core.Kind | None" = None  # each subclass names its own
@@ -93,6 +110,7 @@ class Deformation:
         Returns
         -------
         numpy.ndarray, shape (N, 3)
+            The scene points ``X = T(U)``.
 
         Examples
         --------
@@ -106,7 +124,19 @@ class Deformation:
         return X
 
     def jacobian(self, U) -> np.ndarray:
-        """Jacobians ``J = dT/dU`` at ``U``, shape (N, 3, 3); column ``c`` is ``dT/dU_c``."""
+        """Jacobians ``J = dT/dU`` at ``U``; column ``c`` is ``dT/dU_c``.
+
+        Parameters
+        ----------
+        U : array_like, shape (N, 3)
+            Texel coordinates ``(u, v, w)``; one point may be given as shape (3,).
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 3, 3)
+            ``J[n, :, c]`` is the derivative of ``T`` along ``U_c`` at point ``n``, in scene units per
+            texel unit.
+        """
         U = as_points(U, "U")
         J = np.empty((U.shape[0], 3, 3))
         _core.jacobian(self.kind, self._params, U, J)
@@ -153,7 +183,23 @@ class Deformation:
         return InverseResult(U, iterations, converged)
 
     def exact_inverse(self, X) -> np.ndarray:
-        """Closed-form inverse (affine and Barr kinds only): the oracle for :meth:`inverse`."""
+        """Closed-form inverse (affine and Barr kinds only): the oracle for :meth:`inverse`.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, 3)
+            Scene points.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 3)
+            Texel coordinates ``U`` with ``T(U) = X``.
+
+        Raises
+        ------
+        NotImplementedError
+            For kinds without a closed form (trilinear, tricubic, prism): use :meth:`inverse`.
+        """
         X = as_points(X, "X")
         U = np.empty_like(X)
         try:
@@ -169,18 +215,55 @@ class Deformation:
 
     # -- bijectivity --------------------------------------------------------------------------
     def min_det(self, samples: int = 8) -> tuple[float, np.ndarray]:
-        """Smallest ``det J`` over a ``(samples + 1)^3`` lattice of the cell, and where it occurs."""
+        """Smallest ``det J`` over a lattice of the cell, and where it occurs.
+
+        Parameters
+        ----------
+        samples : int, default 8
+            Lattice intervals per axis, 1 to 256: ``(samples + 1)^3`` points (see :func:`fold_lattice`).
+
+        Returns
+        -------
+        min_det : float
+            The smallest Jacobian determinant found (``<= 0``: the cell folds or is mirrored).
+        where : numpy.ndarray, shape (3,)
+            The texel coordinates ``U`` of that lattice point.
+        """
         samples = as_int(samples, "samples", 1, 256)
         d, where = _core.min_det(self.kind, self._params, samples)
         return float(d), np.array(where)
 
     def is_bijective(self, samples: int = 8) -> bool:
-        """True when ``det J > 0`` at every lattice point (no fold, no mirror)."""
+        """True when ``det J > 0`` at every lattice point (no fold, no mirror).
+
+        Parameters
+        ----------
+        samples : int, default 8
+            Lattice intervals per axis, as in :meth:`min_det`.
+
+        Returns
+        -------
+        bool
+            Whether :meth:`min_det` is positive.
+        """
         return self.min_det(samples)[0] > 0
 
     # -- placement ----------------------------------------------------------------------------
     def transformed(self, matrix=None, offset=None) -> "Deformation":
-        """The same deformation followed by ``X -> matrix X + offset`` (a rigid motion, say)."""
+        """The same deformation followed by ``X -> matrix X + offset`` (a rigid motion, say).
+
+        Parameters
+        ----------
+        matrix : array_like, shape (3, 3), optional
+            Linear part applied after the deformation; the identity by default.
+        offset : array_like, shape (3,), optional
+            Translation applied last, in scene units; zero by default.
+
+        Returns
+        -------
+        Deformation
+            A new deformation of the same kind whose placement is ``(matrix A, matrix b + offset)``.
+        """
         M = np.eye(3) if matrix is None else as_array(matrix, "matrix", (3, 3))
         t = np.zeros(3) if offset is None else as_array(offset, "offset", (3,))
         A, b = self.placement
@@ -198,6 +281,13 @@ class Deformation:
 class Affine(Deformation):
     """``X = matrix U + offset``.
 
+    Parameters
+    ----------
+    matrix : array_like, shape (3, 3), optional
+        The linear map; the identity by default. It must be non-singular.
+    offset : array_like, shape (3,), optional
+        The image of ``U = 0``, in scene units; zero by default.
+
     Examples
     --------
     >>> import vtex
@@ -212,7 +302,20 @@ class Affine(Deformation):
 
     @classmethod
     def box(cls, origin, size) -> "Affine":
-        """The unit cube scaled to ``size`` and moved to ``origin`` (its lower corner)."""
+        """The unit cube scaled to ``size`` and moved to ``origin`` (its lower corner).
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,)
+            The box's lower corner, the image of ``U = (0, 0, 0)``.
+        size : array_like, shape (3,)
+            Its positive edge lengths along x, y, z.
+
+        Returns
+        -------
+        Affine
+            ``X = diag(size) U + origin``.
+        """
         size = as_array(size, "size", (3,))
         if np.any(size <= 0):
             raise ValueError(f"size must be positive, got {size.tolist()}")
@@ -233,8 +336,9 @@ class Trilinear(Deformation):
 
     Parameters
     ----------
-    corners : array_like, shape (2, 2, 2, 3) indexed ``[a, b, c]`` (``a`` along ``u``), or
-        (8, 3) in the order ``a + 2 b + 4 c``.
+    corners : array_like, shape (2, 2, 2, 3) or (8, 3)
+        The corners ``T(a, b, c)`` for ``a, b, c`` in {0, 1}: indexed ``[a, b, c]`` (``a`` along
+        ``u``), or flat in the order ``a + 2 b + 4 c``.
 
     Examples
     --------
@@ -256,7 +360,20 @@ class Trilinear(Deformation):
 
     @classmethod
     def box(cls, origin, size) -> "Trilinear":
-        """An axis-aligned box as a trilinear cell (the identity map for a unit box at 0)."""
+        """An axis-aligned box as a trilinear cell (the identity map for a unit box at 0).
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,)
+            The box's lower corner.
+        size : array_like, shape (3,)
+            Its positive edge lengths along x, y, z.
+
+        Returns
+        -------
+        Trilinear
+            The cell whose corners are ``origin + (a, b, c) * size``.
+        """
         size = as_array(size, "size", (3,))
         if np.any(size <= 0):
             raise ValueError(f"size must be positive, got {size.tolist()}")
@@ -269,8 +386,9 @@ class Tricubic(Deformation):
 
     Parameters
     ----------
-    control : array_like, shape (4, 4, 4, 3) indexed ``[i, j, k]`` (``i`` along ``u``), or
-        (64, 3) in the order ``i + 4 j + 16 k``.
+    control : array_like, shape (4, 4, 4, 3) or (64, 3)
+        Bezier control points in scene coordinates: indexed ``[i, j, k]`` (``i`` along ``u``), or
+        flat in the order ``i + 4 j + 16 k``.
     """
 
     kind = _core.Kind.Tricubic
@@ -285,8 +403,21 @@ class Tricubic(Deformation):
 
     @classmethod
     def from_deformation(cls, T: Deformation) -> "Tricubic":
-        """Control points ``T(i/3, j/3, k/3)``: exact for trilinear and affine ``T`` (degree
-        elevation of a multilinear map), an interpolating approximation otherwise."""
+        """A tricubic cell whose control points are ``T(i/3, j/3, k/3)``.
+
+        Exact for trilinear and affine ``T`` (degree elevation of a multilinear map), an interpolating
+        approximation otherwise.
+
+        Parameters
+        ----------
+        T : Deformation
+            The deformation to sample.
+
+        Returns
+        -------
+        Tricubic
+            The cell with the 64 sampled control points.
+        """
         g = np.arange(4) / 3
         U = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(64, 3)
         return cls(T.forward(U))
@@ -348,10 +479,24 @@ class Prism(Deformation):
 
     @property
     def centre(self) -> np.ndarray:
+        """The centre of the UV triangle at half height, in ``U`` (Newton's default start)."""
         return np.array([*self.uvs.mean(0), 0.5])
 
     def texel_coordinates(self, weights, w) -> np.ndarray:
-        """``U`` at barycentric `weights` (N, 3) of the triangle and heights `w` (N,)."""
+        """``U`` at barycentric `weights` (N, 3) of the triangle and heights `w` (N,).
+
+        Parameters
+        ----------
+        weights : array_like, shape (N, 3)
+            Barycentric weights of the UV triangle's corners (each row summing to 1).
+        w : float or array_like, shape (N,)
+            Heights in ``[0, 1]``, one for all points or one per point.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 3)
+            ``(weights @ uvs, w)``: the texel coordinates of those points.
+        """
         weights = as_array(weights, "weights", (-1, 3))
         return np.column_stack([weights @ self.uvs, np.broadcast_to(np.asarray(w, np.float64), len(weights))])
 
@@ -363,9 +508,12 @@ class Twist(Deformation):
     ----------
     rate : float
         Radians per unit of ``w``.
-    center : (float, float)
+    center : (float, float), default (0.5, 0.5)
         The axis, in ``(u, v)``.
-    matrix, offset : placement after the twist.
+    matrix : array_like, shape (3, 3), optional
+        Linear part of the placement applied after the twist; the identity by default.
+    offset : array_like, shape (3,), optional
+        Translation of the placement, in scene units; zero by default.
     """
 
     kind = _core.Kind.Twist
@@ -376,10 +524,30 @@ class Twist(Deformation):
 
 
 class Bend(Deformation):
-    """Barr's bend: the ``w`` axis bends towards ``+u`` with curvature ``curvature`` over
-    ``[wmin, wmax]``, about the line ``u = u0, w = w0``; outside the range the cell moves rigidly.
+    """Barr's bend: the ``w`` axis bends towards ``+u`` with curvature ``curvature``.
+
+    The bend acts over ``[wmin, wmax]``, about the line ``u = u0, w = w0``; outside the range the
+    cell moves rigidly.
 
     Folds where ``curvature * (u - u0) >= 1`` (the bend radius is smaller than the cell).
+
+    Parameters
+    ----------
+    curvature : float
+        Curvature of the bent axis, in radians per unit of ``w`` (1 / radius); ``curvature *
+        (wmax - wmin)`` must stay below pi.
+    u0 : float, default 0.5
+        The ``u`` of the line the cell bends about.
+    w0 : float, default 0.0
+        The ``w`` of that line.
+    wmin : float, default 0.0
+        Height where the bend starts.
+    wmax : float, default 1.0
+        Height where it ends; above ``wmin``.
+    matrix : array_like, shape (3, 3), optional
+        Linear part of the placement applied after the bend; the identity by default.
+    offset : array_like, shape (3,), optional
+        Translation of the placement, in scene units; zero by default.
     """
 
     kind = _core.Kind.Bend
@@ -398,7 +566,19 @@ class Bend(Deformation):
 
 
 class Taper(Deformation):
-    """Barr's taper along ``w``: ``(u, v)`` scaled by ``1 + rate * w`` about ``center``."""
+    """Barr's taper along ``w``: ``(u, v)`` scaled by ``1 + rate * w`` about ``center``.
+
+    Parameters
+    ----------
+    rate : float
+        Relative growth of the slice per unit of ``w``; above -1 (the top would shrink to a point).
+    center : (float, float), default (0.5, 0.5)
+        The ``(u, v)`` the slices are scaled about.
+    matrix : array_like, shape (3, 3), optional
+        Linear part of the placement applied after the taper; the identity by default.
+    offset : array_like, shape (3,), optional
+        Translation of the placement, in scene units; zero by default.
+    """
 
     kind = _core.Kind.Taper
 
@@ -410,8 +590,23 @@ class Taper(Deformation):
 
 
 def check_cell_size(T: Deformation, label: str) -> None:
-    """Refuse a cell too small, thin or large for its ``det J`` (about the product of the
-    Jacobian's column sizes) to be computed: it would underflow to 0 (read as a fold) or overflow."""
+    """Refuse a cell too small, thin or large for its ``det J`` to be computed.
+
+    ``det J`` is about the product of the Jacobian's column sizes: it would underflow to 0 (read as
+    a fold) or overflow.
+
+    Parameters
+    ----------
+    T : Deformation
+        The cell.
+    label : str
+        How the error names the cell (``"cell 3"``, say).
+
+    Raises
+    ------
+    ValueError
+        When the product of the column sizes at the cell's centre is below 1e-300 or above 1e300.
+    """
     sizes = np.max(np.abs(T.jacobian([T.centre])[0]), axis=0)  # per column: no squares to underflow
     if not np.all(sizes > 0):  # a flat cell: the fold check reports it
         return
@@ -425,6 +620,13 @@ def check_cell_size(T: Deformation, label: str) -> None:
 
 def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[tuple[int, float]]:
     """Cells whose Jacobian determinant is ``<= 0`` somewhere on a sampling lattice.
+
+    Parameters
+    ----------
+    deformations : sequence of Deformation
+        The cells.
+    samples : int, default 8
+        Lattice intervals per axis, as in :meth:`Deformation.min_det`.
 
     Returns
     -------
@@ -451,9 +653,20 @@ def folded_cells(deformations: Sequence[Deformation], samples: int = 8) -> list[
 
 
 def curved_faces(T: Deformation) -> bool:
-    """Whether `T`'s cell bulges beyond what its corners make: tricubic and Barr's cells. Affine,
-    trilinear and prism cells are the (tri)linear blend of their corners, so the corners' hull
-    holds them and VTK's linear hexahedra and wedges of the corners draw them exactly.
+    """Whether `T`'s cell bulges beyond what its corners make: tricubic and Barr's cells.
+
+    Affine, trilinear and prism cells are the (tri)linear blend of their corners, so the corners'
+    hull holds them and VTK's linear hexahedra and wedges of the corners draw them exactly.
+
+    Parameters
+    ----------
+    T : Deformation
+        The cell.
+
+    Returns
+    -------
+    bool
+        True for kinds other than :class:`Affine`, :class:`Trilinear` and :class:`Prism`.
 
     Examples
     --------
@@ -465,11 +678,25 @@ def curved_faces(T: Deformation) -> bool:
 
 
 def fold_lattice(samples: int, T: Deformation | None = None) -> np.ndarray:
-    """Texel coordinates where the fold check (:meth:`Deformation.min_det`, as the core places
-    them) samples ``det J``: the ``(samples + 1)^3`` points ``i / samples`` of the unit cube, ``i``
-    fastest (index ``i + (n+1)(j + (n+1)k)``); for a prism `T`, the points ``(i, j) / samples``
-    (``i + j <= samples``, ``i`` fastest) of its triangle, weights ``(1 - p - q, p, q)``, at
-    ``samples + 1`` heights, heights slowest.
+    """Texel coordinates where the fold check samples ``det J``.
+
+    The points are those of :meth:`Deformation.min_det`, as the core places them: the
+    ``(samples + 1)^3`` points ``i / samples`` of the unit cube, ``i`` fastest (index
+    ``i + (n+1)(j + (n+1)k)``); for a prism `T`, the points ``(i, j) / samples`` (``i + j <=
+    samples``, ``i`` fastest) of its triangle, weights ``(1 - p - q, p, q)``, at ``samples + 1``
+    heights, heights slowest.
+
+    Parameters
+    ----------
+    samples : int
+        Lattice intervals per axis, at least 1.
+    T : Deformation, optional
+        The cell; only a :class:`Prism` changes the lattice.
+
+    Returns
+    -------
+    numpy.ndarray, shape (M, 3)
+        The texel coordinates, ``M = (samples + 1)^3`` (a prism: ``(samples + 1)^2 (samples + 2) / 2``).
 
     Examples
     --------
