@@ -69,18 +69,57 @@ ROUGHNESS = 1.5  #: the analytic highlight widens ``S`` by ``ROUGHNESS tr(S) / (
 
 
 def quadric(S: np.ndarray, eps: float = EPS) -> np.ndarray:
-    """``Q_o`` (3, 3) of a voxel from its SGGX matrix `S` (3, 3), ``S + eps trace(S) I``."""
+    """``Q_o`` of a voxel from its SGGX matrix `S`: ``S + eps trace(S) I``.
+
+    Parameters
+    ----------
+    S : array_like, shape (3, 3)
+        The voxel's SGGX matrix (symmetric positive semi-definite).
+    eps : float, default EPS
+        The thickness floor: a fraction of the trace added to every axis, so that a flat
+        (rank-2) ``S`` still gives a closed ellipsoid.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        ``Q_o``, the ellipsoid ``U^T Q_o U = 1`` in texel space.
+    """
     S = np.asarray(S, np.float64)
     return S + eps * np.trace(S) * np.eye(3)
 
 
 def scene_quadric(Q: np.ndarray, J_inv: np.ndarray) -> np.ndarray:
-    """``Q_s = J^-T Q_o J^-1``: the ellipsoid carried into the scene by ``X = J U``."""
+    """``Q_s = J^-T Q_o J^-1``: the ellipsoid carried into the scene by ``X = J U``.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``Q_o`` in texel space.
+    J_inv : numpy.ndarray, shape (3, 3)
+        The inverse Jacobian ``J^-1 = dU/dX`` of the deformation at the voxel.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        ``Q_s``, the same ellipsoid in scene space.
+    """
     return J_inv.T @ Q @ J_inv
 
 
 def apparent_area(Q: np.ndarray, w: np.ndarray) -> float:
     """Area of the ellipsoid's outline seen along the unit `w`: ``pi sqrt(w^T Q w / det Q)``.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+    w : array_like, shape (3,)
+        The direction of view, normalised here.
+
+    Returns
+    -------
+    float
+        The area of the ellipsoid's orthographic outline, in the units of ``Q``'s length squared.
 
     Examples
     --------
@@ -96,8 +135,26 @@ def apparent_area(Q: np.ndarray, w: np.ndarray) -> float:
 
 
 def apparent_ellipse(Q: np.ndarray, d: np.ndarray):
-    """The outline seen along `d`: ``(l, h, lam_l, lam_h)``, its axes (unit, normal to `d`)
-    and the eigenvalues of ``Q' = Q - Q d d^T Q / d^T Q d`` on them (semi-axes ``1/sqrt(lam)``)."""
+    """The outline of the ellipsoid seen along `d`: its axes and their eigenvalues.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+    d : numpy.ndarray, shape (3,)
+        The direction of view, normalised here.
+
+    Returns
+    -------
+    l : numpy.ndarray, shape (3,)
+        The outline's long axis, a unit vector normal to `d` (its largest component positive).
+    h : numpy.ndarray, shape (3,)
+        The short axis, ``d x l``.
+    lam_l : float
+        The eigenvalue of ``Q' = Q - Q d d^T Q / d^T Q d`` on `l`: the semi-axis is ``1/sqrt(lam_l)``.
+    lam_h : float
+        The eigenvalue on `h`, ``>= lam_l``.
+    """
     d = d / np.linalg.norm(d)
     Qd = Q @ d
     Qp = Q - np.outer(Qd, Qd) / (d @ Qd)
@@ -115,9 +172,21 @@ def apparent_ellipse(Q: np.ndarray, d: np.ndarray):
 
 
 def ellipse_samples(n: int = SAMPLES) -> np.ndarray:
-    """(n // 2, 2) points of the unit half disc (``y >= 0``), uniform in area and stratified:
-    radii ``sqrt((k + 1/2) / m)``, angles by the golden ratio folded onto ``[0, pi)``. Each
-    stands for itself and its mirror ``(-x, -y)``."""
+    """Stratified points of the unit half disc (``y >= 0``), uniform in area.
+
+    Radii are ``sqrt((k + 1/2) / m)``, angles by the golden ratio folded onto ``[0, pi)``. Each
+    stands for itself and its mirror ``(-x, -y)``.
+
+    Parameters
+    ----------
+    n : int, default SAMPLES
+        Samples of the whole disc; ``n // 2`` (at least 1) are returned.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n // 2, 2)
+        The ``(x, y)`` points.
+    """
     m = max(n // 2, 1)
     k = np.arange(m)
     r = np.sqrt((k + 0.5) / m)
@@ -126,8 +195,25 @@ def ellipse_samples(n: int = SAMPLES) -> np.ndarray:
 
 
 def visible_points(Q: np.ndarray, d: np.ndarray, n: int = SAMPLES) -> np.ndarray:
-    """(2 (n // 2), 3) visible points ``M`` of the ellipsoid (centre at 0) over the apparent
-    ellipse's samples and their mirrors, by the paper's quadratic in ``z``."""
+    """Visible points ``M`` of the ellipsoid (centre at 0) seen along `d`.
+
+    The points lie over the apparent ellipse's samples (:func:`ellipse_samples`) and their mirrors,
+    found by the paper's quadratic in ``z``.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+    d : numpy.ndarray, shape (3,)
+        The view direction (towards the eye), normalised here.
+    n : int, default SAMPLES
+        Samples of the outline.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2 (n // 2), 3)
+        The front points, then those over the mirrored samples.
+    """
     d = d / np.linalg.norm(d)
     l, h, lam_l, lam_h = apparent_ellipse(Q, d)
     u = ellipse_samples(n)
@@ -143,8 +229,29 @@ def visible_points(Q: np.ndarray, d: np.ndarray, n: int = SAMPLES) -> np.ndarray
 
 
 def phong(N: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per unit normal (k, 3): Lambert ``max(N.L, 0)`` and the highlight ``max(N.H, 0)^r``, both
-    zero where ``N.L <= 0`` (the paper's ``1_(vis > 0)``)."""
+    """Lambert and Blinn-Phong terms per unit normal, zero where the light is behind.
+
+    Lambert is ``max(N.L, 0)`` and the highlight ``max(N.H, 0)^r`` with ``H`` the half vector, both
+    zero where ``N.L <= 0`` (the paper's ``1_(vis > 0)``).
+
+    Parameters
+    ----------
+    N : numpy.ndarray, shape (k, 3)
+        Unit normals.
+    d : numpy.ndarray, shape (3,)
+        The unit view direction (towards the eye).
+    L : numpy.ndarray, shape (3,)
+        The unit direction towards the light.
+    shininess : float
+        The exponent ``r``.
+
+    Returns
+    -------
+    diffuse : numpy.ndarray, shape (k,)
+        ``max(N.L, 0)``.
+    specular : numpy.ndarray, shape (k,)
+        ``max(N.H, 0)^r`` where lit, else 0.
+    """
     H = (d + L) / np.linalg.norm(d + L)
     nl = N @ L
     lit = nl > 0
@@ -152,8 +259,30 @@ def phong(N: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float) -> tupl
 
 
 def illumination(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0, n: int = SAMPLES):
-    """``(diffuse, specular)``: Phong averaged over the visible normals of the ellipsoid `Q`
-    seen from `d` and lit from `L` (unit, scene space), by `n` samples of its outline.
+    """Phong ``(diffuse, specular)`` averaged over the visible normals of the ellipsoid `Q`.
+
+    The ellipsoid is seen from `d` and lit from `L` (scene space), sampled by `n` points of its
+    outline.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+    d : numpy.ndarray, shape (3,)
+        The view direction (towards the eye), normalised here.
+    L : numpy.ndarray, shape (3,)
+        The direction towards the light, normalised here.
+    shininess : float, default 32.0
+        Phong exponent ``r`` of the highlight.
+    n : int, default SAMPLES
+        Samples of the outline (:func:`visible_points`).
+
+    Returns
+    -------
+    diffuse : float
+        Mean Lambert term.
+    specular : float
+        Mean highlight term.
 
     Examples
     --------
@@ -178,10 +307,35 @@ def illumination(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float =
 
 def illumination_quadrature(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0,
                             n_theta: int = 600, n_phi: int = 1200):
-    """The same integral by quadrature over the surface: ``M = A u`` for ``u`` on the unit
-    sphere (``A = Q^-1/2``), area element ``det A |A^-1 u| dOmega``, normal ``~ A^-1 u``,
-    weight ``vis_d = max(N.d, 0)`` (the normal's apparent area), midpoint rule in
-    ``(cos theta, phi)``."""
+    """The integral of :func:`illumination` by quadrature over the surface.
+
+    ``M = A u`` for ``u`` on the unit sphere (``A = Q^-1/2``), area element ``det A |A^-1 u|
+    dOmega``, normal ``~ A^-1 u``, weight ``vis_d = max(N.d, 0)`` (the normal's apparent area),
+    midpoint rule in ``(cos theta, phi)``: the reference the sampled and closed forms are tested
+    against.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+    d : numpy.ndarray, shape (3,)
+        The view direction (towards the eye), normalised here.
+    L : numpy.ndarray, shape (3,)
+        The direction towards the light, normalised here.
+    shininess : float, default 32.0
+        Phong exponent ``r`` of the highlight.
+    n_theta : int, default 600
+        Quadrature intervals in ``cos theta``.
+    n_phi : int, default 1200
+        Quadrature intervals in ``phi``.
+
+    Returns
+    -------
+    diffuse : float
+        Area- and visibility-weighted mean Lambert term.
+    specular : float
+        The same mean of the highlight term.
+    """
     d, L = d / np.linalg.norm(d), L / np.linalg.norm(L)
     lam, V = np.linalg.eigh(Q)
     A_inv = V @ np.diag(np.sqrt(lam)) @ V.T  # Q^(1/2)
@@ -198,14 +352,25 @@ def illumination_quadrature(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shinine
 
 
 def lobe_moments(cos_gamma: float) -> np.ndarray:
-    """Second moments ``(m1, m2, m3)`` over the unit sphere of the lobe ``(u.a)+ (u.b)+`` for
-    unit ``a``, ``b`` at the angle ``gamma``, in the frame (bisector of ``a`` and ``b``, their
-    difference, their normal), where the moment matrix is diagonal. ``m1 + m2 + m3`` is the
-    lobe's integral, ``2/3 (sin gamma + (pi - gamma) cos gamma)``.
+    """Second moments ``(m1, m2, m3)`` over the unit sphere of the lobe ``(u.a)+ (u.b)+``.
 
     In spherical coordinates about the normal, the lobe is ``sin^2(theta) (cos^2(phi) - sin^2(gamma/2))``
     on ``|phi| < h = (pi - gamma) / 2``; the moments are products of an integral in ``theta``
     (4/15 or 16/15) and one in ``phi``.
+
+    ``a`` and ``b`` are unit vectors at the angle ``gamma``; the frame is (bisector of ``a`` and
+    ``b``, their difference, their normal), where the moment matrix is diagonal. ``m1 + m2 + m3`` is
+    the lobe's integral, ``2/3 (sin gamma + (pi - gamma) cos gamma)``.
+
+    Parameters
+    ----------
+    cos_gamma : float
+        ``a.b``, clipped to ``[-1, 1]``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        ``(m1, m2, m3)``.
 
     Examples
     --------
@@ -225,10 +390,21 @@ def lobe_moments(cos_gamma: float) -> np.ndarray:
 
 
 def normal_tensor(lam) -> np.ndarray:
-    """``t_i = int u_i^2 (u^T diag(lam) u)^-1/2 dOmega`` over the unit sphere, for positive
-    `lam`: ``2 pi R_F(lam) - 2 pi / 3 lam_i R_D(lam_j, lam_k, lam_i)`` (Carlson's symmetric
-    integrals; from ``x^-1/2 = 1/2 int_0^inf (x + s)^-3/2 ds``). Their sum is
+    """``t_i = int u_i^2 (u^T diag(lam) u)^-1/2 dOmega`` over the unit sphere.
+
+    For positive `lam`: ``2 pi R_F(lam) - 2 pi / 3 lam_i R_D(lam_j, lam_k, lam_i)`` (Carlson's
+    symmetric integrals; from ``x^-1/2 = 1/2 int_0^inf (x + s)^-3/2 ds``). Their sum is
     ``int w = 4 pi R_F``.
+
+    Parameters
+    ----------
+    lam : sequence of float, length 3
+        The eigenvalues of a quadric, all positive.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        ``(t_1, t_2, t_3)``.
 
     Examples
     --------
@@ -247,8 +423,29 @@ def normal_tensor(lam) -> np.ndarray:
 
 def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: float = 32.0,
                       roughness: float = ROUGHNESS) -> tuple[float, float]:
-    """``(diffuse, specular)`` of the ellipsoid `Q` seen from `d` and lit from `L` (unit, scene
-    space) in closed form: the analytic counterpart of :func:`illumination` (module notes).
+    """Closed-form ``(diffuse, specular)`` of the ellipsoid `Q` seen from `d` and lit from `L`.
+
+    The analytic counterpart of :func:`illumination` (module notes); directions are in scene space.
+
+    Parameters
+    ----------
+    Q : array_like, shape (3, 3)
+        The ellipsoid, symmetric positive definite (from :func:`quadric`).
+    d : array_like, shape (3,)
+        The view direction (towards the eye), non-zero; normalised here.
+    L : array_like, shape (3,)
+        The direction towards the light, non-zero; normalised here.
+    shininess : float, default 32.0
+        Phong exponent ``r`` of the highlight.
+    roughness : float, default ROUGHNESS
+        Widening of ``S`` for the highlight, ``roughness tr(S) / (r + 2)``: a Blinn lobe's width.
+
+    Returns
+    -------
+    diffuse : float
+        The Lambert term averaged over the visible normals, weighted by apparent area.
+    specular : float
+        The highlight term.
 
     Examples
     --------
@@ -297,13 +494,35 @@ def illumination_sggx(Q: np.ndarray, d: np.ndarray, L: np.ndarray, shininess: fl
 
 
 def radii(Q: np.ndarray) -> np.ndarray:
-    """Semi-axes ``1 / sqrt(eigenvalues)`` of the ellipsoid ``x^T Q x = 1``, ascending."""
+    """Semi-axes ``1 / sqrt(eigenvalues)`` of the ellipsoid ``x^T Q x = 1``, ascending.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        The semi-axes, smallest first.
+    """
     return np.sort(1 / np.sqrt(np.linalg.eigvalsh(Q)))
 
 
 def mean_apparent_area(Q: np.ndarray) -> float:
-    """Mean of the projected area over all directions: a quarter of the surface area (Cauchy),
-    ``pi a b c R_G(a^-2, b^-2, c^-2)`` with Carlson's symmetric integral ``R_G``.
+    """Mean of the projected area over all directions: a quarter of the surface area.
+
+    By Cauchy's formula: ``pi a b c R_G(a^-2, b^-2, c^-2)`` with Carlson's symmetric integral ``R_G``.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+
+    Returns
+    -------
+    float
+        The mean outline area.
 
     Examples
     --------
@@ -319,14 +538,44 @@ def mean_apparent_area(Q: np.ndarray) -> float:
 
 
 def mean_apparent_area_paper(Q: np.ndarray) -> float:
-    """The paper's approximation from the areas along the three axes, ``pi/3 (r1 r2 + r2 r3 + r1 r3)``."""
+    """The paper's approximation from the areas along the three axes, ``pi/3 (r1 r2 + r2 r3 + r1 r3)``.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (3, 3)
+        The ellipsoid ``x^T Q x = 1`` (symmetric positive definite, from :func:`quadric`).
+
+    Returns
+    -------
+    float
+        ``pi/3 (r1 r2 + r2 r3 + r1 r3)`` of the semi-axes.
+    """
     a, b, c = radii(Q)
     return float(np.pi / 3 * (a * b + b * c + a * c))
 
 
 def extinction_ratio(S: np.ndarray, w: np.ndarray, exact: bool = True, eps: float = EPS) -> float:
-    """``sigma(w) / sigma_mean`` of a voxel with SGGX matrix `S` along the texel-space `w`:
-    the factor on ``kappa rho`` (1 for a round voxel)."""
+    """``sigma(w) / sigma_mean`` of a voxel with SGGX matrix `S` along the texel-space `w`.
+
+    It is the factor on ``kappa rho`` (1 for a round voxel).
+
+    Parameters
+    ----------
+    S : array_like, shape (3, 3)
+        The voxel's SGGX matrix.
+    w : array_like, shape (3,)
+        The direction, in texel space (normalised here).
+    exact : bool, default True
+        Divide by Cauchy's mean area (:func:`mean_apparent_area`); False: by the paper's
+        approximation (:func:`mean_apparent_area_paper`).
+    eps : float, default EPS
+        The thickness floor of :func:`quadric`.
+
+    Returns
+    -------
+    float
+        The ratio of the apparent area along `w` to the mean apparent area.
+    """
     Q = quadric(S, eps)
     return apparent_area(Q, w) / (mean_apparent_area(Q) if exact else mean_apparent_area_paper(Q))
 
@@ -335,10 +584,26 @@ MEANS = ("exact", "paper")
 
 
 def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.ndarray:
-    """(M, 6) float32 matrices ``P`` (xx, yy, zz, xy, xz, yz) that the core reads per node: ``Q_o``
-    scaled so that ``sqrt(w^T P w)`` is ``sigma(w) / sigma_mean`` for a unit `w`, from (M, 6)
-    SGGX matrices `S`. ``mean="exact"`` takes Cauchy's mean, ``"paper"`` the paper's
-    approximation. Vectorised form of :func:`extinction_ratio` (tested against it)."""
+    """The packed matrices ``P`` (xx, yy, zz, xy, xz, yz) that the core reads per node.
+
+    ``P`` is ``Q_o`` scaled so that ``sqrt(w^T P w)`` is ``sigma(w) / sigma_mean`` for a unit `w`.
+    Vectorised form of :func:`extinction_ratio` (tested against it); a node with an empty ``S``
+    (zero trace) is shaded as round.
+
+    Parameters
+    ----------
+    S : array_like, shape (M, 6)
+        Packed SGGX matrices, one per node.
+    mean : {"exact", "paper"}, default "exact"
+        ``"exact"`` divides by Cauchy's mean area, ``"paper"`` by the paper's approximation.
+    eps : float, default EPS
+        The thickness floor of :func:`quadric`.
+
+    Returns
+    -------
+    numpy.ndarray of float32, shape (M, 6)
+        The packed ``P``.
+    """
     from scipy.special import elliprg
 
     if mean not in MEANS:
@@ -361,8 +626,22 @@ def node_ellipsoids(S: np.ndarray, mean: str = "exact", eps: float = EPS) -> np.
 
 
 def texel_ellipsoids(texel, mean: str = "exact") -> np.ndarray:
-    """:func:`node_ellipsoids` of a texel's nodes, computed once per texel and `mean` (texels
-    are immutable: the result is kept on the texel)."""
+    """:func:`node_ellipsoids` of a texel's nodes, computed once per texel and `mean`.
+
+    Texels are immutable: the result is kept on the texel.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel whose ``sggx`` is read.
+    mean : {"exact", "paper"}, default "exact"
+        As in :func:`node_ellipsoids`.
+
+    Returns
+    -------
+    numpy.ndarray of float32, shape (M, 6)
+        One packed matrix per octree node.
+    """
     cache = texel.__dict__.setdefault("_node_ellipsoids", {})
     if mean not in cache:
         cache[mean] = node_ellipsoids(texel.sggx, mean)
