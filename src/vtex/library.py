@@ -70,17 +70,48 @@ def _turned(f: dict, q: int) -> dict:
 
 
 def rotated(texel: Texel, quarter_turns: int) -> Texel:
-    """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees (exact on the grid:
-    densities move, normals and ellipsoids turn with them)."""
+    """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees.
+
+    Exact on the grid: densities move, normals and ellipsoids turn with them.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel to transform (its finest level is used; the result is rebuilt from it).
+    quarter_turns : int
+        Counter-clockwise quarter turns seen from ``+w``; taken modulo 4 (negative ones turn back).
+
+    Returns
+    -------
+    Texel
+        The turned texel; its metadata's ``rotation_quarter_turns`` adds the turn (modulo 4).
+    """
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
     return _rebuild(texel, _turned(texel.level(texel.levels), q), {"rotation_quarter_turns": total})
 
 
 def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
-    """The texel turned by `quarter_turns` about ``w``, then moved by whole voxels ``(du, dv)``
-    wrapping around: ``shifted(rotated(texel, q), du, dv)`` in one rebuild (what a shell's
+    """The texel turned by `quarter_turns` about ``w``, then moved by ``(du, dv)`` voxels.
+
+    The shift wraps around: ``shifted(rotated(texel, q), du, dv)`` in one rebuild (what a shell's
     per-cell variation makes once per look).
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel to transform (its finest level is used; the result is rebuilt from it).
+    quarter_turns : int
+        Quarter turns about ``w``, modulo 4, as in :func:`rotated`.
+    du : int
+        Shift along ``u``, in finest-level voxels (any sign; wraps around).
+    dv : int
+        Shift along ``v``, in voxels.
+
+    Returns
+    -------
+    Texel
+        The varied texel; its metadata records ``rotation_quarter_turns`` and ``shift_voxels``.
 
     Examples
     --------
@@ -101,8 +132,24 @@ def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
 
 
 def shifted(texel: Texel, du: int, dv: int) -> Texel:
-    """The texel moved by whole voxels in ``u`` and ``v``, wrapping around (texel space is
-    periodic across the base surface)."""
+    """The texel moved by whole voxels in ``u`` and ``v``, wrapping around.
+
+    Texel space is periodic across the base surface.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel to transform (its finest level is used; the result is rebuilt from it).
+    du : int
+        Shift along ``u``, in finest-level voxels (any sign).
+    dv : int
+        Shift along ``v``, in voxels.
+
+    Returns
+    -------
+    Texel
+        The shifted texel; its metadata's ``shift_voxels`` adds ``[du, dv]``.
+    """
     f = texel.level(texel.levels)
     du, dv = as_int(du, "du"), as_int(dv, "dv")
     fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
@@ -190,7 +237,20 @@ class TexelLibrary:
 
     # -- contents -----------------------------------------------------------------------
     def add(self, name: str, texel: Texel, replace: bool = False, **metadata) -> None:
-        """Add `texel` under `name`; extra keywords are stored in its metadata (plain JSON)."""
+        """Add `texel` under `name`; extra keywords are stored in its metadata (plain JSON).
+
+        Parameters
+        ----------
+        name : str
+            1 to 128 letters, digits, ``_``, ``-`` and ``.``, not starting with ``.`` or ``-``, not
+            ending in ``.vtex``, and not differing from another name by case only.
+        texel : Texel
+            The texel; the library keeps a copy whose metadata holds the keywords too.
+        replace : bool, default False
+            Replace a texel already under `name` (else that is an error).
+        **metadata
+            JSON-serialisable values stored in the texel's metadata.
+        """
         _check_name(name)
         if not isinstance(texel, Texel):
             raise TypeError(f"texel must be a vtex.Texel, got {type(texel).__name__}")
@@ -205,9 +265,30 @@ class TexelLibrary:
         self._texels[name] = copy
 
     def add_variants(self, name: str, count: int, seed: int = 0, rotate: bool = True, jitter: int = 0) -> list[str]:
-        """Add `count` seeded variants of texel `name`: random quarter turns about ``w`` (if
-        `rotate`) and random shifts of up to `jitter` voxels in ``u, v``. Returns their names,
-        ``name.v1`` ... ``name.v<count>``."""
+        """Add `count` seeded variants of texel `name`: quarter turns and shifts.
+
+        Each variant gets a random quarter turn about ``w`` (if `rotate`) and a random shift of up to
+        `jitter` voxels in ``u, v``, and is stored as ``name.v1`` ... ``name.v<count>`` (replacing
+        variants of an earlier call) with ``variant_of`` and ``variant_seed`` in its metadata.
+
+        Parameters
+        ----------
+        name : str
+            The texel to vary; it must be in the library.
+        count : int
+            How many variants, 1 to 10000.
+        seed : int, default 0
+            Seed of the random turns and shifts.
+        rotate : bool, default True
+            Turn each variant by a random number of quarter turns.
+        jitter : int, default 0
+            Largest shift in voxels along ``u`` and ``v`` (0 to the texel's resolution); 0 shifts none.
+
+        Returns
+        -------
+        list of str
+            The variants' names.
+        """
         base = self[name]
         count = as_int(count, "count", 1, 10_000)
         jitter = as_int(jitter, "jitter", 0, base.resolution)
@@ -238,18 +319,56 @@ class TexelLibrary:
         return iter(self._texels)
 
     def names(self) -> list[str]:
+        """The texels' names in insertion order.
+
+        Returns
+        -------
+        list of str
+            The names.
+        """
         return list(self._texels)
 
     def metadata(self, name: str) -> dict:
+        """A copy of the metadata of texel `name`.
+
+        Parameters
+        ----------
+        name : str
+            A texel in the library.
+
+        Returns
+        -------
+        dict
+            Its metadata (plain JSON values).
+        """
         return dict(self[name].metadata)
 
     def texels(self) -> list[Texel]:
-        """The texels in insertion order (for ``Shell.from_cells(..., texels=lib.texels())``)."""
+        """The texels in insertion order (for ``Shell.from_cells(..., texels=lib.texels())``).
+
+        Returns
+        -------
+        list of Texel
+            The texels, in the order of :meth:`names`.
+        """
         return list(self._texels.values())
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
-        """Save as one ``.vtexlib`` file, or as a folder when `path` has another suffix (or none)."""
+        """Save as one ``.vtexlib`` file, or as a folder when `path` has another suffix (or none).
+
+        A folder is replaced as a whole (atomically where the OS can); a file is written atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A ``.vtexlib`` file, or a folder.
+
+        Returns
+        -------
+        pathlib.Path
+            `path`.
+        """
         if not self._texels:
             raise ValueError("the library is empty: nothing to save")
         path = Path(path)
@@ -271,7 +390,23 @@ class TexelLibrary:
 
     @classmethod
     def load(cls, path) -> "TexelLibrary":
-        """Read a ``.vtexlib`` file or a library folder, validating every texel."""
+        """Read a ``.vtexlib`` file or a library folder, validating every texel.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A ``.vtexlib`` file or a folder written by :meth:`save`.
+
+        Returns
+        -------
+        TexelLibrary
+            The library, texels in the index's order.
+
+        Raises
+        ------
+        vtex.fileformat.TexelFileError
+            When the file, the index or a member is damaged, naming the library and the member.
+        """
         path = Path(path)
         # Anything the zip module or the file system can raise on a damaged library.
         damaged = (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError, ValueError)

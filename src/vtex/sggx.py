@@ -30,11 +30,21 @@ ISOTROPIC = np.array([1 / 3, 1 / 3, 1 / 3, 0, 0, 0], np.float32)  # I/3: no pref
 
 
 def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
-    """(..., 6) SGGX matrices ``n n^T`` of unit normals, ``I/3`` where the normal is zero.
+    """SGGX matrices ``n n^T`` of unit normals, ``I/3`` where the normal is zero.
 
     ``n n^T`` is the SGGX matrix of a flat patch with normal ``n`` (projected area
     ``sigma(w) = |w . n|``): the ellipsoid of the paper's section 4 degenerates into a disc along
     ``n``. Every matrix has trace 1, and means of them keep it.
+
+    Parameters
+    ----------
+    normal : array_like, shape (..., 3)
+        Unit normals; a vector of squared length below 0.5 counts as no normal.
+
+    Returns
+    -------
+    numpy.ndarray of float32, shape (..., 6)
+        The packed matrices (``S_xx, S_yy, S_zz, S_xy, S_xz, S_yz``).
 
     Examples
     --------
@@ -52,7 +62,17 @@ def sggx_from_normals(normal: np.ndarray) -> np.ndarray:
 
 
 def sggx_pack(m: np.ndarray) -> np.ndarray:
-    """(..., 6) storage of symmetric (..., 3, 3) matrices: the inverse of :func:`sggx_matrix`.
+    """The six-number storage of symmetric matrices: the inverse of :func:`sggx_matrix`.
+
+    Parameters
+    ----------
+    m : array_like, shape (..., 3, 3)
+        Symmetric matrices (only the upper triangle is read).
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 6)
+        ``(m_xx, m_yy, m_zz, m_xy, m_xz, m_yz)``, in the input's dtype.
 
     Examples
     --------
@@ -66,7 +86,17 @@ def sggx_pack(m: np.ndarray) -> np.ndarray:
 
 
 def sggx_matrix(s: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) symmetric matrices from their (..., 6) storage.
+    """Symmetric matrices from their six-number storage.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 6)
+        ``(S_xx, S_yy, S_zz, S_xy, S_xz, S_yz)``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 3, 3)
+        The symmetric matrices, in the input's dtype.
 
     Examples
     --------
@@ -85,8 +115,19 @@ def sggx_matrix(s: np.ndarray) -> np.ndarray:
 
 
 def is_psd(S: np.ndarray) -> bool:
-    """Whether (..., 6) stored symmetric matrices are all positive semi-definite (every
-    principal minor >= 0, within 1e-5).
+    """Whether stored symmetric matrices are all positive semi-definite.
+
+    Every principal minor must be ``>= 0``, within 1e-5.
+
+    Parameters
+    ----------
+    S : array_like, shape (..., 6)
+        Packed symmetric matrices.
+
+    Returns
+    -------
+    bool
+        True when all are positive semi-definite (and for none).
 
     Examples
     --------
@@ -105,8 +146,19 @@ def is_psd(S: np.ndarray) -> bool:
 
 
 def is_sggx(S: np.ndarray) -> bool:
-    """Whether (..., 6) stored matrices are SGGX matrices as a texel holds them: finite,
-    positive semi-definite (:func:`is_psd`), of trace 1 (within 1e-3).
+    """Whether stored matrices are SGGX matrices as a texel holds them.
+
+    They must be finite, positive semi-definite (:func:`is_psd`) and of trace 1 (within 1e-3).
+
+    Parameters
+    ----------
+    S : array_like, shape (..., 6)
+        Packed symmetric matrices.
+
+    Returns
+    -------
+    bool
+        True when all of them pass.
 
     Examples
     --------
