@@ -56,6 +56,26 @@ class Texel:
     read back. Arrays of other dtypes are converted to the stored ones (int32 ``child``, int8
     ``level_of``, float32 fields) as read-only copies; arrays of the stored dtypes are kept as
     given.
+
+    Parameters
+    ----------
+    child : array_like of int, shape (M,)
+        First child of each node (its eight children are consecutive), -1 for a leaf; stored int32.
+    density : array_like of float, shape (M,)
+        Fraction of each node's volume filled by matter, in ``[0, 1]``; stored float32.
+    normal : array_like of float, shape (M, 3)
+        Texel-space normal per node, unit or zero (no preferred direction).
+    albedo : array_like of float, shape (M, 3)
+        Linear RGB reflectance per node, non-negative.
+    level_of : array_like of int, shape (M,)
+        Depth of each node (root 0, the finest ``log2(resolution)``); stored int8.
+    resolution : int
+        Voxels per axis at the finest level, a power of two up to 512.
+    metadata : dict, optional
+        Plain-JSON notes (source, mode, scale, ...), saved with the texel; empty by default.
+    sggx : array_like of float, shape (M, 6), optional
+        SGGX matrices per node (trace 1, see :mod:`vtex.sggx`); by default ``n n^T`` of the normals
+        (``I/3`` where the normal is zero).
     """
 
     child: np.ndarray    #: (M,) int32
@@ -110,6 +130,11 @@ class Texel:
         sggx : array_like, shape (n, n, n, 6), optional
             SGGX matrices (``S_xx, S_yy, S_zz, S_xy, S_xz, S_yz``, trace 1) per voxel; by default
             ``n n^T`` of the normals (``I/3`` where there is none).
+
+        Returns
+        -------
+        Texel
+            The octree of the fields, with pruned empty regions and collapsed uniform ones.
 
         Examples
         --------
@@ -167,6 +192,23 @@ class Texel:
         voxel size, exact for a plane through the voxel along an axis), normals are the
         normalised gradient of ``f``, and the albedo is the shape's own unless given. The
         shape is sampled slab by slab (about 2M points at a time); ``progress`` shows a bar.
+
+        Parameters
+        ----------
+        shape : Implicit or callable
+            A signed distance over texel space (a plain callable ``f(points (N, 3)) -> (N,)`` is wrapped
+            in :class:`vtex.implicit.Implicit`); its distances must be finite.
+        resolution : int, default 64
+            Voxels per axis, a power of two up to 512.
+        albedo : array_like, shape (3,), optional
+            One linear RGB colour for the whole texel, instead of the shape's own.
+        progress : bool, default False
+            Show progress bars (voxelization slabs, octree build).
+
+        Returns
+        -------
+        Texel
+            The voxelized shape (voxels farther than two voxels from the surface carry no normal).
 
         Examples
         --------
@@ -254,6 +296,12 @@ class Texel:
         progress : bool
             Show a progress bar.
 
+        Returns
+        -------
+        Texel
+            The voxelized mesh; ``metadata`` records ``source``, ``mode``, and the ``scale`` and
+            ``offset`` that map mesh space into texel space.
+
         Examples
         --------
         >>> import numpy as np, trimesh, vtex
@@ -287,6 +335,11 @@ class Texel:
             Largest spread of values inside a node that still collapses it into a leaf.
         progress : bool
             Show a bar while the octree is built (seconds at 256^3 and above).
+
+        Returns
+        -------
+        Texel
+            The octree built bottom-up from the listed voxels.
 
         Examples
         --------
@@ -328,10 +381,24 @@ class Texel:
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path, level: int | None = None) -> Path:
-        """Write the texel by `path`'s extension, atomically: ``.vtex`` (the whole octree, see
-        :mod:`vtex.fileformat`), ``.vdb`` (OpenVDB grids of level `level`, default the finest:
-        ``density``, ``albedo``, ``normal``, ``sggx_diag``, ``sggx_offdiag``, in texel space) or
-        ``.vol`` (Mitsuba 3 grids and a scene snippet beside it); see :mod:`vtex.volumes`.
+        """Write the texel by `path`'s extension, atomically.
+
+        ``.vtex`` holds the whole octree (see :mod:`vtex.fileformat`); ``.vdb`` OpenVDB grids of level
+        `level` (default the finest: ``density``, ``albedo``, ``normal``, ``sggx_diag``,
+        ``sggx_offdiag``, in texel space); ``.vol`` Mitsuba 3 grids and a scene snippet beside it; see
+        :mod:`vtex.volumes`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write; its extension (``.vtex``, ``.vdb`` or ``.vol``) picks the format.
+        level : int, optional
+            The level written to ``.vdb`` and ``.vol`` files (0 to :attr:`levels`); not for ``.vtex``.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written (for ``.vol``, the density grid; the other grids lie beside it).
 
         Examples
         --------
@@ -371,13 +438,19 @@ class Texel:
 
         Parameters
         ----------
-        path : str or Path
-        grid : str
+        path : str or os.PathLike
+            The ``.vdb`` file.
+        grid : str, default "density"
             The float grid to read as density.
         resolution : int, optional
             Voxels a side (a power of two up to 512).
         backend : {"openvdb", "tinyvdb"}, optional
             The library that reads the file (:func:`vtex.volumes.read_vdb`).
+
+        Returns
+        -------
+        Texel
+            The texel; ``metadata`` records where it came from and how it was scaled.
 
         Examples
         --------
@@ -413,7 +486,23 @@ class Texel:
 
     @classmethod
     def load(cls, path) -> "Texel":
-        """Read a ``.vtex`` file, validated; a bad file raises :class:`vtex.fileformat.TexelFileError`."""
+        """Read a ``.vtex`` file, validated.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A ``.vtex`` file (:mod:`vtex.fileformat`).
+
+        Returns
+        -------
+        Texel
+            The texel as saved.
+
+        Raises
+        ------
+        vtex.fileformat.TexelFileError
+            When the file is not a valid ``.vtex`` file.
+        """
         return _vtexfile.load(path, cls)
 
     def __eq__(self, other) -> bool:
@@ -436,6 +525,17 @@ class Texel:
 
         Where the octree stops above level ``k`` (a pruned or collapsed node), its value fills
         the region it covers.
+
+        Parameters
+        ----------
+        k : int
+            The level, 0 (the root: one voxel) to :attr:`levels`.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``density`` (r, r, r), ``normal`` (r, r, r, 3), ``albedo`` (r, r, r, 3) and ``sggx``
+            (r, r, r, 6), float32, ``r = 2^k``, indexed ``[i, j, k]`` along ``u, v, w``.
         """
         k = as_int(k, "k", 0, self.levels)
         r = 2 ** k
@@ -463,12 +563,25 @@ class Texel:
         return out
 
     def ellipsoids(self, k: int | None = None) -> dict[str, np.ndarray]:
-        """The reflectance ellipsoids of level ``k`` (default: the finest), from the SGGX matrices.
+        """The reflectance ellipsoids of level ``k``, from the SGGX matrices.
 
         Returns ``axes`` (r, r, r, 3, 3), each row a unit axis, and ``radii`` (r, r, r, 3),
         scaled so that the largest is 1: the ellipsoid ``x^T Q x = 1`` with ``Q ~ S`` has radii
         ``1 / sqrt(lambda_i)`` for the eigenvalues ``lambda_i`` of ``S`` (clamped at 1e-3 of the
         trace, so that a flat disc has a thickness ratio of about 0.03).
+
+        Parameters
+        ----------
+        k : int, optional
+            The level; the finest by default.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``axes`` (r, r, r, 3, 3), each row a unit axis, shortest first, and ``radii`` (r, r, r, 3),
+            ascending, scaled so that the largest is 1: the ellipsoid ``x^T Q x = 1`` with ``Q ~ S``
+            has radii ``1 / sqrt(lambda_i)`` for the eigenvalues ``lambda_i`` of ``S`` (clamped at 1e-3
+            of the trace, so that a flat disc has a thickness ratio of about 0.03). float32.
 
         Examples
         --------
@@ -490,8 +603,20 @@ class Texel:
         return {"axes": axes.astype(np.float32), "radii": radii.astype(np.float32)}
 
     def to_pyvista(self, k: int | None = None):
-        """Level ``k`` (default: the finest) as a `pyvista.ImageData` over the unit cube, with cell
-        data ``density``, ``normal``, ``albedo`` and ``sggx`` (needs pyvista: ``pip install vtex[viz]``).
+        """Level ``k`` as a `pyvista.ImageData` over the unit cube.
+
+        The image has cell data ``density``, ``normal``, ``albedo`` and ``sggx``; it needs pyvista
+        (``pip install vtex[viz]``).
+
+        Parameters
+        ----------
+        k : int, optional
+            The level; the finest by default.
+
+        Returns
+        -------
+        pyvista.ImageData
+            ``(2^k + 1)^3`` points spaced ``1 / 2^k`` from the origin, one cell per voxel.
 
         Examples
         --------
@@ -515,7 +640,20 @@ class Texel:
         return grid
 
     def save_vti(self, path, k: int | None = None) -> Path:
-        """Write level ``k`` as a VTK image file (``.vti``) for ParaView, atomically."""
+        """Write level ``k`` as a VTK image file (``.vti``) for ParaView, atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write, ending in ``.vti``.
+        k : int, optional
+            The level; the finest by default.
+
+        Returns
+        -------
+        pathlib.Path
+            `path`.
+        """
         path = check_writable(path)
         if path.suffix.lower() != ".vti":
             raise ValueError(f"the VTK image file must end in .vti, got {path}")
@@ -524,12 +662,29 @@ class Texel:
         return path
 
     def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
-        """The iso-surface ``density = iso`` in texel space (the unit cube) with the albedo as
-        vertex colours (sRGB uint8), decimated to `target_faces` and written to `path` (``.ply``,
-        ``.obj``, ``.glb``, ``.off``, ``.stl``) when given. The arguments and the colours are
-        those of :func:`vtex.explicit.extract_mesh` (the albedo read as
-        :func:`vtex.explicit.albedo_at` reads it, sRGB-encoded); the surface is padded by
-        empty voxels, so it closes at the cube's faces, up to half a voxel outside them.
+        """The iso-surface ``density = iso`` in texel space, with the albedo as vertex colours.
+
+        The mesh lies in the unit cube, coloured sRGB uint8, decimated to `target_faces` and written to
+        `path` (``.ply``, ``.obj``, ``.glb``, ``.off``, ``.stl``) when given. The arguments and the
+        colours are those of :func:`vtex.explicit.extract_mesh` (the albedo read as
+        :func:`vtex.explicit.albedo_at` reads it, sRGB-encoded); the surface is padded by empty voxels,
+        so it closes at the cube's faces, up to half a voxel outside them.
+
+        Parameters
+        ----------
+        iso : float, default 0.5
+            The density of the surface, above 0.
+        level : int, optional
+            The level extracted (default: the finest; coarser levels give fewer triangles).
+        target_faces : int, optional
+            Decimate to about this many faces (needs fast-simplification, ``vtex[mesh]``).
+        path : str or os.PathLike, optional
+            Also write the mesh there, atomically, in the format of its extension.
+
+        Returns
+        -------
+        trimesh.Trimesh
+            The surface, with ``visual.vertex_colors`` (V, 4) uint8.
 
         Examples
         --------
@@ -542,7 +697,15 @@ class Texel:
         return texel_mesh(self, iso, level, target_faces, path)
 
     def stats(self) -> dict:
-        """Node count, bytes used and the ratio to a dense grid at full resolution."""
+        """Node count, bytes used and the ratio to a dense grid at full resolution.
+
+        Returns
+        -------
+        dict
+            ``nodes`` and ``leaves`` (counts), ``bytes`` (the arrays' size), ``dense_bytes`` (a dense
+            grid of the same fields at full resolution), ``ratio`` (``bytes / dense_bytes``) and
+            ``resolution``.
+        """
         nbytes = sum(a.nbytes for a in (self.child, self.density, self.normal, self.albedo, self.sggx))
         dense = self.resolution ** 3 * (4 + 12 + 12 + 24)
         return {"nodes": int(len(self.child)), "leaves": int(np.count_nonzero(self.child < 0)),
