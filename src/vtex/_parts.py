@@ -51,12 +51,15 @@ class Camera:
 
     Parameters
     ----------
-    eye, target : (3,) points
-        Where the camera is and what it looks at: coordinates up to ``1e75`` in absolute
-        value, at least ``1e-75`` apart (the range in which the renderer's products stay finite).
-    up : (3,) vector
-        The up direction of the picture (need not be orthogonal to the view).
-    fov : float
+    eye : (3,) point, default (0, -3, 1)
+        Where the camera is: coordinates up to ``1e75`` in absolute value, at least ``1e-75``
+        from `target` (the range in which the renderer's products stay finite).
+    target : (3,) point, default (0, 0, 0)
+        What it looks at.
+    up : (3,) vector, default (0, 0, 1)
+        The up direction of the picture (need not be orthogonal to the view, must not be parallel
+        to it).
+    fov : float, default 40.0
         Vertical field of view in degrees, in (0, 180).
 
     Examples
@@ -94,17 +97,42 @@ class Camera:
             object.__setattr__(self, name, tuple(v.tolist()) if name != "fov" else v)
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame."""
+        """``(forward, right, up, tan(fov / 2))``, an orthonormal right-handed frame.
+
+        Returns
+        -------
+        forward : numpy.ndarray, shape (3,)
+            Unit vector from the eye towards the target.
+        right : numpy.ndarray, shape (3,)
+            Unit vector to the right of the picture, ``forward x up``.
+        up : numpy.ndarray, shape (3,)
+            The picture's unit up vector, ``right x forward``.
+        tan_half_fov : float
+            ``tan(fov / 2)``.
+        """
         fwd = as_direction(np.array(self.target) - np.array(self.eye), "target - eye")
         right = as_direction(np.cross(fwd, as_direction(self.up, "up")), "right")
         return fwd, right, np.cross(right, fwd), float(np.tan(np.radians(self.fov) / 2))
 
     def transformed(self, M: np.ndarray, t: np.ndarray) -> "Camera":
+        """The camera moved by ``X -> M X + t`` (its up vector turned by `M`), `fov` kept.
+
+        Parameters
+        ----------
+        M : array_like, shape (3, 3)
+            Linear part of the motion (a rotation, or a rotation and uniform scale).
+        t : array_like, shape (3,)
+            Translation applied after `M`, in scene units.
+
+        Returns
+        -------
+        Camera
+            The moved camera.
+        """
         return Camera(M @ np.array(self.eye) + t, M @ np.array(self.target) + t, M @ np.array(self.up), self.fov)
 
     def ray(self, pixel, size) -> tuple[np.ndarray, np.ndarray]:
-        """``(origin, unit directions)`` of the rays through pixels of a ``size = (width, height)``
-        render: the pinhole model, as the core traces a pixel with one sample.
+        """Rays through pixels: the pinhole model, as the core traces a pixel with one sample.
 
         Pixel ``(x, y)`` (row 0 at the top) covers ``[x, x + 1) x [y, y + 1)`` of the film and its
         ray passes through the centre ``(x + 0.5, y + 0.5)``: the ray's direction is
@@ -116,7 +144,8 @@ class Camera:
         ----------
         pixel : (2,) or (..., 2) array
             ``(x, y)`` per pixel; fractions are allowed (``(x + 0.5, y + 0.5)`` still).
-        size : (width, height)
+        size : (int, int)
+            ``(width, height)`` of the render, in pixels.
 
         Returns
         -------
@@ -144,13 +173,19 @@ class Camera:
         return np.array(self.eye, np.float64), D / np.linalg.norm(D, axis=-1, keepdims=True)
 
     def world_to_camera(self) -> np.ndarray:
-        """(4, 4) float64: scene (world) space to the camera's, as OpenEXR's standard
-        ``worldToCamera`` attribute holds it (:meth:`vtex.Image.save` writes it).
+        """Scene (world) space to the camera's, as OpenEXR's ``worldToCamera`` attribute holds it.
 
         OpenEXR's camera space is RenderMan's: the eye at the origin, +x to the right of the
         picture, +y up and +z the viewing direction (left-handed; points in front of the camera
         have z > 0). The matrix is Imath's, for row vectors: ``[x, y, z, 1] @ M`` (the
         translation is its last row).
+
+        :meth:`vtex.Image.save` writes it.
+
+        Returns
+        -------
+        numpy.ndarray, shape (4, 4)
+            The float64 matrix, for row vectors.
 
         Examples
         --------
@@ -167,8 +202,7 @@ class Camera:
         return M
 
     def world_to_ndc(self, size) -> np.ndarray:
-        """(4, 4) float64: scene space to the Normalized Device Coordinates of a
-        ``size = (width, height)`` render, as OpenEXR's standard ``worldToNDC`` attribute holds it.
+        """Scene space to the Normalized Device Coordinates of a render, as OpenEXR's ``worldToNDC``.
 
         NDC (RenderMan's, as OpenEXR defines it) is the picture's plane: ``(0, 0)`` its upper
         left corner and ``(1, 1)`` its lower right, x to the right and y down. A point ``p``
@@ -177,6 +211,16 @@ class Camera:
         point is seen at pixel ``floor(ndc * (width, height))``, as :meth:`ray` traces it.
         ``h[2] / h[3]`` is 1 over the point's distance along the view axis (OpenEXR discards it;
         it keeps the matrix invertible).
+
+        Parameters
+        ----------
+        size : (int, int)
+            ``(width, height)`` of the render, in pixels.
+
+        Returns
+        -------
+        numpy.ndarray, shape (4, 4)
+            The float64 matrix, for row vectors: ``world_to_camera() @ P``.
 
         Examples
         --------
@@ -201,7 +245,16 @@ class Camera:
 @dataclass(frozen=True)
 class DirectionalLight:
     """A light at infinity shining along ``direction`` (from the light into the scene).
-    ``color`` components and ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
+
+    Parameters
+    ----------
+    direction : (3,) vector, default (-0.3, 0.5, -1.0)
+        The direction the light travels, non-zero; normalised.
+    color : (3,) colour, default (1, 1, 1)
+        Linear RGB, components in ``[0, MAX_LIGHT]`` (1e6).
+    intensity : float, default 1.0
+        Multiplies `color`, in ``[0, MAX_LIGHT]``.
+    """
 
     direction: tuple = (-0.3, 0.5, -1.0)
     color: tuple = (1.0, 1.0, 1.0)
@@ -213,17 +266,48 @@ class DirectionalLight:
         object.__setattr__(self, "intensity", strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
+        """The light as the core reads it: kind 0, the direction towards the light, the radiance.
+
+        Returns
+        -------
+        numpy.ndarray, shape (7,)
+            ``[0, -direction, intensity * color]``.
+        """
         return np.array([0, *(-np.array(self.direction)), *(self.intensity * np.array(self.color))])
 
     def transformed(self, M, t) -> "DirectionalLight":
+        """The light turned by `M` (a direction: `t` does not move it).
+
+        Parameters
+        ----------
+        M : array_like, shape (3, 3)
+            Linear part of the motion (a rotation, or a rotation and uniform scale).
+        t : array_like, shape (3,)
+            Translation applied after `M`, in scene units.
+
+        Returns
+        -------
+        DirectionalLight
+            The turned light.
+        """
         return DirectionalLight(M @ np.array(self.direction), self.color, self.intensity)
 
 
 @dataclass(frozen=True)
 class PointLight:
-    """A point light. Its light does not fall off with distance (classic Phong lighting), so
-    that a uniformly scaled scene renders the same picture. ``color`` components and
-    ``intensity`` are in ``[0, MAX_LIGHT]`` (1e6)."""
+    """A point light that does not fall off with distance (classic Phong lighting).
+
+    So a uniformly scaled scene renders the same picture.
+
+    Parameters
+    ----------
+    position : (3,) point, default (0, 0, 3)
+        Where the light is, in scene units.
+    color : (3,) colour, default (1, 1, 1)
+        Linear RGB, components in ``[0, MAX_LIGHT]`` (1e6).
+    intensity : float, default 1.0
+        Multiplies `color`, in ``[0, MAX_LIGHT]``.
+    """
 
     position: tuple = (0.0, 0.0, 3.0)
     color: tuple = (1.0, 1.0, 1.0)
@@ -237,9 +321,30 @@ class PointLight:
         object.__setattr__(self, "intensity", strength(self.intensity, "intensity"))
 
     def packed(self) -> np.ndarray:
+        """The light as the core reads it: kind 1, the position, the radiance.
+
+        Returns
+        -------
+        numpy.ndarray, shape (7,)
+            ``[1, position, intensity * color]``.
+        """
         return np.array([1, *self.position, *(self.intensity * np.array(self.color))])
 
     def transformed(self, M, t) -> "PointLight":
+        """The light moved by ``X -> M X + t``.
+
+        Parameters
+        ----------
+        M : array_like, shape (3, 3)
+            Linear part of the motion (a rotation, or a rotation and uniform scale).
+        t : array_like, shape (3,)
+            Translation applied after `M`, in scene units.
+
+        Returns
+        -------
+        PointLight
+            The moved light.
+        """
         return PointLight(M @ np.array(self.position) + t, self.color, self.intensity)
 
 
@@ -248,12 +353,16 @@ class Mesh:
 
     Parameters
     ----------
-    vertices : (V, 3) array
-    faces : (F, 3) int array
-    color : (3,) or (F, 3)
-        One albedo, or one per face.
-    specular, shininess : float
-        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
+    vertices : array_like, shape (V, 3)
+        Vertex positions in scene units (finite, up to 1e75 in absolute value).
+    faces : array_like of int, shape (F, 3)
+        Vertex indices of each triangle; at least one triangle.
+    color : array_like, shape (3,) or (F, 3), default (0.7, 0.7, 0.7)
+        One linear RGB albedo, or one per face.
+    specular : float, default 0.0
+        Phong highlight strength, at most ``MAX_LIGHT`` (1e6).
+    shininess : float, default 16.0
+        Phong exponent, non-negative.
     """
 
     def __init__(self, vertices, faces, color=(0.7, 0.7, 0.7), specular: float = 0.0, shininess: float = 16.0):
@@ -293,6 +402,11 @@ class Mesh:
         specular, shininess : float
             As for :class:`Mesh`.
 
+        Returns
+        -------
+        Mesh
+            The triangles, with one albedo or one per face.
+
         Examples
         --------
         >>> import numpy as np, trimesh, vtex
@@ -323,6 +437,24 @@ class Mesh:
     def plane(cls, center=(0, 0, 0), size: float = 10.0, tiles: int = 1,
               colors=((0.75, 0.75, 0.75), (0.45, 0.45, 0.5)), **kw) -> "Mesh":
         """A horizontal square (normal +z) of side `size`, checkered in ``tiles x tiles``.
+
+        Parameters
+        ----------
+        center : (3,) point, default (0, 0, 0)
+            The square's centre.
+        size : float, default 10.0
+            Its side, positive.
+        tiles : int, default 1
+            Tiles per side, 1 to 1024.
+        colors : sequence of (3,) colours, default two greys
+            The tiles' colours, cycled in a checker pattern.
+        **kw
+            ``specular`` and ``shininess``, as for :class:`Mesh`.
+
+        Returns
+        -------
+        Mesh
+            ``2 tiles^2`` triangles with a colour per face.
 
         Examples
         --------
@@ -366,11 +498,39 @@ class Mesh:
                 f"specular={self.specular:g}, shininess={self.shininess:g})")
 
     def triangles(self) -> np.ndarray:
+        """The corners of every triangle.
+
+        Returns
+        -------
+        numpy.ndarray, shape (F, 3, 3)
+            ``vertices[faces]``.
+        """
         return self.vertices[self.faces]
 
     def face_colors(self) -> np.ndarray:
+        """The albedo of every face.
+
+        Returns
+        -------
+        numpy.ndarray, shape (F, 3)
+            One colour per face (a broadcast view when the mesh has one colour).
+        """
         return np.broadcast_to(self.color, (len(self.faces), 3)) if self.color.ndim == 1 else self.color
 
     def transformed(self, M, t) -> "Mesh":
+        """The mesh moved by ``X -> M X + t``, colours and highlight kept.
+
+        Parameters
+        ----------
+        M : array_like, shape (3, 3)
+            Linear part of the motion (a rotation, or a rotation and uniform scale).
+        t : array_like, shape (3,)
+            Translation applied after `M`, in scene units.
+
+        Returns
+        -------
+        Mesh
+            The moved mesh.
+        """
         return Mesh(self.vertices @ np.asarray(M).T + t, self.faces, self.color, self.specular, self.shininess)
 
