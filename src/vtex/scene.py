@@ -33,6 +33,21 @@ def _similarity(matrix) -> tuple[np.ndarray, float]:
 class Scene:
     """Everything rendered together.
 
+    Parameters
+    ----------
+    camera : Camera, default Camera()
+        The view.
+    shells : list of Shell, optional
+        The volumetric layers; their cells are numbered in this order (:meth:`cell`).
+    meshes : list of Mesh, optional
+        Opaque triangle meshes.
+    lights : list of DirectionalLight or PointLight, optional
+        The lights (at most 64 in a render).
+    ambient : (3,) colour, default (0.15, 0.15, 0.17)
+        Light added everywhere, linear RGB in ``[0, MAX_LIGHT]``.
+    background : (3,) colour, default (0.05, 0.06, 0.08)
+        The colour of pixels where nothing is hit (their alpha is 0), linear RGB.
+
     Examples
     --------
     >>> import vtex
@@ -63,9 +78,23 @@ class Scene:
         self.background = tuple(colour(self.background, "background").tolist())
 
     def cell(self, i: int) -> tuple[Shell, int]:
-        """``(shell, local index)`` of the scene's cell `i`: cells are numbered over all shells in
-        order (``i`` runs over the first shell's cells, then the next shell's), as the renderer
-        numbers them in the ``cell_id`` AOV and in :func:`vtex.viz.ray`'s records.
+        """``(shell, local index)`` of the scene's cell `i`.
+
+        Cells are numbered over all shells in order (``i`` runs over the first shell's cells, then the
+        next shell's), as the renderer numbers them in the ``cell_id`` AOV and in
+        :func:`vtex.viz.ray`'s records.
+
+        Parameters
+        ----------
+        i : int
+            The scene-wide cell index, 0 to the number of cells minus 1.
+
+        Returns
+        -------
+        shell : Shell
+            The shell holding the cell.
+        local : int
+            The cell's index in ``shell.deformations``.
 
         Examples
         --------
@@ -88,13 +117,38 @@ class Scene:
             i -= len(shell.deformations)
 
     def at(self, time: float) -> "Scene":
-        """The scene with every shell posed at `time` (:meth:`Shell.at`)."""
+        """The scene with every shell posed at `time` (:meth:`Shell.at`).
+
+        Parameters
+        ----------
+        time : float
+            The time, in the units of the shells' wind (seconds by convention).
+
+        Returns
+        -------
+        Scene
+            A new scene; camera, meshes and lights are shared.
+        """
         return Scene(self.camera, [s.at(time) for s in self.shells], self.meshes, self.lights, self.ambient,
                      self.background)
 
     def transformed(self, matrix=None, offset=None) -> "Scene":
-        """The whole scene moved by a similarity ``X -> matrix X + offset`` (rigid motion and
-        uniform scale): the picture it renders is the same."""
+        """The whole scene moved by a similarity ``X -> matrix X + offset``.
+
+        A rigid motion and uniform scale: the picture it renders is the same.
+
+        Parameters
+        ----------
+        matrix : array_like, shape (3, 3), optional
+            A rotation times a positive uniform scale; the identity by default.
+        offset : array_like, shape (3,), optional
+            Translation applied after `matrix`; zero by default.
+
+        Returns
+        -------
+        Scene
+            The moved camera, shells, meshes and lights.
+        """
         M, _ = _similarity(np.eye(3) if matrix is None else matrix)
         t = np.zeros(3) if offset is None else as_vector(offset, "offset")
         return Scene(self.camera.transformed(M, t), [s.transformed(M, t) for s in self.shells],
