@@ -37,14 +37,16 @@ BAKE_POINT_BYTES = 228  # bake's peak per grid point (points, samples, pyvista's
 
 
 def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
-    """The explicit route: the iso-surface ``density = iso`` of each texel (marching cubes
-    through pyvista, once per texel) carried into scene space by every cell's ``T``, as one
+    """The explicit route: the iso-surface ``density = iso`` of each texel carried into the scene.
+
+    Marching cubes through pyvista, once per texel, then every cell's ``T``, as one
     `trimesh.Trimesh` with the texel's albedo as vertex colours. Memory grows with cells x the
     triangles of a texel, which is what the curved-ray route avoids.
 
     Parameters
     ----------
     shell : vtex.Shell
+        The shell whose texels are extracted.
     iso : float
         The density of the surface, above 0 (densities run from 0 to 1).
     level : int, optional
@@ -111,14 +113,25 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
 
 
 def albedo_at(texel, points, level: int | None = None) -> np.ndarray:
-    """The albedo at texel-space `points` as the renderer (and :func:`bake`) reads it: trilinear
-    between the voxel centres of level `level` (default: the finest), each voxel weighted by its
-    density, texel space wrapping in ``u, v`` (periodic, as tiles and prisms read it) and
-    clamped in ``w``; where all eight voxels are empty, the nearest voxel's albedo.
+    """The albedo at texel-space `points` as the renderer (and :func:`bake`) reads it.
+
+    Trilinear between the voxel centres of level `level` (default: the finest), each voxel
+    weighted by its density, texel space wrapping in ``u, v`` (periodic, as tiles and prisms read
+    it) and clamped in ``w``; where all eight voxels are empty, the nearest voxel's albedo.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel read.
+    points : array_like, shape (N, 3)
+        Texel coordinates, finite.
+    level : int, optional
+        The level read; the finest by default.
 
     Returns
     -------
-    (N, 3) float64 array of linear albedo.
+    numpy.ndarray, shape (N, 3)
+        Linear albedo, float64.
 
     Examples
     --------
@@ -174,6 +187,8 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
 
     Parameters
     ----------
+    shell : vtex.Shell
+        The shell to resample.
     resolution : int
         Grid points along the longest side of the shell's bounding box (cubic spacing).
     path : str or Path, optional
@@ -303,9 +318,26 @@ def _scene_fields(shell, P, density, cell, U, holds, eye, sggx):
 
 
 def base_mesh(shell, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
-    """The base of the shell (every cell's ``w = 0`` face, `resolution` x `resolution`
-    quads each; prisms: their base triangles) as an opaque :class:`Mesh`: the surface the
-    strands grow from, exactly.
+    """The base of the shell as an opaque :class:`Mesh`: the surface the strands grow from.
+
+    Every cell's ``w = 0`` face, `resolution` x `resolution` quads each (prisms: their base
+    triangles), exactly.
+
+    Parameters
+    ----------
+    shell : vtex.Shell
+        The shell.
+    color : (3,) colour, default (0.35, 0.25, 0.18)
+        The mesh's linear albedo.
+    resolution : int, default 4
+        Quads per side of each cell's base face, 1 to 64.
+    **kw
+        ``specular`` and ``shininess`` of the :class:`Mesh`.
+
+    Returns
+    -------
+    Mesh
+        The base faces, unwelded between cells.
 
     Examples
     --------
@@ -349,9 +381,26 @@ def _prism_piece(P: np.ndarray, F: np.ndarray, uvs: np.ndarray):
 
 
 def iso_surface(texel, iso: float, level: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """(points in texel space, triangles) of ``density = iso`` at a texel level, values taken at
-    voxel centres and padded by empty voxels so that the surface closes at the cube's faces
-    (the finest level when `level` is None).
+    """Points in texel space and triangles of ``density = iso`` at a texel level.
+
+    Values are taken at voxel centres and padded by empty voxels so that the surface closes at
+    the cube's faces.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel.
+    iso : float
+        The density of the surface, above 0.
+    level : int or None
+        The level; None for the finest.
+
+    Returns
+    -------
+    points : numpy.ndarray, shape (V, 3)
+        Vertices in texel coordinates.
+    faces : numpy.ndarray of int, shape (F, 3)
+        Triangles.
 
     Examples
     --------

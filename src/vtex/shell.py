@@ -38,18 +38,18 @@ class Shell:
     texel_ids : sequence of int, optional
         Index into `texels` per cell; by default cell ``i`` shows texel ``i`` when there are as
         many texels as cells, else texel 0.
-    kappa : float
-        Extinction per unit of texel length at density 1 (texel space: deforming a cell
-        does not change how many micro-elements a ray crosses).
-    specular, shininess : float
-        Phong highlight strength (at most ``MAX_LIGHT``, 1e6) and exponent.
-    check : bool
+    kappa : float, default 400.0
+        Extinction per unit of texel length at density 1 (texel space: deforming a cell does not
+        change how many micro-elements a ray crosses), non-negative.
+    specular : float, default 0.3
+        Phong highlight strength, at most ``MAX_LIGHT`` (1e6).
+    shininess : float, default 32.0
+        Phong exponent, non-negative.
+    check : bool, default True
         Refuse cells that fold (``det J <= 0`` on a ``(samples+1)^3`` lattice), and `neighbors`
         whose faces are not where the table says (see there).
-    samples : int
+    samples : int, default 8
         Lattice size of the fold check.
-    density_scale : (C,) array, optional
-        Per-cell factor on `kappa` (thinner or denser fur in places).
     neighbors : (C, 6) int array, optional
         The cell across each face ``2 axis + side`` (``-1``: none), for cells that share faces:
         across face ``2a + s`` the neighbour's face ``2a + 1 - s`` must be the same surface with
@@ -57,6 +57,8 @@ class Shell:
         cell's size, with `check`); prisms have neighbours across their sides 0, 1, 2 only, over
         the same edge. A ray then passes from cell to cell without a new intersection, and only
         the outer boundary is intersected. :meth:`from_surface` fills it.
+    density_scale : (C,) array, optional
+        Per-cell factor on `kappa` (thinner or denser fur in places), non-negative.
     """
 
     def __init__(self, deformations, texels, texel_ids=None, kappa: float = 400.0, specular: float = 0.3,
@@ -122,6 +124,31 @@ class Shell:
                    check: bool = True, samples: int = 8) -> "Shell":
         """A shell from explicit cells (arguments as for :class:`Shell`).
 
+        Parameters
+        ----------
+        deformations : Deformation or sequence of Deformation
+            One map per cell.
+        texels : Texel or sequence of Texel
+            The texels the cells show.
+        texel_ids : sequence of int, optional
+            Index into `texels` per cell (default as for :class:`Shell`).
+        kappa : float, default 400.0
+            Extinction per unit of texel length at density 1 (texel space: deforming a cell does not
+            change how many micro-elements a ray crosses), non-negative.
+        specular : float, default 0.3
+            Phong highlight strength, at most ``MAX_LIGHT`` (1e6).
+        shininess : float, default 32.0
+            Phong exponent, non-negative.
+        check : bool, default True
+            Refuse cells that fold.
+        samples : int, default 8
+            Lattice size of the fold check.
+
+        Returns
+        -------
+        Shell
+            The shell, without a neighbour table.
+
         Examples
         --------
         >>> import vtex
@@ -133,8 +160,22 @@ class Shell:
         return cls(deformations, texels, texel_ids, kappa, specular, shininess, check, samples)
 
     def transformed(self, M, t) -> "Shell":
-        """The shell moved by a similarity (which keeps every det J positive: no new check);
-        its motion, if any, moves with it."""
+        """The shell moved by a similarity ``X -> M X + t``; its motion, if any, moves with it.
+
+        A similarity keeps every ``det J`` positive: the cells are not checked again.
+
+        Parameters
+        ----------
+        M : array_like, shape (3, 3)
+            A rotation times a positive uniform scale.
+        t : array_like, shape (3,)
+            Translation applied after `M`.
+
+        Returns
+        -------
+        Shell
+            The moved shell (same texels, texel choice, neighbours and density scale).
+        """
         moved = Shell([d.transformed(M, t) for d in self.deformations], self.texels, self.texel_ids,
                       self.kappa, self.specular, self.shininess, check=False, neighbors=self.neighbors,
                       density_scale=self.density_scale)
@@ -194,6 +235,24 @@ class Shell:
             ``motion(time, points) -> comb`` added to `comb` at each time, such as
             :class:`vtex.mapping.Wind`; :meth:`at` poses the shell (the shell returned is
             the pose at time 0).
+        kappa : float, default 400.0
+            Extinction per unit of texel length at density 1 (texel space: deforming a cell does not
+            change how many micro-elements a ray crosses), non-negative.
+        specular : float, default 0.3
+            Phong highlight strength, at most ``MAX_LIGHT`` (1e6).
+        shininess : float, default 32.0
+            Phong exponent, non-negative.
+
+        Returns
+        -------
+        Shell
+            The shell (posed at time 0 when `motion` is given), with its neighbour table, ``surface``
+            (the tiled grid or the mesh) and ``heights`` (per vertex, after any clamping).
+
+        Raises
+        ------
+        vtex.mapping.FoldError
+            With ``folds="raise"``, when a height folds some cells.
 
         Examples
         --------
@@ -285,8 +344,19 @@ class Shell:
                          kappa, specular, shininess)
 
     def at(self, time: float) -> "Shell":
-        """The shell posed at `time` by the `motion` it was built with (itself if none): new
-        control points, the same texels, texel choice and neighbours.
+        """The shell posed at `time` by the `motion` it was built with (itself if none).
+
+        New control points; the same texels, texel choice and neighbours.
+
+        Parameters
+        ----------
+        time : float
+            The time passed to the motion (seconds, for :class:`vtex.mapping.Wind`).
+
+        Returns
+        -------
+        Shell
+            The posed shell, or this one when it has no motion.
 
         Examples
         --------
@@ -309,8 +379,18 @@ class Shell:
         return shell
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(lo, hi)``: a box around every cell (each sampled on a 5^3 lattice, prisms on
-        their six corners, whose convex hull holds them)."""
+        """``(lo, hi)``: a box around every cell.
+
+        Each cell is sampled on a 5^3 lattice (prisms on their six corners, whose convex hull holds
+        them); with curved cells the box is padded by 2 % of its size.
+
+        Returns
+        -------
+        lo : numpy.ndarray, shape (3,)
+            The box's lower corner, in scene units.
+        hi : numpy.ndarray, shape (3,)
+            Its upper corner.
+        """
         g = np.linspace(0, 1, 5)
         lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
         pts = np.concatenate([T.forward(np.concatenate([T.texel_coordinates(np.eye(3), 0.0),
@@ -322,9 +402,26 @@ class Shell:
         return lo - pad, hi + pad
 
     def extract_mesh(self, iso: float = 0.5, level: int | None = None, target_faces: int | None = None, path=None):
-        """The explicit route's triangles, with the texels' albedo as vertex colours (sRGB
-        uint8), decimated to `target_faces` and written to `path` (``.ply``, ``.obj``, ``.glb``,
-        ``.off``, ``.stl``) when given: :func:`vtex.explicit.extract_mesh` of this shell.
+        """The explicit route's triangles, with the texels' albedo as vertex colours (sRGB uint8).
+
+        Decimated to `target_faces` and written to `path` (``.ply``, ``.obj``, ``.glb``, ``.off``,
+        ``.stl``) when given: :func:`vtex.explicit.extract_mesh` of this shell.
+
+        Parameters
+        ----------
+        iso : float, default 0.5
+            The density of the surface, above 0.
+        level : int, optional
+            The texel level extracted (default: the finest).
+        target_faces : int, optional
+            Decimate to about this many faces (needs fast-simplification, ``vtex[mesh]``).
+        path : str or os.PathLike, optional
+            Also write the mesh there, atomically.
+
+        Returns
+        -------
+        trimesh.Trimesh
+            The triangles in scene space, unmerged, with ``visual.vertex_colors``.
 
         Examples
         --------
@@ -341,8 +438,33 @@ class Shell:
 
     def bake(self, resolution: int = 128, path=None, threads: int | None = None, interpolation: str = "trilinear",
              holds: str = "density", eye=None, filter: str = "point", sggx: bool = False):
-        """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell
-        (what the grid holds, `holds`, and how it reads the texels, `filter`, are explained there).
+        """The shell resampled on a scene-space grid: :func:`vtex.explicit.bake` of this shell.
+
+        What the grid holds, `holds`, and how it reads the texels, `filter`, are explained there.
+
+        Parameters
+        ----------
+        resolution : int, default 128
+            Grid points along the longest side of the shell's bounding box (2 to 2048).
+        path : str or os.PathLike, optional
+            Also write the grid there (``.vti``, ``.vol`` or ``.vdb``).
+        threads : int, optional
+            Worker threads (default: all cores).
+        interpolation : {"trilinear", "nearest"}, default "trilinear"
+            How the texel is read between voxel centres.
+        holds : {"density", "extinction", "isotropic"}, default "density"
+            What the grid stores; ``"extinction"`` needs `eye`.
+        eye : (3,) point, optional
+            The camera position for ``holds="extinction"``.
+        filter : {"point", "box", "transmittance"}, default "point"
+            How the texel is read at the grid's scale.
+        sggx : bool, default False
+            Also bake the scene-space SGGX matrix at every point.
+
+        Returns
+        -------
+        pyvista.ImageData
+            Point data ``density``, ``albedo`` and ``cell`` (and ``sigma_t``, ``sggx`` as asked).
 
         Examples
         --------
@@ -374,7 +496,22 @@ class Shell:
                 f"shininess={self.shininess:g}{scale})")
 
     def base_mesh(self, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
-        """The shell's base as an opaque :class:`~vtex.Mesh`: :func:`vtex.explicit.base_mesh` of this shell."""
+        """The shell's base as an opaque :class:`~vtex.Mesh`: :func:`vtex.explicit.base_mesh` of this shell.
+
+        Parameters
+        ----------
+        color : (3,) colour, default (0.35, 0.25, 0.18)
+            The mesh's linear albedo.
+        resolution : int, default 4
+            Quads per side of each cell's base face (1 to 64); prisms use their base triangles.
+        **kw
+            ``specular`` and ``shininess`` of the :class:`~vtex.Mesh`.
+
+        Returns
+        -------
+        Mesh
+            Every cell's ``w = 0`` face.
+        """
         return explicit.base_mesh(self, color, resolution, **kw)
 
 
