@@ -26,9 +26,20 @@ NO_CELL = 0xFFFFFFFF
 
 
 def png_bytes(pixels8: np.ndarray) -> bytes:
-    """An 8-bit RGB or RGBA picture ``(h, w, 3 or 4)`` as the bytes of a PNG file marked sRGB (an
-    ``sRGB`` chunk, perceptual intent), written by Pillow: what :meth:`Image.save` and the
-    views' screenshots write.
+    """An 8-bit RGB or RGBA picture as the bytes of a PNG file marked sRGB.
+
+    The file has an ``sRGB`` chunk (perceptual intent) and is written by Pillow: what
+    :meth:`Image.save` and the views' screenshots write.
+
+    Parameters
+    ----------
+    pixels8 : numpy.ndarray of uint8, shape (h, w, 3) or (h, w, 4)
+        The picture, row 0 at the top.
+
+    Returns
+    -------
+    bytes
+        The PNG file's contents.
 
     Examples
     --------
@@ -199,16 +210,34 @@ class Image:
 
     @property
     def width(self) -> int:
+        """The image's width in pixels."""
         return self.rgba.shape[1]
 
     @property
     def height(self) -> int:
+        """The image's height in pixels."""
         return self.rgba.shape[0]
 
     def over(self, background) -> "Image":
-        """This image composited over a `background` colour (linear RGB) with the standard over
-        operator, ``C + (1 - A) background``: an opaque film's image (A still the coverage).
-        A transparent render over the scene's background is the opaque render of it.
+        """This image composited over a `background` colour with the standard over operator.
+
+        ``C + (1 - A) background``: an opaque film's image (A still the coverage). A transparent render
+        over the scene's background is the opaque render of it.
+
+        Parameters
+        ----------
+        background : (3,) colour
+            Linear RGB.
+
+        Returns
+        -------
+        Image
+            An opaque-film image, with the same AOVs, metadata and camera matrices.
+
+        Raises
+        ------
+        ValueError
+            When this image's film is opaque already.
 
         Examples
         --------
@@ -231,7 +260,13 @@ class Image:
                      world_to_ndc=self.world_to_ndc)
 
     def to_srgb8(self) -> np.ndarray:
-        """(H, W, 3) uint8: linear RGB clipped to [0, 1] and encoded with the sRGB curve."""
+        """The colour as 8-bit sRGB: linear RGB clipped to [0, 1] and encoded with the sRGB curve.
+
+        Returns
+        -------
+        numpy.ndarray of uint8, shape (H, W, 3)
+            The encoded colour.
+        """
         return np.round(_srgb(self.rgba[..., :3]) * 255).astype(np.uint8)
 
     def __repr__(self) -> str:
@@ -251,9 +286,16 @@ class Image:
         return png_bytes(self.to_srgba8())
 
     def to_srgba8(self) -> np.ndarray:
-        """(H, W, 4) uint8, the PNG's pixels: with an opaque film :meth:`to_srgb8` and alpha 255;
-        with a transparent one the straight colour (RGB over A, 0 where A is 0) in sRGB and the
-        coverage as alpha."""
+        """The PNG's pixels, 8-bit sRGB and alpha.
+
+        With an opaque film, :meth:`to_srgb8` and alpha 255; with a transparent one the straight
+        colour (RGB over A, 0 where A is 0) in sRGB and the coverage as alpha.
+
+        Returns
+        -------
+        numpy.ndarray of uint8, shape (H, W, 4)
+            The RGBA pixels.
+        """
         if self.film != "transparent":
             return np.concatenate([self.to_srgb8(), np.full((*self.rgba.shape[:2], 1), 255, np.uint8)], axis=2)
         a = np.clip(self.rgba[..., 3:], 0, 1)
@@ -262,8 +304,20 @@ class Image:
         return np.concatenate([np.round(_srgb(straight) * 255), np.round(a * 255)], axis=2).astype(np.uint8)
 
     def save(self, path) -> Path:
-        """Write ``.exr`` (every channel, see the class's notes) or ``.png`` (8-bit sRGB with
-        alpha), atomically; returns the path."""
+        """Write ``.exr`` (every channel) or ``.png`` (8-bit sRGB with alpha), atomically.
+
+        The EXR's channels are described in the class's notes; a PNG refuses non-finite pixels.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its extension, ``.exr`` or ``.png``, picks the format.
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
+        """
         path = _check_writable(path)
         ext = path.suffix.lower()
         self._check_metadata()  # metadata is a plain dict: it may have changed since construction
@@ -340,6 +394,16 @@ class Image:
         missing: 0, A missing: 1). PNG: the colour linearised from sRGB; a PNG with alpha
         below 255 somewhere is a transparent film (RGB premultiplied by it), else an opaque
         one with A = 1 (a PNG does not keep the coverage under an opaque film).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            An ``.exr`` or ``.png`` file.
+
+        Returns
+        -------
+        Image
+            The picture, its AOVs, metadata, film and camera matrices as the file holds them.
 
         Examples
         --------

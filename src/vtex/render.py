@@ -29,19 +29,20 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     Parameters
     ----------
     scene : Scene
+        What to render: camera, shells, meshes and lights.
     width, height : int
         Image size in pixels (at most 65536 a side and 64 Mpixel in all).
     settings : RenderSettings, optional
         How to render (default: ``RenderSettings()``): the mode, the shading model and its
         samples, shadows, level of detail, samples per pixel and their seed, adaptive
         refinement, interpolation. Each is described there.
+    threads : int, optional
+        Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
+    progress : bool, default False
+        Show a progress bar over bands of rows.
     **options
         Any of those options by name, changing `settings` (``render(scene, w, h, spp=4)``);
         they are checked where the settings are, with the same messages.
-    threads : int, optional
-        Worker threads over 16x16 tiles (default: all cores). The image does not depend on it.
-    progress : bool
-        Show a progress bar over bands of rows.
 
     Returns
     -------

@@ -25,9 +25,22 @@ FILMS = ("auto", "opaque", "transparent")
 
 
 def check_size(width, height) -> tuple[int, int]:
-    """``(width, height)`` as ints if :func:`vtex.render` can make an image of that size (at
-    most 65536 a side and :data:`MAX_PIXELS` in all), else ValueError; the one place of the
-    rule, for scene files and the command line too.
+    """``(width, height)`` as ints if :func:`vtex.render` can make an image of that size.
+
+    At most 65536 a side and :data:`MAX_PIXELS` in all, else ValueError; the one place of the rule,
+    for scene files and the command line too.
+
+    Parameters
+    ----------
+    width : int
+        Image width in pixels, positive.
+    height : int
+        Image height in pixels, positive.
+
+    Returns
+    -------
+    tuple of (int, int)
+        ``(width, height)``.
 
     Examples
     --------
@@ -54,8 +67,9 @@ def _volume_shadows(value):
 
 @dataclass(frozen=True)
 class RenderSettings:
-    """How to render: every option of :func:`vtex.render` but the image size, the threads and
-    the progress bar, checked when it is made (the one place of these rules).
+    """How to render: every option of :func:`vtex.render` but the image size, threads and progress.
+
+    The options are checked when the settings are made (the one place of these rules).
 
     Parameters
     ----------
@@ -189,11 +203,32 @@ class RenderSettings:
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """The options' names, in order."""
+        """The options' names, in order.
+
+        Returns
+        -------
+        tuple of str
+            ``mode``, ``shading``, ``samples``, ... ``film``: the fields of the dataclass.
+        """
         return tuple(f.name for f in dataclasses.fields(cls))
 
     def replace(self, **changes) -> "RenderSettings":
         """These settings with `changes` made (checked as when made); no changes: ``self``.
+
+        Parameters
+        ----------
+        **changes
+            Options by name, with their new values.
+
+        Returns
+        -------
+        RenderSettings
+            New settings (frozen), or ``self`` when there are no changes.
+
+        Raises
+        ------
+        TypeError
+            When a name is not an option.
 
         Examples
         --------
@@ -209,6 +244,13 @@ class RenderSettings:
 
     # A RenderSettings unpacks as render's keyword arguments: render(scene, w, h, **settings).
     def keys(self) -> tuple[str, ...]:
+        """The options' names, so that ``render(scene, w, h, **settings)`` unpacks them.
+
+        Returns
+        -------
+        tuple of str
+            As :meth:`names`.
+        """
         return self.names()
 
     def __getitem__(self, name: str):
@@ -218,8 +260,22 @@ class RenderSettings:
 
     @classmethod
     def of(cls, settings: "RenderSettings | None" = None, **changes) -> "RenderSettings":
-        """`settings` (default: ``RenderSettings()``) with `changes` made: how :func:`vtex.render`
-        reads its arguments."""
+        """`settings` (default: ``RenderSettings()``) with `changes` made.
+
+        This is how :func:`vtex.render` reads its arguments.
+
+        Parameters
+        ----------
+        settings : RenderSettings, optional
+            The starting settings; ``RenderSettings()`` by default.
+        **changes
+            Options by name, as for :meth:`replace`.
+
+        Returns
+        -------
+        RenderSettings
+            The settings with the changes.
+        """
         if settings is None:
             settings = cls()
         elif not isinstance(settings, cls):
