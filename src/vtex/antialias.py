@@ -41,10 +41,21 @@ AXES = ("yaw", "pitch")
 
 
 def with_default(options: dict | None = None) -> dict:
-    """``options`` (keyword arguments of :func:`vtex.render`) with :data:`DEFAULT` filled in
-    where they do not say: an ``spp``, ``lod`` or ``refine`` given is kept. An ``spp`` given
-    without ``refine`` means that many samples in every pixel (``refine = 0``): the adaptive
-    rule belongs to the default's own samples.
+    """``options`` (keyword arguments of :func:`vtex.render`) with :data:`DEFAULT` filled in.
+
+    Only where they do not say: an ``spp``, ``lod`` or ``refine`` given is kept. An ``spp`` given
+    without ``refine`` means that many samples in every pixel (``refine = 0``): the adaptive rule
+    belongs to the default's own samples.
+
+    Parameters
+    ----------
+    options : dict, optional
+        Render options by name; none by default.
+
+    Returns
+    -------
+    dict
+        A new dict: :data:`DEFAULT` updated by `options`.
 
     Examples
     --------
@@ -80,6 +91,24 @@ def turned(camera: Camera, width: int, height: int, axis: str = "yaw", pixels: f
     ``"yaw"`` turns the view to the right about the camera's up (the picture moves left: the
     turned render's pixel ``x`` sees what the first saw at ``x + pixels``); ``"pitch"`` turns it
     up about the camera's right (its row ``y`` sees the first's row ``y - pixels``).
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera to turn (its eye stays, its target turns about it).
+    width : int
+        The render's width in pixels.
+    height : int
+        The render's height in pixels (the angle is set by it and the vertical `fov`).
+    axis : {"yaw", "pitch"}, default "yaw"
+        Turn about the camera's up, or about its right.
+    pixels : float, default 0.5
+        The shift in pixels at the image centre, at most half the height either way.
+
+    Returns
+    -------
+    Camera
+        The turned camera, same eye, distance to the target and `fov`.
 
     Examples
     --------
@@ -118,11 +147,27 @@ def _rgb(image, name) -> np.ndarray:
 
 
 def crawl_between(first, second, axis: str = "yaw", border: int | None = None) -> float:
-    """The crawl of two renders: `second` of the camera :func:`turned` by half a pixel about
-    `axis` from `first`'s. Mean over the pixels at least `border` pixels from every edge
-    (default: 1/32 of the smaller side, at least 2) and over RGB (clipped to [0, 1]) of
-    ``|second - (first + first shifted by one pixel) / 2|``: the first render resampled half a
-    pixel along the turn.
+    """The crawl of two renders, the second's camera :func:`turned` half a pixel from the first's.
+
+    The mean over the pixels at least `border` pixels from every edge and over RGB (clipped to
+    [0, 1]) of ``|second - (first + first shifted by one pixel) / 2|``: the first render resampled
+    half a pixel along the turn.
+
+    Parameters
+    ----------
+    first : Image or array_like, shape (H, W, 3) or (H, W, 4)
+        The render of the first camera (its RGB is read).
+    second : Image or array_like, shape (H, W, 3) or (H, W, 4)
+        The render of the turned camera, the same size.
+    axis : {"yaw", "pitch"}, default "yaw"
+        Turn about the camera's up (the picture moves left) or about its right (it moves down).
+    border : int, optional
+        Pixels left out at every edge (default: 1/32 of the smaller side, at least 2).
+
+    Returns
+    -------
+    float
+        The crawl: a mean absolute difference in [0, 1].
 
     Examples
     --------
@@ -157,10 +202,35 @@ def crawl_between(first, second, axis: str = "yaw", border: int | None = None) -
 
 def crawl(scene: Scene, width: int, height: int, axis: str = "yaw", border: int | None = None, first=None,
           settings: RenderSettings | None = None, *, threads: int | None = None, **options) -> float:
-    """Render `scene` and the same scene with its camera :func:`turned` by half a pixel about
-    `axis`, with `settings` and the :func:`vtex.render` keyword `options` (and `threads`), and
-    return their :func:`crawl_between`. `first`, an Image rendered before with the same options,
-    saves its render.
+    """The crawl of a scene: :func:`crawl_between` of it and of its camera turned half a pixel.
+
+    Both renders use `settings` and the :func:`vtex.render` keyword `options` (and `threads`).
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene to render.
+    width : int
+        Image width in pixels.
+    height : int
+        Image height in pixels.
+    axis : {"yaw", "pitch"}, default "yaw"
+        Turn about the camera's up (the picture moves left) or about its right (it moves down).
+    border : int, optional
+        Pixels left out at every edge (default: 1/32 of the smaller side, at least 2).
+    first : Image, optional
+        The scene rendered before with the same options, which saves its render.
+    settings : RenderSettings, optional
+        How to render; ``RenderSettings()`` by default.
+    threads : int, optional
+        Worker threads (default: all cores).
+    **options
+        Render options by name, changing `settings`.
+
+    Returns
+    -------
+    float
+        The crawl, as :func:`crawl_between` measures it.
 
     Examples
     --------
