@@ -37,15 +37,39 @@ __all__ = ["SparseFields", "load_mesh", "fit_to_texel", "voxelize_mesh", "MODES"
 
 
 class SparseFields(NamedTuple):
-    """The finest level of a texel, sparsely: a class grid, and the fields of the voxels it
-    does not describe by their class. The input of :meth:`vtex.Texel.from_sparse`, the output
-    of :func:`voxelize_mesh`.
+    """The finest level of a texel, sparsely: a class grid, and the fields of the other voxels.
 
     Voxels of class 0 (empty) and 1 (full matter) hold density 0 or 1, the albedo
     `background`, no normal and the isotropic SGGX matrix (:data:`vtex.sggx.ISOTROPIC`); those
     of class 2 are listed in `index` and hold the rows of `density`, `normal`, `albedo` and
     `sggx`. `mode`, `scale` and `offset` say how :func:`voxelize_mesh` made them (``None`` for
     other sources); :meth:`vtex.Texel.from_sparse` does not read them.
+
+    It lists the voxels the class grid does not describe by their class. The input of
+    :meth:`vtex.Texel.from_sparse`, the output of :func:`voxelize_mesh`.
+
+    Parameters
+    ----------
+    classes : numpy.ndarray of uint8, shape (n, n, n)
+        0 empty, 1 full matter, 2 listed in `index`.
+    index : numpy.ndarray of int64, shape (m,)
+        The flat (C order) indices of the class-2 voxels, increasing.
+    density : numpy.ndarray, shape (m,)
+        Their density, in [0, 1].
+    normal : numpy.ndarray, shape (m, 3)
+        Their normal, unit or zero.
+    albedo : numpy.ndarray, shape (m, 3)
+        Their linear albedo, non-negative.
+    sggx : numpy.ndarray, shape (m, 6)
+        Their SGGX matrices (xx, yy, zz, xy, xz, yz; trace 1).
+    background : numpy.ndarray, shape (3,)
+        The albedo of the class-0 and class-1 voxels.
+    mode : {"volume", "surface"}, optional
+        How a mesh's density was measured; None for other sources.
+    scale : numpy.ndarray, shape (3,), optional
+        The mesh's fit, ``U = scale * X + offset`` (:func:`fit_to_texel`).
+    offset : numpy.ndarray, shape (3,), optional
+        The fit's offset, in texel units.
 
     Examples
     --------
@@ -72,10 +96,22 @@ MODES = ("auto", "volume", "surface")
 
 
 def load_mesh(mesh_or_path):
-    """A `trimesh.Trimesh` from a mesh or a file (OBJ, PLY, STL, OFF, GLB/glTF; scenes are
-    flattened into one mesh), checked: faces present, vertices finite, coordinates small enough
-    that face areas do not overflow, degenerate faces dropped. A file's duplicate vertices are
-    merged within 1e-8 of the mesh's size (trimesh's fixed 1e-8 would merge a tiny mesh into a point).
+    """A checked `trimesh.Trimesh` from a mesh or a mesh file.
+
+    Files are OBJ, PLY, STL, OFF, GLB/glTF (scenes are flattened into one mesh). The mesh is
+    checked: faces present, vertices finite, coordinates small enough that face areas do not
+    overflow, degenerate faces dropped. A file's duplicate vertices are merged within 1e-8 of the
+    mesh's size (trimesh's fixed 1e-8 would merge a tiny mesh into a point).
+
+    Parameters
+    ----------
+    mesh_or_path : trimesh.Trimesh or str or os.PathLike
+        A mesh (copied, not changed) or a mesh file.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The mesh, without degenerate faces.
     """
     import trimesh
 
@@ -140,6 +176,24 @@ def fit_to_texel(bounds_min, bounds_max, bounds=None, keep_aspect: bool = True) 
     that box of mesh space is fitted instead of the mesh's own bounds: scaled by its largest
     extent, centred in ``u, v``, resting on ``w = 0``; with ``keep_aspect=False`` each axis is
     scaled on its own and the box maps exactly onto the cube.
+
+    Parameters
+    ----------
+    bounds_min : array_like, shape (3,)
+        The mesh's lower bounds, in mesh units.
+    bounds_max : array_like, shape (3,)
+        Its upper bounds.
+    bounds : array_like, shape (2, 3), optional
+        ``(lo, hi)``: a box of mesh space to fit instead of the mesh's bounds.
+    keep_aspect : bool, default True
+        With `bounds`, scale the three axes alike.
+
+    Returns
+    -------
+    scale : numpy.ndarray, shape (3,)
+        Texel units per mesh unit, per axis.
+    offset : numpy.ndarray, shape (3,)
+        In texel units.
     """
     if bounds is not None:
         b = as_array(bounds, "bounds", (2, 3))
@@ -178,12 +232,41 @@ def _colour_samples(mesh, faces, bary, default) -> np.ndarray:
 def voxelize_mesh(mesh, resolution: int, mode: str = "auto", bounds=None, keep_aspect: bool = True,
                   thickness: float | None = None, albedo=(0.8, 0.8, 0.8), subsamples: int = 4, seed: int = 0,
                   progress: bool = False) -> SparseFields:
-    """A mesh voxelized over the unit cube, sparsely (:class:`SparseFields`: class 1 is inside
-    the mesh, class 2 the voxels the surface crosses or partly covered), with the `mode` used
-    and the fit `scale`, `offset`; `background` is `albedo`.
-    :meth:`vtex.Texel.from_sparse` builds its octree.
+    """A mesh voxelized over the unit cube, sparsely, as :class:`SparseFields`.
 
     See :meth:`vtex.Texel.from_mesh` for the parameters.
+
+    Class 1 is inside the mesh, class 2 the voxels the surface crosses or partly covered; the
+    fields carry the `mode` used and the fit `scale`, `offset`; `background` is `albedo`.
+    :meth:`vtex.Texel.from_sparse` builds its octree.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh or str or os.PathLike
+        The mesh, or a file :func:`load_mesh` reads.
+    resolution : int
+        Voxels per axis, a power of two up to 512.
+    mode : {"auto", "volume", "surface"}, default "auto"
+        How density is measured (see :meth:`vtex.Texel.from_mesh`).
+    bounds : array_like, shape (2, 3), optional
+        The box of mesh space mapped onto the texel (see :func:`fit_to_texel`).
+    keep_aspect : bool, default True
+        With `bounds`, scale the three axes alike.
+    thickness : float, optional
+        Sheet thickness in texel units for ``"surface"`` (default: one voxel).
+    albedo : (3,) colour, default (0.8, 0.8, 0.8)
+        Used where the mesh has no colours of its own.
+    subsamples : int, default 4
+        Columns per voxel along ``u`` and ``v`` in volume mode, 1 to 16.
+    seed : int, default 0
+        Seed of the surface sampling.
+    progress : bool, default False
+        Show the stages' progress.
+
+    Returns
+    -------
+    SparseFields
+        The finest level, with ``mode``, ``scale`` and ``offset`` set.
 
     Examples
     --------

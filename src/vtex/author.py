@@ -73,12 +73,40 @@ def mesh_boolean(a, b, op: str):
 
 def tuft(count: int = 150, seed: int = 0, center=(0.5, 0.5), spread: float = 0.2, height: float = 0.85,
          lean: float = 0.25, droop: float = 0.15, curl: float = 0.0, segments: int = 24) -> list[np.ndarray]:
-    """Polylines of a tuft of hair or grass in texel space: `count` strands rooted in a disc of
-    radius `spread` about `center` on ``w = 0``, growing up to about `height`.
+    """Polylines of a tuft of hair or grass in texel space.
 
     Each strand leans outwards by up to `lean` (radians, seeded), droops by `droop` towards its
     tip (a quadratic sag along its lean) and, with `curl` > 0, winds around its own axis (turns
     per strand). Returns a list of ``(segments + 1, 3)`` arrays.
+
+    `count` strands are rooted in a disc of radius `spread` about `center` on ``w = 0``, growing up
+    to about `height`.
+
+    Parameters
+    ----------
+    count : int, default 150
+        Strands, 1 to 1000000.
+    seed : int, default 0
+        Seed of the roots, tilts and lengths.
+    center : (float, float), default (0.5, 0.5)
+        The tuft's centre in ``(u, v)``.
+    spread : float, default 0.2
+        Radius of the root disc, in texel units.
+    height : float, default 0.85
+        Strand length, in texel units (each strand 0.8 to 1 times it).
+    lean : float, default 0.25
+        Largest outward tilt from ``w``, in radians.
+    droop : float, default 0.15
+        Sag towards the tip, as a fraction of the length.
+    curl : float, default 0.0
+        Turns of a helix about the strand's axis (0: straight).
+    segments : int, default 24
+        Segments per polyline.
+
+    Returns
+    -------
+    list of numpy.ndarray, shape (segments + 1, 3)
+        One polyline per strand, its root first.
 
     Examples
     --------
@@ -116,8 +144,28 @@ def tuft(count: int = 150, seed: int = 0, center=(0.5, 0.5), spread: float = 0.2
 
 
 def clump(tufts: int = 5, count: int = 60, seed: int = 0, spread: float = 0.35, **tuft_options) -> list[np.ndarray]:
-    """Polylines of a clump: `tufts` seeded tufts of `count` strands each, their centres spread
-    over a disc of radius `spread` about the texel's centre (other keywords go to :func:`tuft`).
+    """Polylines of a clump: `tufts` seeded tufts of `count` strands each.
+
+    Their centres spread over a disc of radius `spread` about the texel's centre.
+
+    Parameters
+    ----------
+    tufts : int, default 5
+        Tufts, 1 to 10000.
+    count : int, default 60
+        Strands per tuft.
+    seed : int, default 0
+        Seed of the centres and of each tuft.
+    spread : float, default 0.35
+        Radius of the disc of tuft centres, in texel units.
+    **tuft_options
+        Other keywords of :func:`tuft` (``spread`` of each tuft defaults to 0.08, its ``height`` to
+        a seeded 0.7 to 0.95); not ``count``, ``seed`` or ``center``.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        ``tufts * count`` polylines.
 
     Examples
     --------
@@ -146,8 +194,7 @@ def _wrapped(d: np.ndarray) -> np.ndarray:
 
 
 def blue_noise(count: int, seed: int = 0, radius: float | None = None) -> np.ndarray:
-    """`count` points on the periodic unit square (a torus: distances wrap around) with blue-noise
-    spacing: no two closer than `radius` (Poisson disc), seeded.
+    """`count` points on the periodic unit square with blue-noise spacing (Poisson disc).
 
     Dart throwing in rounds, vectorised: each round throws a batch of uniform candidates, drops
     those within `radius` of a point already kept (a periodic k-d tree) and, of candidates
@@ -157,6 +204,23 @@ def blue_noise(count: int, seed: int = 0, radius: float | None = None) -> np.nda
     shrinks by 5 %.
 
     Returns a ``(count, 2)`` array in ``[0, 1)``.
+
+    The square is a torus: distances wrap around. No two points are closer than `radius`, seeded.
+
+    Parameters
+    ----------
+    count : int
+        Points, 1 to 10000000.
+    seed : int, default 0
+        Seed of the candidates.
+    radius : float, optional
+        The smallest distance between points (default ``0.75 / sqrt(count)``); a radius too large
+        for `count` discs to pack is refused.
+
+    Returns
+    -------
+    numpy.ndarray, shape (count, 2)
+        The points, in ``[0, 1)``.
 
     Examples
     --------
@@ -226,6 +290,8 @@ def pelt(count: int = 2000, seed: int = 0, length: float = 0.8, length_variation
         strand's own drawn from a normal law of spread `direction_spread` about it; ``None``
         (the default): every strand leans its own random way (fur standing up, leaning a little;
         comb it on the surface with ``Shell.from_surface(..., comb=...)``).
+    direction_spread : float
+        Standard deviation of each strand's azimuth about `direction`, in radians (with a `direction`).
     droop : float
         Sag towards the tip, along the lean: the strand's point at arc parameter ``s`` drops
         by ``droop * length * s^2`` and moves out by as much.
@@ -316,6 +382,26 @@ def strands(curves, radius: float = 0.004, resolution: int = 64, albedo_root=(0.
     a curve leaving through a side wall enters the texel again through the opposite wall, so
     no fibre length is lost there and a tile of fur shows no cut at its walls. Only the parts
     of a curve below ``w = 0`` or at or above ``w = 1`` (through the base or the top) are dropped.
+
+    Parameters
+    ----------
+    curves : sequence of array_like, shape (k, 3)
+        Polylines in texel space, at least one.
+    radius : float, default 0.004
+        Fibre radius, in texel units.
+    resolution : int, default 64
+        Voxels per axis, a power of two up to 512.
+    albedo_root : (3,) colour, default (0.35, 0.22, 0.12)
+        Linear albedo at each strand's first point.
+    albedo_tip : (3,) colour, default (0.85, 0.7, 0.45)
+        Linear albedo at its last point.
+    progress : bool, default False
+        Show the stages' progress.
+
+    Returns
+    -------
+    Texel
+        The fibres' texel, ``metadata["source"] == "strands"``.
 
     Examples
     --------
