@@ -497,6 +497,21 @@ def _folds_argument(parser) -> None:
 
 
 def main(argv=None) -> int:
+    """Run the ``vtex`` command line: ``demo``, ``voxelize``, ``convert``, ``info``, ``render``, ``show``.
+
+    Bad input is reported on standard error as ``vtex COMMAND: error: ...``, without a traceback.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program's name; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 2 for bad input (a value, type or missing extra), 1 when
+        the system refused (a file, permissions, memory).
+    """
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="render the paper's figure (a texel before and after a trilinear distortion)")

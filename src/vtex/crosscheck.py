@@ -36,6 +36,19 @@ class ExtinctionGrid(NamedTuple):
 
     ``sigma[k, j, i]`` is the extinction (per unit of scene length) at the point
     ``origin + spacing * (i, j, k)``: z slowest, x fastest, as Mitsuba's ``VolumeGrid`` takes it.
+
+    Parameters
+    ----------
+    sigma : numpy.ndarray of float32, shape (nz, ny, nx)
+        Extinction per unit of scene length.
+    origin : numpy.ndarray, shape (3,)
+        The point of index (0, 0, 0), in scene units.
+    spacing : float
+        Distance between neighbouring points.
+    density : numpy.ndarray of float32, shape (nz, ny, nx)
+        What :meth:`vtex.Shell.bake` wrote (texel density, no `kappa`).
+    factor : numpy.ndarray of float32, shape (nz, ny, nx)
+        ``sigma / density`` where density > 0, else 0.
     """
 
     sigma: np.ndarray     #: (nz, ny, nx) float32, per unit of scene length
@@ -59,6 +72,7 @@ def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int 
     Parameters
     ----------
     shell : vtex.Shell
+        The shell to bake.
     resolution : int
         Grid points along the longest side of the shell's bounding box (as for ``bake``).
     eye : (3,) point, optional
@@ -71,6 +85,7 @@ def extinction_grid(shell: Shell, resolution: int = 128, eye=None, threads: int 
     Returns
     -------
     ExtinctionGrid
+        The extinction, the baked density and their ratio on the bake's grid, z slowest.
 
     Examples
     --------
@@ -122,6 +137,7 @@ def mitsuba_alpha(grid: ExtinctionGrid, camera: Camera, width: int, height: int,
         :meth:`vtex.Shell.bake` wrote (``holds="extinction"`` or ``"isotropic"``), read by
         Mitsuba's own ``VolumeGrid`` over the box in its header.
     camera : vtex.Camera
+        The view: its eye, target, up and vertical field of view become Mitsuba's sensor.
     width, height : int
         Image size in pixels.
     spp : int

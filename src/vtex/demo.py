@@ -27,9 +27,24 @@ FLOOR_ALBEDO = (0.82, 0.78, 0.66)
 
 
 def demo_texel(resolution: int = 128, progress: bool = False, floor: bool = True) -> Texel:
-    """A sphere beside a cube with a spherical hole (CSG), resting on the texel's floor (a slab
-    ``FLOOR_HEIGHT`` thick with the anisotropic ellipsoid ``FLOOR_SGGX``; ``floor=False``
-    leaves it out).
+    """A sphere beside a cube with a spherical hole (CSG), resting on the texel's floor.
+
+    The floor is a slab ``FLOOR_HEIGHT`` thick with the anisotropic ellipsoid ``FLOOR_SGGX``;
+    ``floor=False`` leaves it out.
+
+    Parameters
+    ----------
+    resolution : int, default 128
+        Voxels per axis, a power of two.
+    progress : bool, default False
+        Show the voxelization's progress.
+    floor : bool, default True
+        Add the floor slab.
+
+    Returns
+    -------
+    Texel
+        The demo texel.
 
     Examples
     --------
@@ -56,7 +71,18 @@ def demo_texel(resolution: int = 128, progress: bool = False, floor: bool = True
 
 
 def demo_distortion(origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:
-    """A trilinear cell: the unit cube sheared, its top widened and turned, like the paper's."""
+    """A trilinear cell: the unit cube sheared, its top widened and turned, like the paper's.
+
+    Parameters
+    ----------
+    origin : (3,) point, default (0, 0, 0)
+        Where the cell's corner ``U = 0`` goes, before the shear.
+
+    Returns
+    -------
+    vtex.deform.Trilinear
+        The distorted cell.
+    """
     c = deform.Trilinear.box([0, 0, 0], [1, 1, 1]).corners
     c[4:] += [[-0.15, 0.1, 0.25], [0.35, -0.15, 0.35], [-0.3, 0.25, 0.1], [0.25, 0.2, 0.45]]
     c[1] += [0.15, 0.0, 0.0]
@@ -64,7 +90,22 @@ def demo_distortion(origin=(0.0, 0.0, 0.0)) -> deform.Trilinear:
 
 
 def demo_scene(resolution: int = 128, texel: Texel | None = None, progress: bool = False) -> Scene:
-    """The demo scene: the undistorted texel on the left, the distorted one on the right."""
+    """The demo scene: the undistorted texel on the left, the distorted one on the right.
+
+    Parameters
+    ----------
+    resolution : int, default 128
+        Voxels per axis of the demo texel (when `texel` is not given).
+    texel : Texel, optional
+        The texel to show instead of :func:`demo_texel`'s.
+    progress : bool, default False
+        Show the voxelization's progress.
+
+    Returns
+    -------
+    Scene
+        Two cells of one shell over a checkered floor, a directional and a point light.
+    """
     tex = demo_texel(resolution, progress) if texel is None else texel
     cells = [deform.Affine.box([-1.35, 0.0, 0.0], [1, 1, 1]), demo_distortion([0.25, 0.0, 0.0])]
     shell = Shell.from_cells(cells, tex, kappa=600.0, specular=0.35, shininess=40.0)

@@ -23,8 +23,21 @@ __all__ = ["names", "path", "scene", "folder"]
 
 
 def folder() -> Path:
-    """Where the example scene files are: the installed package's ``scenes``, else (a source
-    checkout, an editable install) the repository's ``gallery/scenes``."""
+    """Where the example scene files are.
+
+    The installed package's ``scenes``, else (a source checkout, an editable install) the
+    repository's ``gallery/scenes``.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder holding the ``.toml`` files.
+
+    Raises
+    ------
+    FileNotFoundError
+        When neither holds a scene file.
+    """
     here = Path(__file__).resolve().parent
     for candidate in (here / "scenes", here.parent.parent / "gallery" / "scenes"):
         if candidate.is_dir() and any(candidate.glob("*.toml")):
@@ -33,12 +46,29 @@ def folder() -> Path:
 
 
 def names() -> list[str]:
-    """The example scenes' names (file names without ``.toml``), sorted."""
+    """The example scenes' names (file names without ``.toml``), sorted.
+
+    Returns
+    -------
+    list of str
+        The names, such as ``"fur_torus"``.
+    """
     return sorted(p.stem for p in folder().glob("*.toml"))
 
 
 def path(name: str) -> Path:
-    """The file of example `name`; ValueError listing the names when there is none."""
+    """The file of example `name`; ValueError listing the names when there is none.
+
+    Parameters
+    ----------
+    name : str
+        An example's name, with or without ``.toml``.
+
+    Returns
+    -------
+    pathlib.Path
+        Its scene file.
+    """
     if not isinstance(name, str):
         raise TypeError(f"name must be a str, got {type(name).__name__}")
     p = folder() / f"{name.removesuffix('.toml')}.toml"
@@ -48,7 +78,20 @@ def path(name: str) -> Path:
 
 
 def scene(name: str):
-    """``(scene, options)`` of example `name`, as :func:`vtex.scenefile.load_scene` reads it."""
+    """``(scene, options)`` of example `name`, as :func:`vtex.scenefile.load_scene` reads it.
+
+    Parameters
+    ----------
+    name : str
+        An example's name (see :func:`names`).
+
+    Returns
+    -------
+    scene : Scene
+        The scene, built.
+    options : dict
+        The file's ``size``, animation and ``render`` options (:func:`vtex.scenefile.load_scene`).
+    """
     from .scenefile import load_scene
 
     return load_scene(path(name))

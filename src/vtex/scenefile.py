@@ -359,12 +359,31 @@ def _check(src: _Source, table: dict, schema: dict, where: str, tname: str, inde
 
 
 def load_scene(path):
-    """Read a scene file; returns ``(scene, options)``, options holding what the file sets of
-    ``size`` ([render]), ``fps`` and ``frames`` ([animation]), and ``render``: the keyword
-    arguments of :func:`vtex.render` that [render] sets (``shading``, ``samples``, ``mean``,
-    ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``, ``refine``, ``interpolation``,
-    ``seed``), with antialiasing's from :data:`vtex.antialias.DEFAULT` where the file does not
-    set them (:func:`vtex.antialias.with_default`).
+    """Read a scene file into ``(scene, options)``.
+
+    The options hold what the file sets of ``size`` ([render]), ``fps`` and ``frames``
+    ([animation]), and ``render``: the keyword arguments of :func:`vtex.render` that [render] sets
+    (``shading``, ``samples``, ``mean``, ``volume_shadows``, ``shadow_lod``, ``lod``, ``spp``,
+    ``refine``, ``interpolation``, ``seed``), with antialiasing's from
+    :data:`vtex.antialias.DEFAULT` where the file does not set them
+    (:func:`vtex.antialias.with_default`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A TOML scene file.
+
+    Returns
+    -------
+    scene : Scene
+        The scene, built.
+    options : dict
+        As above.
+
+    Raises
+    ------
+    SceneFileError
+        Naming the file, the key and its line, for anything wrong in the file.
 
     Examples
     --------
@@ -380,8 +399,29 @@ def load_scene(path):
 
 
 class CheckedScene(NamedTuple):
-    """A scene file read and checked whole, nothing built yet: what :func:`build` takes;
-    ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built)."""
+    """A scene file read and checked whole, nothing built yet: what :func:`build` takes.
+
+    ``options`` are :func:`load_scene`'s (the CLI reads them before the scene is built).
+
+    Parameters
+    ----------
+    src : object
+        The file's path and text, for error messages that name its lines.
+    camera : dict
+        The checked [camera] table.
+    render_opts : dict
+        The checked [render] table.
+    lights : list of dict
+        The checked [[lights]] tables.
+    texel_specs : dict of str to dict
+        The checked [texels.NAME] tables, by name.
+    shells : list of dict
+        The checked [[shells]] tables (their surface as ``(type, table)``, files resolved).
+    meshes : list of dict
+        The checked [[meshes]] tables.
+    options : dict
+        ``size``, the animation's ``fps`` and ``frames``, and ``render`` (the render options).
+    """
 
     src: "_Source"
     camera: dict
@@ -394,8 +434,25 @@ class CheckedScene(NamedTuple):
 
 
 def check(path) -> CheckedScene:
-    """Read and check a scene file (every key, type and file it names), building nothing:
+    """Read and check a scene file (every key, type and file it names), building nothing.
+
     ``load_scene(path) == build(check(path))``, and what is wrong is refused before any work.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A TOML scene file.
+
+    Returns
+    -------
+    CheckedScene
+        The checked tables.
+
+    Raises
+    ------
+    SceneFileError
+        For a missing or unreadable file, invalid TOML, or an unknown key, a wrong type or a
+        missing file, naming the key and its line.
 
     Examples
     --------
@@ -513,8 +570,22 @@ def check(path) -> CheckedScene:
 
 
 def build(checked: CheckedScene):
-    """The ``(scene, options)`` of a scene file :func:`check` has read; errors name the file,
-    key and line (see :func:`check` for an example)."""
+    """The ``(scene, options)`` of a scene file :func:`check` has read.
+
+    Errors name the file, key and line (see :func:`check` for an example).
+
+    Parameters
+    ----------
+    checked : CheckedScene
+        What :func:`check` returned.
+
+    Returns
+    -------
+    scene : Scene
+        The scene: texels built or read, shells laid, meshes loaded.
+    options : dict
+        ``checked.options``.
+    """
     src, camera, render_opts, lights, texel_specs, shells, meshes, options = checked
 
     def make(where, tname, index, key, thing):
