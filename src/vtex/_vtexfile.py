@@ -65,8 +65,20 @@ def _jsonable(value):
 
 
 def check_texel(texel) -> None:
-    """Refuse, with ValueError, a texel that the loader would refuse: the rules of
-    :func:`texel_problem`, and metadata that JSON holds (finite numbers)."""
+    """Refuse, with ValueError, a texel that the loader would refuse.
+
+    The rules are those of :func:`texel_problem`, and metadata that JSON holds (finite numbers).
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel to check.
+
+    Raises
+    ------
+    ValueError
+        Naming the first rule broken.
+    """
     problem = texel_problem({name: getattr(texel, name) for name in ARRAYS}, texel.resolution)
     if problem:
         raise ValueError(f"invalid texel: {problem}")
@@ -74,7 +86,20 @@ def check_texel(texel) -> None:
 
 
 def save_texel(texel, path) -> Path:
-    """Write `texel` to `path` atomically (a temporary file beside it, then a rename)."""
+    """Write `texel` to `path` atomically (a temporary file beside it, then a rename).
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel; checked by :func:`check_texel` before the disk is touched.
+    path : str or os.PathLike
+        The ``.vtex`` file to write.
+
+    Returns
+    -------
+    pathlib.Path
+        `path`.
+    """
     path = check_writable(path)
     check_texel(texel)  # refuse before touching the disk
 
@@ -121,7 +146,18 @@ def load(path, make):
 
 
 def texel_to_bytes(texel) -> bytes:
-    """The ``.vtex`` encoding of a texel, in memory (what :func:`save_texel` writes)."""
+    """The ``.vtex`` encoding of a texel, in memory (what :func:`save_texel` writes).
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel; checked by :func:`check_texel`.
+
+    Returns
+    -------
+    bytes
+        The file's contents.
+    """
     import io
 
     check_texel(texel)
@@ -203,11 +239,23 @@ def decode(data: bytes, path, make):
 
 
 def texel_problem(a: dict, n) -> str | None:
-    """The first rule of the format that the arrays `a` (child, density, normal, albedo,
-    level_of, sggx, in their file dtypes and shapes) and resolution `n` break, or None.
+    """The first rule of the ``.vtex`` format that arrays `a` and resolution `n` break, or None.
 
     One set of rules for every texel: the loader refuses a file that breaks one, the
     :class:`~vtex.Texel` constructor and the savers refuse a texel that does.
+
+    Parameters
+    ----------
+    a : dict of str to numpy.ndarray
+        ``child``, ``density``, ``normal``, ``albedo``, ``level_of`` and ``sggx``, in their file
+        dtypes and shapes.
+    n : int
+        The resolution: a power of two in [1, 512].
+
+    Returns
+    -------
+    str or None
+        What is wrong, in words; None when the arrays keep every rule.
     """
     if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 512 and n & (n - 1) == 0):
         return f"bad resolution {n!r} (a power of two in [1, 512])"

@@ -33,12 +33,45 @@ __all__ = ["TexelFileError", "save_texel", "load_texel", "texel_to_bytes", "texe
 
 
 def load_texel(path) -> Texel:
-    """Read and validate a ``.vtex`` file; returns a :class:`vtex.Texel`."""
+    """Read and validate a ``.vtex`` file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.vtex`` file.
+
+    Returns
+    -------
+    Texel
+        The texel it holds.
+
+    Raises
+    ------
+    TexelFileError
+        Naming the file and the problem, when it is truncated, corrupted or breaks a rule.
+    """
     return Texel.load(path)
 
 
 def texel_from_bytes(data: bytes, path="<bytes>") -> Texel:
     """Decode and validate ``.vtex`` bytes; `path` names the source in errors.
+
+    Parameters
+    ----------
+    data : bytes
+        The contents of a ``.vtex`` file.
+    path : str or os.PathLike, default "<bytes>"
+        What error messages call the source.
+
+    Returns
+    -------
+    Texel
+        The decoded texel.
+
+    Raises
+    ------
+    TexelFileError
+        When the bytes are not a valid ``.vtex`` file.
 
     Examples
     --------
