@@ -46,7 +46,22 @@ BYTES_PER_CELL = {"trilinear": 1024, "tricubic": 4096, "prism": 1280}
 
 
 def check_shell_memory(kind: str, cells: int, fix: str) -> None:
-    """Refuse a shell of `cells` cells of `kind` that will not fit in memory, before building it."""
+    """Refuse a shell of `cells` cells of `kind` that will not fit in memory, before building it.
+
+    Parameters
+    ----------
+    kind : {"trilinear", "tricubic", "prism"}
+        The cells' kind (its bytes per cell, :data:`BYTES_PER_CELL`).
+    cells : int
+        How many cells.
+    fix : str
+        What the error tells the user to do.
+
+    Raises
+    ------
+    ValueError
+        When the shell would need more memory than is available.
+    """
     check_memory(cells * BYTES_PER_CELL.get(kind, max(BYTES_PER_CELL.values())), f"a shell of {cells:,} {kind} cells",
                  fix)
 
@@ -56,7 +71,16 @@ class FoldWarning(UserWarning):
 
 
 class FoldError(ValueError):
-    """Heights that fold cells; ``cells`` lists ``(cell, min det J, safe height fraction)``."""
+    """Heights that fold cells; ``cells`` lists ``(cell, min det J, safe height fraction)``.
+
+    Parameters
+    ----------
+    message : str
+        Which cells fold and how to fix it.
+    cells : list of (int, float, float)
+        ``(cell, min det J, safe height fraction)`` of the folded cells (at most 50), kept as
+        ``cells``.
+    """
 
     def __init__(self, message: str, cells: list):
         super().__init__(message)
@@ -114,7 +138,20 @@ class Wind:
         as_number(self.gravity, "gravity", low=0)
 
     def __call__(self, time: float, points: np.ndarray) -> np.ndarray:
-        """The comb the wind adds at `time`, per point of `points` (..., 3)."""
+        """The comb the wind adds at `time`, per point of `points` (..., 3).
+
+        Parameters
+        ----------
+        time : float
+            The time, in the unit of `frequency`.
+        points : numpy.ndarray, shape (..., 3)
+            Scene points (the base surface's vertices).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 3)
+            ``wind(time, points)``, to add to the comb.
+        """
         d = np.asarray(self.direction)
         phase = 2 * np.pi * (self.frequency * time - (points @ d) / self.wavelength)
         amount = self.strength * (1 - self.gust + self.gust * np.sin(phase))
@@ -122,11 +159,29 @@ class Wind:
 
 
 def offset(grid: QuadGrid, height, comb=None) -> tuple[np.ndarray, np.ndarray]:
-    """The top grid of a shell: every point moved by `height` along its normal, tilted by the
-    tangential part of `comb` (a (3,) vector or one per vertex; ``None``: straight up).
+    """The top grid of a shell: every point moved by `height` along its normal, tilted by `comb`.
 
     The strand length stays `height`: the direction ``normalize(N + comb_t)`` is unit.
     Returns ``(top, direction)``, both ``(nu + 1, nv + 1, 3)``.
+
+    `comb` tilts by its tangential part (a (3,) vector or one per vertex; ``None``: straight up).
+
+    Parameters
+    ----------
+    grid : vtex.surfaces.QuadGrid
+        The base surface.
+    height : float, array_like or callable
+        Shell thickness in scene units, positive: one value, one per grid vertex
+        (``(nu + 1, nv + 1)``), or a function of the points.
+    comb : array_like, shape (3,) or per vertex, optional
+        Direction the strands lean towards (its tangential part tilts them); None: along the normal.
+
+    Returns
+    -------
+    top : numpy.ndarray, shape (nu + 1, nv + 1, 3)
+        The offset points.
+    direction : numpy.ndarray, shape (nu + 1, nv + 1, 3)
+        The unit strand direction at each vertex.
 
     Examples
     --------
@@ -200,8 +255,26 @@ def _control(grid: QuadGrid, top: np.ndarray, kind: str) -> np.ndarray:
 
 
 def shell_cells(grid: QuadGrid, top: np.ndarray, kind: str):
-    """The cells of the shell between `grid` and `top` (cell ``i nv + j`` over quad ``(i, j)``),
-    and their face neighbours (C, 6)."""
+    """The cells of the shell between `grid` and `top`, and their face neighbours.
+
+    Cell ``i nv + j`` lies over quad ``(i, j)``.
+
+    Parameters
+    ----------
+    grid : vtex.surfaces.QuadGrid
+        The base surface.
+    top : numpy.ndarray, shape (nu + 1, nv + 1, 3)
+        The top grid (:func:`offset`).
+    kind : {"trilinear", "tricubic"}
+        Trilinear cells through the corners, or tricubic cells from the grids' B-splines.
+
+    Returns
+    -------
+    cells : list of Deformation
+        One cell per quad.
+    neighbors : numpy.ndarray of int64, shape (C, 6)
+        The cell across each face (-1: none), wrapping where the grid does.
+    """
     nu, nv = grid.cells
     C = _control(grid, top, kind)
     make = Trilinear if kind == "trilinear" else Tricubic
@@ -250,6 +323,38 @@ def build(grid: QuadGrid, height, kind: str = "trilinear", comb=None, folds: str
     the heights of the vertices of folded cells to that fraction (times 0.95) and checks again;
     ``"ignore"`` keeps the cells as they are, folds and all, to look at them with
     :mod:`vtex.viz` (renders through folded cells are wrong).
+
+    Parameters
+    ----------
+    grid : vtex.surfaces.QuadGrid
+        The base surface.
+    height : float, array_like or callable
+        Shell thickness in scene units, positive: one value, one per grid vertex
+        (``(nu + 1, nv + 1)``), or a function of the points.
+    kind : {"trilinear", "tricubic"}, default "trilinear"
+        The cells' kind.
+    comb : array_like, shape (3,) or per vertex, optional
+        Direction the strands lean towards (its tangential part tilts them); None: along the normal.
+    folds : {"raise", "clamp", "ignore"}, default "raise"
+        What to do with cells that fold (above).
+    samples : int, default 6
+        Lattice intervals per axis of the fold check, 1 to 64.
+
+    Returns
+    -------
+    cells : list of Deformation
+        One cell per quad.
+    neighbors : numpy.ndarray of int64, shape (C, 6)
+        The face neighbours (:func:`shell_cells`).
+    top : numpy.ndarray, shape (nu + 1, nv + 1, 3)
+        The top grid.
+    heights : numpy.ndarray, shape (nu + 1, nv + 1)
+        The heights used (lowered where ``folds="clamp"`` did).
+
+    Raises
+    ------
+    FoldError
+        With ``folds="raise"`` (or when clamping six times did not help), naming the folded cells.
     """
     if kind not in KINDS[:2]:
         raise ValueError(f"kind must be one of {KINDS[:2]} over a quad grid, got {kind!r}")
@@ -312,8 +417,17 @@ def _fold_loop(h, make, safe, label, corners, folds: str, samples: int, what: st
 
 
 def warn_folds(cells, stacklevel: int) -> None:
-    """The :class:`FoldWarning` of cells kept with ``folds="ignore"``, if any fold (on the
-    lattice of the fold check, :func:`build`'s or :func:`build_prisms`'s)."""
+    """The :class:`FoldWarning` of cells kept with ``folds="ignore"``, if any fold.
+
+    Folds are found on the lattice of the fold check, :func:`build`'s or :func:`build_prisms`'s.
+
+    Parameters
+    ----------
+    cells : list of Deformation
+        The shell's cells.
+    stacklevel : int
+        The caller's ``stacklevel``, so that the warning points at the user's code.
+    """
     samples = PRISM_SAMPLES if cells and isinstance(cells[0], Prism) else GRID_SAMPLES
     folded = int(np.sum(~(_min_dets(cells, samples) > 0)))
     if folded:
@@ -326,8 +440,29 @@ MAX_VARIANTS = 64
 
 
 def check_variation(texels, rotations, offsets, variants):
-    """The texels as a list, and the number of looks per texel (``None``: quarter turns only,
-    as without variation), after checking the per-cell variation's arguments (before any work)."""
+    """The texels as a list, and the number of looks per texel, after checking the arguments.
+
+    ``None`` looks means quarter turns only, as without variation. The per-cell variation's
+    arguments are checked before any work.
+
+    Parameters
+    ----------
+    texels : Texel, sequence of Texel or TexelLibrary
+        The texels to choose from.
+    rotations : bool
+        Turn texels by quarter turns.
+    offsets : bool
+        Shift texels by whole voxels.
+    variants : int, optional
+        Looks per texel, 1 to :data:`MAX_VARIANTS` (8 with `offsets` when not given).
+
+    Returns
+    -------
+    texels : list of Texel
+        The pool.
+    looks : int or None
+        Looks per texel.
+    """
     if isinstance(texels, TexelLibrary):
         pool = texels.texels()
     elif isinstance(texels, Texel):
@@ -368,6 +503,28 @@ def choose_texels(texels, count: int, seed: int, rotations: bool, offsets: bool 
     texel, each a seeded quarter turn (if `rotations`) and a shift by whole voxels in ``u, v``
     (wrapping: the texel is periodic), so at most ``len(texels) x variants`` texels are rebuilt.
     ``variants`` without `offsets` chooses that many distinct quarter turns.
+
+    Parameters
+    ----------
+    texels : Texel, sequence of Texel or TexelLibrary
+        The texels to choose from.
+    count : int
+        How many cells.
+    seed : int
+        Seed of the choice and of the looks.
+    rotations : bool
+        Turn each cell's texel by a random quarter turn about ``w``.
+    offsets : bool, default False
+        Shift by whole voxels too (`variants` looks per texel).
+    variants : int, optional
+        Looks per texel (above).
+
+    Returns
+    -------
+    texels : list of Texel
+        The distinct (turned, shifted) texels used.
+    ids : numpy.ndarray of int32, shape (count,)
+        Each cell's index into them.
 
     Examples
     --------
@@ -422,8 +579,26 @@ def _mesh_neighbors(F: np.ndarray) -> np.ndarray:
 
 
 def prism_cells(surface: TriMesh, offsets: np.ndarray, tiling=(1.0, 1.0)):
-    """The prism cells of a shell over `surface` with per-vertex `offsets` (V, 3), texel
-    coordinates ``surface.uvs * tiling``, and their neighbours (T, 6)."""
+    """The prism cells of a shell over `surface`, and their neighbours.
+
+    Texel coordinates are ``surface.uvs * tiling``.
+
+    Parameters
+    ----------
+    surface : vtex.surfaces.TriMesh
+        The base mesh.
+    offsets : numpy.ndarray, shape (V, 3)
+        The offset of each vertex to the shell's top, in scene units.
+    tiling : (float, float), default (1.0, 1.0)
+        Texel repeats per unit of UV, along ``u`` and ``v``.
+
+    Returns
+    -------
+    cells : list of vtex.deform.Prism
+        One prism per triangle.
+    neighbors : numpy.ndarray of int64, shape (T, 6)
+        The prism across each side (faces 0 to 2; -1: none), and -1 for faces 3 to 5.
+    """
     P, H = surface.vertices[surface.faces], offsets[surface.faces]
     uv = surface.uvs * np.asarray(tiling, np.float64)
     cells = [Prism(P[f], H[f], uv[f]) for f in range(len(P))]
@@ -442,10 +617,45 @@ def _tiling(tiling) -> np.ndarray:
 
 def build_prisms(surface: TriMesh, height, comb=None, tiling=(1.0, 1.0), folds: str = "raise",
                  samples: int = PRISM_SAMPLES, welded: bool = False):
-    """Cells, neighbours and per-vertex offsets of a prism shell over `surface`, after the
-    fold check (as :func:`build`). `height` and `comb` are per vertex of the mesh given (or a
+    """Cells, neighbours and per-vertex offsets of a prism shell over `surface`, fold-checked.
+
+    The fold check is :func:`build`'s. `height` and `comb` are per vertex of the mesh given (or a
     number, a vector, a function of the points); with ``welded=True``, arrays already hold one
-    value per vertex of `surface` (``surface.vertices``), as the heights this returns do."""
+    value per vertex of `surface` (``surface.vertices``), as the heights this returns do.
+
+    Parameters
+    ----------
+    surface : vtex.surfaces.TriMesh
+        The base mesh.
+    height : float, array_like or callable
+        Shell thickness in scene units, positive.
+    comb : array_like or callable, optional
+        Direction the strands lean towards; None: along the normals.
+    tiling : float or (float, float), default (1.0, 1.0)
+        Texel repeats per unit of UV, positive.
+    folds : {"raise", "clamp", "ignore"}, default "raise"
+        What to do with cells that fold (above).
+    samples : int, default 4
+        Lattice intervals of the fold check, 1 to 64.
+    welded : bool, default False
+        Whether array values are per welded vertex of `surface` already.
+
+    Returns
+    -------
+    cells : list of vtex.deform.Prism
+        One prism per triangle.
+    neighbors : numpy.ndarray of int64, shape (T, 6)
+        The prism neighbours (:func:`prism_cells`).
+    offsets : numpy.ndarray, shape (V, 3)
+        The offset of each vertex.
+    heights : numpy.ndarray, shape (V,)
+        The heights used (lowered where ``folds="clamp"`` did).
+
+    Raises
+    ------
+    FoldError
+        With ``folds="raise"``, naming the folded triangles.
+    """
     if folds not in FOLDS:
         raise ValueError(f"folds must be one of {FOLDS}, got {folds!r}")
     samples = as_int(samples, "samples", 1, 64)
