@@ -97,8 +97,23 @@ class QuadGrid:
         return self.points.shape[0] - 1, self.points.shape[1] - 1
 
     def refined(self, a: int, b: int) -> "QuadGrid":
-        """Each quad cut into ``a x b``: the formula evaluated again for parametric grids,
-        bilinear interpolation of points and normals otherwise."""
+        """Each quad cut into ``a x b``.
+
+        Parametric grids evaluate their formula again; other grids interpolate points and normals
+        bilinearly.
+
+        Parameters
+        ----------
+        a : int
+            Quads per quad along ``u``, 1 to 1024.
+        b : int
+            Quads per quad along ``v``, 1 to 1024.
+
+        Returns
+        -------
+        QuadGrid
+            The finer grid (``self`` when ``a == b == 1``).
+        """
         a, b = as_int(a, "tiling[0]", 1, 1 << 10), as_int(b, "tiling[1]", 1, 1 << 10)
         if a == b == 1:
             return self
@@ -112,7 +127,15 @@ class QuadGrid:
         return QuadGrid(X, N, self.wrap_u, self.wrap_v, self.fn)
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(vertices, faces)``: the grid as a triangle mesh (two triangles per quad)."""
+        """``(vertices, faces)``: the grid as a triangle mesh (two triangles per quad).
+
+        Returns
+        -------
+        vertices : numpy.ndarray, shape ((nu + 1) (nv + 1), 3)
+            The grid's points, row by row.
+        faces : numpy.ndarray of int, shape (2 nu nv, 3)
+            :func:`grid_faces` of the grid.
+        """
         return self.points.reshape(-1, 3), grid_faces(*self.cells)
 
     def __repr__(self) -> str:
@@ -124,13 +147,42 @@ GRID_POINT_BYTES = 104  # a grid's points and normals, with the temporaries of m
 
 
 def check_grid_memory(nu: int, nv: int, what: str) -> None:
-    """Refuse an (nu + 1) x (nv + 1) grid that will not fit in memory, before making it."""
+    """Refuse an (nu + 1) x (nv + 1) grid that will not fit in memory, before making it.
+
+    Parameters
+    ----------
+    nu : int
+        Quads along ``u``.
+    nv : int
+        Quads along ``v``.
+    what : str
+        What the error says is being made.
+
+    Raises
+    ------
+    ValueError
+        When the grid would need more memory than is available.
+    """
     check_memory((nu + 1) * (nv + 1) * GRID_POINT_BYTES, f"a {nu} x {nv} grid ({what})", "use fewer cells")
 
 
 def grid_faces(nu: int, nv: int) -> np.ndarray:
-    """(2 nu nv, 3) triangles of an (nu + 1) x (nv + 1) grid of points numbered row by row,
-    two per quad, wound like the grid (normal along ``dX/du x dX/dv``)."""
+    """Two triangles per quad of an ``(nu + 1) x (nv + 1)`` grid of points numbered row by row.
+
+    They are wound like the grid (normal along ``dX/du x dX/dv``).
+
+    Parameters
+    ----------
+    nu : int
+        Quads along ``u``.
+    nv : int
+        Quads along ``v``.
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (2 nu nv, 3)
+        Vertex indices, the ``(a, b, c)`` triangles of every quad then the ``(a, c, d)`` ones.
+    """
     idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1)
     a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
     return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
@@ -154,6 +206,20 @@ def _parametric(fn, cells, wrap_u=False, wrap_v=False) -> QuadGrid:
 
 def plane(size=1.0, cells=8, center=(0.0, 0.0, 0.0)) -> QuadGrid:
     """A horizontal square (or ``(sx, sy)`` rectangle) about `center`, normal ``+z``.
+
+    Parameters
+    ----------
+    size : float or (float, float), default 1.0
+        Side, or ``(sx, sy)``, positive.
+    cells : int or (int, int), default 8
+        Quads along ``u`` and ``v`` (one number: both).
+    center : (3,) point, default (0, 0, 0)
+        The surface's centre.
+
+    Returns
+    -------
+    QuadGrid
+        The grid, ``u`` along x and ``v`` along y.
 
     Examples
     --------
@@ -179,6 +245,15 @@ def heightfield(heights, size=1.0, center=(0.0, 0.0, 0.0)) -> QuadGrid:
     heights : (nu + 1, nv + 1) array, or callable ``h(x, y)``
         Heights at the grid points; a callable is sampled on a 64 x 64 grid of quads and
         evaluated again by :meth:`QuadGrid.refined`.
+    size : float or (float, float), default 1.0
+        Side of the square, or ``(sx, sy)``, positive.
+    center : (3,) point, default (0, 0, 0)
+        The surface's centre.
+
+    Returns
+    -------
+    QuadGrid
+        The terrain, ``u`` along x and ``v`` along y, normals by central differences.
 
     Examples
     --------
@@ -210,8 +285,26 @@ def heightfield(heights, size=1.0, center=(0.0, 0.0, 0.0)) -> QuadGrid:
 
 
 def sphere(radius: float = 1.0, cells=(32, 16), center=(0.0, 0.0, 0.0), cap: float = 10.0) -> QuadGrid:
-    """A sphere in longitude (``u``, wrapping) and latitude (``v``), leaving out the polar caps
-    above ``90 - cap`` degrees, where quads would collapse into triangles (and cells fold).
+    """A sphere in longitude (``u``, wrapping) and latitude (``v``), without its polar caps.
+
+    The caps above ``90 - cap`` degrees are left out, where quads would collapse into triangles
+    (and cells fold).
+
+    Parameters
+    ----------
+    radius : float, default 1.0
+        Positive.
+    cells : int or (int, int), default (32, 16)
+        Quads along ``u`` and ``v`` (one number: both).
+    center : (3,) point, default (0, 0, 0)
+        The surface's centre.
+    cap : float, default 10.0
+        Angular radius of each polar cap left out, in degrees, in (0, 90).
+
+    Returns
+    -------
+    QuadGrid
+        The grid, wrapping in ``u``, normals pointing out.
 
     Examples
     --------
@@ -235,8 +328,26 @@ def sphere(radius: float = 1.0, cells=(32, 16), center=(0.0, 0.0, 0.0), cap: flo
 
 
 def cylinder(radius: float = 1.0, height: float = 1.0, cells=(32, 8), center=(0.0, 0.0, 0.0)) -> QuadGrid:
-    """The side of a cylinder about ``z`` (``u`` around, wrapping; ``v`` up), from
-    ``center_z - height / 2`` to ``center_z + height / 2``."""
+    """The side of a cylinder about ``z`` (``u`` around, wrapping; ``v`` up).
+
+    It runs from ``center_z - height / 2`` to ``center_z + height / 2``.
+
+    Parameters
+    ----------
+    radius : float, default 1.0
+        Positive.
+    height : float, default 1.0
+        Positive.
+    cells : int or (int, int), default (32, 8)
+        Quads along ``u`` and ``v`` (one number: both).
+    center : (3,) point, default (0, 0, 0)
+        The surface's centre.
+
+    Returns
+    -------
+    QuadGrid
+        The grid, wrapping in ``u``, normals pointing out.
+    """
     r = as_number(radius, "radius", low=0, low_open=True)
     h = as_number(height, "height", low=0, low_open=True)
     c = as_vector(center, "center")
@@ -250,6 +361,22 @@ def cylinder(radius: float = 1.0, height: float = 1.0, cells=(32, 8), center=(0.
 
 def torus(major: float = 1.0, minor: float = 0.35, cells=(48, 16), center=(0.0, 0.0, 0.0)) -> QuadGrid:
     """A torus about ``z``: ``u`` around the ring, ``v`` around the tube (both wrap).
+
+    Parameters
+    ----------
+    major : float, default 1.0
+        Distance from the axis to the tube's centre line, positive.
+    minor : float, default 0.35
+        The tube's radius, positive and below `major`.
+    cells : int or (int, int), default (48, 16)
+        Quads along ``u`` and ``v`` (one number: both).
+    center : (3,) point, default (0, 0, 0)
+        The surface's centre.
+
+    Returns
+    -------
+    QuadGrid
+        The grid, wrapping in ``u`` and ``v``, normals pointing out.
 
     Examples
     --------
@@ -354,8 +481,23 @@ class TriMesh:
         return len(self.faces)
 
     def at_vertices(self, value, name: str, width: int | None = None) -> np.ndarray:
-        """`value` per welded vertex (``(V,)``, or ``(V, width)``), from one value for all, one
-        per vertex of the mesh given, or a function of the (V, 3) welded vertices."""
+        """`value` per welded vertex, from one value, one per vertex of the mesh given, or a function.
+
+        Parameters
+        ----------
+        value : float, array_like or callable
+            One value (or `width` values) for all vertices; one per vertex of the mesh given (before
+            welding); or a function of the ``(V, 3)`` welded vertices.
+        name : str
+            What error messages call it.
+        width : int, optional
+            Components per vertex (3 for a vector); None for one number.
+
+        Returns
+        -------
+        numpy.ndarray, shape (V,) or (V, width)
+            The values at ``self.vertices``.
+        """
         n, tail = len(self.vertices), (() if width is None else (width,))
         if callable(value):
             a = as_real(value(self.vertices), name)
@@ -367,7 +509,15 @@ class TriMesh:
         return as_array(a, name, (self._n_source,) + tail)[self.source_index]
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(vertices, faces)``."""
+        """``(vertices, faces)``.
+
+        Returns
+        -------
+        vertices : numpy.ndarray, shape (V, 3)
+            The welded vertices.
+        faces : numpy.ndarray of int64, shape (T, 3)
+            The triangles.
+        """
         return self.vertices, self.faces
 
     def __repr__(self) -> str:
@@ -383,6 +533,24 @@ def visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, m
     of its faces). Each round pushes such directions towards the faces they fail, as in the
     offset-direction fixes of shell mapping; where no direction sees every face (a spike
     sharper than a hemisphere) the fold check reports the triangles.
+
+    Parameters
+    ----------
+    N : numpy.ndarray, shape (V, 3)
+        Unit directions per vertex (angle-weighted normals, say).
+    face_normals : numpy.ndarray, shape (T, 3)
+        Unit normal of each triangle.
+    F : numpy.ndarray of int, shape (T, 3)
+        The triangles.
+    margin : float, default 0.2
+        The smallest ``n_f . d`` accepted.
+    rounds : int, default 30
+        Rounds of pushing at most.
+
+    Returns
+    -------
+    numpy.ndarray, shape (V, 3)
+        Unit directions.
     """
     d = N.copy()
     corners = F.reshape(-1)
@@ -400,7 +568,22 @@ def visible_directions(N: np.ndarray, face_normals: np.ndarray, F: np.ndarray, m
 
 
 def mesh_arrays(mesh):
-    """(vertices, faces, per-vertex uv or None) of a trimesh, a pyvista mesh or a pair.
+    """Vertices, faces and per-vertex UVs of a trimesh, a pyvista mesh or a pair.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh or pyvista.DataSet or (vertices, faces)
+        The mesh; a pyvista dataset's surface is triangulated.
+
+    Returns
+    -------
+    vertices : numpy.ndarray, shape (V, 3)
+        float64.
+    faces : numpy.ndarray of int64, shape (T, 3)
+        The triangles.
+    uv : numpy.ndarray, shape (V, 2), str or None
+        The mesh's UVs; None without; a str saying why UVs that do not match the vertices were
+        ignored.
 
     Examples
     --------
