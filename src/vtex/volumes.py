@@ -48,21 +48,23 @@ _FIELDS_NOTE = ("density: fraction of a voxel filled, in [0, 1] (texel density, 
 
 @dataclass
 class Volume:
-    """Dense fields on a grid of cubic voxels, voxel ``(i, j, k)`` centred at
-    ``origin + spacing * (i, j, k)``; arrays indexed ``[i, j, k]`` with ``i`` along x, vector
-    fields with a last axis.
+    """Dense fields on a grid of cubic voxels.
 
-    Attributes
+    Voxel ``(i, j, k)`` is centred at ``origin + spacing * (i, j, k)``; arrays are indexed
+    ``[i, j, k]`` with ``i`` along x, vector fields with a last axis.
+
+    Parameters
     ----------
-    fields : dict of arrays
+    fields : dict of str to numpy.ndarray
         ``density`` or ``sigma_t`` (one of them: the medium), ``albedo`` (3), ``normal`` (3),
         ``sggx`` (6); zero where the medium is.
-    origin : (3,) array
+    origin : array_like, shape (3,)
+        The centre of voxel (0, 0, 0).
     spacing : float
-    holds : str
-        What the medium field is: ``"density"``, ``"extinction"`` or ``"isotropic"``
-        (:func:`vtex.explicit.bake`).
-    metadata : dict
+        The voxels' side.
+    holds : {"density", "extinction", "isotropic"}, default "density"
+        What the medium field is (:func:`vtex.explicit.bake`).
+    metadata : dict, optional
         Written as file metadata (``vtex_<key>``).
     """
 
@@ -79,6 +81,7 @@ class Volume:
 
     @property
     def shape(self) -> tuple[int, int, int]:
+        """``(nx, ny, nz)``: voxels along x, y, z (the medium field's first three axes)."""
         return tuple(self.fields[self.medium].shape[:3])
 
     @property
@@ -89,8 +92,22 @@ class Volume:
 
 
 def texel_volume(texel, level: int | None = None) -> Volume:
-    """A texel's level `level` (default: the finest) as a :class:`Volume` over the unit cube of
-    texel space: voxel ``i`` of ``r = 2^level`` centred at ``(i + 1/2) / r``.
+    """A texel's level `level` as a :class:`Volume` over the unit cube of texel space.
+
+    Voxel ``i`` of ``r = 2^level`` is centred at ``(i + 1/2) / r``.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel.
+    level : int, optional
+        The level, 0 to ``texel.levels``; the finest by default.
+
+    Returns
+    -------
+    Volume
+        ``density``, ``albedo``, ``normal`` and ``sggx`` (zero where the density is), holding
+        ``"density"``; metadata records the resolution, the level and the texel's plain metadata.
 
     Examples
     --------
@@ -113,7 +130,18 @@ def texel_volume(texel, level: int | None = None) -> Volume:
 
 
 def bake_volume(grid) -> Volume:
-    """A :func:`vtex.explicit.bake` grid (pyvista ``ImageData``) as a :class:`Volume` in the scene."""
+    """A :func:`vtex.explicit.bake` grid as a :class:`Volume` in the scene.
+
+    Parameters
+    ----------
+    grid : pyvista.ImageData
+        What the bake returned (its point data ``density`` or ``sigma_t``, ``albedo``, ``sggx``).
+
+    Returns
+    -------
+    Volume
+        The grid's fields, ``[i, j, k]`` along x, y, z, with its origin, spacing and ``holds``.
+    """
     nx, ny, nz = (int(d) for d in grid.dimensions)
     holds = str(grid.field_data["holds"][0]) if "holds" in grid.field_data else "density"
     fields = {}
@@ -144,7 +172,21 @@ def _vol_bytes(data: np.ndarray, lo, hi) -> bytes:
 
 
 def read_vol(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(values [i, j, k, c], bbox_lo, bbox_hi)`` of a Mitsuba ``.vol`` file of float32 values.
+    """The values and box of a Mitsuba ``.vol`` file of float32 values.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.vol`` file (version 3, encoding 1).
+
+    Returns
+    -------
+    values : numpy.ndarray of float32, shape (nx, ny, nz, c)
+        Indexed ``[i, j, k, c]``.
+    bbox_lo : numpy.ndarray, shape (3,)
+        The box's lower corner.
+    bbox_hi : numpy.ndarray, shape (3,)
+        Its upper corner.
 
     Examples
     --------
@@ -178,16 +220,28 @@ def _vol_paths(path: Path) -> dict[str, Path]:
 
 
 def write_vol(path, volume: Volume, kappa: float | None = None) -> list[Path]:
-    """Write `volume` as Mitsuba 3 grids beside `path` (``X.vol``): the medium in ``X.vol``
-    (one channel), ``X.albedo.vol`` (three) and ``X.sggx.vol`` (six, for Mitsuba's ``sggx``
-    phase function) when the volume has them, and ``X.xml``, a scene snippet of a
-    ``heterogeneous`` medium of those grids inside a cube of their box
-    (:func:`mitsuba_snippet`). Each file atomically; all are checked writable first, and a
-    failure part-way removes the files this call wrote (the set is whole or absent).
+    """Write `volume` as Mitsuba 3 grids beside `path` (``X.vol``), with a scene snippet.
 
     `kappa` is the snippet's ``scale``: the extinction of density 1, for volumes that hold
     ``density`` (default 1; a shell's ``kappa`` over its cells' size in the scene for an
     isotropic reading). Volumes of ``sigma_t`` use scale 1.
+
+    The medium goes in ``X.vol`` (one channel), ``X.albedo.vol`` (three) and ``X.sggx.vol`` (six,
+    for Mitsuba's ``sggx`` phase function) when the volume has them, and ``X.xml``, a scene snippet
+    of a ``heterogeneous`` medium of those grids inside a cube of their box
+    (:func:`mitsuba_snippet`). Each file atomically; all are checked writable first, and a
+    failure part-way removes the files this call wrote (the set is whole or absent).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The medium's file, ending in ``.vol``.
+    volume : Volume
+        The fields to write.
+    kappa : float, optional
+        The snippet's ``scale``: the extinction of density 1, for volumes that hold ``density``
+        (default 1; a shell's ``kappa`` over its cells' size in the scene for an isotropic
+        reading). Volumes of ``sigma_t`` use scale 1.
 
     Returns
     -------
@@ -220,12 +274,33 @@ def write_vol(path, volume: Volume, kappa: float | None = None) -> list[Path]:
 
 
 def mitsuba_snippet(files: dict, lo, hi, scale: float = 1.0, holds: str = "density", name: str = "vtex") -> str:
-    """Mitsuba 3 scene XML for grids written by :func:`write_vol`: a ``heterogeneous`` medium
-    (``sigma_t`` from ``files["medium"]``, ``albedo`` from ``files["albedo"]`` or 0.8, an
-    ``sggx`` phase from ``files["sggx"]`` or isotropic), the interior of a ``cube`` with a
-    ``null`` BSDF over the box ``lo..hi``, as a scene file of its own: ``<include
-    filename="X.xml"/>`` it in a scene with a sensor and emitters (file names are relative to
-    the snippet's folder, as Mitsuba resolves them).
+    """Mitsuba 3 scene XML for grids written by :func:`write_vol`.
+
+    A ``heterogeneous`` medium (``sigma_t`` from ``files["medium"]``, ``albedo`` from
+    ``files["albedo"]`` or 0.8, an ``sggx`` phase from ``files["sggx"]`` or isotropic), the
+    interior of a ``cube`` with a ``null`` BSDF over the box ``lo..hi``, as a scene file of its
+    own: ``<include filename="X.xml"/>`` it in a scene with a sensor and emitters (file names are
+    relative to the snippet's folder, as Mitsuba resolves them).
+
+    Parameters
+    ----------
+    files : dict of str to str
+        File names by role: ``"medium"`` (required), ``"albedo"`` and ``"sggx"``.
+    lo : array_like, shape (3,)
+        The box's lower corner, in scene units.
+    hi : array_like, shape (3,)
+        Its upper corner.
+    scale : float, default 1.0
+        The medium's ``scale`` (Mitsuba multiplies ``sigma_t`` by it).
+    holds : {"density", "extinction", "isotropic"}, default "density"
+        What the medium grid holds, said in the snippet's comment.
+    name : str, default "vtex"
+        The ids of the cube (``<name>_box``) and of the medium.
+
+    Returns
+    -------
+    str
+        The XML.
 
     Examples
     --------
@@ -288,8 +363,14 @@ def _bridge_python() -> str | None:
 
 
 def vdb_backends() -> dict[str, str | None]:
-    """How ``.vdb`` files can be handled here: ``{"openvdb": how or None, "tinyvdb": version or None}``
-    (``how``: ``"in process"`` or the Python it runs in)."""
+    """How ``.vdb`` files can be handled here.
+
+    Returns
+    -------
+    dict of str to str or None
+        ``{"openvdb": how or None, "tinyvdb": version or None}``; ``how`` is ``"in process"`` or
+        the Python OpenVDB runs in.
+    """
     inproc = _openvdb_bridge.module()
     try:
         import tinyvdb
@@ -321,12 +402,30 @@ def _run_bridge(py: str, args: list[str], path) -> None:
 
 
 def write_vdb(path, volume: Volume) -> Path:
-    """Write `volume` as a sparse OpenVDB file, atomically: float grid ``density`` or
-    ``sigma_t`` (class fog volume), vec3 grids ``albedo``, ``normal``, ``sggx_diag`` and
-    ``sggx_offdiag`` when the volume has them; only voxels where a grid is non-zero are active.
-    The transform puts voxel ``(i, j, k)`` at ``origin + spacing * (i, j, k)`` (OpenVDB centres
-    voxels on integer index points); the file's metadata says what each grid holds
-    (``vtex_fields``, ``vtex_holds``) and carries ``volume.metadata``.
+    """Write `volume` as a sparse OpenVDB file, atomically.
+
+    The float grid ``density`` or ``sigma_t`` (class fog volume), vec3 grids ``albedo``,
+    ``normal``, ``sggx_diag`` and ``sggx_offdiag`` when the volume has them; only voxels where a
+    grid is non-zero are active. The transform puts voxel ``(i, j, k)`` at ``origin + spacing *
+    (i, j, k)`` (OpenVDB centres voxels on integer index points); the file's metadata says what
+    each grid holds (``vtex_fields``, ``vtex_holds``) and carries ``volume.metadata``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file, ending in ``.vdb``.
+    volume : Volume
+        The fields to write.
+
+    Returns
+    -------
+    pathlib.Path
+        `path`.
+
+    Raises
+    ------
+    ImportError
+        When no OpenVDB Python module is found (in process or in ``VTEX_OPENVDB_PYTHON``).
     """
     path = check_writable(path)
     if path.suffix.lower() != ".vdb":
@@ -384,9 +483,18 @@ def read_vdb(path, backend: str | None = None) -> tuple[list[dict], dict]:
 
     Parameters
     ----------
+    path : str or os.PathLike
+        The ``.vdb`` file.
     backend : {"openvdb", "tinyvdb"}, optional
         Which library reads it; by default OpenVDB when it is here, else tinyvdb (float grids
         only: its vec3 grids come back with ``values`` None).
+
+    Returns
+    -------
+    grids : list of dict
+        One per grid, as above.
+    metadata : dict
+        The file's metadata.
     """
     path = check_regular_file(path, "OpenVDB file")
     _check_vdb_header(path)
@@ -472,13 +580,36 @@ def _read_tinyvdb(path: Path) -> tuple[list[dict], dict]:
 # -- what Texel.save, Shell.bake and vtex convert call ----------------------------------------
 
 def check_bake_path(path: Path) -> None:
-    """ValueError unless `path`'s extension is one a bake writes (before the bake's work)."""
+    """ValueError unless `path`'s extension is one a bake writes.
+
+    It is checked before the bake's work.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file: ``.vti``, ``.vtk``, ``.vol`` or ``.vdb``.
+    """
     if path.suffix.lower() not in (".vti", ".vtk", ".vol", ".vdb"):
         raise ValueError(f"path must end in .vti, .vtk, .vol or .vdb, got {path}")
 
 
 def save_bake(grid, path: Path, kappa: float | None = None) -> list[Path]:
-    """Write a bake grid by `path`'s extension; the files written."""
+    """Write a bake grid by `path`'s extension.
+
+    Parameters
+    ----------
+    grid : pyvista.ImageData
+        What :func:`vtex.explicit.bake` returned.
+    path : pathlib.Path
+        ``.vti`` or ``.vtk`` (VTK), ``.vol`` (Mitsuba 3) or ``.vdb`` (OpenVDB).
+    kappa : float, optional
+        The Mitsuba snippet's scale (:func:`write_vol`).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     ext = path.suffix.lower()
     if ext in (".vti", ".vtk"):
         atomic_write(path, grid.save, suffix=path.suffix)
@@ -488,7 +619,22 @@ def save_bake(grid, path: Path, kappa: float | None = None) -> list[Path]:
 
 
 def save_texel(texel, path: Path, level: int | None = None) -> list[Path]:
-    """Write a texel (level `level`, default the finest) as ``.vdb`` or ``.vol``."""
+    """Write a texel (level `level`, default the finest) as ``.vdb`` or ``.vol``.
+
+    Parameters
+    ----------
+    texel : Texel
+        The texel.
+    path : pathlib.Path
+        The file: ``.vdb``, or ``.vol`` (with its albedo, SGGX and XML files beside it).
+    level : int, optional
+        The level; the finest by default.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, the medium's first.
+    """
     vol = texel_volume(texel, level)
     return write_vol(path, vol) if path.suffix.lower() == ".vol" else [write_vdb(path, vol)]
 
@@ -511,9 +657,28 @@ def _main_field(grids: list[dict], path, name: str) -> dict:
 
 def texel_fields_from_vdb(path, grid: str = "density", resolution: int | None = None,
                           backend: str | None = None) -> dict:
-    """The dense fields :meth:`vtex.Texel.from_vdb` builds a texel of: ``density``, and
-    ``albedo``, ``normal``, ``sggx`` where the file has them, on ``n^3`` voxels, with
-    ``metadata`` saying where the grid came from. All checks come before the resampling."""
+    """The dense fields :meth:`vtex.Texel.from_vdb` builds a texel of.
+
+    ``density``, and ``albedo``, ``normal``, ``sggx`` where the file has them, on ``n^3`` voxels,
+    with ``metadata`` saying where the grid came from. All checks come before the resampling.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.vdb`` file.
+    grid : str, default "density"
+        The float grid read as density.
+    resolution : int, optional
+        Voxels a side, a power of two up to 512 (default: the power of two that holds the grid's
+        active box).
+    backend : {"openvdb", "tinyvdb"}, optional
+        The library that reads the file (:func:`read_vdb`).
+
+    Returns
+    -------
+    dict
+        ``fields`` (dict of the dense arrays), ``resolution`` and ``metadata``.
+    """
     n_asked = None if resolution is None else as_int(resolution, "resolution", 1, 512)
     if n_asked is not None and n_asked & (n_asked - 1):
         raise ValueError(f"resolution must be a power of two up to 512, got {n_asked}")
