@@ -114,12 +114,19 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
     Parameters
     ----------
     deformations : sequence of Deformation
+        The cells.
     texel_ids, cell_ids : sequences of int
         Per deformation: its texel, and the id its pieces carry as ``cell_id``.
     resolution : int or None
         Pieces per axis, as for :func:`cells`.
     samples : int
         Lattice of the fold check.
+
+    Returns
+    -------
+    pyvista.UnstructuredGrid
+        The pieces, with cell data ``cell_id``, ``texel_id``, ``det_min``, ``det_max`` and
+        ``folded``.
 
     Examples
     --------
@@ -205,6 +212,7 @@ def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=N
     Parameters
     ----------
     shell : Shell
+        The shell whose cells are drawn.
     resolution : int, optional
         ``n`` for every cell (1 to 32); by default 1 for straight kinds, 2 to 4 for curved ones.
     samples : int
@@ -311,9 +319,24 @@ def _box_hexes(T: Deformation, lo: np.ndarray, size: np.ndarray, n: int):
 
 
 def leaf_grid(parts, resolution):
-    """An UnstructuredGrid of deformed octree boxes: parts are (T, texel, cell, nodes, levels, lo,
-    segment), scalars or arrays; curved kinds cut each box into pieces, `resolution` (default
-    4) per unit of texel length.
+    """An UnstructuredGrid of deformed octree boxes.
+
+    Curved kinds cut each box into pieces, `resolution` (default 4) per unit of texel length.
+
+    Parameters
+    ----------
+    parts : iterable of tuple
+        ``(T, texel, cell, nodes, levels, lo, segment)``: a cell's deformation and texel, its id,
+        the nodes (int array) with their levels and lower corners ``lo`` (M, 3) in texel space,
+        and the ray segment of each (a scalar or one per node); scalars or arrays.
+    resolution : int or None
+        Pieces per unit of texel length for curved cells (None: 4).
+
+    Returns
+    -------
+    pyvista.UnstructuredGrid
+        Hexahedra with point data ``u``, ``v``, ``w`` and cell data ``cell``, ``node``,
+        ``level``, ``density`` and ``segment``.
 
     Examples
     --------

@@ -23,8 +23,9 @@ AOVS = ("evals", "crossings", "cell_id", "depth", "alpha", "evals_per_crossing",
 
 
 def aov(image, name: str = "evals"):
-    """The renderer's per-pixel outputs as a flat ``ImageData``, one cell a pixel (``x`` to
-    the right, row 0 of the image at the top, the plane ``z = 0``), for heat maps.
+    """The renderer's per-pixel outputs as a flat ``ImageData``, one cell a pixel, for heat maps.
+
+    ``x`` runs to the right, row 0 of the image at the top, in the plane ``z = 0``.
 
     Parameters
     ----------
@@ -36,6 +37,11 @@ def aov(image, name: str = "evals"):
         ``depth``, ``alpha``, ``evals_per_crossing`` or ``stuck`` (walks a guard ended). Every
         one is stored, and the three-component AOVs (``normal``, ``position``, ``albedo``) as
         vectors.
+
+    Returns
+    -------
+    pyvista.ImageData
+        ``(W + 1, H + 1, 1)`` points, every AOV as cell data, `name` the active scalars.
 
     Examples
     --------

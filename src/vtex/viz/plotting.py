@@ -47,8 +47,16 @@ _TITLES = {"det_min": "min det J", "det_max": "max det J", "det": "det J", "dens
 
 
 def has_display() -> bool:
-    """Whether an interactive window can open: a ``DISPLAY`` or ``WAYLAND_DISPLAY`` on Linux
-    and other X11 systems (macOS and Windows always have one)."""
+    """Whether an interactive window can open.
+
+    On Linux and other X11 systems that needs a ``DISPLAY`` or ``WAYLAND_DISPLAY``; macOS and
+    Windows always have one.
+
+    Returns
+    -------
+    bool
+        True when a window can open.
+    """
     if sys.platform in ("darwin", "win32"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -161,27 +169,37 @@ def _add_aov(p, grid, bars, style: Style):
 def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_screen: bool | None = None,
             scalars: str | None = None, iso: bool = False, legend: bool = True, title: str | None = None,
             style: Style | None = None):
-    """A ``pyvista.Plotter`` showing `views` (anything the builders of :mod:`vtex.viz` return),
-    with a legend and scalar bars. The 3D views share the first panel; each AOV image, and a
-    texel's volume and iso-surface, get panels of their own beside it.
+    """A ``pyvista.Plotter`` showing `views`, with a legend and scalar bars.
+
+    `views` are anything the builders of :mod:`vtex.viz` return. The 3D views share the first
+    panel; each AOV image, and a texel's volume and iso-surface, get panels of their own beside it.
 
     Parameters
     ----------
-    views : datasets or view tuples
-        From :func:`cells`, :func:`iso_lines`, :func:`ray`, :func:`leaves`, :func:`texel`, :func:`aov`.
+    *views : datasets or view tuples
+        From :func:`cells`, :func:`iso_lines`, :func:`ray`, :func:`leaves`, :func:`texel`, :func:`aov`;
+        at least one.
     camera : vtex.Camera, optional
         Look as the render does; default an isometric view of everything.
-    window_size : (width, height)
+    window_size : (int, int), default (1024, 768)
+        ``(width, height)`` of the window or screenshot, in pixels.
     off_screen : bool, optional
         Default: off screen when there is no display (:func:`has_display`).
     scalars : str, optional
         The cell array that colours :func:`cells` (default ``det_min``).
-    iso : bool
+    iso : bool, default False
         Also draw the ``u, v, w`` iso-lines on the cells.
-    legend : bool
+    legend : bool, default True
+        Show a legend of the 3D panel's views.
     title : str, optional
+        Text at the upper edge of the 3D panel.
     style : Style, optional
         Background, text and scalar bars (default :class:`Style`: text scaled to the window).
+
+    Returns
+    -------
+    pyvista.Plotter
+        The plotter, not shown yet (``show()`` or ``screenshot()`` it, then ``close()``).
     """
     pv = import_pyvista()
     if not views:
@@ -237,8 +255,24 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
 
 
 def plot(*views, screenshot=None, **kw):
-    """Compose `views` (see :func:`plotter`) and return the picture as an (H, W, 3) uint8 array,
-    off screen; with `screenshot`, also write it there as PNG."""
+    """Compose `views` (see :func:`plotter`) and return the picture, off screen.
+
+    With `screenshot`, the picture is also written there as PNG.
+
+    Parameters
+    ----------
+    *views : datasets or view tuples
+        As for :func:`plotter`.
+    screenshot : str or os.PathLike, optional
+        A ``.png`` file to write the picture to (atomically).
+    **kw
+        :func:`plotter`'s keywords (``off_screen`` defaults to True).
+
+    Returns
+    -------
+    numpy.ndarray of uint8, shape (H, W, 3)
+        The picture.
+    """
     path = None if screenshot is None else png_path(screenshot)
     kw.setdefault("off_screen", True)
     p = plotter(*views, **kw)
@@ -259,6 +293,15 @@ def show(*views, screenshot=None, **kw):
     without it an interactive window opens, which needs a display (:func:`has_display`):
     without one this raises before any work, naming the fix.
 
+    Parameters
+    ----------
+    *views : datasets or view tuples
+        As for :func:`plotter`.
+    screenshot : str or os.PathLike, optional
+        A ``.png`` file: write the view there instead of opening a window.
+    **kw
+        :func:`plotter`'s keywords.
+
     Returns
     -------
     pathlib.Path or None
@@ -277,8 +320,20 @@ def show(*views, screenshot=None, **kw):
 
 
 def png_path(path):
-    """`path` as a ``pathlib.Path`` where a screenshot can be written: a ``.png`` file whose
-    folder exists and is writable (checked before any work, as :func:`show` does).
+    """`path` as a ``pathlib.Path`` where a screenshot can be written.
+
+    It must be a ``.png`` file whose folder exists and is writable (checked before any work, as
+    :func:`show` does).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The screenshot's file.
+
+    Returns
+    -------
+    pathlib.Path
+        `path`.
 
     Examples
     --------

@@ -35,9 +35,26 @@ MAX_RECORD = 1 << 16  # crossings of one ray kept by ray(): beyond, a walk is lo
 
 # -- rays -----------------------------------------------------------------------------------
 def pixel_ray(camera: Camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
-    """``(origin, unit direction)`` of the ray through the centre of pixel ``(x, y)`` of a
-    ``size = (width, height)`` render: the renderer's pinhole model (row 0 at the top, `fov`
-    the vertical field of view, square pixels).
+    """``(origin, unit direction)`` of the ray through the centre of pixel ``(x, y)``.
+
+    The pixel is one of a ``size = (width, height)`` render: the renderer's pinhole model (row 0 at
+    the top, `fov` the vertical field of view, square pixels).
+
+    Parameters
+    ----------
+    camera : vtex.Camera
+        The camera.
+    pixel : (int, int)
+        ``(x, y)``, inside the image.
+    size : (int, int)
+        ``(width, height)`` of the render, in pixels.
+
+    Returns
+    -------
+    origin : numpy.ndarray, shape (3,)
+        The eye.
+    direction : numpy.ndarray, shape (3,)
+        The unit direction.
 
     Examples
     --------
@@ -54,8 +71,22 @@ def pixel_ray(camera: Camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_pixel(pixel, size) -> tuple[int, int]:
-    """Pixel ``(x, y)`` of a ``size = (width, height)`` image, checked: integers, inside the
-    image (row 0 at the top); a ValueError names the range otherwise.
+    """Pixel ``(x, y)`` of a ``size = (width, height)`` image, checked.
+
+    Both must be integers inside the image (row 0 at the top); a ValueError names the range
+    otherwise.
+
+    Parameters
+    ----------
+    pixel : (int, int)
+        ``(x, y)``.
+    size : (int, int)
+        ``(width, height)`` of the image.
+
+    Returns
+    -------
+    tuple of (int, int)
+        ``(x, y)`` as ints.
 
     Examples
     --------
@@ -80,7 +111,29 @@ def check_pixel(pixel, size) -> tuple[int, int]:
 
 
 class RayView(NamedTuple):
-    """What :func:`ray` returns: the datasets of one traced ray, and its record."""
+    """What :func:`ray` returns: the datasets of one traced ray, and its record.
+
+    Parameters
+    ----------
+    path : pyvista.PolyData
+        Polyline through ``T(U)`` of every crossing, in order.
+    crossings : pyvista.PolyData
+        The same points as vertices (point data as `path`).
+    straight : pyvista.PolyData
+        The line ``origin + t direction`` over the traced range (padded by a quarter).
+    cells : pyvista.UnstructuredGrid
+        The cells crossed (:func:`cells`; ``cell_id`` global).
+    leaves : pyvista.UnstructuredGrid
+        The octree leaves crossed, as deformed boxes.
+    texel_path : pyvista.PolyData
+        The crossings ``U`` in texel space, one polyline per cell visit.
+    origin : numpy.ndarray, shape (3,)
+        The ray's origin.
+    direction : numpy.ndarray, shape (3,)
+        Its unit direction.
+    record : dict of str to numpy.ndarray
+        The core's record as arrays: ``t``, ``U`` (K, 3), ``cell``, ``axis``, ``evals``, ...
+    """
 
     path: object        #: PolyData polyline through ``T(U)`` of every crossing, in order
     crossings: object   #: PolyData: the same points as vertices (point data as `path`)
@@ -106,6 +159,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     Parameters
     ----------
     scene : Scene
+        The scene whose shells the ray walks (meshes are not hit).
     pixel : (x, y), optional
         The ray of that pixel of a `size` render (:func:`pixel_ray`).
     size : (width, height)

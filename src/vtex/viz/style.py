@@ -55,7 +55,19 @@ class Style:
     font_scale: float | None = None
 
     def scaled(self, height: int) -> Style:
-        """This style for a window `height` pixels high: `font_scale` set, if it was not."""
+        """This style for a window `height` pixels high: `font_scale` set, if it was not.
+
+        Parameters
+        ----------
+        height : int
+            The window's height in pixels.
+
+        Returns
+        -------
+        Style
+            ``self`` when `font_scale` is set; else a copy with ``font_scale = height / 700`` within
+            [0.3, 1].
+        """
         if self.font_scale is not None:
             return self
         return replace(self, font_scale=min(1.0, max(0.3, height / 700)))
@@ -64,8 +76,20 @@ class Style:
         return max(5, round(points * (1.0 if self.font_scale is None else self.font_scale)))
 
     def bar(self, title: str, position: int) -> dict:
-        """``scalar_bar_args`` of a horizontal scalar bar, the `position`-th stacked from the
-        bottom of the panel."""
+        """``scalar_bar_args`` of a horizontal scalar bar, the `position`-th from the panel's bottom.
+
+        Parameters
+        ----------
+        title : str
+            The bar's title.
+        position : int
+            Its place in the stack, 0 at the bottom.
+
+        Returns
+        -------
+        dict
+            Keyword arguments for pyvista's ``add_mesh(scalar_bar_args=...)``.
+        """
         f = 1.0 if self.font_scale is None else self.font_scale
         return {"title": title, "vertical": False, "position_x": 0.3, "position_y": 0.03 + 0.11 * position,
                 "height": 0.06, "width": 0.62, "title_font_size": self._size(self.bar_title_size),
@@ -73,5 +97,13 @@ class Style:
                 "n_labels": 5 if f > 0.5 else 3}
 
     def text(self, plotter, text: str) -> None:
-        """Write `text` at the upper edge of `plotter`'s current panel."""
+        """Write `text` at the upper edge of `plotter`'s current panel.
+
+        Parameters
+        ----------
+        plotter : pyvista.Plotter
+            The plotter; the text goes to its current panel.
+        text : str
+            The text.
+        """
         plotter.add_text(text, position="upper_edge", font_size=self._size(self.text_size), color=self.text_color)

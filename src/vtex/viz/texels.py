@@ -60,12 +60,12 @@ def _boxes_meet_triangle(lo, hi, tri) -> np.ndarray:
 
 def leaves(shell: Shell, cell: int, level: int | None = None, *, empty: bool = False,
            resolution: int | None = None):
-    """The octree of one texel instance carried into scene space: the nodes a walk at `level`
-    reads (nodes of that level, and leaves above it), as deformed boxes.
+    """The octree of one texel instance carried into scene space, as deformed boxes.
 
     Parameters
     ----------
     shell : Shell
+        The shell holding the cell.
     cell : int
         Which cell (index into ``shell.deformations``); its texel is shown through its ``T``.
     level : int, optional
@@ -129,7 +129,18 @@ def leaves(shell: Shell, cell: int, level: int | None = None, *, empty: bool = F
 
 # -- texels and AOVs ------------------------------------------------------------------------
 class TexelView(NamedTuple):
-    """What :func:`texel` returns."""
+    """What :func:`texel` returns.
+
+    Parameters
+    ----------
+    volume : pyvista.ImageData
+        The level over the unit cube, cell data ``density``, ``normal``, ``albedo``, ``sggx`` (one
+        voxel a cell).
+    surface : pyvista.PolyData
+        The iso-surface ``density = iso`` in texel space.
+    iso : float, default 0.5
+        The density of that surface.
+    """
 
     volume: object   #: ImageData over the unit cube, cell data density, normal, albedo, sggx (one voxel a cell)
     surface: object  #: PolyData: the iso-surface ``density = iso`` in texel space
@@ -137,10 +148,26 @@ class TexelView(NamedTuple):
 
 
 def texel(tex: Texel, level: int | None = None, iso: float | None = None) -> TexelView:
-    """A texel as a volume (its dense level, :meth:`vtex.Texel.to_pyvista`) and as the
-    iso-surface ``density = iso`` (marching cubes on voxel centres, closed at the cube's
-    faces, as :meth:`vtex.Shell.extract_mesh` uses). By default `iso` is half the level's
-    largest density, so that thin fibres, whose voxels never reach 1/2, still show.
+    """A texel as a volume and as the iso-surface ``density = iso``.
+
+    The volume is its dense level (:meth:`vtex.Texel.to_pyvista`); the surface is marching cubes on
+    voxel centres, closed at the cube's faces, as :meth:`vtex.Shell.extract_mesh` uses. By default
+    `iso` is half the level's largest density, so that thin fibres, whose voxels never reach 1/2,
+    still show.
+
+    Parameters
+    ----------
+    tex : vtex.Texel
+        The texel.
+    level : int, optional
+        The level, 0 to ``tex.levels``; the finest by default.
+    iso : float, optional
+        The surface's density, positive; half the level's largest by default.
+
+    Returns
+    -------
+    TexelView
+        ``(volume, surface, iso)``.
 
     Examples
     --------
