@@ -20,15 +20,16 @@
   composite (``--film opaque`` puts the background in it; ``--film transparent`` leaves it out
   of the PNG too).
 
-``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
-file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
-``--spp 1 --lod 0`` turns antialiasing off.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
   [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N] [--folds raise|clamp|ignore]``:
   the debugging views of
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
+
+``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
+file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
+``--spp 1 --lod 0`` turns antialiasing off.
 
 Exit status: 0 done; 2 bad arguments or input, an output found unwritable before the work
 included (one line saying what and how to fix it); 1 the system refused during the work (a
