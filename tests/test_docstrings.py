@@ -188,8 +188,9 @@ def problems(item: Item, numpydoc_checks: bool = True) -> list[str]:
         if not have:
             out.append(f"no Parameters section (parameters: {', '.join(want)})")
         elif missing or extra:
-            out.append("Parameters " + "; ".join(
-                s for s in (missing and f"missing {', '.join(missing)}", extra and f"not in the signature {', '.join(extra)}") if s))
+            found = [f"missing {', '.join(missing)}"] if missing else []
+            found += [f"not in the signature {', '.join(extra)}"] if extra else []
+            out.append("Parameters " + "; ".join(found))
         else:
             out.append(f"Parameters out of order: signature ({', '.join(want)}), documented ({', '.join(have)})")
     if item.kind != "class" and _returns_something(item.obj) and not (doc["Returns"] or doc["Yields"]):

@@ -42,11 +42,11 @@ class SparseFields(NamedTuple):
     Voxels of class 0 (empty) and 1 (full matter) hold density 0 or 1, the albedo
     `background`, no normal and the isotropic SGGX matrix (:data:`vtex.sggx.ISOTROPIC`); those
     of class 2 are listed in `index` and hold the rows of `density`, `normal`, `albedo` and
-    `sggx`. `mode`, `scale` and `offset` say how :func:`voxelize_mesh` made them (``None`` for
+    `sggx`. `mode`, `scale` and `offset` say how :func:`vtex.author.voxelize_mesh` made them (``None`` for
     other sources); :meth:`vtex.Texel.from_sparse` does not read them.
 
     It lists the voxels the class grid does not describe by their class. The input of
-    :meth:`vtex.Texel.from_sparse`, the output of :func:`voxelize_mesh`.
+    :meth:`vtex.Texel.from_sparse`, the output of :func:`vtex.author.voxelize_mesh`.
 
     Parameters
     ----------
@@ -67,7 +67,7 @@ class SparseFields(NamedTuple):
     mode : {"volume", "surface"}, optional
         How a mesh's density was measured; None for other sources.
     scale : numpy.ndarray, shape (3,), optional
-        The mesh's fit, ``U = scale * X + offset`` (:func:`fit_to_texel`).
+        The mesh's fit, ``U = scale * X + offset`` (:func:`vtex.author.fit_to_texel`).
     offset : numpy.ndarray, shape (3,), optional
         The fit's offset, in texel units.
 

@@ -318,7 +318,7 @@ def _scene_fields(shell, P, density, cell, U, holds, eye, sggx):
 
 
 def base_mesh(shell, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mesh:
-    """The base of the shell as an opaque :class:`Mesh`: the surface the strands grow from.
+    """The base of the shell as an opaque :class:`vtex.Mesh`: the surface the strands grow from.
 
     Every cell's ``w = 0`` face, `resolution` x `resolution` quads each (prisms: their base
     triangles), exactly.
@@ -332,7 +332,7 @@ def base_mesh(shell, color=(0.35, 0.25, 0.18), resolution: int = 4, **kw) -> Mes
     resolution : int, default 4
         Quads per side of each cell's base face, 1 to 64.
     **kw
-        ``specular`` and ``shininess`` of the :class:`Mesh`.
+        ``specular`` and ``shininess`` of the :class:`vtex.Mesh`.
 
     Returns
     -------

@@ -51,7 +51,7 @@ def check_shell_memory(kind: str, cells: int, fix: str) -> None:
     Parameters
     ----------
     kind : {"trilinear", "tricubic", "prism"}
-        The cells' kind (its bytes per cell, :data:`BYTES_PER_CELL`).
+        The cells' kind (its bytes per cell, :data:`vtex.mapping.BYTES_PER_CELL`).
     cells : int
         How many cells.
     fix : str
@@ -454,7 +454,7 @@ def check_variation(texels, rotations, offsets, variants):
     offsets : bool
         Shift texels by whole voxels.
     variants : int, optional
-        Looks per texel, 1 to :data:`MAX_VARIANTS` (8 with `offsets` when not given).
+        Looks per texel, 1 to :data:`vtex.mapping.MAX_VARIANTS` (8 with `offsets` when not given).
 
     Returns
     -------

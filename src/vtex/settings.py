@@ -27,7 +27,7 @@ FILMS = ("auto", "opaque", "transparent")
 def check_size(width, height) -> tuple[int, int]:
     """``(width, height)`` as ints if :func:`vtex.render` can make an image of that size.
 
-    At most 65536 a side and :data:`MAX_PIXELS` in all, else ValueError; the one place of the rule,
+    At most 65536 a side and :data:`vtex.settings.MAX_PIXELS` in all, else ValueError; the one place of the rule,
     for scene files and the command line too.
 
     Parameters

@@ -256,7 +256,7 @@ def cells(shell: Shell, resolution: int | None = None, samples: int = 8, which=N
 
 
 def iso_lines(grid, count: int = 4):
-    """The iso-lines ``u, v, w = k / count`` on the faces of :func:`cells` (or :func:`leaves`).
+    """The iso-lines ``u, v, w = k / count`` on the faces of :func:`cells` (or :func:`vtex.viz.leaves`).
 
     Parameters
     ----------

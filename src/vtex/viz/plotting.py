@@ -177,8 +177,8 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     Parameters
     ----------
     *views : datasets or view tuples
-        From :func:`cells`, :func:`iso_lines`, :func:`ray`, :func:`leaves`, :func:`texel`, :func:`aov`;
-        at least one.
+        From :func:`vtex.viz.cells`, :func:`vtex.viz.iso_lines`, :func:`vtex.viz.ray`, :func:`vtex.viz.leaves`,
+        :func:`vtex.viz.texel` or :func:`vtex.viz.aov`; at least one.
     camera : vtex.Camera, optional
         Look as the render does; default an isometric view of everything.
     window_size : (int, int), default (1024, 768)
@@ -186,7 +186,7 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     off_screen : bool, optional
         Default: off screen when there is no display (:func:`has_display`).
     scalars : str, optional
-        The cell array that colours :func:`cells` (default ``det_min``).
+        The cell array that colours :func:`vtex.viz.cells` (default ``det_min``).
     iso : bool, default False
         Also draw the ``u, v, w`` iso-lines on the cells.
     legend : bool, default True
@@ -194,7 +194,7 @@ def plotter(*views, camera: Camera | None = None, window_size=(1024, 768), off_s
     title : str, optional
         Text at the upper edge of the 3D panel.
     style : Style, optional
-        Background, text and scalar bars (default :class:`Style`: text scaled to the window).
+        Background, text and scalar bars (default :class:`vtex.viz.Style`: text scaled to the window).
 
     Returns
     -------

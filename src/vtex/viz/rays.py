@@ -167,7 +167,7 @@ def ray(scene: Scene, pixel=None, size=None, *, origin=None, direction=None, res
     origin, direction : (3,) vectors, optional
         An explicit ray instead of a pixel's.
     resolution, samples : int
-        As for :func:`cells` (the crossed cells and the leaves are tessellated alike).
+        As for :func:`vtex.viz.cells` (the crossed cells and the leaves are tessellated alike).
 
     Returns
     -------
