@@ -428,7 +428,7 @@ def _show(args) -> int:
     views, notes = [], []
     if args.cells or (args.ray is None and args.leaves is None and args.aov is None):
         for s in scene.shells:
-            views.append(viz.cells(s))
+            views.append(viz.cells(s, progress=True))
         folded = sum(len(set(v["cell_id"][v["folded"].astype(bool)].tolist())) for v in views)
         notes.append(f"{total} cells, {folded} folded (det J <= 0 on the 9^3 lattice)")
     if args.ray is not None:
@@ -445,8 +445,8 @@ def _show(args) -> int:
         image = render(scene, w, h, RenderSettings(**options.get("render", {})), threads=args.threads)
         views.append(viz.aov(image, args.aov))
         notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
-    camera = None if (args.ray is not None and not args.cells) or (args.leaves is not None and not args.cells) \
-        else scene.camera
+    # A ray is looked at from its side (from the scene's camera it is a point), leaves from outside.
+    camera = None if args.ray is not None or (args.leaves is not None and not args.cells) else scene.camera
     for n in notes:
         print(n)
     path = viz.show(*views, screenshot=args.screenshot, camera=camera, window_size=args.window,
