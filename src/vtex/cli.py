@@ -20,15 +20,16 @@
   composite (``--film opaque`` puts the background in it; ``--film transparent`` leaves it out
   of the PNG too).
 
-``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
-file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
-``--spp 1 --lod 0`` turns antialiasing off.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
   [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N] [--folds raise|clamp|ignore]``:
   the debugging views of
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
+
+``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
+file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
+``--spp 1 --lod 0`` turns antialiasing off.
 
 Exit status: 0 done; 2 bad arguments or input, an output found unwritable before the work
 included (one line saying what and how to fix it); 1 the system refused during the work (a
@@ -497,6 +498,21 @@ def _folds_argument(parser) -> None:
 
 
 def main(argv=None) -> int:
+    """Run the ``vtex`` command line: ``demo``, ``voxelize``, ``convert``, ``info``, ``render``, ``show``.
+
+    Bad input is reported on standard error as ``vtex COMMAND: error: ...``, without a traceback.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program's name; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 2 for bad input (a value, type or missing extra), 1 when
+        the system refused (a file, permissions, memory).
+    """
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="render the paper's figure (a texel before and after a trilinear distortion)")

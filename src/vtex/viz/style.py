@@ -55,7 +55,19 @@ class Style:
     font_scale: float | None = None
 
     def scaled(self, height: int) -> Style:
-        """This style for a window `height` pixels high: `font_scale` set, if it was not."""
+        """This style for a window `height` pixels high: `font_scale` set, if it was not.
+
+        Parameters
+        ----------
+        height : int
+            The window's height in pixels.
+
+        Returns
+        -------
+        Style
+            ``self`` when `font_scale` is set; else a copy with ``font_scale = height / 700`` within
+            [0.3, 1].
+        """
         if self.font_scale is not None:
             return self
         return replace(self, font_scale=min(1.0, max(0.3, height / 700)))
@@ -64,8 +76,9 @@ class Style:
         return max(5, round(points * (1.0 if self.font_scale is None else self.font_scale)))
 
     def bar(self, title: str, position: int) -> dict:
-        """``scalar_bar_args`` of a horizontal scalar bar in the key panel (the picture's left
-        column, beside the views), the `position`-th stacked from its bottom.
+        """``scalar_bar_args`` of a horizontal scalar bar in the key panel, the `position`-th from its bottom.
+
+        The key panel is the picture's left column, beside the views.
 
         Parameters
         ----------
@@ -85,5 +98,13 @@ class Style:
                 "n_labels": 3}
 
     def text(self, plotter, text: str) -> None:
-        """Write `text` at the upper edge of `plotter`'s current panel."""
+        """Write `text` at the upper edge of `plotter`'s current panel.
+
+        Parameters
+        ----------
+        plotter : pyvista.Plotter
+            The plotter; the text goes to its current panel.
+        text : str
+            The text.
+        """
         plotter.add_text(text, position="upper_edge", font_size=self._size(self.text_size), color=self.text_color)
