@@ -213,8 +213,9 @@ def _draw_key(p, key: _Key, style: Style, legend: bool) -> None:
     """The legend (top) and the scalar bars (stacked from the bottom) in the current panel."""
     if legend and key.entries:
         n = len(key.entries)
+        room = 0.97 - style.bars_height(len(key.bars))  # above the bars: the legend shrinks to fit
         p.add_legend(labels=[list(e) for e in key.entries], bcolor=style.background, border=False,
-                     loc="upper left", face="rectangle", size=(0.95, min(0.55, 0.07 * n)))
+                     loc="upper left", face="rectangle", size=(0.95, max(0.05, min(0.55, 0.07 * n, room))))
     for k, (title, mapper) in enumerate(key.bars.items()):
         p.add_scalar_bar(mapper=mapper, color=style.text_color, **style.bar(title, k))
 

@@ -72,6 +72,26 @@ class Style:
             return self
         return replace(self, font_scale=min(1.0, max(0.3, height / 700)))
 
+    def _step(self) -> float:
+        """Height between stacked bars, a fraction of the panel: text never shrinks below 5
+        points, so small windows space their bars wider."""
+        return min(0.3, 0.15 / (1.0 if self.font_scale is None else self.font_scale) ** 0.5)
+
+    def bars_height(self, count: int) -> float:
+        """The fraction of the key panel's height that `count` stacked bars take, from its bottom.
+
+        Parameters
+        ----------
+        count : int
+            How many bars.
+
+        Returns
+        -------
+        float
+            Where the legend above them may start to be drawn (0 without bars).
+        """
+        return 0.0 if count <= 0 else 0.04 + self._step() * (count - 1) + 0.1
+
     def _size(self, points: int) -> int:
         return max(5, round(points * (1.0 if self.font_scale is None else self.font_scale)))
 
@@ -92,7 +112,7 @@ class Style:
         dict
             Keyword arguments of ``pyvista.Plotter.add_scalar_bar``.
         """
-        return {"title": title, "vertical": False, "position_x": 0.1, "position_y": 0.04 + 0.15 * position,
+        return {"title": title, "vertical": False, "position_x": 0.1, "position_y": 0.04 + self._step() * position,
                 "height": 0.07, "width": 0.8, "title_font_size": self._size(self.bar_title_size),
                 "label_font_size": self._size(self.bar_label_size), "fmt": self.bar_format,
                 "n_labels": 3}
