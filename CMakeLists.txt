@@ -23,7 +23,7 @@ nanobind_add_module(_core NB_STATIC bindings/module.cpp)
 target_link_libraries(_core PRIVATE vtex_core)
 install(TARGETS _core LIBRARY DESTINATION vtex)
 
-# The gallery's scene files and the example meshes travel in the wheel (vtex.examples), so that
+# The gallery's scene files and the example meshes and volume travel in the wheel (vtex.examples), so that
 # `vtex render fur_torus` and the docs' examples work from `pip install` alone.
 install(DIRECTORY gallery/scenes/ DESTINATION vtex/scenes FILES_MATCHING PATTERN "*.toml")
-install(DIRECTORY gallery/meshes/ DESTINATION vtex/meshes FILES_MATCHING PATTERN "*.ply" PATTERN "*.obj")
+install(DIRECTORY gallery/data/ DESTINATION vtex/data FILES_MATCHING PATTERN "*.ply" PATTERN "*.obj" PATTERN "*.vdb")

@@ -19,7 +19,7 @@ from vtex import examples
 from vtex.author import pelt, strands
 
 ROOT = Path(__file__).resolve().parent.parent
-GALLERY_MESHES = ROOT / "gallery" / "meshes"
+DATA = ROOT / "gallery" / "data"
 
 
 def test_the_shipped_meshes_are_what_the_tool_makes(tmp_path):
@@ -27,13 +27,22 @@ def test_the_shipped_meshes_are_what_the_tool_makes(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr[-2000:]
     made = sorted(p.name for p in tmp_path.iterdir())
-    assert made == examples.meshes() == sorted(p.name for p in GALLERY_MESHES.iterdir())
+    assert made == [f for f in examples.files() if f.endswith((".ply", ".obj"))]
+    assert examples.files() == sorted(p.name for p in DATA.iterdir())
     for name in made:
-        assert (tmp_path / name).read_bytes() == examples.mesh_path(name).read_bytes(), name
+        assert (tmp_path / name).read_bytes() == examples.data_path(name).read_bytes(), name
+
+
+def test_the_smoke_volume_is_the_openvdb_fixture():
+    """tools/make_vdb_fixtures.py writes it with OpenVDB (tests/data/vdb/fog_ball.vdb)."""
+    fixture = ROOT / "tests" / "data" / "vdb" / "fog_ball.vdb"
+    assert examples.data_path("smoke.vdb").read_bytes() == fixture.read_bytes()
+    texel = vtex.Texel.from_vdb(examples.data_path("smoke"), grid="smoke")
+    assert texel.metadata["density_divided_by"] == pytest.approx(2.5)
 
 
 def test_the_meshes_are_small_and_shaped_as_the_docs_say():
-    assert sum(examples.mesh_path(n).stat().st_size for n in examples.meshes()) < 100_000
+    assert sum(examples.data_path(n).stat().st_size for n in examples.files()) < 100_000
     pebble, leaf, stem = examples.mesh("pebble"), examples.mesh("leaf.obj"), examples.mesh("stem")
     assert pebble.is_watertight and pebble.is_winding_consistent and pebble.volume > 0
     assert len(pebble.faces) == 1280 and pebble.visual.vertex_colors.shape == (len(pebble.vertices), 4)
@@ -44,15 +53,17 @@ def test_the_meshes_are_small_and_shaped_as_the_docs_say():
 
 
 def test_unknown_names_and_folders_are_refused_with_the_choices(tmp_path):
-    with pytest.raises(ValueError, match="no example mesh 'ant'.*pebble.ply"):
+    with pytest.raises(ValueError, match="no example file 'ant'.*pebble.ply"):
         examples.mesh("ant")
+    with pytest.raises(ValueError, match="'smoke' is not an example mesh; the meshes: leaf.obj, pebble.ply, stem.obj"):
+        examples.mesh("smoke")
     with pytest.raises(ValueError, match="no example texel 'moss'.*fur, grass, leaf, pebble"):
         examples.texel("moss")
     with pytest.raises(ValueError, match="folder must be an existing folder"):
         examples.copy("leaf", folder=tmp_path / "missing")
     with pytest.raises(ValueError, match="kind must be one of"):
         examples.folder("textures")
-    with pytest.raises(ValueError, match="no example mesh"):  # nothing written when one name is wrong
+    with pytest.raises(ValueError, match="no example file"):  # nothing written when one name is wrong
         examples.copy("leaf", "nope", folder=tmp_path)
     assert list(tmp_path.iterdir()) == []
 
@@ -60,7 +71,7 @@ def test_unknown_names_and_folders_are_refused_with_the_choices(tmp_path):
 def test_copy_writes_the_files_for_the_command_line(tmp_path):
     paths = examples.copy("leaf", "stem.obj", folder=tmp_path)
     assert paths == [tmp_path / "leaf.obj", tmp_path / "stem.obj"]
-    assert paths[0].read_bytes() == examples.mesh_path("leaf").read_bytes()
+    assert paths[0].read_bytes() == examples.data_path("leaf").read_bytes()
 
 
 def test_the_pebble_texel_keeps_the_mesh_volume():
@@ -87,12 +98,12 @@ def test_the_pelts_are_the_gallery_scenes(name, scene):
         np.testing.assert_array_equal(got.level(4)[key], expected.level(4)[key])
 
 
-def test_an_installed_vtex_holds_the_meshes():
+def test_an_installed_vtex_holds_the_files():
     installed = Path(vtex.__file__).resolve().parent
-    if installed == ROOT / "src" / "vtex":  # a source checkout or an editable install reads gallery/meshes
-        assert examples.folder("meshes") == GALLERY_MESHES
+    if installed == ROOT / "src" / "vtex":  # a source checkout or an editable install reads gallery/data
+        assert examples.folder("data") == DATA
     else:  # a wheel's install, as CI's
-        assert examples.folder("meshes") == installed / "meshes"
-    for p in GALLERY_MESHES.iterdir():
-        assert (examples.folder("meshes") / p.name).read_bytes() == p.read_bytes()
-    assert isinstance(trimesh.load(examples.mesh_path("leaf"), force="mesh"), trimesh.Trimesh)
+        assert examples.folder("data") == installed / "data"
+    for p in DATA.iterdir():
+        assert (examples.folder("data") / p.name).read_bytes() == p.read_bytes()
+    assert isinstance(trimesh.load(examples.data_path("leaf"), force="mesh"), trimesh.Trimesh)

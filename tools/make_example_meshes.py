@@ -1,5 +1,5 @@
 """Writes the small example meshes that ship with vtex (``vtex.examples.mesh``) into
-gallery/meshes/ (installed into the package as ``vtex/meshes`` by CMakeLists.txt), from
+gallery/data/ (installed into the package as ``vtex/data`` by CMakeLists.txt), from
 formulas alone, so that they are vtex's own and can be made again:
 
 - pebble.ply: a closed, watertight pebble (an icosphere of 1,280 triangles, flattened and
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-out = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent / "gallery" / "meshes")
+out = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent / "gallery" / "data")
 out.mkdir(parents=True, exist_ok=True)
 
 

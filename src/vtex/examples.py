@@ -1,20 +1,22 @@
-"""Example data shipped with vtex: the gallery's scene files, a few small meshes, and texels
-built from them, so that the docs' examples and ``vtex render fur_torus -o fur.png`` work from
-``pip install`` alone.
+"""Example data shipped with vtex: the gallery's scene files, a few small meshes, a volume of
+another tool, and texels built on the spot, so that the docs' examples and
+``vtex render fur_torus -o fur.png`` work from ``pip install`` alone.
 
 - **Scenes** (:func:`names`, :func:`path`, :func:`scene`): the files ``gallery/scenes/*.toml``
   of the repository. A scene that names files beside it (``leaves_sphere`` reads the library
   ``leaves.vtexlib`` that ``gallery/06_leaves_on_a_sphere.py`` writes) needs them there.
-- **Meshes** (:func:`meshes`, :func:`mesh_path`, :func:`mesh`, :func:`copy`): ``pebble.ply``,
-  a closed pebble of 1,280 triangles with vertex colours (it voxelizes in ``mode="volume"``);
-  ``leaf.obj``, an open sheet of 384 triangles (``mode="surface"``); ``stem.obj``, a thin
-  closed cylinder ending at the leaf's base. They are made from formulas by
-  ``tools/make_example_meshes.py`` (``gallery/meshes/`` of the repository), 50 kB in all.
+- **Files** (:func:`files`, :func:`data_path`, :func:`mesh`, :func:`copy`), in
+  ``gallery/data/`` of the repository, 61 kB in all: ``pebble.ply``, a closed pebble of 1,280
+  triangles with vertex colours (it voxelizes in ``mode="volume"``); ``leaf.obj``, an open
+  sheet of 384 triangles (``mode="surface"``); ``stem.obj``, a thin closed cylinder ending at
+  the leaf's base (the three made from formulas by ``tools/make_example_meshes.py``); and
+  ``smoke.vdb``, an OpenVDB fog volume (a float grid ``smoke``: a ball of radius 6 voxels of
+  value 2.5, as ``tools/make_vdb_fixtures.py`` writes it with OpenVDB).
 - **Texels** (:func:`texels`, :func:`texel`): built on the spot, seeded, in a fraction of a
   second at the default 32³: ``pebble`` and ``leaf`` from the meshes, ``fur`` and ``grass``
   the pelts of the gallery's ``fur_torus`` and ``grass_terrain`` scenes.
 
-The files are installed into the package (``vtex/scenes``, ``vtex/meshes``, by
+The files are installed into the package (``vtex/scenes``, ``vtex/data``, by
 ``CMakeLists.txt``); from a source checkout or an editable install they are read where they
 are in the repository.
 
@@ -25,8 +27,8 @@ Examples
 True
 >>> vtex.examples.path("fur_torus").name
 'fur_torus.toml'
->>> vtex.examples.meshes()
-['leaf.obj', 'pebble.ply', 'stem.obj']
+>>> vtex.examples.files()
+['leaf.obj', 'pebble.ply', 'smoke.vdb', 'stem.obj']
 >>> vtex.examples.texel("pebble", resolution=16).metadata["mode"]
 'volume'
 """
@@ -36,9 +38,9 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-__all__ = ["names", "path", "scene", "folder", "meshes", "mesh_path", "mesh", "copy", "texels", "texel"]
+__all__ = ["names", "path", "scene", "folder", "files", "data_path", "mesh", "copy", "texels", "texel"]
 
-_KINDS = {"scenes": "*.toml", "meshes": "*.*"}
+_KINDS = {"scenes": "*.toml", "data": "*.*"}
 
 # The texels of texel(): what each is built from. The pelts are the [texels] tables of the
 # gallery's scenes (fur_torus.toml, grass_terrain.toml), one copy each.
@@ -58,8 +60,8 @@ def folder(kind: str = "scenes") -> Path:
 
     Parameters
     ----------
-    kind : {"scenes", "meshes"}
-        The scene files (``*.toml``) or the mesh files.
+    kind : {"scenes", "data"}
+        The scene files (``*.toml``) or the other files (meshes, a volume).
 
     Returns
     -------
@@ -70,8 +72,8 @@ def folder(kind: str = "scenes") -> Path:
     Examples
     --------
     >>> import vtex
-    >>> vtex.examples.folder().name, vtex.examples.folder("meshes").name
-    ('scenes', 'meshes')
+    >>> vtex.examples.folder().name, vtex.examples.folder("data").name
+    ('scenes', 'data')
     """
     if kind not in _KINDS:
         raise ValueError(f"kind must be one of {sorted(_KINDS)}, got {kind!r}")
@@ -158,31 +160,31 @@ def scene(name: str):
     return load_scene(path(name))
 
 
-def meshes() -> list[str]:
-    """The example meshes' file names.
+def files() -> list[str]:
+    """The example files' names (meshes and a volume).
 
     Returns
     -------
     list of str
-        Sorted, with their extensions (``"pebble.ply"``): what :func:`mesh`,
-        :func:`mesh_path` and :func:`copy` take (with or without the extension).
+        Sorted, with their extensions (``"pebble.ply"``): what :func:`data_path` and
+        :func:`copy` take (with or without the extension), and of the meshes :func:`mesh`.
 
     Examples
     --------
     >>> import vtex
-    >>> "leaf.obj" in vtex.examples.meshes()
+    >>> "leaf.obj" in vtex.examples.files()
     True
     """
-    return sorted(p.name for p in folder("meshes").iterdir() if p.is_file() and not p.name.startswith("."))
+    return sorted(p.name for p in folder("data").iterdir() if p.is_file() and not p.name.startswith("."))
 
 
-def mesh_path(name: str) -> Path:
-    """The file of example mesh `name`.
+def data_path(name: str) -> Path:
+    """The example file `name`.
 
     Parameters
     ----------
     name : str
-        One of :func:`meshes`, with or without its extension (``"pebble"`` or ``"pebble.ply"``).
+        One of :func:`files`, with or without its extension (``"pebble"`` or ``"pebble.ply"``).
 
     Returns
     -------
@@ -192,21 +194,21 @@ def mesh_path(name: str) -> Path:
     Raises
     ------
     ValueError
-        When there is no such mesh; the message lists them.
+        When there is no such file; the message lists them.
 
     Examples
     --------
     >>> import vtex
-    >>> vtex.examples.mesh_path("pebble").name
+    >>> vtex.examples.data_path("pebble").name
     'pebble.ply'
     """
     if not isinstance(name, str):
         raise TypeError(f"name must be a str, got {type(name).__name__}")
-    files = meshes()
-    match = [f for f in files if name in (f, f.rsplit(".", 1)[0])]
+    names = files()
+    match = [f for f in names if name in (f, f.rsplit(".", 1)[0])]
     if not match:
-        raise ValueError(f"there is no example mesh {name!r}; the example meshes: {', '.join(files)}")
-    return folder("meshes") / match[0]
+        raise ValueError(f"there is no example file {name!r}; the example files: {', '.join(names)}")
+    return folder("data") / match[0]
 
 
 def mesh(name: str):
@@ -215,7 +217,8 @@ def mesh(name: str):
     Parameters
     ----------
     name : str
-        One of :func:`meshes`, with or without its extension.
+        ``"pebble"``, ``"leaf"`` or ``"stem"`` (a mesh of :func:`files`), with or without its
+        extension.
 
     Returns
     -------
@@ -231,16 +234,20 @@ def mesh(name: str):
     """
     import trimesh
 
-    return trimesh.load(mesh_path(name), force="mesh", process=False)
+    p = data_path(name)
+    if p.suffix not in (".ply", ".obj"):
+        raise ValueError(f"{name!r} is not an example mesh; the meshes: "
+                         f"{', '.join(f for f in files() if f.endswith(('.ply', '.obj')))}")
+    return trimesh.load(p, force="mesh", process=False)
 
 
 def copy(*names: str, folder: str | Path = ".") -> list[Path]:
-    """Copies example meshes into `folder`, to try vtex's commands on files of your own.
+    """Copies example files into `folder`, to try vtex's commands on files of your own.
 
     Parameters
     ----------
     *names : str
-        Meshes of :func:`meshes`, with or without their extensions.
+        Files of :func:`files`, with or without their extensions.
     folder : str or path-like, default "."
         Where to write them (it must exist); a file of the same name there is replaced.
 
@@ -256,11 +263,11 @@ def copy(*names: str, folder: str | Path = ".") -> list[Path]:
     ['leaf.obj', 'stem.obj']
     """
     if not names:
-        raise TypeError(f"copy needs the names of example meshes, one of: {', '.join(meshes())}")
+        raise TypeError(f"copy needs the names of example files, of: {', '.join(files())}")
     target = Path(folder)
     if not target.is_dir():
         raise ValueError(f"folder must be an existing folder, got {str(folder)!r}: create it first")
-    sources = [mesh_path(n) for n in names]  # every name checked before anything is written
+    sources = [data_path(n) for n in names]  # every name checked before anything is written
     return [Path(shutil.copyfile(s, target / s.name)) for s in sources]
 
 
