@@ -1,28 +1,140 @@
-"""The docs' Python code blocks run as written (from the repository's root, in one namespace
-per page, in order), on the pages listed here."""
+"""Every code block of the docs runs as written: README.md and every page under docs/ (found by
+a glob, so a new page is tested without being listed).
+
+- Each page runs in a fresh temporary folder of its own (what its examples write stays out of
+  the repository; data comes from :mod:`vtex.examples`, never from repository files), its
+  blocks in order, its ```python blocks in one namespace.
+- ```bash, ```sh and ```console blocks run line by line (``&&`` chains command by command,
+  ``$`` prompts and ``#`` comments stripped): ``vtex ...`` with this environment's ``vtex``
+  script, ``python ...`` with this interpreter, each in the page's folder and expected to exit
+  with 0. Skipped, because they set up or test the repository rather than use vtex:
+  ``pip install``, ``git clone`` and ``cd`` of the repository, and the developer loop of the
+  README run from a checkout (``python -m venv``, activating it, ``pytest``, ``python tools/...``,
+  ``ruff``, ``clang-format``, ``.ci/run``). Any other command fails the test, so that a block
+  cannot hold a command that is never run.
+- ```toml blocks whose first line is a comment naming a file (``# bowl.toml: ...``) are written
+  to that file in the page's folder, for the commands after them; those that are scene files
+  (with a ``[camera]`` table) must load (:func:`vtex.scenefile.load_scene`); other TOML is
+  shown.
+- ```text blocks (output, formulas, error messages) are not run. A block must name its
+  language: a bare fence fails.
+"""
 
 from __future__ import annotations
 
 import os
 import re
+import shlex
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = ["docs/interop.md"]
-BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+PAGES = sorted(str(p.relative_to(ROOT)) for p in [ROOT / "README.md", *(ROOT / "docs").glob("**/*.md")])
+FENCE = re.compile(r"^```(\S*)[^\n]*\n(.*?)^```[ \t]*$", re.S | re.M)
+SHELL = {"bash", "sh", "console", "shell"}
+LANGUAGES = {"python", "toml", "text", *SHELL}
+SLOW_PAGES = {"README.md", "docs/debugging.md"}  # renders of the CLI examples and pyvista screenshots
+VTEX = Path(sys.executable).with_name("vtex")
 
 
-@pytest.mark.parametrize("page", PAGES)
-def test_code_blocks_run(page, monkeypatch):
-    blocks = BLOCK.findall((ROOT / page).read_text())
-    assert blocks, f"{page} has no python code block"
-    monkeypatch.chdir(ROOT)
+def _skipped(words: list[str]) -> bool:
+    """The set-up and developer-loop commands the docstring lists."""
+    head = words[0]
+    if head in ("pip", "pip3") or words[:3] == [head, "-m", "pip"] and head.startswith("python"):
+        return True
+    if head in ("cd", ".", "source", "pytest", "ruff", "clang-format", ".ci/run") or words[:2] == ["git", "clone"]:
+        return True
+    return head.startswith("python") and len(words) > 1 and (words[1:3] == ["-m", "venv"]
+                                                             or words[1].startswith("tools/"))
+
+
+def _commands(code: str):
+    """The commands of a shell block: continuation lines joined, prompts and comments dropped."""
+    for line in code.replace("\\\n", " ").splitlines():
+        line = line.strip()
+        if line.startswith("$ "):
+            line = line[2:]
+        for part in line.split("&&"):
+            words = shlex.split(part, comments=True)
+            if words:
+                yield words
+
+
+def _run_shell(code: str, where: str, folder: Path) -> None:
+    env = {**os.environ, "PATH": f"{VTEX.parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    env.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    for words in _commands(code):
+        if _skipped(words):
+            continue
+        if words[0] == "vtex":
+            argv = [str(VTEX), *words[1:]]
+        elif words[0] in ("python", "python3"):
+            argv = [sys.executable, *words[1:]]
+        else:
+            raise AssertionError(f"{where}: {shlex.join(words)!r} is neither vtex nor python nor a skipped set-up "
+                                 "command (see tests/test_docs.py); fence shown-only text as ```text")
+        run = subprocess.run(argv, cwd=folder, env=env, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, f"{where}: {shlex.join(words)} exited {run.returncode}:\n{run.stderr[-3000:]}"
+
+
+def _check_toml(code: str, where: str, folder: Path) -> None:
+    named = re.match(r"#\s*([\w.-]+\.toml)\b", code)
+    if named:
+        (folder / named[1]).write_text(code)
+    if not re.search(r"^\[camera\]", code, re.M):
+        return
+    from vtex.scenefile import load_scene
+
+    path = folder / (named[1] if named else "docs_scene.toml")
+    path.write_text(code)
+    try:
+        load_scene(path)
+    except Exception as exc:
+        raise AssertionError(f"{where}: the scene file does not load:\n{code}") from exc
+
+
+def test_the_glob_finds_the_pages():
+    assert {"README.md", "docs/authoring.md", "docs/mapping.md", "docs/core.md", "docs/interop.md",
+            "docs/debugging.md", "docs/design/0001-curved-ray-core.md"} <= set(PAGES)
+    assert all((ROOT / p).is_file() for p in PAGES)
+
+
+def test_the_command_split():
+    """What the shell runner runs and skips, on the README's forms."""
+    got = list(_commands("pip install . && vtex demo --size 96x48   # a comment\n$ vtex info a.vtex\n"
+                         "vtex render x \\\n  -o y.png\n"))
+    assert got == [["pip", "install", "."], ["vtex", "demo", "--size", "96x48"], ["vtex", "info", "a.vtex"],
+                   ["vtex", "render", "x", "-o", "y.png"]]
+    assert [_skipped(w) for w in got] == [True, False, False, False]
+    setup = ("python -m venv .venv", ". .venv/bin/activate", "pytest -m 'not slow'", "python tools/bench.py",
+             "git clone URL", "cd vtex", "ruff check .", "python -m pip install -e .")
+    assert all(_skipped(shlex.split(c)) for c in setup)
+    assert not any(_skipped(shlex.split(c)) for c in ("python -c 'print(1)'", "git status", "rm -rf x"))
+
+
+@pytest.mark.parametrize("page", [pytest.param(p, marks=[pytest.mark.slow] if p in SLOW_PAGES else [], id=p)
+                                  for p in PAGES])
+def test_code_blocks_run(page, tmp_path, monkeypatch):
+    blocks = FENCE.findall((ROOT / page).read_text())
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow"))
     namespace: dict = {"__name__": "__docs__"}
-    for k, code in enumerate(blocks):
-        try:
-            exec(compile(code, f"{page}, block {k + 1}", "exec"), namespace)
-        except Exception as exc:  # the block and its error, together
-            raise AssertionError(f"{page}, block {k + 1} fails:\n{code}") from exc
-    assert os.getcwd() == str(ROOT)
+    for k, (language, code) in enumerate(blocks):
+        start = time.perf_counter()
+        where = f"{page}, block {k + 1} (```{language})"
+        assert language in LANGUAGES, f"{where}: a block must name its language, one of {sorted(LANGUAGES)}"
+        if language == "python":
+            try:
+                exec(compile(code, where, "exec"), namespace)
+            except Exception as exc:  # the block and its error, together
+                raise AssertionError(f"{where} fails:\n{code}") from exc
+        elif language in SHELL:
+            _run_shell(code, where, tmp_path)
+        elif language == "toml":
+            _check_toml(code, where, tmp_path)
+        print(f"{where}: {time.perf_counter() - start:.1f} s")  # pytest -s shows where the time goes
+    assert Path.cwd() == tmp_path

@@ -1,9 +1,33 @@
-"""Authoring tools built on the texel's public API: mesh booleans, and texels from fibres
-(tufts, clumps, tileable pelts, on blue-noise roots).
+"""Authoring tools built on the texel's public API: texels from meshes and from fibres.
 
-Meshes become texels through :meth:`vtex.Texel.from_mesh`; its machinery (:func:`load_mesh`,
-:func:`fit_to_texel`, :func:`voxelize_mesh` and the modes ``"volume"``, ``"surface"`` and
-``"auto"``) lives in :mod:`vtex._voxelize` and is importable from here too.
+- **Meshes**: :func:`mesh_boolean` (union, intersection, difference of closed meshes, through
+  manifold3d). The voxelizer behind :meth:`vtex.Texel.from_mesh` lives in
+  :mod:`vtex._voxelize` and is importable from here: :func:`load_mesh` (trimesh, scenes
+  flattened, degenerate faces dropped), :func:`fit_to_texel` (the mesh's box into the unit
+  cube, resting on ``w = 0``) and :func:`voxelize_mesh`, which returns the sparse fields
+  (:class:`SparseFields`) that :meth:`vtex.Texel.from_sparse` builds. ``mode="volume"``
+  measures each voxel's inside fraction exactly along ``w`` (the core sorts the surface's
+  crossings of ``subsamples²`` columns per voxel and integrates where the winding number is
+  non-zero; libigl's winding number decides only the columns that do not close, through
+  holes); ``mode="surface"`` the area of an open sheet in each voxel times a thickness, from
+  jittered stratified samples; ``"auto"`` picks volume for watertight meshes. Normals, SGGX
+  matrices and albedo come from samples of the surface.
+- **Fibres**: :func:`tuft` (strands rooted in a disc), :func:`clump` (several tufts),
+  :func:`pelt` (a tileable pelt: roots over the whole periodic tile from :func:`blue_noise`,
+  lean, droop, curl and clumping), and :func:`strands`, which voxelizes any polylines as
+  cylinders: density the fibre volume per voxel, an SGGX needle along the tangents, no
+  normal, albedo from root to tip, the curves wrapped through the side walls (texel space is
+  periodic in ``u``, ``v``).
+
+Examples
+--------
+>>> import trimesh, vtex
+>>> from vtex.author import mesh_boolean, pelt, strands
+>>> ring = mesh_boolean(trimesh.creation.cylinder(0.5, 0.2), trimesh.creation.cylinder(0.3, 0.4), "difference")
+>>> vtex.Texel.from_mesh(ring, resolution=16).metadata["mode"]
+'volume'
+>>> strands(pelt(count=50, seed=1), resolution=16).resolution
+16
 """
 
 from __future__ import annotations
