@@ -107,3 +107,25 @@ def test_an_installed_vtex_holds_the_files():
     for p in DATA.iterdir():
         assert (examples.folder("data") / p.name).read_bytes() == p.read_bytes()
     assert isinstance(trimesh.load(examples.data_path("leaf"), force="mesh"), trimesh.Trimesh)
+
+
+def test_folder_prefers_the_package_s_own_copy(tmp_path):
+    """The lookup of an installed vtex, without building a wheel: a copy of the module with
+    ``scenes`` and ``data`` folders beside it reads those, not the repository's."""
+    import importlib.util
+    import shutil
+
+    package = tmp_path / "site" / "vtex"
+    (package / "scenes").mkdir(parents=True)
+    (package / "data").mkdir()
+    shutil.copy(examples.__file__, package / "examples.py")
+    (package / "scenes" / "only_here.toml").write_text("")
+    shutil.copy(DATA / "leaf.obj", package / "data" / "leaf.obj")
+    spec = importlib.util.spec_from_file_location("examples_copy", package / "examples.py")
+    copy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(copy)
+    assert copy.folder() == package / "scenes" and copy.names() == ["only_here"]
+    assert copy.folder("data") == package / "data" and copy.files() == ["leaf.obj"]
+    shutil.rmtree(package / "data")
+    with pytest.raises(FileNotFoundError, match="example data are missing.*reinstall vtex"):
+        copy.folder("data")  # neither the package's copy nor a repository two folders up
