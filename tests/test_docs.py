@@ -5,7 +5,8 @@ a glob, so a new page is tested without being listed).
   the repository; data comes from :mod:`vtex.examples`, never from repository files), its
   blocks in order, its ```python blocks in one namespace.
 - ```bash, ```sh and ```console blocks run line by line (``&&`` chains command by command,
-  ``$`` prompts and ``#`` comments stripped): ``vtex ...`` with this environment's ``vtex``
+  ``#`` comments stripped; in ```console blocks only the lines after a ``$`` prompt, the
+  others being output): ``vtex ...`` with this environment's ``vtex``
   script, ``python ...`` with this interpreter, each in the page's folder and expected to exit
   with 0. Skipped, because they set up or test the repository rather than use vtex:
   ``pip install``, ``git clone`` and ``cd`` of the repository, and the developer loop of the
@@ -52,11 +53,14 @@ def _skipped(words: list[str]) -> bool:
                                                              or words[1].startswith("tools/"))
 
 
-def _commands(code: str):
-    """The commands of a shell block: continuation lines joined, prompts and comments dropped."""
+def _commands(code: str, console: bool = False):
+    """The commands of a shell block: continuation lines joined, comments dropped; of a console
+    block, the lines after a ``$`` prompt."""
     for line in code.replace("\\\n", " ").splitlines():
         line = line.strip()
-        if line.startswith("$ "):
+        if console:
+            if not line.startswith("$ "):
+                continue  # output
             line = line[2:]
         for part in line.split("&&"):
             words = shlex.split(part, comments=True)
@@ -64,10 +68,10 @@ def _commands(code: str):
                 yield words
 
 
-def _run_shell(code: str, where: str, folder: Path) -> None:
+def _run_shell(code: str, where: str, folder: Path, console: bool = False) -> None:
     env = {**os.environ, "PATH": f"{VTEX.parent}{os.pathsep}{os.environ.get('PATH', '')}"}
     env.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    for words in _commands(code):
+    for words in _commands(code, console):
         if _skipped(words):
             continue
         if words[0] == "vtex":
@@ -105,10 +109,12 @@ def test_the_glob_finds_the_pages():
 
 def test_the_command_split():
     """What the shell runner runs and skips, on the README's forms."""
-    got = list(_commands("pip install . && vtex demo --size 96x48   # a comment\n$ vtex info a.vtex\n"
+    got = list(_commands("pip install . && vtex demo --size 96x48   # a comment\nvtex info a.vtex\n"
                          "vtex render x \\\n  -o y.png\n"))
     assert got == [["pip", "install", "."], ["vtex", "demo", "--size", "96x48"], ["vtex", "info", "a.vtex"],
                    ["vtex", "render", "x", "-o", "y.png"]]
+    assert list(_commands("$ vtex info a.vtex\na.vtex\n  resolution  16^3\n", console=True)) == [
+        ["vtex", "info", "a.vtex"]]
     assert [_skipped(w) for w in got] == [True, False, False, False]
     setup = ("python -m venv .venv", ". .venv/bin/activate", "pytest -m 'not slow'", "python tools/bench.py",
              "git clone URL", "cd vtex", "ruff check .", "python -m pip install -e .")
@@ -133,7 +139,7 @@ def test_code_blocks_run(page, tmp_path, monkeypatch):
             except Exception as exc:  # the block and its error, together
                 raise AssertionError(f"{where} fails:\n{code}") from exc
         elif language in SHELL:
-            _run_shell(code, where, tmp_path)
+            _run_shell(code, where, tmp_path, console=language == "console")
         elif language == "toml":
             _check_toml(code, where, tmp_path)
         print(f"{where}: {time.perf_counter() - start:.1f} s")  # pytest -s shows where the time goes
