@@ -107,6 +107,31 @@ def test_the_glob_finds_the_pages():
     assert all((ROOT / p).is_file() for p in PAGES)
 
 
+def _slug(heading: str) -> str:
+    """A heading's anchor as GitHub and MyST make it: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_relative_links_resolve():
+    """Every relative link of a page names a file that exists, and its #fragment one of the
+    target page's headings (the pages stand alone: nothing outside the repository)."""
+    text = {p: FENCE.sub("", (ROOT / p).read_text()) for p in PAGES}
+    anchors = {p: {_slug(h) for h in re.findall(r"^#+ (.*)$", t, re.M)} for p, t in text.items()}
+    broken = []
+    for page, t in text.items():
+        for link in re.findall(r"\]\(([^)\s]+)\)", t):
+            if re.match(r"[a-z]+:", link):
+                continue  # http(s), mailto
+            file, _, fragment = link.partition("#")
+            target = (ROOT / page).parent / file if file else ROOT / page
+            if not target.resolve().is_relative_to(ROOT) or not target.exists():
+                broken.append(f"{page}: {link} (no such file in the repository)")
+            elif fragment and target.suffix == ".md":
+                if fragment not in anchors.get(str(target.resolve().relative_to(ROOT)), set()):
+                    broken.append(f"{page}: {link} (no such heading)")
+    assert not broken, "\n".join(broken)
+
+
 def test_the_command_split():
     """What the shell runner runs and skips, on the README's forms."""
     got = list(_commands("pip install . && vtex demo --size 96x48   # a comment\nvtex info a.vtex\n"
