@@ -17,8 +17,9 @@ a glob, so a new page is tested without being listed).
   to that file in the page's folder, for the commands after them; those that are scene files
   (with a ``[camera]`` table) must load (:func:`vtex.scenefile.load_scene`); other TOML is
   shown.
-- ```text blocks (output, formulas, error messages) are not run. A block must name its
-  language: a bare fence fails.
+- ```text blocks (output, formulas, error messages) are not run, nor MyST directives
+  (```{toctree}: the Sphinx site's structure). A block must name its language: a bare fence
+  fails.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = sorted(str(p.relative_to(ROOT)) for p in [ROOT / "README.md", *(ROOT / "docs").glob("**/*.md")])
+BUILT = ("docs/_build/", "docs/auto_examples/")  # the Sphinx site's output, made by tools/docs.sh
+PAGES = sorted(q for q in (str(p.relative_to(ROOT)) for p in [ROOT / "README.md", *(ROOT / "docs").glob("**/*.md")])
+               if not q.startswith(BUILT))
 FENCE = re.compile(r"^```(\S*)[^\n]*\n(.*?)^```[ \t]*$", re.S | re.M)
 SHELL = {"bash", "sh", "console", "shell"}
 LANGUAGES = {"python", "toml", "text", *SHELL}
@@ -124,6 +127,8 @@ def test_relative_links_resolve():
                 continue  # http(s), mailto
             file, _, fragment = link.partition("#")
             target = (ROOT / page).parent / file if file else ROOT / page
+            if os.path.relpath(target.resolve(), ROOT).startswith(BUILT):
+                continue  # a page the Sphinx build makes (the gallery's)
             if not target.resolve().is_relative_to(ROOT) or not target.exists():
                 broken.append(f"{page}: {link} (no such file in the repository)")
             elif fragment and target.suffix == ".md":
@@ -157,6 +162,8 @@ def test_code_blocks_run(page, tmp_path, monkeypatch):
     for k, (language, code) in enumerate(blocks):
         start = time.perf_counter()
         where = f"{page}, block {k + 1} (```{language})"
+        if language.startswith("{"):
+            continue  # a MyST directive
         assert language in LANGUAGES, f"{where}: a block must name its language, one of {sorted(LANGUAGES)}"
         if language == "python":
             try:

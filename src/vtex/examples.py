@@ -69,6 +69,11 @@ def folder(kind: str = "scenes") -> Path:
         The installed package's ``vtex/<kind>`` folder, else (a source checkout, an editable
         install) the repository's ``gallery/<kind>``.
 
+    Raises
+    ------
+    FileNotFoundError
+        When neither holds a file of that kind.
+
     Examples
     --------
     >>> import vtex
