@@ -309,6 +309,8 @@ def texel(name: str, resolution: int = 32):
     Returns
     -------
     vtex.Texel
+        The texel; its ``metadata["mode"]`` says how it was made (``"volume"``, ``"surface"`` or
+        ``"fibres"``).
 
     Examples
     --------
