@@ -11,7 +11,8 @@ a glob, so a new page is tested without being listed).
   with 0. Skipped, because they set up or test the repository rather than use vtex:
   ``pip install``, ``git clone`` and ``cd`` of the repository, and the developer loop of the
   README run from a checkout (``python -m venv``, activating it, ``pytest``, ``python tools/...``,
-  ``ruff``, ``clang-format``, ``.ci/run``). Any other command fails the test, so that a block
+  ``ruff``, ``clang-format``, ``.ci/run``, and ``tools/docs.sh``, the site's build, which
+  tests/test_gallery.py runs). Any other command fails the test, so that a block
   cannot hold a command that is never run.
 - ```toml blocks whose first line is a comment naming a file (``# bowl.toml: ...``) are written
   to that file in the page's folder, for the commands after them; those that are scene files
@@ -46,11 +47,14 @@ VTEX = Path(sys.executable).with_name("vtex")
 
 
 def _skipped(words: list[str]) -> bool:
-    """The set-up and developer-loop commands the docstring lists."""
+    """The set-up and developer-loop commands the docstring lists (after any ``NAME=value``)."""
+    while len(words) > 1 and re.match(r"[A-Z_][A-Z0-9_]*=", words[0]):
+        words = words[1:]
     head = words[0]
     if head in ("pip", "pip3") or words[:3] == [head, "-m", "pip"] and head.startswith("python"):
         return True
-    if head in ("cd", ".", "source", "pytest", "ruff", "clang-format", ".ci/run") or words[:2] == ["git", "clone"]:
+    if head in ("cd", ".", "source", "pytest", "ruff", "clang-format", ".ci/run", "tools/docs.sh") \
+            or words[:2] == ["git", "clone"]:
         return True
     return head.startswith("python") and len(words) > 1 and (words[1:3] == ["-m", "venv"]
                                                              or words[1].startswith("tools/"))
@@ -147,7 +151,8 @@ def test_the_command_split():
         ["vtex", "info", "a.vtex"]]
     assert [_skipped(w) for w in got] == [True, False, False, False]
     setup = ("python -m venv .venv", ". .venv/bin/activate", "pytest -m 'not slow'", "python tools/bench.py",
-             "git clone URL", "cd vtex", "ruff check .", "python -m pip install -e .")
+             "git clone URL", "cd vtex", "ruff check .", "python -m pip install -e .", "tools/docs.sh",
+             "VTEX_DOCS_GALLERY=0 tools/docs.sh")
     assert all(_skipped(shlex.split(c)) for c in setup)
     assert not any(_skipped(shlex.split(c)) for c in ("python -c 'print(1)'", "git status", "rm -rf x"))
 
