@@ -13,6 +13,7 @@
 
 #include "deform.h"
 #include "lighting.h"
+#include "octree_build.h"
 #include "render.h"
 #include "shadowcache.h"
 #include "voxelize.h"
@@ -66,6 +67,14 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
     if (!(n > 0 && std::isfinite(n)))
         throw std::invalid_argument(std::string(fn) + ": " + name + " must be a nonzero, finite direction");
     return (1 / n) * v;
+}
+
+// A vector moved into a numpy array that owns it: (rows) or (rows, cols).
+template <class T> nb::ndarray<nb::numpy, T> owned_array(std::vector<T> &&v, size_t rows, size_t cols) {
+    auto *held = new std::vector<T>(std::move(v));
+    nb::capsule owner(held, [](void *p) noexcept { delete static_cast<std::vector<T> *>(p); });
+    size_t shape[2] = {rows, cols};
+    return nb::ndarray<nb::numpy, T>(held->data(), cols ? 2 : 1, shape, owner);
 }
 
 }  // namespace
@@ -566,4 +575,45 @@ NB_MODULE(_core, m) {
         },
         "node_child"_a.noconvert(), "root"_a, "U"_a.noconvert(), "max_level"_a, "node"_a.noconvert(),
         "level"_a.noconvert(), "lo"_a.noconvert());
+    // The texel octree's bottom-up build (cpp/octree_build.h; vtex._octree.build checks the
+    // fields and wraps the arrays).
+    m.def(
+        "octree_build",
+        [](Arr<uint8_t, -1, -1, -1> cls, Arr<int64_t, -1> index, Arr<double, -1, 13> fields,
+           Arr<double, 2, 13> constants, Arr<double, 6> isotropic, double tol, int threads, int64_t max_nodes) {
+            size_t n = cls.shape(0);
+            if (cls.shape(1) != n || cls.shape(2) != n)
+                throw std::invalid_argument("octree_build: cls must be a cube (n, n, n)");
+            check_rows(index.shape(0), fields.shape(0), "octree_build fields");
+            OctreeInput in;
+            in.cls = cls.data();
+            in.n = int(n);
+            in.index = index.data();
+            in.m = int64_t(index.shape(0));
+            in.fields = fields.data();
+            in.constants = constants.data();
+            in.isotropic = isotropic.data();
+            in.tol = tol;
+            in.threads = threads;
+            OctreeNodes t;
+            {
+                nb::gil_scoped_release release;
+                OctreeBuilder b(in);
+                if (b.node_count() >= max_nodes)
+                    throw std::invalid_argument("the octree would have " + std::to_string(b.node_count()) +
+                                                " nodes, more than 32-bit indices hold; lower the resolution");
+                t = b.emit();
+            }
+            size_t M = t.child.size();
+            nb::dict out;
+            out["child"] = owned_array(std::move(t.child), M, 0);
+            out["density"] = owned_array(std::move(t.density), M, 0);
+            out["normal"] = owned_array(std::move(t.normal), M, 3);
+            out["albedo"] = owned_array(std::move(t.albedo), M, 3);
+            out["sggx"] = owned_array(std::move(t.sggx), M, 6);
+            out["level_of"] = owned_array(std::move(t.level_of), M, 0);
+            return out;
+        },
+        "cls"_a.noconvert(), "index"_a.noconvert(), "fields"_a.noconvert(), "constants"_a.noconvert(),
+        "isotropic"_a.noconvert(), "tol"_a, "threads"_a = 1, "max_nodes"_a = int64_t(1) << 31);
 }

@@ -15,6 +15,8 @@ no matter). A node is a leaf when it holds no matter or when every field varies 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from .sggx import ISOTROPIC
@@ -70,8 +72,56 @@ def _values(s: np.ndarray, cells: float, tol: float):
     return out, leaf
 
 
-def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.ndarray, tol: float) -> dict:
-    """Build the flat octree.
+def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.ndarray, tol: float,
+          threads: int | None = None) -> dict:
+    """Build the flat octree, in the C++ core (``cpp/octree_build.cpp``): the nodes of
+    :func:`build_numpy`, bit for bit, in a fraction of its time.
+
+    Parameters
+    ----------
+    cls : (n, n, n) uint8
+        0 or 1 where a voxel holds exactly ``constants[0]`` or ``constants[1]``, 2 elsewhere.
+    index : (m,) int64
+        Flat (C order) indices of the class-2 voxels, increasing.
+    fields : (m, 13) float
+        Their fields (density, normal, albedo, SGGX).
+    constants : (2, 13) float
+        The fields of classes 0 and 1.
+    tol : float
+        Largest spread of any field inside a node that still collapses it into a leaf.
+    threads : int, optional
+        Worker threads (default: all cores); the nodes do not depend on it.
+
+    Returns
+    -------
+    dict
+        Read-only arrays ``child`` (int32), ``density``, ``normal``, ``albedo``, ``sggx``
+        (float32) and ``level_of`` (int8), the nodes level by level from the root.
+    """
+    fields, constants = _checked_fields(fields, constants)
+    from . import _core
+
+    out = _core.octree_build(np.ascontiguousarray(cls, np.uint8), np.ascontiguousarray(index, np.int64),
+                             np.ascontiguousarray(fields.reshape(-1, N_FIELDS)), np.ascontiguousarray(constants),
+                             np.ascontiguousarray(ISOTROPIC, np.float64), float(tol),
+                             int(threads or os.cpu_count() or 1))
+    for a in out.values():
+        a.setflags(write=False)  # a built octree is not edited in place
+    return out
+
+
+def _checked_fields(fields, constants):
+    fields, constants = np.asarray(fields, np.float64), np.asarray(constants, np.float64)
+    if not np.all(np.isfinite(fields)) or not np.all(np.isfinite(constants)):
+        # a NaN spread is never <= tol: a finest voxel would get children past the end
+        raise ValueError(f"the texel's fields are not finite at {int(np.count_nonzero(~np.isfinite(fields).all(1)))} "
+                         "voxels; densities, normals, albedos and SGGX matrices must be finite")
+    return fields, constants
+
+
+def build_numpy(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.ndarray, tol: float) -> dict:
+    """Build the flat octree in numpy: the reference that :func:`build` is tested and benchmarked
+    against (``tests/test_octree_build.py``, ``tools/bench.py --only prep``).
 
     Parameters
     ----------
@@ -104,11 +154,7 @@ def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.
     # their final values (the statistics of the level below are dropped as soon as used).
     keys, vals, leaves = [None] * (L + 1), [None] * (L + 1), [None] * (L + 1)
     keys[L] = np.asarray(index, np.int64)
-    fields = np.asarray(fields, np.float64)
-    if not np.all(np.isfinite(fields)) or not np.all(np.isfinite(constants)):
-        # a NaN spread is never <= tol: a finest voxel would get children past the end
-        raise ValueError(f"the texel's fields are not finite at {int(np.count_nonzero(~np.isfinite(fields).all(1)))} "
-                         "voxels; densities, normals, albedos and SGGX matrices must be finite")
+    fields, constants = _checked_fields(fields, constants)
     stats = _voxel_stats(fields)
     vals[L], leaves[L] = _values(stats, 1.0, tol)
     leaves[L][:] = True  # finest voxels have no children, whatever their values

@@ -1,0 +1,273 @@
+#include "octree_build.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+#include "parallel.h"
+
+namespace vtex {
+
+namespace {
+
+// Statistics of a node (as in _octree.py): the sums of density, density x normal, density x
+// albedo, albedo and density x SGGX; the largest density; the min and max of every field.
+constexpr int kSums = 16, kDmax = 16, kFmin = 17, kFmax = 30, kStats = 43;
+
+// Statistics of a node of `cells` voxels that all hold the fields f.
+void voxel_stats(const double *f, double cells, double *s) {
+    double d = f[0];
+    s[0] = cells * d;
+    for (int i = 0; i < 3; ++i) s[1 + i] = cells * (d * f[1 + i]);
+    for (int i = 0; i < 3; ++i) s[4 + i] = cells * (d * f[4 + i]);
+    for (int i = 0; i < 3; ++i) s[7 + i] = cells * f[4 + i];
+    for (int i = 0; i < 6; ++i) s[10 + i] = cells * (d * f[7 + i]);
+    s[kDmax] = d;
+    for (int i = 0; i < kOctreeFields; ++i) s[kFmin + i] = s[kFmax + i] = f[i];
+}
+
+// Filtered values of a node from its statistics; returns whether it is a leaf.
+bool node_values(const double *s, double cells, double tol, const double *iso, float *out) {
+    double ds = s[0];
+    bool has = ds > 0;
+    double w = std::max(ds, 1e-300);
+    out[0] = float(ds / cells);
+    double nn = std::sqrt(s[1] * s[1] + s[2] * s[2] + s[3] * s[3]);
+    for (int i = 0; i < 3; ++i) out[1 + i] = nn > 1e-12 ? float(s[1 + i] / nn) : 0.0f;
+    for (int i = 0; i < 3; ++i) out[4 + i] = float(has ? s[4 + i] / w : s[7 + i] / cells);
+    for (int i = 0; i < 6; ++i) out[7 + i] = float(has ? s[10 + i] / w : iso[i]);
+    double spread = -std::numeric_limits<double>::infinity();
+    for (int i = 0; i < kOctreeFields; ++i) spread = std::max(spread, s[kFmax + i] - s[kFmin + i]);
+    return s[kDmax] == 0 || spread <= tol;
+}
+
+inline int64_t child_flat(int64_t p, int64_t r, int off) {
+    int64_t x = p / (r * r), y = p / r % r, z = p % r, r2 = 2 * r;
+    return ((2 * x + (off & 1)) * r2 + 2 * y + (off >> 1 & 1)) * r2 + 2 * z + (off >> 2 & 1);
+}
+
+// Runs body(i) for i in [0, n) on `threads` threads, in chunks taken from a shared counter.
+template <class F> void parallel_for(int threads, int64_t n, F &&body) {
+    const int64_t chunk = 4096;
+    if (threads <= 1 || n < 2 * chunk) {
+        for (int64_t i = 0; i < n; ++i) body(i);
+        return;
+    }
+    std::atomic<int64_t> next{0};
+    run_workers(threads, (n + chunk - 1) / chunk, [&] {
+        for (int64_t c; (c = next.fetch_add(chunk)) < n;)
+            for (int64_t i = c, e = std::min(n, c + chunk); i < e; ++i) body(i);
+    });
+}
+
+}  // namespace
+
+OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
+    const int64_t n = in.n;
+    if (n < 1 || (n & (n - 1)) || n > (1 << 14)) throw std::invalid_argument("octree build: n must be a power of two");
+    while ((int64_t(1) << L_) < n) ++L_;
+    levels_.resize(L_ + 1);
+    const int threads = std::max(1, in.threads);
+
+    // Class pyramid: a parent is 0 or 1 when all its children are, else 2.
+    for (int k = L_ - 1; k >= 0; --k) {
+        int64_t r = int64_t(1) << k;
+        const uint8_t *below = classes(k + 1);
+        auto &cls = levels_[k].cls;
+        cls.resize(size_t(r * r * r));
+        parallel_for(threads, r * r, [&](int64_t xy) {
+            for (int64_t z = 0, p = xy * r; z < r; ++z, ++p) {
+                uint8_t lo = 255, hi = 0;
+                for (int off = 0; off < 8; ++off) {
+                    uint8_t c = below[child_flat(p, r, off)];
+                    lo = std::min(lo, c);
+                    hi = std::max(hi, c);
+                }
+                cls[size_t(p)] = lo == hi ? lo : 2;
+            }
+        });
+    }
+
+    // The mixed nodes of each level in Morton order, top-down: the mixed children of each mixed
+    // node, in the order of their parents, then of their offsets.
+    if (classes(0)[0] == 2) levels_[0].mixed.push_back(0);
+    for (int k = 0; k < L_; ++k) {
+        int64_t r = int64_t(1) << k;
+        Level &lv = levels_[k];
+        const uint8_t *below = classes(k + 1);
+        auto &next = levels_[k + 1].mixed;
+        lv.first_child.resize(lv.mixed.size() + 1);
+        for (size_t i = 0; i < lv.mixed.size(); ++i) {
+            lv.first_child[i] = int64_t(next.size());
+            for (int off = 0; off < 8; ++off) {
+                int64_t c = child_flat(lv.mixed[i], r, off);
+                if (below[c] == 2) next.push_back(c);
+            }
+        }
+        lv.first_child.back() = int64_t(next.size());
+    }
+
+    // The rows of the finest mixed voxels in `fields`: index is increasing, so each voxel is
+    // searched for among the entries of its own (i, j) row.
+    const auto &finest = levels_[L_].mixed;
+    if (int64_t(finest.size()) != in.m)
+        throw std::invalid_argument("octree build: index lists " + std::to_string(in.m) + " voxels, cls has " +
+                                    std::to_string(finest.size()) + " of class 2");
+    std::vector<int64_t> row_start(size_t(n * n + 1), 0);
+    for (int64_t t = 0; t < in.m; ++t) {
+        int64_t f = in.index[t];
+        if (f < 0 || f >= n * n * n || (t && f <= in.index[t - 1]))
+            throw std::invalid_argument("octree build: index must be increasing flat indices of the grid");
+        ++row_start[size_t(f / n + 1)];
+    }
+    for (size_t i = 1; i < row_start.size(); ++i) row_start[i] += row_start[i - 1];
+
+    // The row of each finest mixed voxel in `fields` (their statistics are made from it when
+    // used, not stored: the finest level holds most mixed nodes).
+    const double *iso = in.isotropic;
+    {
+        auto &rows = levels_[L_].row;
+        rows.resize(finest.size());
+        std::atomic<bool> missing{false};
+        parallel_for(threads, int64_t(finest.size()), [&](int64_t i) {
+            int64_t f = finest[size_t(i)], row = f / n;
+            const int64_t *b = in.index + row_start[size_t(row)], *e = in.index + row_start[size_t(row + 1)];
+            const int64_t *at = std::lower_bound(b, e, f);
+            if (at == e || *at != f)
+                missing = true;
+            else
+                rows[size_t(i)] = at - in.index;
+        });
+        if (missing) throw std::invalid_argument("octree build: index does not list the class-2 voxels of cls");
+    }
+
+    // Bottom-up: the statistics of the mixed nodes of each level from their children; only
+    // their values are kept, the statistics of the level below dropped once used.
+    std::vector<double> below_stats, stats;
+    for (int k = L_ - 1; k >= 0; --k) {
+        Level &lv = levels_[k];
+        const uint8_t *below = classes(k + 1);
+        int64_t r = int64_t(1) << k;
+        double cells_child = std::ldexp(1.0, 3 * (L_ - k - 1)), cells = 8 * cells_child;
+        double const_stats[2][kStats];
+        for (int c = 0; c < 2; ++c) voxel_stats(in.constants + c * kOctreeFields, cells_child, const_stats[c]);
+        size_t count = lv.mixed.size();
+        stats.assign(count * kStats, 0.0);
+        lv.value.resize(count * kOctreeFields);
+        lv.leaf.resize(count);
+        parallel_for(threads, int64_t(count), [&](int64_t i) {
+            double *acc = &stats[size_t(i) * kStats];
+            acc[kDmax] = -std::numeric_limits<double>::infinity();
+            for (int j = 0; j < kOctreeFields; ++j) {
+                acc[kFmin + j] = std::numeric_limits<double>::infinity();
+                acc[kFmax + j] = -std::numeric_limits<double>::infinity();
+            }
+            int64_t ci = lv.first_child[size_t(i)];
+            double voxel[kStats];
+            for (int off = 0; off < 8; ++off) {
+                uint8_t kind = below[child_flat(lv.mixed[size_t(i)], r, off)];
+                const double *ch = const_stats[kind < 2 ? kind : 0];
+                if (kind == 2 && k + 1 == L_) {
+                    voxel_stats(in.fields + levels_[L_].row[size_t(ci++)] * kOctreeFields, 1.0, voxel);
+                    ch = voxel;
+                } else if (kind == 2) {
+                    ch = &below_stats[size_t(ci++) * kStats];
+                }
+                for (int j = 0; j < kSums; ++j) acc[j] += ch[j];
+                acc[kDmax] = std::max(acc[kDmax], ch[kDmax]);
+                for (int j = 0; j < kOctreeFields; ++j) {
+                    acc[kFmin + j] = std::min(acc[kFmin + j], ch[kFmin + j]);
+                    acc[kFmax + j] = std::max(acc[kFmax + j], ch[kFmax + j]);
+                }
+            }
+            lv.leaf[size_t(i)] = node_values(acc, cells, in.tol, iso, &lv.value[size_t(i) * kOctreeFields]);
+        });
+        std::swap(stats, below_stats);
+    }
+
+    // The values of homogeneous nodes, per level and class (always leaves).
+    for (int k = 0; k <= L_; ++k) {
+        double cells = std::ldexp(1.0, 3 * (L_ - k)), s[kStats];
+        for (int c = 0; c < 2; ++c) {
+            voxel_stats(in.constants + c * kOctreeFields, cells, s);
+            node_values(s, cells, in.tol, iso, constant_value_[k][c]);
+        }
+    }
+
+    // Count the nodes: 1 + 8 per inner node reached from the root.
+    int64_t inner = 0;
+    std::vector<uint8_t> reached(levels_[0].mixed.size(), 1), next;
+    for (int k = 0; k < L_; ++k) {  // (the finest level's are all leaves)
+        const Level &lv = levels_[k];
+        next.assign(levels_[k + 1].mixed.size(), 0);
+        for (size_t i = 0; i < lv.mixed.size(); ++i)
+            if (reached[i] && !lv.leaf[i]) {
+                ++inner;
+                std::fill(next.begin() + lv.first_child[i], next.begin() + lv.first_child[i + 1], 1);
+            }
+        std::swap(reached, next);
+    }
+    nodes_ = 1 + 8 * inner;
+}
+
+OctreeNodes OctreeBuilder::emit() const {
+    OctreeNodes out;
+    size_t M = size_t(nodes_);
+    out.child.resize(M);
+    out.density.resize(M);
+    out.normal.resize(3 * M);
+    out.albedo.resize(3 * M);
+    out.sggx.resize(6 * M);
+    out.level_of.resize(M);
+    struct Item {
+        int64_t flat, mixed;  // mixed: the node's place in its level's mixed list, -1 if homogeneous
+    };
+    std::vector<Item> level{{0, levels_[0].mixed.empty() ? -1 : 0}}, next;
+    int64_t start = 0;
+    for (int k = 0; k <= L_ && !level.empty(); ++k) {
+        const Level &lv = levels_[k];
+        const uint8_t *cls = classes(k);
+        int64_t r = int64_t(1) << k, inner = 0, after = start + int64_t(level.size());
+        next.clear();
+        for (size_t i = 0; i < level.size(); ++i) {
+            size_t o = size_t(start) + i;
+            const Item &it = level[i];
+            uint8_t kind = cls[it.flat];
+            const float *v = kind < 2 ? constant_value_[k][kind] : nullptr;
+            bool leaf = kind < 2 || k == L_ || lv.leaf[size_t(it.mixed)];
+            float voxel[kOctreeFields];
+            if (kind == 2 && k == L_) {  // a finest voxel: its values from its fields
+                double s[kStats];
+                voxel_stats(in_.fields + lv.row[size_t(it.mixed)] * kOctreeFields, 1.0, s);
+                node_values(s, 1.0, in_.tol, in_.isotropic, voxel);
+                v = voxel;
+            } else if (kind == 2) {
+                v = &lv.value[size_t(it.mixed) * kOctreeFields];
+            }
+            out.density[o] = v[0];
+            for (int j = 0; j < 3; ++j) out.normal[3 * o + j] = v[1 + j];
+            for (int j = 0; j < 3; ++j) out.albedo[3 * o + j] = v[4 + j];
+            for (int j = 0; j < 6; ++j) out.sggx[6 * o + j] = v[7 + j];
+            out.level_of[o] = int8_t(k);
+            if (leaf) {
+                out.child[o] = -1;
+                continue;
+            }
+            out.child[o] = int32_t(after + 8 * inner++);
+            int64_t ci = lv.first_child[size_t(it.mixed)];
+            const uint8_t *below = classes(k + 1);
+            for (int off = 0; off < 8; ++off) {
+                int64_t c = child_flat(it.flat, r, off);
+                next.push_back({c, below[c] == 2 ? ci++ : -1});
+            }
+        }
+        start = after;
+        std::swap(level, next);
+    }
+    return out;
+}
+
+}  // namespace vtex

@@ -1,0 +1,64 @@
+// The flat octree of a texel, built bottom-up from the sparse fields of its finest level: the
+// algorithm of src/vtex/_octree.py (its docstring says what the nodes hold), in C++.
+//
+// A uint8 class pyramid says which nodes are all one of two constants (0, 1) and which are
+// mixed (2). The mixed nodes of each level are listed in Morton order (x, the first array axis,
+// in the lowest bit), so that the mixed children of the mixed nodes of a level come in the same
+// order as their parents: the statistics of a level are gathered from the level below by one
+// pass, with no search. Values are computed in double, in the order of the numpy code (children
+// 0..7 summed into zero), so that the nodes equal the numpy build's bit for bit.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+namespace vtex {
+
+constexpr int kOctreeFields = 13;  // density, normal (3), albedo (3), SGGX (6)
+
+struct OctreeInput {
+    const uint8_t *cls = nullptr;    // n^3 classes, C order [i][j][k]: 0, 1 or 2
+    int n = 1;                       // a power of two
+    const int64_t *index = nullptr;  // m flat indices of the class-2 voxels, increasing
+    int64_t m = 0;
+    const double *fields = nullptr;     // m x 13
+    const double *constants = nullptr;  // 2 x 13: the fields of classes 0 and 1
+    const double *isotropic = nullptr;  // 6: the SGGX matrix of a node without matter
+    double tol = 0;
+    int threads = 1;
+};
+
+struct OctreeNodes {
+    std::vector<int32_t> child;
+    std::vector<float> density, normal, albedo, sggx;  // M, 3M, 3M, 6M
+    std::vector<int8_t> level_of;
+};
+
+class OctreeBuilder {
+public:
+    // Builds the class pyramid and every mixed node's values (throws std::invalid_argument
+    // when index does not list the class-2 voxels of cls).
+    explicit OctreeBuilder(const OctreeInput &in);
+    // How many nodes emit() writes.
+    int64_t node_count() const { return nodes_; }
+    // The nodes, level by level (root first); the children of node i at child[i] + x + 2y + 4z.
+    OctreeNodes emit() const;
+
+private:
+    struct Level {
+        std::vector<uint8_t> cls;          // r^3 classes (empty for the finest: the input's)
+        std::vector<int64_t> mixed;        // flat indices of the mixed nodes, Morton order
+        std::vector<int64_t> first_child;  // per mixed node: its first mixed child in the level below
+        std::vector<float> value;          // per mixed node: 13 values (float: what is stored)
+        std::vector<uint8_t> leaf;         // per mixed node
+        std::vector<int64_t> row;          // finest level only: per mixed voxel, its row of fields
+    };
+    const uint8_t *classes(int k) const { return k == L_ ? in_.cls : levels_[k].cls.data(); }
+
+    OctreeInput in_;
+    int L_ = 0;
+    std::vector<Level> levels_;
+    float constant_value_[16][2][kOctreeFields];  // per level and class
+    int64_t nodes_ = 0;
+};
+
+}  // namespace vtex
