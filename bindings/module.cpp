@@ -69,12 +69,11 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
     return (1 / n) * v;
 }
 
-// A vector moved into a numpy array that owns it: (rows) or (rows, cols).
-template <class T> nb::ndarray<nb::numpy, T> owned_array(std::vector<T> &&v, size_t rows, size_t cols) {
+// A vector moved into a numpy array that owns it, of the given shape.
+template <class T> nb::ndarray<nb::numpy, T> owned_array(std::vector<T> &&v, std::initializer_list<size_t> shape) {
     auto *held = new std::vector<T>(std::move(v));
     nb::capsule owner(held, [](void *p) noexcept { delete static_cast<std::vector<T> *>(p); });
-    size_t shape[2] = {rows, cols};
-    return nb::ndarray<nb::numpy, T>(held->data(), cols ? 2 : 1, shape, owner);
+    return nb::ndarray<nb::numpy, T>(held->data(), shape.size(), shape.begin(), owner);
 }
 
 }  // namespace
@@ -606,14 +605,40 @@ NB_MODULE(_core, m) {
             }
             size_t M = t.child.size();
             nb::dict out;
-            out["child"] = owned_array(std::move(t.child), M, 0);
-            out["density"] = owned_array(std::move(t.density), M, 0);
-            out["normal"] = owned_array(std::move(t.normal), M, 3);
-            out["albedo"] = owned_array(std::move(t.albedo), M, 3);
-            out["sggx"] = owned_array(std::move(t.sggx), M, 6);
-            out["level_of"] = owned_array(std::move(t.level_of), M, 0);
+            out["child"] = owned_array(std::move(t.child), {M});
+            out["density"] = owned_array(std::move(t.density), {M});
+            out["normal"] = owned_array(std::move(t.normal), {M, 3});
+            out["albedo"] = owned_array(std::move(t.albedo), {M, 3});
+            out["sggx"] = owned_array(std::move(t.sggx), {M, 6});
+            out["level_of"] = owned_array(std::move(t.level_of), {M});
             return out;
         },
         "cls"_a.noconvert(), "index"_a.noconvert(), "fields"_a.noconvert(), "constants"_a.noconvert(),
         "isotropic"_a.noconvert(), "tol"_a, "threads"_a = 1, "max_nodes"_a = int64_t(1) << 31);
+
+    // The finest voxels of a texel turned and rolled (vtex.library's variants): the class grid
+    // from each leaf's kind, and the kind-2 voxels with their leaves (cpp/octree_build.h).
+    m.def(
+        "octree_variant_voxels",
+        [](Arr<int32_t, -1> child, Arr<uint8_t, -1> kind, int n, int q, int64_t du, int64_t dv) {
+            size_t nn = child.shape(0);
+            check_rows(nn, kind.shape(0), "octree_variant_voxels kind");
+            if (nn < 1) throw std::invalid_argument("octree_variant_voxels: the octree has no root");
+            if (n < 1 || n > 512 || (n & (n - 1)))
+                throw std::invalid_argument("octree_variant_voxels: n must be a power of two up to 512");
+            if (q < 0 || q > 3 || du < 0 || du >= n || dv < 0 || dv >= n)
+                throw std::invalid_argument("octree_variant_voxels: q must be in 0..3 and du, dv in [0, n)");
+            check_children(child.data(), nn, "octree_variant_voxels: ");
+            std::vector<uint8_t> cls(size_t(n) * n * n);
+            std::vector<int64_t> index;
+            std::vector<int32_t> source;
+            {
+                nb::gil_scoped_release release;
+                octree_variant_voxels(child.data(), kind.data(), n, q, du, dv, cls.data(), index, source);
+            }
+            size_t m = index.size(), s = size_t(n);
+            return nb::make_tuple(owned_array(std::move(cls), {s, s, s}), owned_array(std::move(index), {m}),
+                                  owned_array(std::move(source), {m}));
+        },
+        "child"_a.noconvert(), "kind"_a.noconvert(), "n"_a, "q"_a, "du"_a, "dv"_a);
 }

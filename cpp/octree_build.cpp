@@ -44,15 +44,17 @@ bool node_values(const double *s, double cells, double tol, const double *iso, f
     return s[kDmax] == 0 || spread <= tol;
 }
 
-inline int64_t child_flat(int64_t p, int64_t r, int off) {
-    int64_t x = p / (r * r), y = p / r % r, z = p % r, r2 = 2 * r;
-    return ((2 * x + (off & 1)) * r2 + 2 * y + (off >> 1 & 1)) * r2 + 2 * z + (off >> 2 & 1);
+// The flat index of child `off` (x + 2y + 4z) of node p of a level of 2^k nodes a side.
+inline int64_t child_flat(int64_t p, int k, int off) {
+    int64_t mask = (int64_t(1) << k) - 1;
+    int64_t x = p >> (2 * k), y = p >> k & mask, z = p & mask;
+    return ((((2 * x + (off & 1)) << (k + 1)) + 2 * y + (off >> 1 & 1)) << (k + 1)) + 2 * z + (off >> 2 & 1);
 }
 
 // Runs body(i) for i in [0, n) on `threads` threads, in chunks taken from a shared counter.
 template <class F> void parallel_for(int threads, int64_t n, F &&body) {
     const int64_t chunk = 4096;
-    if (threads <= 1 || n < 2 * chunk) {
+    if (threads <= 1 || n < 16 * chunk) {  // small levels: starting threads would cost more
         for (int64_t i = 0; i < n; ++i) body(i);
         return;
     }
@@ -79,14 +81,18 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
         auto &cls = levels_[k].cls;
         cls.resize(size_t(r * r * r));
         parallel_for(threads, r * r, [&](int64_t xy) {
-            for (int64_t z = 0, p = xy * r; z < r; ++z, ++p) {
+            int64_t x = xy / r, y = xy % r, R = 2 * r;
+            const uint8_t *row[4];  // the four child rows (2x + ox, 2y + oy, .)
+            for (int o = 0; o < 4; ++o) row[o] = below + ((2 * x + (o & 1)) * R + 2 * y + (o >> 1)) * R;
+            for (int64_t z = 0; z < r; ++z) {
                 uint8_t lo = 255, hi = 0;
-                for (int off = 0; off < 8; ++off) {
-                    uint8_t c = below[child_flat(p, r, off)];
-                    lo = std::min(lo, c);
-                    hi = std::max(hi, c);
-                }
-                cls[size_t(p)] = lo == hi ? lo : 2;
+                for (int o = 0; o < 4; ++o)
+                    for (int oz = 0; oz < 2; ++oz) {
+                        uint8_t c = row[o][2 * z + oz];
+                        lo = std::min(lo, c);
+                        hi = std::max(hi, c);
+                    }
+                cls[size_t(xy * r + z)] = lo == hi ? lo : 2;
             }
         });
     }
@@ -95,7 +101,6 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
     // node, in the order of their parents, then of their offsets.
     if (classes(0)[0] == 2) levels_[0].mixed.push_back(0);
     for (int k = 0; k < L_; ++k) {
-        int64_t r = int64_t(1) << k;
         Level &lv = levels_[k];
         const uint8_t *below = classes(k + 1);
         auto &next = levels_[k + 1].mixed;
@@ -103,7 +108,7 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
         for (size_t i = 0; i < lv.mixed.size(); ++i) {
             lv.first_child[i] = int64_t(next.size());
             for (int off = 0; off < 8; ++off) {
-                int64_t c = child_flat(lv.mixed[i], r, off);
+                int64_t c = child_flat(lv.mixed[i], k, off);
                 if (below[c] == 2) next.push_back(c);
             }
         }
@@ -150,7 +155,6 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
     for (int k = L_ - 1; k >= 0; --k) {
         Level &lv = levels_[k];
         const uint8_t *below = classes(k + 1);
-        int64_t r = int64_t(1) << k;
         double cells_child = std::ldexp(1.0, 3 * (L_ - k - 1)), cells = 8 * cells_child;
         double const_stats[2][kStats];
         for (int c = 0; c < 2; ++c) voxel_stats(in.constants + c * kOctreeFields, cells_child, const_stats[c]);
@@ -168,7 +172,7 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
             int64_t ci = lv.first_child[size_t(i)];
             double voxel[kStats];
             for (int off = 0; off < 8; ++off) {
-                uint8_t kind = below[child_flat(lv.mixed[size_t(i)], r, off)];
+                uint8_t kind = below[child_flat(lv.mixed[size_t(i)], k, off)];
                 const double *ch = const_stats[kind < 2 ? kind : 0];
                 if (kind == 2 && k + 1 == L_) {
                     voxel_stats(in.fields + levels_[L_].row[size_t(ci++)] * kOctreeFields, 1.0, voxel);
@@ -230,7 +234,7 @@ OctreeNodes OctreeBuilder::emit() const {
     for (int k = 0; k <= L_ && !level.empty(); ++k) {
         const Level &lv = levels_[k];
         const uint8_t *cls = classes(k);
-        int64_t r = int64_t(1) << k, inner = 0, after = start + int64_t(level.size());
+        int64_t inner = 0, after = start + int64_t(level.size());
         next.clear();
         for (size_t i = 0; i < level.size(); ++i) {
             size_t o = size_t(start) + i;
@@ -260,7 +264,7 @@ OctreeNodes OctreeBuilder::emit() const {
             int64_t ci = lv.first_child[size_t(it.mixed)];
             const uint8_t *below = classes(k + 1);
             for (int off = 0; off < 8; ++off) {
-                int64_t c = child_flat(it.flat, r, off);
+                int64_t c = child_flat(it.flat, k, off);
                 next.push_back({c, below[c] == 2 ? ci++ : -1});
             }
         }
@@ -268,6 +272,75 @@ OctreeNodes OctreeBuilder::emit() const {
         std::swap(level, next);
     }
     return out;
+}
+
+void octree_variant_voxels(const int32_t *child, const uint8_t *kind, int n, int q, int64_t du, int64_t dv,
+                           uint8_t *cls, std::vector<int64_t> &index, std::vector<int32_t> &source) {
+    int L = 0;
+    while ((1 << L) < n) ++L;
+    // Where voxel column (i, j) lands, and back.
+    auto forward = [&](int64_t i, int64_t j, int64_t &fi, int64_t &fj) {
+        for (int t = 0; t < q; ++t) {
+            int64_t ti = n - 1 - j;
+            j = i;
+            i = ti;
+        }
+        fi = (i + du) % n;
+        fj = (j + dv) % n;
+    };
+    auto back = [&](int64_t i, int64_t j, int64_t &bi, int64_t &bj) {
+        i = (i - du + n) % n;
+        j = (j - dv + n) % n;
+        for (int t = 0; t < q; ++t) {
+            int64_t ti = j;
+            j = n - 1 - i;
+            i = ti;
+        }
+        bi = i;
+        bj = j;
+    };
+    // Every leaf's block of voxels, column by column along w.
+    struct Item {
+        int32_t node, level;
+        int64_t x, y, z;
+    };
+    std::vector<Item> stack{{0, 0, 0, 0, 0}};
+    while (!stack.empty()) {
+        Item it = stack.back();
+        stack.pop_back();
+        if (child[it.node] >= 0 && it.level < L) {
+            for (int off = 0; off < 8; ++off)
+                stack.push_back({child[it.node] + off, it.level + 1, 2 * it.x + (off & 1), 2 * it.y + (off >> 1 & 1),
+                                 2 * it.z + (off >> 2 & 1)});
+            continue;
+        }
+        int64_t s = int64_t(n) >> it.level;
+        for (int64_t a = 0; a < s; ++a)
+            for (int64_t b = 0; b < s; ++b) {
+                int64_t fi, fj;
+                forward(it.x * s + a, it.y * s + b, fi, fj);
+                std::fill_n(cls + (fi * n + fj) * n + it.z * s, s, kind[it.node]);
+            }
+    }
+    // The voxels of kind 2 in C order, each traced back to its leaf.
+    index.clear();
+    source.clear();
+    for (int64_t i = 0; i < n; ++i)
+        for (int64_t j = 0; j < n; ++j) {
+            const uint8_t *col = cls + (i * n + j) * n;
+            int64_t bi = -1, bj = -1;
+            for (int64_t k = 0; k < n; ++k) {
+                if (col[k] != 2) continue;
+                if (bi < 0) back(i, j, bi, bj);
+                int32_t node = 0;
+                for (int lv = 0; lv < L && child[node] >= 0; ++lv) {
+                    int sh = L - 1 - lv;
+                    node = child[node] + int32_t((bi >> sh & 1) + 2 * (bj >> sh & 1) + 4 * (k >> sh & 1));
+                }
+                index.push_back((i * n + j) * n + k);
+                source.push_back(node);
+            }
+        }
 }
 
 }  // namespace vtex

@@ -61,4 +61,11 @@ private:
     int64_t nodes_ = 0;
 };
 
+// The finest voxels of an octree (child: M nodes, children of node i at child[i] + x + 2y + 4z,
+// -1 a leaf) turned by q quarter turns about w, (i, j) -> (n-1-j, i) each, then rolled by
+// (du, dv) in [0, n): cls (n^3, C order) gets the kind of the leaf each voxel lands from, and
+// index (increasing) and source list the voxels of kind 2 and their leaves.
+void octree_variant_voxels(const int32_t *child, const uint8_t *kind, int n, int q, int64_t du, int64_t dv,
+                           uint8_t *cls, std::vector<int64_t> &index, std::vector<int32_t> &source);
+
 }  // namespace vtex

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _octree
 from ._checks import as_int
 from ._io import (
     atomic_write,
@@ -35,8 +36,9 @@ from ._io import (
     remove_stale_temporaries,
     temporary_name,
 )
+from ._voxelize import SparseFields
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
-from .sggx import sggx_matrix, sggx_pack
+from .sggx import ISOTROPIC, sggx_matrix, sggx_pack
 from .texel import Texel
 
 __all__ = ["TexelLibrary", "rotated", "shifted", "varied"]
@@ -52,35 +54,118 @@ def _check_name(name) -> str:
     return name
 
 
-def _rebuild(texel: Texel, fields: dict, note: dict) -> Texel:
-    out = Texel.from_grid(fields["density"], fields["normal"], fields["albedo"], tolerance=0.0, sggx=fields["sggx"])
-    out.metadata.update(texel.metadata, **note)
-    return out
+_R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a quarter turn about w
 
 
 def _turned(f: dict, q: int) -> dict:
     """Finest-level fields turned about ``w`` by `q` quarter turns (q in 0..3)."""
     if q == 0:
         return f
-    R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
+    R = np.linalg.matrix_power(_R, q)
     packed = sggx_pack(R @ sggx_matrix(f["sggx"]) @ R.T)
     turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
     return {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
             "sggx": turn(packed)}
 
 
+def _variant_dense(texel: Texel, q: int, du: int, dv: int) -> Texel:
+    """The texel turned by `q` quarter turns about ``w``, then rolled by ``(du, dv)`` voxels, by
+    densifying its finest level and rebuilding it with :meth:`Texel.from_grid` (tolerance 0):
+    what :func:`varied` made before :func:`_variant`, kept as its reference (tests, bench)."""
+    f = _turned(texel.level(texel.levels), q)
+    f = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
+    return Texel.from_grid(f["density"], f["normal"], f["albedo"], tolerance=0.0, sggx=f["sggx"])
+
+
+def _variant(texel: Texel, q: int, du: int, dv: int) -> Texel:
+    """:func:`_variant_dense` without the dense fields: equal to it node for node.
+
+    ``from_grid`` of the turned and rolled finest level sees each voxel hold its leaf's values,
+    turned: so the nodes' values are turned and normalised once per node (the operations
+    ``from_grid`` applies per voxel), classed (empty, full or listed) against the albedo that
+    lands on voxel ``(0, 0, 0)``, and the core fills the class grid (one byte a voxel) from the
+    leaves and lists the voxels of listed leaves (``_core.octree_variant_voxels``). The octree is
+    then built from these sparse fields as ``from_grid`` builds it (tolerance 0)."""
+    from . import _core
+
+    n, L = texel.resolution, texel.levels
+    normal, sggx = texel.normal, texel.sggx
+    if q:  # R is a signed permutation: R n and R S R^T move and negate entries, exactly as the products do
+        R = np.linalg.matrix_power(_R, q)
+        p, sign = np.abs(R).argmax(axis=1), R.max(axis=1) + R.min(axis=1)
+        normal = normal[:, p] * sign.astype(np.float32)
+        pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]  # the stored order of S's entries
+        stored = {frozenset(ab): i for i, ab in enumerate(pairs)}
+        sggx = sggx[:, [stored[frozenset((p[a], p[b]))] for a, b in pairs]] * \
+            np.array([sign[a] * sign[b] for a, b in pairs], np.float32)
+    normal = _octree.normalize(normal)
+    density, albedo = texel.density, texel.albedo
+    # The leaf of the voxel that lands on (0, 0, 0): rolled back, turned back ((i, j) -> (j, n-1-i)).
+    du, dv = du % n, dv % n
+    i, j = -du % n, -dv % n
+    for _ in range(q):
+        i, j = j, n - 1 - i
+    node = 0
+    for lv in range(L):
+        if texel.child[node] < 0:
+            break
+        bit = L - 1 - lv
+        node = int(texel.child[node]) + (i >> bit & 1) + 2 * (j >> bit & 1)
+    bg = albedo[node]
+    plain = np.all(normal == 0, axis=1) & np.all(albedo == bg, axis=1) & np.all(sggx == ISOTROPIC, axis=1)
+    kind = np.full(len(density), 2, np.uint8)
+    kind[plain & (density == 0)] = 0
+    kind[plain & (density == 1)] = 1
+    classes, index, src = _core.octree_variant_voxels(texel.child, kind, n, q, du, dv)
+    sparse = SparseFields(classes, index, density[src].astype(np.float64), normal[src], albedo[src], sggx[src], bg)
+    return Texel.from_sparse(sparse, 0.0)
+
+
+def _with(texel: Texel, out: Texel, note: dict) -> Texel:
+    out.metadata.update(texel.metadata, **note)
+    return out
+
+
 def rotated(texel: Texel, quarter_turns: int) -> Texel:
     """The texel turned about the ``w`` axis by `quarter_turns` x 90 degrees (exact on the grid:
-    densities move, normals and ellipsoids turn with them)."""
+    densities move, normals and ellipsoids turn with them).
+
+    Parameters
+    ----------
+    texel : Texel
+    quarter_turns : int
+        Quarter turns about ``w``, each ``(u, v, w) -> (-v, u, w)``; any integer (taken mod 4).
+
+    Returns
+    -------
+    Texel
+        The turned texel, rebuilt from its finest level with tolerance 0 (its leaves' values
+        turned, no dense grid made); its metadata says the total turn in
+        ``rotation_quarter_turns``.
+    """
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
-    return _rebuild(texel, _turned(texel.level(texel.levels), q), {"rotation_quarter_turns": total})
+    return _with(texel, _variant(texel, q, 0, 0), {"rotation_quarter_turns": total})
 
 
 def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
     """The texel turned by `quarter_turns` about ``w``, then moved by whole voxels ``(du, dv)``
     wrapping around: ``shifted(rotated(texel, q), du, dv)`` in one rebuild (what a shell's
     per-cell variation makes once per look).
+
+    Parameters
+    ----------
+    texel : Texel
+    quarter_turns : int
+        Quarter turns about ``w`` (as in :func:`rotated`).
+    du, dv : int
+        Whole voxels along ``u`` and ``v``, any sign and size (the texel wraps around).
+
+    Returns
+    -------
+    Texel
+        The varied texel; its metadata adds the turn to ``rotation_quarter_turns`` and the
+        shift to ``shift_voxels``.
 
     Examples
     --------
@@ -93,21 +178,31 @@ def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
     """
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     du, dv = as_int(du, "du"), as_int(dv, "dv")
-    f = _turned(texel.level(texel.levels), q)
-    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
     before = texel.metadata.get("shift_voxels", [0, 0])
-    return _rebuild(texel, fields, {"rotation_quarter_turns": (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4,
-                                    "shift_voxels": [before[0] + du, before[1] + dv]})
+    return _with(texel, _variant(texel, q, du, dv),
+                 {"rotation_quarter_turns": (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4,
+                  "shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 def shifted(texel: Texel, du: int, dv: int) -> Texel:
     """The texel moved by whole voxels in ``u`` and ``v``, wrapping around (texel space is
-    periodic across the base surface)."""
-    f = texel.level(texel.levels)
+    periodic across the base surface).
+
+    Parameters
+    ----------
+    texel : Texel
+    du, dv : int
+        Whole voxels along ``u`` and ``v``, any sign and size.
+
+    Returns
+    -------
+    Texel
+        The moved texel, rebuilt from its finest level with tolerance 0; its metadata adds the
+        shift to ``shift_voxels``.
+    """
     du, dv = as_int(du, "du"), as_int(dv, "dv")
-    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
     before = texel.metadata.get("shift_voxels", [0, 0])
-    return _rebuild(texel, fields, {"shift_voxels": [before[0] + du, before[1] + dv]})
+    return _with(texel, _variant(texel, 0, du, dv), {"shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 def _check_members(archive: zipfile.ZipFile, size: int) -> None:
