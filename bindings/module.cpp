@@ -70,9 +70,10 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
 }
 
 // A vector moved into a numpy array that owns it, of the given shape.
-template <class T> nb::ndarray<nb::numpy, T> owned_array(std::vector<T> &&v, std::initializer_list<size_t> shape) {
-    auto *held = new std::vector<T>(std::move(v));
-    nb::capsule owner(held, [](void *p) noexcept { delete static_cast<std::vector<T> *>(p); });
+template <class V> auto owned_array(V &&v, std::initializer_list<size_t> shape) {
+    using T = typename V::value_type;
+    auto *held = new V(std::move(v));
+    nb::capsule owner(held, [](void *p) noexcept { delete static_cast<V *>(p); });
     return nb::ndarray<nb::numpy, T>(held->data(), shape.size(), shape.begin(), owner);
 }
 

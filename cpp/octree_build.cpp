@@ -18,7 +18,7 @@ namespace {
 constexpr int kSums = 16, kDmax = 16, kFmin = 17, kFmax = 30, kStats = 43;
 
 // Statistics of a node of `cells` voxels that all hold the fields f.
-void voxel_stats(const double *f, double cells, double *s) {
+inline void voxel_stats(const double *f, double cells, double *s) {
     double d = f[0];
     s[0] = cells * d;
     for (int i = 0; i < 3; ++i) s[1 + i] = cells * (d * f[1 + i]);
@@ -30,7 +30,7 @@ void voxel_stats(const double *f, double cells, double *s) {
 }
 
 // Filtered values of a node from its statistics; returns whether it is a leaf.
-bool node_values(const double *s, double cells, double tol, const double *iso, float *out) {
+inline bool node_values(const double *s, double cells, double tol, const double *iso, float *out) {
     double ds = s[0];
     bool has = ds > 0;
     double w = std::max(ds, 1e-300);
@@ -151,7 +151,7 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
 
     // Bottom-up: the statistics of the mixed nodes of each level from their children; only
     // their values are kept, the statistics of the level below dropped once used.
-    std::vector<double> below_stats, stats;
+    Buffer<double> below_stats, stats;
     for (int k = L_ - 1; k >= 0; --k) {
         Level &lv = levels_[k];
         const uint8_t *below = classes(k + 1);
@@ -159,27 +159,35 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
         double const_stats[2][kStats];
         for (int c = 0; c < 2; ++c) voxel_stats(in.constants + c * kOctreeFields, cells_child, const_stats[c]);
         size_t count = lv.mixed.size();
-        stats.assign(count * kStats, 0.0);
+        stats.resize(count * kStats);
         lv.value.resize(count * kOctreeFields);
         lv.leaf.resize(count);
         parallel_for(threads, int64_t(count), [&](int64_t i) {
-            double *acc = &stats[size_t(i) * kStats];
+            double acc[kStats];  // local, so that it stays in registers (children's stats may not alias it)
+            for (int j = 0; j < kSums; ++j) acc[j] = 0;
             acc[kDmax] = -std::numeric_limits<double>::infinity();
             for (int j = 0; j < kOctreeFields; ++j) {
                 acc[kFmin + j] = std::numeric_limits<double>::infinity();
                 acc[kFmax + j] = -std::numeric_limits<double>::infinity();
             }
             int64_t ci = lv.first_child[size_t(i)];
-            double voxel[kStats];
             for (int off = 0; off < 8; ++off) {
                 uint8_t kind = below[child_flat(lv.mixed[size_t(i)], k, off)];
-                const double *ch = const_stats[kind < 2 ? kind : 0];
-                if (kind == 2 && k + 1 == L_) {
-                    voxel_stats(in.fields + levels_[L_].row[size_t(ci++)] * kOctreeFields, 1.0, voxel);
-                    ch = voxel;
-                } else if (kind == 2) {
-                    ch = &below_stats[size_t(ci++) * kStats];
+                if (kind == 2 && k + 1 == L_) {  // a finest voxel: voxel_stats(f, 1) added in place
+                    const double *f = in.fields + levels_[L_].row[size_t(ci++)] * kOctreeFields;
+                    double d = f[0];
+                    acc[0] += d;
+                    for (int j = 0; j < 6; ++j) acc[1 + j] += d * f[1 + j];
+                    for (int j = 0; j < 3; ++j) acc[7 + j] += f[4 + j];
+                    for (int j = 0; j < 6; ++j) acc[10 + j] += d * f[7 + j];
+                    acc[kDmax] = std::max(acc[kDmax], d);
+                    for (int j = 0; j < kOctreeFields; ++j) {
+                        acc[kFmin + j] = std::min(acc[kFmin + j], f[j]);
+                        acc[kFmax + j] = std::max(acc[kFmax + j], f[j]);
+                    }
+                    continue;
                 }
+                const double *ch = kind == 2 ? &below_stats[size_t(ci++) * kStats] : const_stats[kind];
                 for (int j = 0; j < kSums; ++j) acc[j] += ch[j];
                 acc[kDmax] = std::max(acc[kDmax], ch[kDmax]);
                 for (int j = 0; j < kOctreeFields; ++j) {
@@ -188,6 +196,7 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
                 }
             }
             lv.leaf[size_t(i)] = node_values(acc, cells, in.tol, iso, &lv.value[size_t(i) * kOctreeFields]);
+            std::copy(acc, acc + kStats, &stats[size_t(i) * kStats]);
         });
         std::swap(stats, below_stats);
     }
@@ -230,6 +239,8 @@ OctreeNodes OctreeBuilder::emit() const {
         int64_t flat, mixed;  // mixed: the node's place in its level's mixed list, -1 if homogeneous
     };
     std::vector<Item> level{{0, levels_[0].mixed.empty() ? -1 : 0}}, next;
+    level.reserve(M);
+    next.reserve(M);
     int64_t start = 0;
     for (int k = 0; k <= L_ && !level.empty(); ++k) {
         const Level &lv = levels_[k];

@@ -9,11 +9,24 @@
 // 0..7 summed into zero), so that the nodes equal the numpy build's bit for bit.
 #pragma once
 #include <cstdint>
+#include <memory>
+#include <utility>
 #include <vector>
 
 namespace vtex {
 
 constexpr int kOctreeFields = 13;  // density, normal (3), albedo (3), SGGX (6)
+
+// An allocator whose resize() leaves new elements uninitialised (the build writes every one):
+// no pass of zeros over megabytes of output.
+template <class T> struct UninitAllocator : std::allocator<T> {
+    template <class U> struct rebind { using other = UninitAllocator<U>; };
+    UninitAllocator() = default;
+    template <class U> UninitAllocator(const UninitAllocator<U> &) {}
+    template <class U> void construct(U *) noexcept {}
+    template <class U, class... A> void construct(U *p, A &&...a) { ::new ((void *)p) U(std::forward<A>(a)...); }
+};
+template <class T> using Buffer = std::vector<T, UninitAllocator<T>>;
 
 struct OctreeInput {
     const uint8_t *cls = nullptr;    // n^3 classes, C order [i][j][k]: 0, 1 or 2
@@ -28,9 +41,9 @@ struct OctreeInput {
 };
 
 struct OctreeNodes {
-    std::vector<int32_t> child;
-    std::vector<float> density, normal, albedo, sggx;  // M, 3M, 3M, 6M
-    std::vector<int8_t> level_of;
+    Buffer<int32_t> child;
+    Buffer<float> density, normal, albedo, sggx;  // M, 3M, 3M, 6M
+    Buffer<int8_t> level_of;
 };
 
 class OctreeBuilder {
@@ -45,12 +58,12 @@ public:
 
 private:
     struct Level {
-        std::vector<uint8_t> cls;          // r^3 classes (empty for the finest: the input's)
-        std::vector<int64_t> mixed;        // flat indices of the mixed nodes, Morton order
-        std::vector<int64_t> first_child;  // per mixed node: its first mixed child in the level below
-        std::vector<float> value;          // per mixed node: 13 values (float: what is stored)
-        std::vector<uint8_t> leaf;         // per mixed node
-        std::vector<int64_t> row;          // finest level only: per mixed voxel, its row of fields
+        Buffer<uint8_t> cls;          // r^3 classes (empty for the finest: the input's)
+        std::vector<int64_t> mixed;   // flat indices of the mixed nodes, Morton order
+        Buffer<int64_t> first_child;  // per mixed node: its first mixed child in the level below
+        Buffer<float> value;          // per mixed node: 13 values (float: what is stored)
+        Buffer<uint8_t> leaf;         // per mixed node
+        Buffer<int64_t> row;          // finest level only: per mixed voxel, its row of fields
     };
     const uint8_t *classes(int k) const { return k == L_ ? in_.cls : levels_[k].cls.data(); }
 

@@ -59,6 +59,11 @@ meshes              the explicit route's mesh files: the fur of gallery/scenes/f
                     voxels: the distance to the nearest of the 16 triangles with the nearest
                     centroids, an upper bound). One run each (the extraction is seconds, the writes
                     are I/O).
+prep                texel preparation, side by side: the demo texel's octree builds by the numpy
+                    reference (vtex._octree.build_numpy) and by the core (vtex._octree.build), and
+                    demo_texel end to end with each; the distinct looks of fur_closeup's shell
+                    (library.varied) by today's densify + rebuild (library._variant_dense on the
+                    numpy build, and on the core's) and by the sparse path; add_variants likewise.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -91,7 +96,7 @@ import numpy as np
 
 CRAWL_SCENES = ("demo", "fur_torus", "grass_terrain", "fur_closeup")
 SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "crawl",
-            "viz", "mitsuba", "shadows", "meshes")
+            "viz", "mitsuba", "shadows", "meshes", "prep")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1245,6 +1250,125 @@ class Bench:
         self.out["meshes"] = out
         table(f"meshes: fur_closeup's pelt at {res}^3 on {len(shell.deformations)} tricubic cells (voxel "
               f"{voxel:.4f})   [{self.reproduce('meshes')}]", rows)
+
+    # -- 15 -----------------------------------------------------------------------------------
+    def prep(self):
+        """The octree build (numpy reference against the core's) on the demo texel, and library
+        variants (today's densify + rebuild against the sparse path) on fur_closeup's looks."""
+        from pathlib import Path
+
+        import vtex.library as lib
+        import vtex.mapping
+        from vtex import _octree
+        from vtex.scenefile import load_scene
+
+        a = self.args
+
+        @contextlib.contextmanager
+        def numpy_build():  # every octree built by the numpy reference meanwhile
+            fast = _octree.build
+            _octree.build = _octree.build_numpy
+            try:
+                yield
+            finally:
+                _octree.build = fast
+
+        def recording(module, name, calls):  # a wrapper of module.name that records its arguments
+            real = getattr(module, name)
+
+            def wrapper(*args):
+                calls.append(args)
+                return real(*args)
+            return wrapper
+
+        # 1. The demo texel: its two octree builds (the objects, then objects and floor).
+        builds = []
+        real_build = _octree.build
+        _octree.build = recording(_octree, "build", builds)
+        try:
+            vtex.demo.demo_texel(self.res)
+        finally:
+            _octree.build = real_build
+
+        def run_builds(fn):
+            return lambda: [fn(*args) for args in builds]
+
+        def demo_numpy():
+            with numpy_build():
+                vtex.demo.demo_texel(self.res)
+
+        t = timed_together({"numpy": run_builds(_octree.build_numpy), "core": run_builds(_octree.build),
+                            "demo_numpy": demo_numpy, "demo_core": lambda: vtex.demo.demo_texel(self.res)}, a.repeat)
+        voxels = sum(len(args[1]) for args in builds)
+        nodes = sum(len(_octree.build(*args)["child"]) for args in builds)
+
+        # 2. Library variants: the distinct looks fur_closeup's shell makes (varied(texel, q, du, dv)).
+        scene_file = Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "fur_closeup.toml"
+        looks = []
+        real_varied = vtex.mapping.varied
+        vtex.mapping.varied = recording(lib, "varied", looks)
+        try:
+            load_scene(scene_file)
+        finally:
+            vtex.mapping.varied = real_varied
+        if a.quick:
+            looks = looks[:4]
+
+        def today():
+            with numpy_build():
+                for texel, q, du, dv in looks:
+                    lib._variant_dense(texel, q, du, dv)
+
+        v = timed_together({"today": today,
+                            "dense_core": lambda: [lib._variant_dense(*look) for look in looks],
+                            "sparse": lambda: [lib.varied(*look) for look in looks]}, a.repeat)
+        same = all(lib.varied(*look) == lib._variant_dense(*look) for look in looks)
+        base = looks[0][0] if looks else None
+
+        # 3. TexelLibrary.add_variants on the same texel (quarter turns and jitter, 8 variants).
+        def add_variants():
+            library = vtex.TexelLibrary()
+            library.add("fur", base)
+            library.add_variants("fur", count=8, seed=1, jitter=base.resolution)
+
+        def add_variants_today():
+            real = lib.rotated, lib.shifted
+            lib.rotated = lambda t, q: lib._with(t, lib._variant_dense(t, q % 4, 0, 0), {})
+            lib.shifted = lambda t, du, dv: lib._with(t, lib._variant_dense(t, 0, du, dv), {})
+            try:
+                with numpy_build():
+                    add_variants()
+            finally:
+                lib.rotated, lib.shifted = real
+
+        w = timed_together({"today": add_variants_today, "sparse": add_variants}, a.repeat)
+        fig = {"demo": {"resolution": self.res, "builds": len(builds), "listed_voxels": voxels, "nodes": nodes,
+                        **{k: t[k] for k in t}},
+               "variants": {"looks": len(looks), "resolution": base.resolution, "nodes": len(base.child),
+                            "equal": same, **{k: v[k] for k in v}},
+               "add_variants": {k: w[k] for k in w}}
+        self.out["prep"] = fig
+
+        def ratio(slow, fast, target=None):
+            r = slow["best"] / fast["best"]
+            return f"{fmt_s(slow['best'])} -> {fmt_s(fast['best']).strip()}   x{r:.1f}" + \
+                ("" if target is None else mark(r >= target))
+
+        per = max(len(looks), 1)
+        table(f"prep: texel preparation, best of {a.repeat}, numpy reference or today's path -> the core's "
+              f"   [{self.reproduce('prep')}]", [
+            (f"demo texel octree builds ({len(builds)})", ratio(t["numpy"], t["core"], 5) +
+             f"   ({voxels:,} listed voxels, {nodes:,} nodes; numpy's _octree.build_numpy -> _octree.build)"),
+            (f"demo_texel({self.res}) end to end", ratio(t["demo_numpy"], t["demo_core"]) +
+             "   (sampling the shapes and densifying included)"),
+            (f"variant looks of fur_closeup ({len(looks)})", ratio(v["today"], v["sparse"], 20) +
+             f"   ({v['sparse']['best'] / per * 1e3:.1f} ms a look; {base.resolution}^3 texel of "
+             f"{len(base.child):,} nodes; equal node for node: {same})"),
+            ("  densify + rebuild on the core", f"{fmt_s(v['dense_core']['best'])}   (today's path, the core's "
+                                                f"build: what the sparse path saves besides the build)"),
+            ("add_variants(count=8, jitter=n)", ratio(w["today"], w["sparse"]) +
+             "   (a quarter turn and a shift each: two rebuilds per variant)"),
+        ])
 
 def _distance_to_surface(points: np.ndarray, mesh, k: int = 16, chunk: int = 100_000) -> np.ndarray:
     """An upper bound on each point's distance to `mesh`'s surface: the nearest of the `k`

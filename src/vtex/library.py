@@ -36,7 +36,6 @@ from ._io import (
     remove_stale_temporaries,
     temporary_name,
 )
-from ._voxelize import SparseFields
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .sggx import ISOTROPIC, sggx_matrix, sggx_pack
 from .texel import Texel
@@ -81,44 +80,51 @@ def _variant(texel: Texel, q: int, du: int, dv: int) -> Texel:
     """:func:`_variant_dense` without the dense fields: equal to it node for node.
 
     ``from_grid`` of the turned and rolled finest level sees each voxel hold its leaf's values,
-    turned: so the nodes' values are turned and normalised once per node (the operations
-    ``from_grid`` applies per voxel), classed (empty, full or listed) against the albedo that
-    lands on voxel ``(0, 0, 0)``, and the core fills the class grid (one byte a voxel) from the
-    leaves and lists the voxels of listed leaves (``_core.octree_variant_voxels``). The octree is
-    then built from these sparse fields as ``from_grid`` builds it (tolerance 0)."""
+    turned: so the nodes' values are turned, classed (empty, full or listed) and normalised
+    where listed (the operations ``from_grid`` applies per voxel); the core fills the
+    class grid (one byte a voxel) from the leaves and lists the voxels of listed leaves
+    (``_core.octree_variant_voxels``). The octree is then built from these sparse fields as
+    ``from_grid`` builds it (tolerance 0)."""
     from . import _core
 
-    n, L = texel.resolution, texel.levels
-    normal, sggx = texel.normal, texel.sggx
+    n = texel.resolution
+    normal, sggx, turn_sggx = texel.normal, texel.sggx, None
     if q:  # R is a signed permutation: R n and R S R^T move and negate entries, exactly as the products do
         R = np.linalg.matrix_power(_R, q)
         p, sign = np.abs(R).argmax(axis=1), R.max(axis=1) + R.min(axis=1)
         normal = normal[:, p] * sign.astype(np.float32)
         pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]  # the stored order of S's entries
         stored = {frozenset(ab): i for i, ab in enumerate(pairs)}
-        sggx = sggx[:, [stored[frozenset((p[a], p[b]))] for a, b in pairs]] * \
-            np.array([sign[a] * sign[b] for a, b in pairs], np.float32)
-    normal = _octree.normalize(normal)
+        turn_sggx = (np.array([stored[frozenset((p[a], p[b]))] for a, b in pairs]),
+                     np.array([sign[a] * sign[b] for a, b in pairs], np.float32))
     density, albedo = texel.density, texel.albedo
-    # The leaf of the voxel that lands on (0, 0, 0): rolled back, turned back ((i, j) -> (j, n-1-i)).
-    du, dv = du % n, dv % n
-    i, j = -du % n, -dv % n
-    for _ in range(q):
-        i, j = j, n - 1 - i
-    node = 0
-    for lv in range(L):
-        if texel.child[node] < 0:
-            break
-        bit = L - 1 - lv
-        node = int(texel.child[node]) + (i >> bit & 1) + 2 * (j >> bit & 1)
-    bg = albedo[node]
-    plain = np.all(normal == 0, axis=1) & np.all(albedo == bg, axis=1) & np.all(sggx == ISOTROPIC, axis=1)
+    # normalize(v) is zero exactly where |v| <= 1e-12 (float32, as it computes it), so the rows
+    # are normalised only where they are listed
+    no_normal = np.sqrt(np.einsum("...k,...k->...", normal, normal)) <= 1e-12
+    # (S == I/3 whether turned or not: the turn only moves equal entries and negates zeros)
+    iso = (sggx[:, 0] == ISOTROPIC[0]) & (sggx[:, 1] == ISOTROPIC[1]) & (sggx[:, 2] == ISOTROPIC[2]) & \
+        (sggx[:, 3] == 0) & (sggx[:, 4] == 0) & (sggx[:, 5] == 0)
+    # from_grid lists every voxel but the empty and full ones of the albedo that lands on voxel
+    # (0, 0, 0); which albedo marks the unlisted ones does not change the octree (an empty or
+    # full voxel's statistics are exact in double, listed or not), so here it is the albedo of
+    # the coarsest leaf that can go unlisted: a look whose (0, 0, 0) falls in the fur lists no
+    # more voxels than another.
+    candidate = no_normal & iso & ((density == 0) | (density == 1)) & (texel.child < 0)
+    levels = np.where(candidate, texel.level_of, np.int8(127))
+    bg = albedo[int(np.argmin(levels))]
+    plain = candidate & (albedo[:, 0] == bg[0]) & (albedo[:, 1] == bg[1]) & (albedo[:, 2] == bg[2])
     kind = np.full(len(density), 2, np.uint8)
     kind[plain & (density == 0)] = 0
     kind[plain & (density == 1)] = 1
-    classes, index, src = _core.octree_variant_voxels(texel.child, kind, n, q, du, dv)
-    sparse = SparseFields(classes, index, density[src].astype(np.float64), normal[src], albedo[src], sggx[src], bg)
-    return Texel.from_sparse(sparse, 0.0)
+    classes, index, src = _core.octree_variant_voxels(texel.child, kind, n, q, du % n, dv % n)
+    # what Texel.from_sparse(SparseFields(classes, index, ...), 0.0) does, its checks aside (the
+    # core made the index from the classes)
+    S = sggx[src] if turn_sggx is None else sggx[src[:, None], turn_sggx[0][None]] * turn_sggx[1]
+    fields = np.concatenate([density[src, None].astype(np.float64), _octree.normalize(normal[src]), albedo[src], S],
+                            axis=1)
+    constants = np.stack([_octree.constant_fields(0, bg), _octree.constant_fields(1, bg)])
+    a = _octree.build(classes, index, fields, constants, 0.0)
+    return Texel(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
 
 def _with(texel: Texel, out: Texel, note: dict) -> Texel:
