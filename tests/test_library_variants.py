@@ -109,3 +109,17 @@ def test_library_variants_equal_the_reference(texels):
         q, du, dv = int(rng.integers(0, 4)), int(rng.integers(-5, 6)), int(rng.integers(-5, 6))
         ref = _variant_dense(_variant_dense(texels["quantised"], q, 0, 0), 0, du, dv)
         assert_equal_texels(lib[name], ref)
+
+
+def test_library_load_shows_a_bar_when_asked(texels, tmp_path, capsys):
+    lib = vtex.TexelLibrary()
+    lib.add("lumpy", texels["lumpy"])
+    lib.add("demo", texels["demo"])
+    path = lib.save(tmp_path / "two.vtexlib")
+    capsys.readouterr()
+    assert vtex.TexelLibrary.load(path).names() == ["lumpy", "demo"]
+    assert capsys.readouterr().err == ""
+    back = vtex.TexelLibrary.load(path, progress=True)
+    out = capsys.readouterr()
+    assert back.names() == ["lumpy", "demo"] and back["demo"] == texels["demo"]
+    assert "library" in out.err and "lumpy" in out.err and "demo" in out.err and "/2" in out.err and out.out == ""

@@ -36,6 +36,7 @@ from ._io import (
     remove_stale_temporaries,
     temporary_name,
 )
+from ._progress import Stages
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
 from .sggx import ISOTROPIC, sggx_matrix, sggx_pack
 from .texel import Texel
@@ -371,8 +372,21 @@ class TexelLibrary:
         return path
 
     @classmethod
-    def load(cls, path) -> "TexelLibrary":
-        """Read a ``.vtexlib`` file or a library folder, validating every texel."""
+    def load(cls, path, progress: bool = False) -> "TexelLibrary":
+        """Read a ``.vtexlib`` file or a library folder, validating every texel.
+
+        Parameters
+        ----------
+        path : str or Path
+            A ``.vtexlib`` file, or a folder holding ``index.json`` and the members.
+        progress : bool
+            Show a bar, one stage per texel (many large texels take seconds to validate).
+
+        Returns
+        -------
+        TexelLibrary
+            The texels in the index's order, with their metadata.
+        """
         path = Path(path)
         # Anything the zip module or the file system can raise on a damaged library.
         damaged = (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError, ValueError)
@@ -411,16 +425,21 @@ class TexelLibrary:
             except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
                 raise TexelFileError(f"{path}: damaged library index") from None
             lib = cls()
-            for e in entries:
-                try:
-                    name, member = _check_name(e["name"]), e["file"]
-                    if member != f"{name}.vtex":  # never a path of the index's choosing
-                        raise ValueError(f"member {member!r} is not {name}.vtex")
-                    data = read(member)
-                except (TypeError, *damaged) as exc:
-                    raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
-                texel = texel_from_bytes(data, f"{path}/{member}")
-                lib._texels[name] = texel
+            bar = Stages("library", entries, progress)
+            try:
+                for e in entries:
+                    bar.next(str(e.get("name", "?")) if isinstance(e, dict) else "?")
+                    try:
+                        name, member = _check_name(e["name"]), e["file"]
+                        if member != f"{name}.vtex":  # never a path of the index's choosing
+                            raise ValueError(f"member {member!r} is not {name}.vtex")
+                        data = read(member)
+                    except (TypeError, *damaged) as exc:
+                        raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
+                    texel = texel_from_bytes(data, f"{path}/{member}")
+                    lib._texels[name] = texel
+            finally:
+                bar.close()
             return lib
         finally:
             if folder is not None:
