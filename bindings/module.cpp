@@ -617,29 +617,43 @@ NB_MODULE(_core, m) {
         "cls"_a.noconvert(), "index"_a.noconvert(), "fields"_a.noconvert(), "constants"_a.noconvert(),
         "isotropic"_a.noconvert(), "tol"_a, "threads"_a = 1, "max_nodes"_a = int64_t(1) << 31);
 
-    // The finest voxels of a texel turned and rolled (vtex.library's variants): the class grid
-    // from each leaf's kind, and the kind-2 voxels with their leaves (cpp/octree_build.h).
+    // The sparse finest level of a texel turned and rolled (vtex.library's variants): the class
+    // grid, the listed voxels, their leaves and fields, and the albedo of the unlisted ones
+    // (cpp/octree_build.h).
     m.def(
-        "octree_variant_voxels",
-        [](Arr<int32_t, -1> child, Arr<uint8_t, -1> kind, int n, int q, int64_t du, int64_t dv) {
+        "octree_variant_sparse",
+        [](Arr<int32_t, -1> child, Arr<int8_t, -1> level_of, Arr<float, -1> density, Arr<float, -1, 3> albedo,
+           Arr<float, -1, 6> sggx, Arr<bool, -1> no_normal, Arr<float, 6> iso, Arr<int32_t, 6> perm, Arr<float, 6> sign,
+           int n, int q, int64_t du, int64_t dv) {
             size_t nn = child.shape(0);
-            check_rows(nn, kind.shape(0), "octree_variant_voxels kind");
-            if (nn < 1) throw std::invalid_argument("octree_variant_voxels: the octree has no root");
+            check_rows(nn, level_of.shape(0), "octree_variant_sparse level_of");
+            check_rows(nn, density.shape(0), "octree_variant_sparse density");
+            check_rows(nn, albedo.shape(0), "octree_variant_sparse albedo");
+            check_rows(nn, sggx.shape(0), "octree_variant_sparse sggx");
+            check_rows(nn, no_normal.shape(0), "octree_variant_sparse no_normal");
+            if (nn < 1) throw std::invalid_argument("octree_variant_sparse: the octree has no root");
             if (n < 1 || n > 512 || (n & (n - 1)))
-                throw std::invalid_argument("octree_variant_voxels: n must be a power of two up to 512");
+                throw std::invalid_argument("octree_variant_sparse: n must be a power of two up to 512");
             if (q < 0 || q > 3 || du < 0 || du >= n || dv < 0 || dv >= n)
-                throw std::invalid_argument("octree_variant_voxels: q must be in 0..3 and du, dv in [0, n)");
-            check_children(child.data(), nn, "octree_variant_voxels: ");
-            std::vector<uint8_t> cls(size_t(n) * n * n);
-            std::vector<int64_t> index;
-            std::vector<int32_t> source;
+                throw std::invalid_argument("octree_variant_sparse: q must be in 0..3 and du, dv in [0, n)");
+            for (int j = 0; j < 6; ++j)
+                if (perm.data()[j] < 0 || perm.data()[j] > 5)
+                    throw std::invalid_argument("octree_variant_sparse: perm must index the 6 SGGX entries");
+            check_children(child.data(), nn, "octree_variant_sparse: ");
+            VariantSparse v;
             {
                 nb::gil_scoped_release release;
-                octree_variant_voxels(child.data(), kind.data(), n, q, du, dv, cls.data(), index, source);
+                v = octree_variant_sparse(child.data(), level_of.data(), density.data(), albedo.data(), sggx.data(),
+                                          reinterpret_cast<const uint8_t *>(no_normal.data()), int64_t(nn), iso.data(),
+                                          perm.data(), sign.data(), n, q, du, dv);
             }
-            size_t m = index.size(), s = size_t(n);
-            return nb::make_tuple(owned_array(std::move(cls), {s, s, s}), owned_array(std::move(index), {m}),
-                                  owned_array(std::move(source), {m}));
+            size_t m = v.index.size(), s = size_t(n);
+            std::vector<float> bg(v.bg, v.bg + 3);
+            return nb::make_tuple(owned_array(std::move(v.cls), {s, s, s}), owned_array(std::move(v.index), {m}),
+                                  owned_array(std::move(v.source), {m}), owned_array(std::move(v.fields), {m, 13}),
+                                  owned_array(std::move(bg), {3}));
         },
-        "child"_a.noconvert(), "kind"_a.noconvert(), "n"_a, "q"_a, "du"_a, "dv"_a);
+        "child"_a.noconvert(), "level_of"_a.noconvert(), "density"_a.noconvert(), "albedo"_a.noconvert(),
+        "sggx"_a.noconvert(), "no_normal"_a.noconvert(), "iso"_a.noconvert(), "perm"_a.noconvert(),
+        "sign"_a.noconvert(), "n"_a, "q"_a, "du"_a, "dv"_a);
 }

@@ -152,6 +152,14 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
     // Bottom-up: the statistics of the mixed nodes of each level from their children; only
     // their values are kept, the statistics of the level below dropped once used.
     Buffer<double> below_stats, stats;
+    const int64_t *finest_row = levels_[L_].row.data();
+    levels_[L_].value.resize(finest.size() * kOctreeFields);
+    float *finest_value = levels_[L_].value.data();
+    if (L_ == 0 && !finest.empty()) {  // a single voxel: no level above computes its values
+        double s[kStats];
+        voxel_stats(in.fields + finest_row[0] * kOctreeFields, 1.0, s);
+        node_values(s, 1.0, in.tol, iso, finest_value);
+    }
     for (int k = L_ - 1; k >= 0; --k) {
         Level &lv = levels_[k];
         const uint8_t *below = classes(k + 1);
@@ -171,23 +179,28 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
                 acc[kFmax + j] = -std::numeric_limits<double>::infinity();
             }
             int64_t ci = lv.first_child[size_t(i)];
+            bool has_const[2] = {false, false};
             for (int off = 0; off < 8; ++off) {
                 uint8_t kind = below[child_flat(lv.mixed[size_t(i)], k, off)];
                 if (kind == 2 && k + 1 == L_) {  // a finest voxel: voxel_stats(f, 1) added in place
-                    const double *f = in.fields + levels_[L_].row[size_t(ci++)] * kOctreeFields;
-                    double d = f[0];
-                    acc[0] += d;
-                    for (int j = 0; j < 6; ++j) acc[1 + j] += d * f[1 + j];
-                    for (int j = 0; j < 3; ++j) acc[7 + j] += f[4 + j];
-                    for (int j = 0; j < 6; ++j) acc[10 + j] += d * f[7 + j];
-                    acc[kDmax] = std::max(acc[kDmax], d);
+                    const double *f = in.fields + finest_row[size_t(ci)] * kOctreeFields;
+                    double s[kStats];  // and its values, kept for emit() (so the row is read once)
+                    voxel_stats(f, 1.0, s);
+                    node_values(s, 1.0, in.tol, iso, &finest_value[size_t(ci++) * kOctreeFields]);
+                    for (int j = 0; j < kSums; ++j) acc[j] += s[j];
+                    acc[kDmax] = std::max(acc[kDmax], s[kDmax]);
                     for (int j = 0; j < kOctreeFields; ++j) {
                         acc[kFmin + j] = std::min(acc[kFmin + j], f[j]);
                         acc[kFmax + j] = std::max(acc[kFmax + j], f[j]);
                     }
                     continue;
                 }
-                const double *ch = kind == 2 ? &below_stats[size_t(ci++) * kStats] : const_stats[kind];
+                if (kind < 2) {  // sums in child order; the min and max of a constant once
+                    for (int j = 0; j < kSums; ++j) acc[j] += const_stats[kind][j];
+                    has_const[kind] = true;
+                    continue;
+                }
+                const double *ch = &below_stats[size_t(ci++) * kStats];
                 for (int j = 0; j < kSums; ++j) acc[j] += ch[j];
                 acc[kDmax] = std::max(acc[kDmax], ch[kDmax]);
                 for (int j = 0; j < kOctreeFields; ++j) {
@@ -195,6 +208,15 @@ OctreeBuilder::OctreeBuilder(const OctreeInput &in) : in_(in) {
                     acc[kFmax + j] = std::max(acc[kFmax + j], ch[kFmax + j]);
                 }
             }
+            for (int c = 0; c < 2; ++c)
+                if (has_const[c]) {
+                    const double *ch = const_stats[c];
+                    acc[kDmax] = std::max(acc[kDmax], ch[kDmax]);
+                    for (int j = 0; j < kOctreeFields; ++j) {
+                        acc[kFmin + j] = std::min(acc[kFmin + j], ch[kFmin + j]);
+                        acc[kFmax + j] = std::max(acc[kFmax + j], ch[kFmax + j]);
+                    }
+                }
             lv.leaf[size_t(i)] = node_values(acc, cells, in.tol, iso, &lv.value[size_t(i) * kOctreeFields]);
             std::copy(acc, acc + kStats, &stats[size_t(i) * kStats]);
         });
@@ -253,15 +275,7 @@ OctreeNodes OctreeBuilder::emit() const {
             uint8_t kind = cls[it.flat];
             const float *v = kind < 2 ? constant_value_[k][kind] : nullptr;
             bool leaf = kind < 2 || k == L_ || lv.leaf[size_t(it.mixed)];
-            float voxel[kOctreeFields];
-            if (kind == 2 && k == L_) {  // a finest voxel: its values from its fields
-                double s[kStats];
-                voxel_stats(in_.fields + lv.row[size_t(it.mixed)] * kOctreeFields, 1.0, s);
-                node_values(s, 1.0, in_.tol, in_.isotropic, voxel);
-                v = voxel;
-            } else if (kind == 2) {
-                v = &lv.value[size_t(it.mixed) * kOctreeFields];
-            }
+            if (kind == 2) v = &lv.value[size_t(it.mixed) * kOctreeFields];
             out.density[o] = v[0];
             for (int j = 0; j < 3; ++j) out.normal[3 * o + j] = v[1 + j];
             for (int j = 0; j < 3; ++j) out.albedo[3 * o + j] = v[4 + j];
@@ -352,6 +366,46 @@ void octree_variant_voxels(const int32_t *child, const uint8_t *kind, int n, int
                 source.push_back(node);
             }
         }
+}
+
+VariantSparse octree_variant_sparse(const int32_t *child, const int8_t *level_of, const float *density,
+                                    const float *albedo, const float *sggx, const uint8_t *no_normal, int64_t M,
+                                    const float *iso, const int *perm, const float *sign, int n, int q, int64_t du,
+                                    int64_t dv) {
+    VariantSparse out;
+    std::vector<uint8_t> kind(size_t(M), 2);
+    int64_t best = 0;
+    int best_level = 127;
+    for (int64_t i = 0; i < M; ++i) {
+        const float *S = sggx + 6 * i;
+        bool plain = child[i] < 0 && no_normal[i] && (density[i] == 0 || density[i] == 1);
+        for (int j = 0; j < 6 && plain; ++j) plain = S[j] == iso[j];
+        kind[size_t(i)] = plain ? 3 : 2;  // 3: plain, of some albedo
+        if (plain && level_of[i] < best_level) {
+            best = i;
+            best_level = level_of[i];
+        }
+    }
+    for (int j = 0; j < 3; ++j) out.bg[j] = albedo[3 * best + j];
+    for (int64_t i = 0; i < M; ++i)
+        if (kind[size_t(i)] == 3) {
+            const float *a = albedo + 3 * i;
+            bool same = a[0] == out.bg[0] && a[1] == out.bg[1] && a[2] == out.bg[2];
+            kind[size_t(i)] = same ? uint8_t(density[i] == 1) : 2;
+        }
+    out.cls.resize(size_t(n) * n * n);
+    octree_variant_voxels(child, kind.data(), n, q, du, dv, out.cls.data(), out.index, out.source);
+    size_t m = out.index.size();
+    out.fields.resize(m * kOctreeFields);
+    for (size_t t = 0; t < m; ++t) {
+        int64_t i = out.source[t];
+        double *f = &out.fields[t * kOctreeFields];
+        f[0] = density[i];
+        f[1] = f[2] = f[3] = 0;
+        for (int j = 0; j < 3; ++j) f[4 + j] = albedo[3 * i + j];
+        for (int j = 0; j < 6; ++j) f[7 + j] = double(sggx[6 * i + perm[j]] * sign[j]);
+    }
+    return out;
 }
 
 }  // namespace vtex

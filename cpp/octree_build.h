@@ -81,4 +81,23 @@ private:
 void octree_variant_voxels(const int32_t *child, const uint8_t *kind, int n, int q, int64_t du, int64_t dv,
                            uint8_t *cls, std::vector<int64_t> &index, std::vector<int32_t> &source);
 
+// The sparse fields Texel.from_grid makes of the finest level of a texel (M nodes) turned by q
+// quarter turns about w and rolled by (du, dv): the leaves that have no normal (no_normal: as
+// numpy's normalize finds it), the isotropic SGGX matrix `iso` and density 0 or 1 are plain; the
+// albedo of the coarsest of them (the first, among equals) marks the unlisted voxels, returned
+// in bg; the plain leaves of that albedo are empty or full, the others listed. Fills cls and
+// lists the listed voxels (increasing) with their leaves and fields (13 per voxel: density,
+// normal left 0 for the caller, albedo, the SGGX matrix moved and negated by `perm`, `sign`).
+struct VariantSparse {
+    Buffer<uint8_t> cls;
+    std::vector<int64_t> index;
+    std::vector<int32_t> source;
+    Buffer<double> fields;
+    float bg[3] = {0, 0, 0};
+};
+VariantSparse octree_variant_sparse(const int32_t *child, const int8_t *level_of, const float *density,
+                                    const float *albedo, const float *sggx, const uint8_t *no_normal, int64_t M,
+                                    const float *iso, const int *perm, const float *sign, int n, int q, int64_t du,
+                                    int64_t dv);
+
 }  // namespace vtex

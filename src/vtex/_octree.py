@@ -29,6 +29,8 @@ N_FIELDS = 13
 # density x SGGX; the largest density; the min and max of every field (the collapse test).
 _SUMS, _DMAX, _FMIN, _FMAX = slice(0, 16), 16, slice(17, 30), slice(30, 43)
 _N_STATS = 43
+_CPUS = os.cpu_count() or 1  # (asked once: the call reads /sys)
+_ISOTROPIC64 = ISOTROPIC.astype(np.float64)
 _CHILD_OFFSETS = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.int64)
 
 
@@ -103,8 +105,7 @@ def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.
 
     out = _core.octree_build(np.ascontiguousarray(cls, np.uint8), np.ascontiguousarray(index, np.int64),
                              np.ascontiguousarray(fields.reshape(-1, N_FIELDS)), np.ascontiguousarray(constants),
-                             np.ascontiguousarray(ISOTROPIC, np.float64), float(tol),
-                             int(threads or os.cpu_count() or 1))
+                             _ISOTROPIC64, float(tol), int(threads or _CPUS))
     for a in out.values():
         a.setflags(write=False)  # a built octree is not edited in place
     return out

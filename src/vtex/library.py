@@ -89,40 +89,31 @@ def _variant(texel: Texel, q: int, du: int, dv: int) -> Texel:
     from . import _core
 
     n = texel.resolution
-    normal, sggx, turn_sggx = texel.normal, texel.sggx, None
+    normal, perm, sign = texel.normal, np.arange(6, dtype=np.int32), np.ones(6, np.float32)
     if q:  # R is a signed permutation: R n and R S R^T move and negate entries, exactly as the products do
         R = np.linalg.matrix_power(_R, q)
-        p, sign = np.abs(R).argmax(axis=1), R.max(axis=1) + R.min(axis=1)
-        normal = normal[:, p] * sign.astype(np.float32)
+        p, s = np.abs(R).argmax(axis=1), R.max(axis=1) + R.min(axis=1)
+        normal = normal[:, p] * s.astype(np.float32)
         pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]  # the stored order of S's entries
         stored = {frozenset(ab): i for i, ab in enumerate(pairs)}
-        turn_sggx = (np.array([stored[frozenset((p[a], p[b]))] for a, b in pairs]),
-                     np.array([sign[a] * sign[b] for a, b in pairs], np.float32))
-    density, albedo = texel.density, texel.albedo
-    # normalize(v) is zero exactly where |v| <= 1e-12 (float32, as it computes it), so the rows
-    # are normalised only where they are listed
+        perm = np.array([stored[frozenset((p[a], p[b]))] for a, b in pairs], np.int32)
+        sign = np.array([s[a] * s[b] for a, b in pairs], np.float32)
+    # normalize(v) is zero exactly where |v| <= 1e-12 (float32, as it computes it); rows are
+    # normalised only where listed. S == I/3 whether turned or not (a turn moves equal entries
+    # and negates zeros), so the core tests the stored S.
     no_normal = np.sqrt(np.einsum("...k,...k->...", normal, normal)) <= 1e-12
-    # (S == I/3 whether turned or not: the turn only moves equal entries and negates zeros)
-    iso = (sggx[:, 0] == ISOTROPIC[0]) & (sggx[:, 1] == ISOTROPIC[1]) & (sggx[:, 2] == ISOTROPIC[2]) & \
-        (sggx[:, 3] == 0) & (sggx[:, 4] == 0) & (sggx[:, 5] == 0)
     # from_grid lists every voxel but the empty and full ones of the albedo that lands on voxel
     # (0, 0, 0); which albedo marks the unlisted ones does not change the octree (an empty or
-    # full voxel's statistics are exact in double, listed or not), so here it is the albedo of
-    # the coarsest leaf that can go unlisted: a look whose (0, 0, 0) falls in the fur lists no
+    # full voxel's statistics are exact in double, listed or not), so the core takes the albedo
+    # of the coarsest leaf that can go unlisted: a look whose (0, 0, 0) falls in the fur lists no
     # more voxels than another.
-    candidate = no_normal & iso & ((density == 0) | (density == 1)) & (texel.child < 0)
-    levels = np.where(candidate, texel.level_of, np.int8(127))
-    bg = albedo[int(np.argmin(levels))]
-    plain = candidate & (albedo[:, 0] == bg[0]) & (albedo[:, 1] == bg[1]) & (albedo[:, 2] == bg[2])
-    kind = np.full(len(density), 2, np.uint8)
-    kind[plain & (density == 0)] = 0
-    kind[plain & (density == 1)] = 1
-    classes, index, src = _core.octree_variant_voxels(texel.child, kind, n, q, du % n, dv % n)
+    c = np.ascontiguousarray  # a texel may hold views of the stored dtypes
+    classes, index, src, fields, bg = _core.octree_variant_sparse(
+        c(texel.child), c(texel.level_of), c(texel.density), c(texel.albedo), c(texel.sggx), no_normal, ISOTROPIC,
+        perm, sign, n, q, du % n, dv % n)
+    fields[:, 1:4] = _octree.normalize(normal[src])
     # what Texel.from_sparse(SparseFields(classes, index, ...), 0.0) does, its checks aside (the
     # core made the index from the classes)
-    S = sggx[src] if turn_sggx is None else sggx[src[:, None], turn_sggx[0][None]] * turn_sggx[1]
-    fields = np.concatenate([density[src, None].astype(np.float64), _octree.normalize(normal[src]), albedo[src], S],
-                            axis=1)
     constants = np.stack([_octree.constant_fields(0, bg), _octree.constant_fields(1, bg)])
     a = _octree.build(classes, index, fields, constants, 0.0)
     return Texel(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
