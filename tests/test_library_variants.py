@@ -123,3 +123,29 @@ def test_library_load_shows_a_bar_when_asked(texels, tmp_path, capsys):
     out = capsys.readouterr()
     assert back.names() == ["lumpy", "demo"] and back["demo"] == texels["demo"]
     assert "library" in out.err and "lumpy" in out.err and "demo" in out.err and "/2" in out.err and out.out == ""
+
+
+def test_variants_of_an_octree_stored_depth_first(texels):
+    """The file format allows any node order that keeps each node's eight children together
+    and after it; the sparse path follows the child links, not the storage order."""
+    t = texels["lumpy"]
+    order, new_child = [0], {}
+
+    def place(node):  # the children's block is allocated when their parent is visited
+        if t.child[node] < 0:
+            return
+        new_child[node] = len(order)
+        kids = [int(t.child[node]) + k for k in range(8)]
+        order.extend(kids)
+        for k in kids:
+            place(k)
+
+    place(0)
+    order = np.array(order)
+    child = np.array([new_child.get(int(o), -1) for o in order], np.int32)
+    dfs = vtex.Texel(child, t.density[order], t.normal[order], t.albedo[order], t.level_of[order], t.resolution,
+                     sggx=t.sggx[order])
+    assert not np.array_equal(dfs.level_of, np.sort(dfs.level_of))  # not level by level
+    assert np.array_equal(dfs.level(t.levels)["density"], t.level(t.levels)["density"])
+    for q, du, dv in [(0, 0, 0), (1, 5, -3), (3, -40, 17)]:
+        assert_equal_texels(_variant(dfs, q, du, dv), _variant_dense(t, q, du, dv))

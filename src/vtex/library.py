@@ -81,11 +81,11 @@ def _variant(texel: Texel, q: int, du: int, dv: int) -> Texel:
     """:func:`_variant_dense` without the dense fields: equal to it node for node.
 
     ``from_grid`` of the turned and rolled finest level sees each voxel hold its leaf's values,
-    turned: so the nodes' values are turned, classed (empty, full or listed) and normalised
-    where listed (the operations ``from_grid`` applies per voxel); the core fills the
-    class grid (one byte a voxel) from the leaves and lists the voxels of listed leaves
-    (``_core.octree_variant_voxels``). The octree is then built from these sparse fields as
-    ``from_grid`` builds it (tolerance 0)."""
+    turned: so the leaves are classed (empty, full or listed) once each, the core fills the class
+    grid (one byte a voxel) from them and lists the voxels of the listed ones with their fields,
+    turned (``_core.octree_variant_sparse``), and their normals are normalised as ``from_grid``
+    normalises them. The octree is then built from these sparse fields as ``from_grid`` builds
+    it (tolerance 0)."""
     from . import _core
 
     n = texel.resolution
