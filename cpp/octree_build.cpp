@@ -54,7 +54,7 @@ inline int64_t child_flat(int64_t p, int k, int off) {
 // Runs body(i) for i in [0, n) on `threads` threads, in chunks taken from a shared counter.
 template <class F> void parallel_for(int threads, int64_t n, F &&body) {
     const int64_t chunk = 4096;
-    if (threads <= 1 || n < 16 * chunk) {  // small levels: starting threads would cost more
+    if (threads <= 1 || n < 2 * chunk) {  // small levels: starting threads would cost more
         for (int64_t i = 0; i < n; ++i) body(i);
         return;
     }

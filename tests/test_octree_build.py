@@ -90,10 +90,13 @@ def test_mesh_voxelization():
 
 
 def test_the_nodes_do_not_depend_on_threads(rng):
-    args = random_sparse(rng, 64, 0.2, 0.3)
+    """Levels of 8192 items and more are split between threads (here the finest voxels' rows,
+    the 64^3 level's pyramid and the 32^3 level's statistics)."""
+    args = random_sparse(rng, 64, 0.5, 0.3)
     one = assert_same_octree(args, 1e-6, threads=1)
-    four = _octree.build(*args, 1e-6, threads=4)
-    assert all(np.array_equal(one[k], four[k]) for k in KEYS)
+    for threads in (2, 4, 7):
+        many = _octree.build(*args, 1e-6, threads=threads)
+        assert all(np.array_equal(one[k], many[k]) for k in KEYS)
 
 
 def test_fields_that_are_not_finite_are_refused_alike(rng):
@@ -130,3 +133,19 @@ def test_an_index_that_does_not_match_the_classes_is_refused(rng):
     shifted[0] = np.flatnonzero(cls != 2)[0]
     with pytest.raises(ValueError, match="class-2 voxels|increasing"):
         _core.octree_build(cls, np.sort(shifted), fields, c, iso, 0.0)
+
+
+@pytest.mark.slow
+def test_the_demo_texels_builds():
+    """The two builds of vtex.demo.demo_texel(128): 2M listed voxels, threads at work."""
+    import vtex.demo
+
+    calls, fast = [], _octree.build
+    _octree.build = lambda *args, **kw: calls.append(args) or fast(*args, **kw)
+    try:
+        vtex.demo.demo_texel(128)
+    finally:
+        _octree.build = fast
+    assert len(calls) == 2 and len(calls[1][1]) > 2_000_000
+    for args in calls:
+        assert_same_octree(args[:4], args[4])
