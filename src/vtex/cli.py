@@ -20,15 +20,16 @@
   composite (``--film opaque`` puts the background in it; ``--film transparent`` leaves it out
   of the PNG too).
 
-``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
-file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
-``--spp 1 --lod 0`` turns antialiasing off.
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
   [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N] [--folds raise|clamp|ignore]``:
   the debugging views of
   :mod:`vtex.viz` (the deformed cells coloured by min det J by default), seen from the scene's
   camera, in a window when there is a display; without one, ``--screenshot`` is required (the
   command says so rather than write a file nobody asked for).
+
+``demo`` and ``render`` antialias by default (:data:`vtex.antialias.DEFAULT`, unless the scene
+file's [render] sets ``spp`` or ``lod``); ``--spp`` and ``--lod`` override both, and
+``--spp 1 --lod 0`` turns antialiasing off.
 
 Exit status: 0 done; 2 bad arguments or input, an output found unwritable before the work
 included (one line saying what and how to fix it); 1 the system refused during the work (a
@@ -427,7 +428,7 @@ def _show(args) -> int:
     views, notes = [], []
     if args.cells or (args.ray is None and args.leaves is None and args.aov is None):
         for s in scene.shells:
-            views.append(viz.cells(s))
+            views.append(viz.cells(s, progress=True))
         folded = sum(len(set(v["cell_id"][v["folded"].astype(bool)].tolist())) for v in views)
         notes.append(f"{total} cells, {folded} folded (det J <= 0 on the 9^3 lattice)")
     if args.ray is not None:
@@ -444,8 +445,8 @@ def _show(args) -> int:
         image = render(scene, w, h, RenderSettings(**options.get("render", {})), threads=args.threads)
         views.append(viz.aov(image, args.aov))
         notes.append(f"rendered {w}x{h} for the {args.aov} AOV in {image.metadata['seconds']} s")
-    camera = None if (args.ray is not None and not args.cells) or (args.leaves is not None and not args.cells) \
-        else scene.camera
+    # A ray is looked at from its side (from the scene's camera it is a point), leaves from outside.
+    camera = None if args.ray is not None or (args.leaves is not None and not args.cells) else scene.camera
     for n in notes:
         print(n)
     path = viz.show(*views, screenshot=args.screenshot, camera=camera, window_size=args.window,
@@ -497,6 +498,21 @@ def _folds_argument(parser) -> None:
 
 
 def main(argv=None) -> int:
+    """Run the ``vtex`` command line: ``demo``, ``voxelize``, ``convert``, ``info``, ``render``, ``show``.
+
+    Bad input is reported on standard error as ``vtex COMMAND: error: ...``, without a traceback.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program's name; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 2 for bad input (a value, type or missing extra), 1 when
+        the system refused (a file, permissions, memory).
+    """
     parser = argparse.ArgumentParser(prog="vtex", description="Volumetric textures rendered by curving rays.")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="render the paper's figure (a texel before and after a trilinear distortion)")

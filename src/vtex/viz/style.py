@@ -55,23 +55,76 @@ class Style:
     font_scale: float | None = None
 
     def scaled(self, height: int) -> Style:
-        """This style for a window `height` pixels high: `font_scale` set, if it was not."""
+        """This style for a window `height` pixels high: `font_scale` set, if it was not.
+
+        Parameters
+        ----------
+        height : int
+            The window's height in pixels.
+
+        Returns
+        -------
+        Style
+            ``self`` when `font_scale` is set; else a copy with ``font_scale = height / 700`` within
+            [0.3, 1].
+        """
         if self.font_scale is not None:
             return self
         return replace(self, font_scale=min(1.0, max(0.3, height / 700)))
+
+    def _step(self) -> float:
+        """Height between stacked bars, a fraction of the panel: text never shrinks below 5
+        points, so small windows space their bars wider."""
+        return min(0.3, 0.15 / (1.0 if self.font_scale is None else self.font_scale) ** 0.5)
+
+    def bars_height(self, count: int) -> float:
+        """The fraction of the key panel's height that `count` stacked bars take, from its bottom.
+
+        Parameters
+        ----------
+        count : int
+            How many bars.
+
+        Returns
+        -------
+        float
+            Where the legend above them may start to be drawn (0 without bars).
+        """
+        return 0.0 if count <= 0 else 0.04 + self._step() * (count - 1) + 0.1
 
     def _size(self, points: int) -> int:
         return max(5, round(points * (1.0 if self.font_scale is None else self.font_scale)))
 
     def bar(self, title: str, position: int) -> dict:
-        """``scalar_bar_args`` of a horizontal scalar bar, the `position`-th stacked from the
-        bottom of the panel."""
-        f = 1.0 if self.font_scale is None else self.font_scale
-        return {"title": title, "vertical": False, "position_x": 0.3, "position_y": 0.03 + 0.11 * position,
-                "height": 0.06, "width": 0.62, "title_font_size": self._size(self.bar_title_size),
+        """``scalar_bar_args`` of a horizontal scalar bar in the key panel, the `position`-th from its bottom.
+
+        The key panel is the picture's left column, beside the views.
+
+        Parameters
+        ----------
+        title : str
+            The bar's title.
+        position : int
+            0 for the lowest bar, 1 for the one above it, ...
+
+        Returns
+        -------
+        dict
+            Keyword arguments of ``pyvista.Plotter.add_scalar_bar``.
+        """
+        return {"title": title, "vertical": False, "position_x": 0.1, "position_y": 0.04 + self._step() * position,
+                "height": 0.07, "width": 0.8, "title_font_size": self._size(self.bar_title_size),
                 "label_font_size": self._size(self.bar_label_size), "fmt": self.bar_format,
-                "n_labels": 5 if f > 0.5 else 3}
+                "n_labels": 3}
 
     def text(self, plotter, text: str) -> None:
-        """Write `text` at the upper edge of `plotter`'s current panel."""
+        """Write `text` at the upper edge of `plotter`'s current panel.
+
+        Parameters
+        ----------
+        plotter : pyvista.Plotter
+            The plotter; the text goes to its current panel.
+        text : str
+            The text.
+        """
         plotter.add_text(text, position="upper_edge", font_size=self._size(self.text_size), color=self.text_color)
