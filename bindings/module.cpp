@@ -13,6 +13,7 @@
 
 #include "deform.h"
 #include "lighting.h"
+#include "octree_build.h"
 #include "render.h"
 #include "shadowcache.h"
 #include "voxelize.h"
@@ -66,6 +67,14 @@ inline Vec3 direction_arg(const double *p, const char *fn, const char *name) {
     if (!(n > 0 && std::isfinite(n)))
         throw std::invalid_argument(std::string(fn) + ": " + name + " must be a nonzero, finite direction");
     return (1 / n) * v;
+}
+
+// A vector moved into a numpy array that owns it, of the given shape.
+template <class V> auto owned_array(V &&v, std::initializer_list<size_t> shape) {
+    using T = typename V::value_type;
+    auto *held = new V(std::move(v));
+    nb::capsule owner(held, [](void *p) noexcept { delete static_cast<V *>(p); });
+    return nb::ndarray<nb::numpy, T>(held->data(), shape.size(), shape.begin(), owner);
 }
 
 }  // namespace
@@ -566,4 +575,85 @@ NB_MODULE(_core, m) {
         },
         "node_child"_a.noconvert(), "root"_a, "U"_a.noconvert(), "max_level"_a, "node"_a.noconvert(),
         "level"_a.noconvert(), "lo"_a.noconvert());
+    // The texel octree's bottom-up build (cpp/octree_build.h; vtex._octree.build checks the
+    // fields and wraps the arrays).
+    m.def(
+        "octree_build",
+        [](Arr<uint8_t, -1, -1, -1> cls, Arr<int64_t, -1> index, Arr<double, -1, 13> fields,
+           Arr<double, 2, 13> constants, Arr<double, 6> isotropic, double tol, int threads, int64_t max_nodes) {
+            size_t n = cls.shape(0);
+            if (cls.shape(1) != n || cls.shape(2) != n)
+                throw std::invalid_argument("octree_build: cls must be a cube (n, n, n)");
+            check_rows(index.shape(0), fields.shape(0), "octree_build fields");
+            OctreeInput in;
+            in.cls = cls.data();
+            in.n = int(n);
+            in.index = index.data();
+            in.m = int64_t(index.shape(0));
+            in.fields = fields.data();
+            in.constants = constants.data();
+            in.isotropic = isotropic.data();
+            in.tol = tol;
+            in.threads = threads;
+            OctreeNodes t;
+            {
+                nb::gil_scoped_release release;
+                OctreeBuilder b(in);
+                if (b.node_count() >= max_nodes)
+                    throw std::invalid_argument("the octree would have " + std::to_string(b.node_count()) +
+                                                " nodes, more than 32-bit indices hold; lower the resolution");
+                t = b.emit();
+            }
+            size_t M = t.child.size();
+            nb::dict out;
+            out["child"] = owned_array(std::move(t.child), {M});
+            out["density"] = owned_array(std::move(t.density), {M});
+            out["normal"] = owned_array(std::move(t.normal), {M, 3});
+            out["albedo"] = owned_array(std::move(t.albedo), {M, 3});
+            out["sggx"] = owned_array(std::move(t.sggx), {M, 6});
+            out["level_of"] = owned_array(std::move(t.level_of), {M});
+            return out;
+        },
+        "cls"_a.noconvert(), "index"_a.noconvert(), "fields"_a.noconvert(), "constants"_a.noconvert(),
+        "isotropic"_a.noconvert(), "tol"_a, "threads"_a = 1, "max_nodes"_a = int64_t(1) << 31);
+
+    // The sparse finest level of a texel turned and rolled (vtex.library's variants): the class
+    // grid, the listed voxels, their leaves and fields, and the albedo of the unlisted ones
+    // (cpp/octree_build.h).
+    m.def(
+        "octree_variant_sparse",
+        [](Arr<int32_t, -1> child, Arr<int8_t, -1> level_of, Arr<float, -1> density, Arr<float, -1, 3> albedo,
+           Arr<float, -1, 6> sggx, Arr<bool, -1> no_normal, Arr<float, 6> iso, Arr<int32_t, 6> perm, Arr<float, 6> sign,
+           int n, int q, int64_t du, int64_t dv) {
+            size_t nn = child.shape(0);
+            check_rows(nn, level_of.shape(0), "octree_variant_sparse level_of");
+            check_rows(nn, density.shape(0), "octree_variant_sparse density");
+            check_rows(nn, albedo.shape(0), "octree_variant_sparse albedo");
+            check_rows(nn, sggx.shape(0), "octree_variant_sparse sggx");
+            check_rows(nn, no_normal.shape(0), "octree_variant_sparse no_normal");
+            if (nn < 1) throw std::invalid_argument("octree_variant_sparse: the octree has no root");
+            if (n < 1 || n > 512 || (n & (n - 1)))
+                throw std::invalid_argument("octree_variant_sparse: n must be a power of two up to 512");
+            if (q < 0 || q > 3 || du < 0 || du >= n || dv < 0 || dv >= n)
+                throw std::invalid_argument("octree_variant_sparse: q must be in 0..3 and du, dv in [0, n)");
+            for (int j = 0; j < 6; ++j)
+                if (perm.data()[j] < 0 || perm.data()[j] > 5)
+                    throw std::invalid_argument("octree_variant_sparse: perm must index the 6 SGGX entries");
+            check_children(child.data(), nn, "octree_variant_sparse: ");
+            VariantSparse v;
+            {
+                nb::gil_scoped_release release;
+                v = octree_variant_sparse(child.data(), level_of.data(), density.data(), albedo.data(), sggx.data(),
+                                          reinterpret_cast<const uint8_t *>(no_normal.data()), int64_t(nn), iso.data(),
+                                          perm.data(), sign.data(), n, q, du, dv);
+            }
+            size_t m = v.index.size(), s = size_t(n);
+            std::vector<float> bg(v.bg, v.bg + 3);
+            return nb::make_tuple(owned_array(std::move(v.cls), {s, s, s}), owned_array(std::move(v.index), {m}),
+                                  owned_array(std::move(v.source), {m}), owned_array(std::move(v.fields), {m, 13}),
+                                  owned_array(std::move(bg), {3}));
+        },
+        "child"_a.noconvert(), "level_of"_a.noconvert(), "density"_a.noconvert(), "albedo"_a.noconvert(),
+        "sggx"_a.noconvert(), "no_normal"_a.noconvert(), "iso"_a.noconvert(), "perm"_a.noconvert(),
+        "sign"_a.noconvert(), "n"_a, "q"_a, "du"_a, "dv"_a);
 }

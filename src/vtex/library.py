@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _octree
 from ._checks import as_int
 from ._io import (
     atomic_write,
@@ -35,8 +36,9 @@ from ._io import (
     remove_stale_temporaries,
     temporary_name,
 )
+from ._progress import Stages
 from .fileformat import TexelFileError, texel_from_bytes, texel_to_bytes
-from .sggx import sggx_matrix, sggx_pack
+from .sggx import ISOTROPIC, sggx_matrix, sggx_pack
 from .texel import Texel
 
 __all__ = ["TexelLibrary", "rotated", "shifted", "varied"]
@@ -52,21 +54,74 @@ def _check_name(name) -> str:
     return name
 
 
-def _rebuild(texel: Texel, fields: dict, note: dict) -> Texel:
-    out = Texel.from_grid(fields["density"], fields["normal"], fields["albedo"], tolerance=0.0, sggx=fields["sggx"])
-    out.metadata.update(texel.metadata, **note)
-    return out
+_R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a quarter turn about w
 
 
 def _turned(f: dict, q: int) -> dict:
     """Finest-level fields turned about ``w`` by `q` quarter turns (q in 0..3)."""
     if q == 0:
         return f
-    R = np.linalg.matrix_power(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), q)
+    R = np.linalg.matrix_power(_R, q)
     packed = sggx_pack(R @ sggx_matrix(f["sggx"]) @ R.T)
     turn = lambda a: np.rot90(a, q, axes=(0, 1))  # (u, v) -> (-v, u) per quarter turn, like R
     return {"density": turn(f["density"]), "normal": turn(f["normal"] @ R.T), "albedo": turn(f["albedo"]),
             "sggx": turn(packed)}
+
+
+def _variant_dense(texel: Texel, q: int, du: int, dv: int) -> Texel:
+    """The texel turned by `q` quarter turns about ``w``, then rolled by ``(du, dv)`` voxels, by
+    densifying its finest level and rebuilding it with :meth:`Texel.from_grid` (tolerance 0):
+    what :func:`varied` made before :func:`_variant`, kept as its reference (tests, bench)."""
+    f = _turned(texel.level(texel.levels), q)
+    f = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
+    return Texel.from_grid(f["density"], f["normal"], f["albedo"], tolerance=0.0, sggx=f["sggx"])
+
+
+def _variant(texel: Texel, q: int, du: int, dv: int) -> Texel:
+    """:func:`_variant_dense` without the dense fields: equal to it node for node.
+
+    ``from_grid`` of the turned and rolled finest level sees each voxel hold its leaf's values,
+    turned: so the leaves are classed (empty, full or listed) once each, the core fills the class
+    grid (one byte a voxel) from them and lists the voxels of the listed ones with their fields,
+    turned (``_core.octree_variant_sparse``), and their normals are normalised as ``from_grid``
+    normalises them. The octree is then built from these sparse fields as ``from_grid`` builds
+    it (tolerance 0)."""
+    from . import _core
+
+    n = texel.resolution
+    normal, perm, sign = texel.normal, np.arange(6, dtype=np.int32), np.ones(6, np.float32)
+    if q:  # R is a signed permutation: R n and R S R^T move and negate entries, exactly as the products do
+        R = np.linalg.matrix_power(_R, q)
+        p, s = np.abs(R).argmax(axis=1), R.max(axis=1) + R.min(axis=1)
+        normal = normal[:, p] * s.astype(np.float32)
+        pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]  # the stored order of S's entries
+        stored = {frozenset(ab): i for i, ab in enumerate(pairs)}
+        perm = np.array([stored[frozenset((p[a], p[b]))] for a, b in pairs], np.int32)
+        sign = np.array([s[a] * s[b] for a, b in pairs], np.float32)
+    # normalize(v) is zero exactly where |v| <= 1e-12 (float32, as it computes it); rows are
+    # normalised only where listed. S == I/3 whether turned or not (a turn moves equal entries
+    # and negates zeros), so the core tests the stored S.
+    no_normal = np.sqrt(np.einsum("...k,...k->...", normal, normal)) <= 1e-12
+    # from_grid lists every voxel but the empty and full ones of the albedo that lands on voxel
+    # (0, 0, 0); which albedo marks the unlisted ones does not change the octree (an empty or
+    # full voxel's statistics are exact in double, listed or not), so the core takes the albedo
+    # of the coarsest leaf that can go unlisted: a look whose (0, 0, 0) falls in the fur lists no
+    # more voxels than another.
+    c = np.ascontiguousarray  # a texel may hold views of the stored dtypes
+    classes, index, src, fields, bg = _core.octree_variant_sparse(
+        c(texel.child), c(texel.level_of), c(texel.density), c(texel.albedo), c(texel.sggx), no_normal, ISOTROPIC,
+        perm, sign, n, q, du % n, dv % n)
+    fields[:, 1:4] = _octree.normalize(normal[src])
+    # what Texel.from_sparse(SparseFields(classes, index, ...), 0.0) does, its checks aside (the
+    # core made the index from the classes)
+    constants = np.stack([_octree.constant_fields(0, bg), _octree.constant_fields(1, bg)])
+    a = _octree.build(classes, index, fields, constants, 0.0)
+    return Texel(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
+
+
+def _with(texel: Texel, out: Texel, note: dict) -> Texel:
+    out.metadata.update(texel.metadata, **note)
+    return out
 
 
 def rotated(texel: Texel, quarter_turns: int) -> Texel:
@@ -84,11 +139,12 @@ def rotated(texel: Texel, quarter_turns: int) -> Texel:
     Returns
     -------
     Texel
-        The turned texel; its metadata's ``rotation_quarter_turns`` adds the turn (modulo 4).
+        The turned texel, rebuilt from its finest level with tolerance 0 (no dense grid made); its
+        metadata's ``rotation_quarter_turns`` adds the turn (modulo 4).
     """
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     total = (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4
-    return _rebuild(texel, _turned(texel.level(texel.levels), q), {"rotation_quarter_turns": total})
+    return _with(texel, _variant(texel, q, 0, 0), {"rotation_quarter_turns": total})
 
 
 def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
@@ -124,11 +180,10 @@ def varied(texel: Texel, quarter_turns: int, du: int, dv: int) -> Texel:
     """
     q = as_int(quarter_turns, "quarter_turns", -1_000_000, 1_000_000) % 4
     du, dv = as_int(du, "du"), as_int(dv, "dv")
-    f = _turned(texel.level(texel.levels), q)
-    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
     before = texel.metadata.get("shift_voxels", [0, 0])
-    return _rebuild(texel, fields, {"rotation_quarter_turns": (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4,
-                                    "shift_voxels": [before[0] + du, before[1] + dv]})
+    return _with(texel, _variant(texel, q, du, dv),
+                 {"rotation_quarter_turns": (texel.metadata.get("rotation_quarter_turns", 0) + q) % 4,
+                  "shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 def shifted(texel: Texel, du: int, dv: int) -> Texel:
@@ -150,11 +205,9 @@ def shifted(texel: Texel, du: int, dv: int) -> Texel:
     Texel
         The shifted texel; its metadata's ``shift_voxels`` adds ``[du, dv]``.
     """
-    f = texel.level(texel.levels)
     du, dv = as_int(du, "du"), as_int(dv, "dv")
-    fields = {k: np.roll(v, (du, dv), axis=(0, 1)) for k, v in f.items()}
     before = texel.metadata.get("shift_voxels", [0, 0])
-    return _rebuild(texel, fields, {"shift_voxels": [before[0] + du, before[1] + dv]})
+    return _with(texel, _variant(texel, 0, du, dv), {"shift_voxels": [before[0] + du, before[1] + dv]})
 
 
 def _check_members(archive: zipfile.ZipFile, size: int) -> None:
@@ -389,13 +442,15 @@ class TexelLibrary:
         return path
 
     @classmethod
-    def load(cls, path) -> "TexelLibrary":
+    def load(cls, path, progress: bool = False) -> "TexelLibrary":
         """Read a ``.vtexlib`` file or a library folder, validating every texel.
 
         Parameters
         ----------
         path : str or os.PathLike
             A ``.vtexlib`` file or a folder written by :meth:`save`.
+        progress : bool
+            Show a bar, one stage per texel (many large texels take seconds to validate).
 
         Returns
         -------
@@ -445,16 +500,21 @@ class TexelLibrary:
             except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
                 raise TexelFileError(f"{path}: damaged library index") from None
             lib = cls()
-            for e in entries:
-                try:
-                    name, member = _check_name(e["name"]), e["file"]
-                    if member != f"{name}.vtex":  # never a path of the index's choosing
-                        raise ValueError(f"member {member!r} is not {name}.vtex")
-                    data = read(member)
-                except (TypeError, *damaged) as exc:
-                    raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
-                texel = texel_from_bytes(data, f"{path}/{member}")
-                lib._texels[name] = texel
+            bar = Stages("library", entries, progress)
+            try:
+                for e in entries:
+                    bar.next(str(e.get("name", "?")) if isinstance(e, dict) else "?")
+                    try:
+                        name, member = _check_name(e["name"]), e["file"]
+                        if member != f"{name}.vtex":  # never a path of the index's choosing
+                            raise ValueError(f"member {member!r} is not {name}.vtex")
+                        data = read(member)
+                    except (TypeError, *damaged) as exc:
+                        raise TexelFileError(f"{path}: damaged library entry {str(e)[:200]} ({exc})") from None
+                    texel = texel_from_bytes(data, f"{path}/{member}")
+                    lib._texels[name] = texel
+            finally:
+                bar.close()
             return lib
         finally:
             if folder is not None:
