@@ -14,13 +14,14 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
 find_package(nanobind CONFIG REQUIRED)
 
 # The core: plain C++17, no Python headers.
-add_library(vtex_core STATIC cpp/deform.cpp cpp/bvh.cpp cpp/render.cpp cpp/boundary.cpp cpp/walk.cpp cpp/lighting.cpp cpp/shadowcache.cpp cpp/voxelize.cpp cpp/shading.cpp cpp/octree_build.cpp)
+add_library(vtex_core STATIC cpp/deform.cpp cpp/bvh.cpp cpp/render.cpp cpp/boundary.cpp cpp/walk.cpp cpp/lighting.cpp cpp/shadowcache.cpp cpp/voxelize.cpp cpp/shading.cpp cpp/octree_build.cpp
+  cpp/texel_check.cpp)
 target_include_directories(vtex_core PUBLIC cpp)
 set_target_properties(vtex_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_link_libraries(vtex_core PUBLIC Threads::Threads)
 # The octree build equals the numpy reference bit for bit: no fused multiply-adds there.
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  set_source_files_properties(cpp/octree_build.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+  set_source_files_properties(cpp/octree_build.cpp cpp/texel_check.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 endif()
 
 nanobind_add_module(_core NB_STATIC bindings/module.cpp)

@@ -14,6 +14,7 @@
 #include "deform.h"
 #include "lighting.h"
 #include "octree_build.h"
+#include "texel_check.h"
 #include "render.h"
 #include "shadowcache.h"
 #include "voxelize.h"
@@ -575,6 +576,26 @@ NB_MODULE(_core, m) {
         },
         "node_child"_a.noconvert(), "root"_a, "U"_a.noconvert(), "max_level"_a, "node"_a.noconvert(),
         "level"_a.noconvert(), "lo"_a.noconvert());
+    // The first rule of the .vtex format a texel's arrays break, 0 for none (cpp/texel_check.h;
+    // vtex._vtexfile.texel_problem checks the shapes and dtypes first, and words the rule).
+    m.def(
+        "texel_check",
+        [](int levels, Arr<int32_t, -1> child, Arr<int8_t, -1> level_of, Arr<float, -1> density,
+           Arr<float, -1, 3> normal, Arr<float, -1, 3> albedo, Arr<float, -1, 6> sggx) {
+            size_t m = child.shape(0);
+            check_rows(m, level_of.shape(0), "texel_check level_of");
+            check_rows(m, density.shape(0), "texel_check density");
+            check_rows(m, normal.shape(0), "texel_check normal");
+            check_rows(m, albedo.shape(0), "texel_check albedo");
+            check_rows(m, sggx.shape(0), "texel_check sggx");
+            if (m == 0) throw std::invalid_argument("texel_check: an octree has at least its root");
+            TexelArrays a{
+                m, levels, child.data(), level_of.data(), density.data(), normal.data(), albedo.data(), sggx.data()};
+            nb::gil_scoped_release release;
+            return int(texel_check(a));
+        },
+        "levels"_a, "child"_a.noconvert(), "level_of"_a.noconvert(), "density"_a.noconvert(), "normal"_a.noconvert(),
+        "albedo"_a.noconvert(), "sggx"_a.noconvert());
     // The texel octree's bottom-up build (cpp/octree_build.h; vtex._octree.build checks the
     // fields and wraps the arrays).
     m.def(

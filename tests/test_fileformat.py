@@ -395,3 +395,69 @@ def test_a_file_larger_than_memory_is_refused_before_reading(saved, monkeypatch)
     monkeypatch.setattr(_limits, "memory_available", lambda: 1000)
     with pytest.raises(TexelFileError, match=r"t.vtex is [\d.]+ GiB, more than the [\d.]+ GiB of memory available"):
         vtex.Texel.load(saved)
+
+
+def _arrays(t: vtex.Texel) -> dict:
+    return {k: np.array(getattr(t, k)) for k in ("child", "density", "normal", "albedo", "level_of", "sggx")}
+
+
+def _corruptions(a: dict, rng) -> list[tuple[str, dict]]:
+    """Copies of a texel's arrays, each breaking one rule (or two: the first must be named)."""
+    m, out = len(a["child"]), []
+
+    def case(name, **arrays):
+        b = {k: v.copy() for k, v in a.items()}
+        for k, f in arrays.items():
+            f(b[k])
+        out.append((name, b))
+
+    k = int(rng.integers(m))
+    inner = np.flatnonzero(a["child"] >= 0)
+    case("density > 1", density=lambda d: d.__setitem__(k, 1.01))
+    case("density < 0", density=lambda d: d.__setitem__(k, -1e-7))
+    case("density nan", density=lambda d: d.__setitem__(k, np.nan))
+    case("normal 0.5", normal=lambda n: n.__setitem__(k, [0.5, 0, 0]))
+    case("normal tiny", normal=lambda n: n.__setitem__(k, [1e-7, 0, 0]))  # zero enough: kept
+    case("normal inf", normal=lambda n: n.__setitem__(k, [np.inf, 0, 0]))
+    case("albedo < 0", albedo=lambda x: x.__setitem__((k, 2), -0.1))
+    case("sggx trace", sggx=lambda s: s.__setitem__(k, [0.5, 0.5, 0.5, 0, 0, 0]))
+    case("sggx minor", sggx=lambda s: s.__setitem__(k, [0.5, 0.5, 0, 0.6, 0, 0]))
+    case("sggx det", sggx=lambda s: s.__setitem__(k, [0.4, 0.3, 0.3, 0.3, 0.3, -0.3]))
+    case("sggx nan", sggx=lambda s: s.__setitem__((k, 4), np.nan))
+    case("sggx -0 diag", sggx=lambda s: s.__setitem__(k, [-1e-6, 0.5, 0.500001, 0, 0, 0]))  # within 1e-5: kept
+    if len(inner):
+        i = int(inner[rng.integers(len(inner))])
+        case("child before", child=lambda c: c.__setitem__(i, i))
+        case("child past end", child=lambda c: c.__setitem__(i, m - 7))
+        case("child -2", child=lambda c: c.__setitem__(i, -2))
+        case("leaf made", child=lambda c: c.__setitem__(i, -1))
+        case("level off", level_of=lambda v: v.__setitem__(int(a["child"][i]) + 3, v[int(a["child"][i]) + 3] + 1))
+        case("two parents", child=lambda c: c.__setitem__(int(inner[-1]), int(c[inner[0]])) if len(inner) > 1
+             and c[inner[0]] > inner[-1] else None)
+        case("density and level", density=lambda d: d.__setitem__(0, 2.0), level_of=lambda v: v.__setitem__(0, 1))
+    case("root level", level_of=lambda v: v.__setitem__(0, 1))
+    return out
+
+
+def test_the_cores_texel_rules_equal_their_numpy_reference():
+    """texel_problem's value and structure rules, run by the core (cpp/texel_check.cpp), name
+    the same first broken rule as the numpy reference, on valid texels and on corruptions."""
+    from vtex._vtexfile import _texel_problem_numpy, texel_problem
+
+    rng = np.random.default_rng(3)
+    texels = [vtex.Texel.from_grid([[[1.0]]]),
+              vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16),
+              vtex.Texel.from_grid(rng.random((8, 8, 8)) ** 3, albedo=rng.random((8, 8, 8, 3))),
+              vtex.author.strands(vtex.author.tuft(count=12, seed=2), radius=0.03, resolution=16)]
+    named = set()
+    for t in texels:
+        a = _arrays(t)
+        assert texel_problem(a, t.resolution) is None and _texel_problem_numpy(a, t.resolution) is None
+        assert texel_problem(a, 2 * t.resolution) is None  # a shallower tree than the resolution allows
+        if t.levels:
+            assert texel_problem(a, t.resolution // 2) == _texel_problem_numpy(a, t.resolution // 2) is not None
+        for name, b in _corruptions(a, rng):
+            got, want = texel_problem(b, t.resolution), _texel_problem_numpy(b, t.resolution)
+            assert got == want, (name, got, want)
+            named.add(None if got is None else got.split(" for resolution")[0])
+    assert len(named - {None}) == 7  # every rule met at least once

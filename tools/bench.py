@@ -1259,19 +1259,19 @@ class Bench:
 
         import vtex.library as lib
         import vtex.mapping
-        from vtex import _octree
+        from vtex import _octree, _vtexfile
         from vtex.scenefile import load_scene
 
         a = self.args
 
         @contextlib.contextmanager
-        def numpy_build():  # every octree built by the numpy reference meanwhile
-            fast = _octree.build
-            _octree.build = _octree.build_numpy
+        def numpy_build():  # every octree built, and every texel checked, by the numpy references meanwhile
+            fast, rules = _octree.build, _vtexfile._rules
+            _octree.build, _vtexfile._rules = _octree.build_numpy, _vtexfile._texel_problem_numpy
             try:
                 yield
             finally:
-                _octree.build = fast
+                _octree.build, _vtexfile._rules = fast, rules
 
         def recording(module, name, calls):  # a wrapper of module.name that records its arguments
             real = getattr(module, name)

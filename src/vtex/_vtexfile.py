@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _core
 from ._io import atomic_write, check_writable, read_regular_file
 from .sggx import is_sggx
 
@@ -267,6 +268,40 @@ def texel_problem(a: dict, n) -> str | None:
         if a[name].shape != shape or a[name].dtype != np.dtype(dt):
             return (f"array {name!r} has dtype {a[name].dtype} and shape {a[name].shape}; expected {np.dtype(dt)} "
                     f"and {shape}")
+    return _rules(a, n)
+
+
+def _texel_problem_core(a: dict, n) -> str | None:
+    """The value and structure rules of :func:`texel_problem`, checked by the core in one pass."""
+    rule = _core.texel_check(int(np.log2(n)), *(np.ascontiguousarray(a[k]) for k in _RULE_ARRAYS))
+    return None if rule == 0 else _RULES[rule - 1].format(n=n)
+
+
+# The arrays the rules read, in the core's order, and each rule in words (cpp/texel_check.h).
+_RULE_ARRAYS = ("child", "level_of", "density", "normal", "albedo", "sggx")
+_RULES = ("density values outside [0, 1] or not finite", "normals that are neither unit nor zero",
+          "albedo values negative or not finite",
+          "SGGX matrices that are not finite, not positive semi-definite, or not of trace 1",
+          "octree child indices out of range", "inconsistent octree (nodes that are not exactly one node's child)",
+          "inconsistent octree levels for resolution {n}")
+
+
+def _texel_problem_numpy(a: dict, n) -> str | None:
+    """The rules :func:`texel_problem` hands to the core, in numpy: its reference (tests, bench).
+
+    Parameters
+    ----------
+    a : dict of str to numpy.ndarray
+        As for :func:`texel_problem`, its shapes and dtypes already checked.
+    n : int
+        The resolution.
+
+    Returns
+    -------
+    str or None
+        What is wrong, in the words of :func:`texel_problem`; None when the arrays keep every rule.
+    """
+    m = len(a["child"])
     d, nrm, alb, child, lev = a["density"], a["normal"], a["albedo"], a["child"], a["level_of"]
     if not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
         return "density values outside [0, 1] or not finite"
@@ -289,3 +324,6 @@ def texel_problem(a: dict, n) -> str | None:
     if lev[0] != 0 or np.any(lev[kids] != np.repeat(lev[inner], 8) + 1) or lev.max() > levels:
         return f"inconsistent octree levels for resolution {n}"
     return None
+
+
+_rules = _texel_problem_core  # tools/bench.py times today's path with the numpy reference here
