@@ -149,3 +149,12 @@ def test_the_demo_texels_builds():
     assert len(calls) == 2 and len(calls[1][1]) > 2_000_000
     for args in calls:
         assert_same_octree(args[:4], args[4])
+
+
+def test_classes_past_two_are_refused_before_the_core_reads_them():
+    """The core reads classes 0, 1 and 2 only: another value is a ValueError, not a crash."""
+    from vtex import _octree
+
+    constants = np.stack([_octree.constant_fields(0, (0.5, 0.5, 0.5)), _octree.constant_fields(1, (0.5, 0.5, 0.5))])
+    with pytest.raises(ValueError, match="voxel classes must be 0, 1 or 2, got 3"):
+        _octree.build(np.full((2, 2, 2), 3, np.uint8), np.zeros(0, np.int64), np.zeros((0, 13)), constants, 0.0)

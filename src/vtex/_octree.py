@@ -101,9 +101,12 @@ def build(cls: np.ndarray, index: np.ndarray, fields: np.ndarray, constants: np.
         (float32) and ``level_of`` (int8), the nodes level by level from the root.
     """
     fields, constants = _checked_fields(fields, constants)
+    cls = np.ascontiguousarray(cls, np.uint8)
+    if cls.size and cls.max() > 2:  # the core reads classes 0, 1 and 2 only
+        raise ValueError(f"voxel classes must be 0, 1 or 2, got {int(cls.max())}")
     from . import _core
 
-    out = _core.octree_build(np.ascontiguousarray(cls, np.uint8), np.ascontiguousarray(index, np.int64),
+    out = _core.octree_build(cls, np.ascontiguousarray(index, np.int64),
                              np.ascontiguousarray(fields.reshape(-1, N_FIELDS)), np.ascontiguousarray(constants),
                              _ISOTROPIC64, float(tol), int(threads or _CPUS))
     for a in out.values():

@@ -95,29 +95,29 @@ def extract_mesh(shell, iso: float = 0.5, level: int | None = None, target_faces
     path = None if path is None else check_mesh_path(path)
     stages = Stages("mesh", ["iso-surfaces", "cells", "decimation", "file"][:2 + (target is not None)
                                                                            + (path is not None)], progress)
-    stages.next(f"iso-surfaces of {len(shell.texels)} texel(s)")
-    fields = [t.level(t.levels if level is None else level) for t in shell.texels]
-    surfaces = [_meshio.iso_points(f["density"], iso) for f in fields]
-    colours = [srgb8(_meshio.albedo_of(f, P)) for f, (P, _) in zip(fields, surfaces)]  # once a texel, for hexahedra
-    stages.next(f"{len(shell.deformations)} cells")
-    verts, faces, cols, start = [], [], [], 0
-    for T, tid in zip(shell.deformations, shell.texel_ids):
-        P, F = surfaces[tid]
-        C = colours[tid]
-        if isinstance(T, Prism) and len(F):
-            P, F = _prism_piece(P, F, T.uvs)
-            C = srgb8(_meshio.albedo_of(fields[tid], P))  # the texel is periodic in u, v: read where the piece lies
-        if len(F) == 0:
-            continue
-        verts.append(T.forward(P))
-        faces.append(F + start)
-        cols.append(C)
-        start += len(P)
-    if not faces:
-        raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
-    mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), vertex_colors=np.concatenate(cols),
-                           process=False)
     try:
+        stages.next(f"iso-surfaces of {len(shell.texels)} texel(s)")
+        fields = [t.level(t.levels if level is None else level) for t in shell.texels]
+        surfaces = [_meshio.iso_points(f["density"], iso) for f in fields]
+        colours = [srgb8(_meshio.albedo_of(f, P)) for f, (P, _) in zip(fields, surfaces)]  # once a texel, for hexahedra
+        stages.next(f"{len(shell.deformations)} cells")
+        verts, faces, cols, start = [], [], [], 0
+        for T, tid in zip(shell.deformations, shell.texel_ids):
+            P, F = surfaces[tid]
+            C = colours[tid]
+            if isinstance(T, Prism) and len(F):
+                P, F = _prism_piece(P, F, T.uvs)
+                C = srgb8(_meshio.albedo_of(fields[tid], P))  # the texel is periodic in u, v: read where the piece lies
+            if len(F) == 0:
+                continue
+            verts.append(T.forward(P))
+            faces.append(F + start)
+            cols.append(C)
+            start += len(P)
+        if not faces:
+            raise ValueError(f"no texel of the shell reaches density {iso}: nothing to extract")
+        mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), vertex_colors=np.concatenate(cols),
+                               process=False)
         return finish(mesh, target, path, stages)
     finally:
         stages.close()
@@ -277,11 +277,13 @@ def bake(shell, resolution: int = 128, path=None, threads: int | None = None, in
     slab = len(P) if not progress else max(1, -(-len(P) // 64))
     bar = counter(len(P), "bake", "pt", progress)
     bar.set_postfix_str(f"{tuple(int(d) for d in dims)} grid")
-    for a in range(0, len(P), slab):
-        b = min(a + slab, len(P))
-        _core.sample_points(packed, P[a:b], threads, spacing, density[a:b], albedo[a:b], cell[a:b], U[a:b])
-        bar.update(b - a)
-    bar.close()
+    try:
+        for a in range(0, len(P), slab):
+            b = min(a + slab, len(P))
+            _core.sample_points(packed, P[a:b], threads, spacing, density[a:b], albedo[a:b], cell[a:b], U[a:b])
+            bar.update(b - a)
+    finally:
+        bar.close()
     grid = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo.tolist()))
     grid.point_data["density"] = density
     grid.point_data["albedo"] = albedo

@@ -322,7 +322,8 @@ class TexelLibrary:
 
         Each variant gets a random quarter turn about ``w`` (if `rotate`) and a random shift of up to
         `jitter` voxels in ``u, v``, and is stored as ``name.v1`` ... ``name.v<count>`` (replacing
-        variants of an earlier call) with ``variant_of`` and ``variant_seed`` in its metadata.
+        those names of an earlier call; an earlier call's ``name.v<k>`` past `count` stay) with
+        ``variant_of`` and ``variant_seed`` in its metadata.
 
         Parameters
         ----------

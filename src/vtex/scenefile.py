@@ -592,16 +592,20 @@ def build(checked: CheckedScene):
     def make(where, tname, index, key, thing):
         """thing(), its errors named by the file, the key and its line, and so are its warnings
         (a FoldWarning points at the shell's line of the scene file, not at vtex's code)."""
+        caught = []
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                made = thing()
+                return thing()
         except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: a value too large to compute with
             raise src.error(where, str(exc), tname, index, key) from None
-        for w in caught:  # re-issued under the caller's filters, located in the scene file
-            warnings.warn_explicit(f"{src.path.name}, {where}: {w.message}", w.category, str(src.path),
-                                   src.line(tname, index, key) or 1)
-        return made
+        finally:  # re-issued under the caller's filters (even when the build fails); vtex's own located
+            for w in caught:  # in the scene file, others (numpy's, ...) where they were raised
+                if w.category.__module__.split(".")[0] == "vtex":
+                    warnings.warn_explicit(f"{src.path.name}, {where}: {w.message}", w.category, str(src.path),
+                                           src.line(tname, index, key) or 1)
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
     cam = make("camera", "camera", None, None, lambda: Camera(**{k: tuple(v) if k != "fov" else v
                                                                         for k, v in camera.items()}))

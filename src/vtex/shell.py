@@ -286,24 +286,24 @@ class Shell:
                                    "lower the tiling (cells per quad) or the surface's cells")
         stages = Stages("shell", ["cells", "texels"], progress)
         stages.next(f"{surface.cells[0] * a} x {surface.cells[1] * b} {kind} cells")
-        grid = surface.refined(a, b)
-        at_points = lambda v: v(grid.points) if callable(v) else v
-        comb0 = at_points(comb)
-
-        def pose(h, time):
-            c = comb0 if motion is None else _add_comb(comb0, motion(time, grid.points), grid.points.shape)
-            return mapping.build(grid, h, kind, c, folds)
-        cells, nb, top, h = mapping.build(grid, at_points(height), kind, comb0, folds)
-        if motion is not None:  # the rest pose fixes the heights (clamped or not); time 0 is a pose
-            cells, nb, top, h = pose(h, 0.0)
-        scale = None
-        if density_scale is not None:
-            ds = as_per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
-            scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
-        if folds == "ignore":
-            mapping.warn_folds(cells, stacklevel=2)
-        stages.next("texels laid" + (" (their variants built)" if offsets or variants else ""))
         try:
+            grid = surface.refined(a, b)
+            at_points = lambda v: v(grid.points) if callable(v) else v
+            comb0 = at_points(comb)
+
+            def pose(h, time):
+                c = comb0 if motion is None else _add_comb(comb0, motion(time, grid.points), grid.points.shape)
+                return mapping.build(grid, h, kind, c, folds)
+            cells, nb, top, h = mapping.build(grid, at_points(height), kind, comb0, folds)
+            if motion is not None:  # the rest pose fixes the heights (clamped or not); time 0 is a pose
+                cells, nb, top, h = pose(h, 0.0)
+            scale = None
+            if density_scale is not None:
+                ds = as_per_vertex(at_points(density_scale), grid.points.shape[:2], "density_scale")
+                scale = (0.25 * (ds[:-1, :-1] + ds[1:, :-1] + ds[:-1, 1:] + ds[1:, 1:])).ravel()
+            if folds == "ignore":
+                mapping.warn_folds(cells, stacklevel=2)
+            stages.next("texels laid" + (" (their variants built)" if offsets or variants else ""))
             return cls._laid(cells, nb, grid, h, pose if motion is not None else None, texels, seed, rotations, scale,
                              kappa, specular, shininess, offsets, variants)
         finally:

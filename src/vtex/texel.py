@@ -375,8 +375,10 @@ class Texel:
         constants = np.stack([_octree.constant_fields(0, background), _octree.constant_fields(1, background)])
         bar = Stages("texel", ["octree"], progress)
         bar.next(f"octree build, {n}^3")
-        a = _octree.build(classes, index, fields, constants, tolerance)
-        bar.close()
+        try:
+            a = _octree.build(classes, index, fields, constants, tolerance)
+        finally:
+            bar.close()
         return cls(a["child"], a["density"], a["normal"], a["albedo"], a["level_of"], n, sggx=a["sggx"])
 
     # -- files ----------------------------------------------------------------------------

@@ -144,54 +144,56 @@ def cell_grid(deformations, texel_ids, cell_ids, resolution: int | None, samples
     from vtk import VTK_HEXAHEDRON, VTK_WEDGE
 
     bar = counter(2 * len(deformations), "cells", "cell", progress)
-    bar.set_postfix_str("det J")
-    dmin, dmax = _det_range(deformations, samples, bar=bar)
-    bar.set_postfix_str("pieces")
-    curved = sum(_curved(T) for T in deformations)
-    pieces = {}  # (is prism, n) -> cells of that tessellation
-    for c, T in enumerate(deformations):
-        n = (resolution or _default_pieces(curved)) if _curved(T) else (resolution or 1)
-        pieces.setdefault((isinstance(T, Prism), n), []).append(c)
-    points, conn, types, owner, point_U, point_det = [], [], [], [], [], []
-    start = 0
-    for (prism, n), members in pieces.items():
-        local = _wedges(n) if prism else _hexes(n)
-        X, U, dets = [], [], []
-        for c in members:
-            T = deformations[c]
-            L = _lattice(T, n)
-            x = np.empty_like(L)
-            J = np.empty((len(L), 3, 3))
-            _core.forward(T.kind, T.params, L, x)
-            _core.jacobian(T.kind, T.params, L, J)
-            X.append(x)
-            U.append(L)
-            dets.append(_det(J))
-            bar.update(1)
-        sizes = np.array([len(u) for u in U])
-        offsets = start + np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        cells_here = (local[None] + offsets[:, None, None]).reshape(-1, local.shape[1])
-        conn.append(np.column_stack([np.full(len(cells_here), local.shape[1]), cells_here]).ravel())
-        types.append(np.full(len(cells_here), VTK_WEDGE if prism else VTK_HEXAHEDRON, np.uint8))
-        owner.append(np.repeat(members, len(local)))
-        points += X
-        point_U += U
-        point_det += dets
-        start += int(sizes.sum())
-    owner = np.concatenate(owner)
-    grid = pv.UnstructuredGrid(np.concatenate(conn), np.concatenate(types), np.concatenate(points))
-    U = np.concatenate(point_U)
-    for a, name in enumerate("uvw"):
-        grid.point_data[name] = U[:, a]
-    grid.point_data["det"] = np.concatenate(point_det)
-    grid.cell_data["cell_id"] = np.asarray(cell_ids, np.int64)[owner]
-    grid.cell_data["texel_id"] = np.asarray(texel_ids, np.int64)[owner]
-    grid.cell_data["det_min"] = dmin[owner]
-    grid.cell_data["det_max"] = dmax[owner]
-    grid.cell_data["folded"] = ~(dmin[owner] > 0)
-    grid.field_data["samples"] = np.array([samples])
-    bar.close()
-    return tag(grid, "cells")
+    try:
+        bar.set_postfix_str("det J")
+        dmin, dmax = _det_range(deformations, samples, bar=bar)
+        bar.set_postfix_str("pieces")
+        curved = sum(_curved(T) for T in deformations)
+        pieces = {}  # (is prism, n) -> cells of that tessellation
+        for c, T in enumerate(deformations):
+            n = (resolution or _default_pieces(curved)) if _curved(T) else (resolution or 1)
+            pieces.setdefault((isinstance(T, Prism), n), []).append(c)
+        points, conn, types, owner, point_U, point_det = [], [], [], [], [], []
+        start = 0
+        for (prism, n), members in pieces.items():
+            local = _wedges(n) if prism else _hexes(n)
+            X, U, dets = [], [], []
+            for c in members:
+                T = deformations[c]
+                L = _lattice(T, n)
+                x = np.empty_like(L)
+                J = np.empty((len(L), 3, 3))
+                _core.forward(T.kind, T.params, L, x)
+                _core.jacobian(T.kind, T.params, L, J)
+                X.append(x)
+                U.append(L)
+                dets.append(_det(J))
+                bar.update(1)
+            sizes = np.array([len(u) for u in U])
+            offsets = start + np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            cells_here = (local[None] + offsets[:, None, None]).reshape(-1, local.shape[1])
+            conn.append(np.column_stack([np.full(len(cells_here), local.shape[1]), cells_here]).ravel())
+            types.append(np.full(len(cells_here), VTK_WEDGE if prism else VTK_HEXAHEDRON, np.uint8))
+            owner.append(np.repeat(members, len(local)))
+            points += X
+            point_U += U
+            point_det += dets
+            start += int(sizes.sum())
+        owner = np.concatenate(owner)
+        grid = pv.UnstructuredGrid(np.concatenate(conn), np.concatenate(types), np.concatenate(points))
+        U = np.concatenate(point_U)
+        for a, name in enumerate("uvw"):
+            grid.point_data[name] = U[:, a]
+        grid.point_data["det"] = np.concatenate(point_det)
+        grid.cell_data["cell_id"] = np.asarray(cell_ids, np.int64)[owner]
+        grid.cell_data["texel_id"] = np.asarray(texel_ids, np.int64)[owner]
+        grid.cell_data["det_min"] = dmin[owner]
+        grid.cell_data["det_max"] = dmax[owner]
+        grid.cell_data["folded"] = ~(dmin[owner] > 0)
+        grid.field_data["samples"] = np.array([samples])
+        return tag(grid, "cells")
+    finally:
+        bar.close()
 
 
 PIECES_BUDGET = 100_000  # pieces of curved cells by default: a 10,000-cell view stays interactive
