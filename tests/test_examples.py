@@ -29,8 +29,13 @@ def test_the_shipped_meshes_are_what_the_tool_makes(tmp_path):
     made = sorted(p.name for p in tmp_path.iterdir())
     assert made == [f for f in examples.files() if f.endswith((".ply", ".obj"))]
     assert examples.files() == sorted(p.name for p in DATA.iterdir())
-    for name in made:
-        assert (tmp_path / name).read_bytes() == examples.data_path(name).read_bytes(), name
+    for name in made:  # the same meshes (trimesh releases write the same numbers with other spacing)
+        ours, shipped = (trimesh.load(path, process=False, force="mesh")
+                         for path in (tmp_path / name, examples.data_path(name)))
+        np.testing.assert_array_equal(ours.faces, shipped.faces, err_msg=name)
+        np.testing.assert_allclose(ours.vertices, shipped.vertices, rtol=0, atol=1e-7, err_msg=name)
+        if name.endswith(".ply"):  # the pebble's vertex colours
+            np.testing.assert_array_equal(ours.visual.vertex_colors, shipped.visual.vertex_colors, err_msg=name)
 
 
 def test_the_smoke_volume_is_the_openvdb_fixture():
