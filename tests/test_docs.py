@@ -157,9 +157,8 @@ def test_the_command_split():
     assert not any(_skipped(shlex.split(c)) for c in ("python -c 'print(1)'", "git status", "rm -rf x"))
 
 
-# The slow pages run once in CI (sweep: the newest-release run); the others in both runs.
-@pytest.mark.parametrize("page", [pytest.param(p, marks=[pytest.mark.slow, pytest.mark.sweep] if p in SLOW_PAGES
-                                               else [], id=p) for p in PAGES])
+@pytest.mark.parametrize("page", [pytest.param(p, marks=[pytest.mark.slow] if p in SLOW_PAGES else [], id=p)
+                                  for p in PAGES])
 def test_code_blocks_run(page, tmp_path, monkeypatch):
     blocks = FENCE.findall((ROOT / page).read_text())
     monkeypatch.chdir(tmp_path)

@@ -1,14 +1,9 @@
-"""The documentation site builds without warnings, and the gallery's scripts run and write what
-they promise.
+"""The documentation site builds without warnings, and its gallery runs every script of
+``gallery/`` (from a copy of the docs, into folders of the build) showing what each wrote.
 
-CI builds the site's pages (the guides, the API reference) without running the gallery
-(``VTEX_DOCS_GALLERY=0``, a minute) and runs each script on its own, as a subprocess: running
-the twelve scripts inside the Sphinx build cost CI three times what the subprocesses do and
-took .ci/run past half an hour. ``VTEX_TEST_DOCS_GALLERY=1 pytest tests/test_gallery.py`` builds
-the whole site instead, the gallery run by sphinx-gallery, and checks that every script's page
-shows its pictures (14 passed in 642 s on the 2-core machine the figure comes from)."""
+One Sphinx build serves every test here (``site``, once per run: it is the whole gallery at full
+size, which CI runs in its newest-release job only)."""
 
-import os
 import re
 import shutil
 import subprocess
@@ -35,20 +30,15 @@ SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
 FRAME = re.compile(r"_\d{4}\.png$")  # frame sequences: the gallery shows their GIF instead
 
 
-FULL = os.environ.get("VTEX_TEST_DOCS_GALLERY") == "1"  # the site with the gallery run inside it
-
-
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
-    """The site built from copies of docs/ and gallery/ (the gallery run only when FULL): its
-    docs source folder and its html folder."""
+    """The site built from copies of docs/ and gallery/: (its docs source folder, its html folder)."""
     tmp = tmp_path_factory.mktemp("site")
     shutil.copytree(ROOT / "docs", tmp / "docs", ignore=shutil.ignore_patterns("_build", "auto_examples",
                                                                                 "sg_execution_times.rst"))
     shutil.copytree(GALLERY, tmp / "gallery")
-    env = {**os.environ, "VTEX_DOCS_GALLERY": "1" if FULL else "0"}
     run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          str(tmp / "docs"), str(tmp / "html")], capture_output=True, text=True, timeout=1500, env=env)
+                          str(tmp / "docs"), str(tmp / "html")], capture_output=True, text=True, timeout=1500)
     assert run.returncode == 0, f"the docs site does not build without warnings:\n{run.stderr[-4000:]}"
     return tmp / "docs", tmp / "html"
 
@@ -56,15 +46,8 @@ def site(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.sweep
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
-def test_gallery_script_runs_and_its_page_shows_its_pictures(script, request, tmp_path):
-    if not FULL:  # the script alone, from a clean folder
-        run = subprocess.run([sys.executable, str(GALLERY / script), str(tmp_path)], cwd=tmp_path,
-                             capture_output=True, text=True, timeout=600)
-        assert run.returncode == 0, run.stderr[-2000:]
-        for name in SCRIPTS[script]:
-            assert (tmp_path / name).stat().st_size > 1000, f"{script} did not write {name}"
-        return
-    docs, html = request.getfixturevalue("site")
+def test_gallery_script_runs_and_its_page_shows_its_pictures(script, site):
+    docs, html = site
     stem = Path(script).stem
     out = docs / "auto_examples" / "out" / stem
     for name in SCRIPTS[script]:
