@@ -112,8 +112,8 @@ class Style:
         dict
             Keyword arguments of ``pyvista.Plotter.add_scalar_bar``.
         """
-        return {"title": title, "vertical": False, "position_x": 0.1, "position_y": 0.04 + self._step() * position,
-                "height": 0.07, "width": 0.8, "title_font_size": self._size(self.bar_title_size),
+        return {"title": title, "vertical": False, "position_x": 0.16, "position_y": 0.04 + self._step() * position,
+                "height": 0.07, "width": 0.68, "title_font_size": self._size(self.bar_title_size),
                 "label_font_size": self._size(self.bar_label_size), "fmt": self.bar_format,
                 "n_labels": 3}
 
