@@ -371,6 +371,29 @@ NB_MODULE(_core, m) {
         "scene"_a, "y0"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(), "aov"_a.noconvert());
 
     m.def(
+        "render_window",
+        [](const Scene &s, int width, int height, int x0, int y0, int x1, int y1, int threads,
+           Out<float, -1, -1, 4> rgba, Out<float, -1, -1, kAovs> aov) {
+            if (width < 1 || height < 1) throw std::invalid_argument("render_window: the frame must have pixels");
+            if (x0 < 0 || y0 < 0 || x1 > width || y1 > height || x0 >= x1 || y0 >= y1)
+                throw std::invalid_argument("render_window: the window must be a non-empty part of the frame");
+            if (rgba.shape(0) != size_t(y1 - y0) || rgba.shape(1) != size_t(x1 - x0) || aov.shape(0) != rgba.shape(0) ||
+                aov.shape(1) != rgba.shape(1))
+                throw std::invalid_argument("render_window: rgba and aov must be the window's size");
+            float *p = rgba.data(), *a = aov.data();
+            std::shared_ptr<const ShadowCache> cache = s.shadow_cache;  // taken under the GIL
+            nb::gil_scoped_release release;
+            // The frame's cache (built for width x height, as a whole-frame render builds it).
+            if (uses_shadow_cache(s) && !cache)
+                cache = build_shadow_cache(s, std::max(threads, 1), int64_t(width) * height);
+            render_window(s, width, height, x0, y0, x1, y1, threads, p, a, cache.get());
+        },
+        "scene"_a, "width"_a, "height"_a, "x0"_a, "y0"_a, "x1"_a, "y1"_a, "threads"_a, "rgba"_a.noconvert(),
+        "aov"_a.noconvert(),
+        "Renders the window [x0, x1) x [y0, y1) of a width x height frame into window-sized buffers, "
+        "each pixel as in the whole frame.");
+
+    m.def(
         "build_shadows",
         [](Scene &s, int width, int height, int threads) {
             if (!uses_shadow_cache(s))

@@ -347,50 +347,54 @@ PixelSum trace_pixel(const Scene &s, const ShadowCache *cache, int width, int he
     return sum;
 }
 
-// Runs pixel(x, y) over rows [y0, y1) of a width-wide image on `threads` workers, 16 x 16 tiles.
-template <class F> void over_tiles(int width, int y0, int y1, int threads, F &&pixel) {
+// Runs pixel(x, y) over the window [x0, x1) x [y0, y1) on `threads` workers, 16 x 16 tiles.
+template <class F> void over_tiles(int x0, int y0, int x1, int y1, int threads, F &&pixel) {
     constexpr int kTile = 16;
-    const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
+    const int tiles_x = (x1 - x0 + kTile - 1) / kTile, tiles_y = (y1 - y0 + kTile - 1) / kTile;
     std::atomic<int> next{0};
     run_workers(threads, (long long)tiles_x * tiles_y, [&]() {
         std::vector<BoundaryHit> scratch;
         for (int tile; (tile = next.fetch_add(1)) < tiles_x * tiles_y;) {
             const int tx = tile % tiles_x, ty = tile / tiles_x;
             for (int y = y0 + ty * kTile; y < std::min(y1, y0 + (ty + 1) * kTile); ++y)
-                for (int x = tx * kTile; x < std::min(width, (tx + 1) * kTile); ++x) pixel(x, y, scratch);
+                for (int x = x0 + tx * kTile; x < std::min(x1, x0 + (tx + 1) * kTile); ++x) pixel(x, y, scratch);
         }
     });
 }
 
 }  // namespace
 
-void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
-                 const ShadowCache *shadows) {
+void render_window(const Scene &s, int width, int height, int x0, int y0, int x1, int y1, int threads, float *rgba,
+                   float *aov, const ShadowCache *shadows) {
     const ShadowCache *cache = uses_shadow_cache(s) ? shadows : nullptr;
     const int k = std::max(1, int(std::lround(std::sqrt(double(s.settings.spp)))));  // k x k strata
+    const int w = x1 - x0;  // the window's buffers: pixel (x, y) of the frame at (y - y0) * w + x - x0
+    auto at = [&](int x, int y) { return size_t(y - y0) * w + (x - x0); };
     if (s.settings.refine <= 0 || k == 1) {  // every pixel gets its k x k samples
-        over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
-            trace_pixel(s, cache, width, height, x, y, k, scratch).write(size_t(y) * width + x, rgba, aov);
+        over_tiles(x0, y0, x1, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+            trace_pixel(s, cache, width, height, x, y, k, scratch).write(at(x, y), rgba, aov);
         });
         return;
     }
-    // Adaptive: one sample at each pixel's centre, over the rows and one more above and below
-    // (so that a band of rows decides as the whole image does); then k x k samples where a
-    // pixel differs from one of its four neighbours by more than `refine` in a channel.
+    // Adaptive: one sample at each pixel's centre, over the window and a pixel more on each side
+    // inside the frame (so that a window decides as the whole frame does); then k x k samples
+    // where a pixel differs from one of its four neighbours by more than `refine` in a channel.
+    const int xa = std::max(0, x0 - 1), xb = std::min(width, x1 + 1);
     const int ya = std::max(0, y0 - 1), yb = std::min(height, y1 + 1);
-    std::vector<PixelSum> first(size_t(yb - ya) * width);
-    over_tiles(width, ya, yb, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
-        first[size_t(y - ya) * width + x] = trace_pixel(s, cache, width, height, x, y, 1, scratch);
+    std::vector<PixelSum> first(size_t(yb - ya) * (xb - xa));
+    auto centre = [&](int x, int y) -> PixelSum & { return first[size_t(y - ya) * (xb - xa) + (x - xa)]; };
+    over_tiles(xa, ya, xb, yb, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+        centre(x, y) = trace_pixel(s, cache, width, height, x, y, 1, scratch);
     });
     const double refine = s.settings.refine;
     auto differs = [&](const PixelSum &a, int x, int y) {
-        if (x < 0 || x >= width || y < ya || y >= yb) return false;
-        const PixelSum &b = first[size_t(y - ya) * width + x];
+        if (x < xa || x >= xb || y < ya || y >= yb) return false;
+        const PixelSum &b = centre(x, y);
         return std::fabs(a.rgb.x - b.rgb.x) > refine || std::fabs(a.rgb.y - b.rgb.y) > refine ||
                std::fabs(a.rgb.z - b.rgb.z) > refine || std::fabs(a.alpha - b.alpha) > refine;
     };
-    over_tiles(width, y0, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
-        const PixelSum &c = first[size_t(y - ya) * width + x];
+    over_tiles(x0, y0, x1, y1, threads, [&](int x, int y, std::vector<BoundaryHit> &scratch) {
+        const PixelSum &c = centre(x, y);
         PixelSum out = c;
         if (differs(c, x - 1, y) || differs(c, x + 1, y) || differs(c, x, y - 1) || differs(c, x, y + 1)) {
             out = trace_pixel(s, cache, width, height, x, y, k, scratch);
@@ -399,8 +403,15 @@ void render_rows(const Scene &s, int width, int height, int y0, int y1, int thre
             out.stuck += c.stuck;
             out.take_first(c);
         }
-        out.write(size_t(y) * width + x, rgba, aov);
+        out.write(at(x, y), rgba, aov);
     });
+}
+
+void render_rows(const Scene &s, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
+                 const ShadowCache *shadows) {
+    // Full rows are contiguous in the frame's buffers: the window of those rows starts at row y0.
+    render_window(s, width, height, 0, y0, width, y1, threads, rgba + size_t(y0) * width * 4,
+                  aov + size_t(y0) * width * kAovs, shadows);
 }
 
 }  // namespace vtex

@@ -26,6 +26,14 @@ constexpr int kAovColour = 5, kAovNormal = 8, kAovPosition = 11, kAovAlbedo = 14
 void render_rows(const Scene &scene, int width, int height, int y0, int y1, int threads, float *rgba, float *aov,
                  const ShadowCache *shadows = nullptr);
 
+// Renders the window [x0, x1) x [y0, y1) of a width x height frame into window-sized buffers
+// (rgba (y1-y0)*(x1-x0)*4, aov (y1-y0)*(x1-x0)*kAovs), each pixel exactly as render_rows
+// renders it in the whole frame (same jitter, same global pixel coordinates, adaptive
+// refinement deciding on the neighbours just outside the window too): tiles of a frame rendered
+// apart and put side by side are the frame, bit for bit.
+void render_window(const Scene &scene, int width, int height, int x0, int y0, int x1, int y1, int threads, float *rgba,
+                   float *aov, const ShadowCache *shadows = nullptr);
+
 // What the shells hold at scene points P[0..n): the density and albedo there, read as the
 // walk reads them (trilinear between the voxel centres, the albedo weighted by density, or the
 // voxel's own with Interpolation::Nearest; 0 outside every cell), the cell (or -1) and the

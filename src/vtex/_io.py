@@ -271,3 +271,25 @@ def atomic_write(path: Path, write, suffix: str = "") -> None:
                 os.unlink(tmp)
             raise
     fsync_dir(parent)
+
+
+_HASHES = re.compile(r"#+")
+
+
+def frame_path(out: Path, k: int) -> Path:
+    """Frame `k` of the sequence `out`: the last run of ``#`` in its name replaced by `k`
+    zero-padded to the run's length (``shot_####.exr`` -> ``shot_0007.exr``; a wider number is
+    written whole), else ``OUT_0007.exr``.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> from vtex._io import frame_path
+    >>> [frame_path(Path(p), 7).name for p in ("shot_####.exr", "v#_##.png", "grass.png")]
+    ['shot_0007.exr', 'v#_07.png', 'grass_0007.png']
+    """
+    runs = list(_HASHES.finditer(out.name))
+    if not runs:
+        return out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+    run = runs[-1]
+    return out.with_name(f"{out.name[:run.start()]}{k:0{len(run.group())}d}{out.name[run.end():]}")

@@ -18,7 +18,10 @@
   to that name with the frame number in place of the last run, zero-padded to its length
   (``shot_0001.exr``). Each EXR holds every AOV (see :class:`vtex.Image`), its colour ready to
   composite (``--film opaque`` puts the background in it; ``--film transparent`` leaves it out
-  of the PNG too).
+  of the PNG too). ``--resume`` skips the frames already written whole. On a Dask cluster
+  (:mod:`vtex.distributed`, ``pip install 'vtex[distributed]'``): ``--workers N`` starts N
+  worker processes on this machine, ``--scheduler tcp://HOST:8786`` uses a running cluster,
+  ``--tiles 4x4`` splits each frame into that many tasks; the frames are the same, bit for bit.
 
 - ``vtex show SCENE.toml [--cells] [--ray X Y] [--leaves CELL [--level K]] [--aov NAME]
   [--size WxH] [--screenshot OUT.png] [--window WxH] [--threads N] [--folds raise|clamp|ignore]``:
@@ -52,7 +55,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import sys
 import tempfile
 import time
@@ -61,7 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from . import viz
-from ._io import check_regular_file, check_writable
+from ._io import check_regular_file, check_writable, frame_path
 from .antialias import DEFAULT
 from .author import load_mesh
 from .demo import RENDER, demo_scene
@@ -82,6 +84,27 @@ def _size(text: str) -> tuple[int, int]:
         return check_size(w, h)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive(name: str):
+    """An argparse type: an integer of at least 1."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number of at least 1, got {text!r}")
+        return value
+    return parse
+
+
+def _tile_grid(text: str) -> tuple[int, int]:
+    """``4x4`` -> (4, 4): columns by rows, each at least 1 (the frame's size checks the rest)."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() and int(p) >= 1 for p in parts):
+        raise argparse.ArgumentTypeError(f"tiles must be COLUMNSxROWS, each at least 1 (like 4x4), got {text!r}")
+    return int(parts[0]), int(parts[1])
 
 
 def _frames(text: str) -> tuple[int, int]:
@@ -337,28 +360,6 @@ def _readable(paths, what: str) -> None:
         check_regular_file(path, what)
 
 
-_HASHES = re.compile(r"#+")
-
-
-def _frame_path(out: Path, k: int) -> Path:
-    """Frame `k` of the sequence `out`: the last run of ``#`` in its name replaced by `k`
-    zero-padded to the run's length (``shot_####.exr`` -> ``shot_0007.exr``; a wider number is
-    written whole), else ``OUT_0007.exr``.
-
-    Examples
-    --------
-    >>> from pathlib import Path
-    >>> from vtex.cli import _frame_path
-    >>> [_frame_path(Path(p), 7).name for p in ("shot_####.exr", "v#_##.png", "grass.png")]
-    ['shot_0007.exr', 'v#_07.png', 'grass_0007.png']
-    """
-    runs = list(_HASHES.finditer(out.name))
-    if not runs:
-        return out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
-    run = runs[-1]
-    return out.with_name(f"{out.name[:run.start()]}{k:0{len(run.group())}d}{out.name[run.end():]}")
-
-
 def _render(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
@@ -372,15 +373,20 @@ def _render(args) -> int:
     if frames is None and "#" in out.name:
         raise ValueError(f"-o {out} names a frame sequence (its # stand for the frame number): give --frames "
                          "FIRST:END (or the scene's [animation] frames), or a name without #")
-    _writable([out] if frames is None else [_frame_path(out, k) for k in range(*frames)])
+    _writable([out] if frames is None else [frame_path(out, k) for k in range(*frames)])
     settings = _shading(_film(_shadows(_antialiasing(RenderSettings(**options.get("render", {})), args), args), args),
                         args)
+    if args.workers is not None or args.scheduler is not None or args.tiles is not None:
+        return _render_farm(args, checked, out, (w, h), frames, settings, options)
     scene, _ = build(checked)
     cells = sum(len(s.deformations) for s in scene.shells)
     print(f"{args.scene}: {len(scene.shells)} shell(s), {cells} cells, {len(scene.meshes)} mesh(es), "
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s; rendering {w}x{h}, "
           f"{_aa_text(settings)}", flush=True)
     if frames is None:
+        if args.resume and _complete(out):
+            print(f"resume: {out} is already written")
+            return 0
         image = render(scene, w, h, settings, threads=args.threads, progress=True)
         path = image.save(out)
         print(f"render: {image.metadata['seconds']} s; wrote {path.resolve()}")
@@ -391,16 +397,54 @@ def _render(args) -> int:
 
     fps = options.get("fps", 24.0)
     first, end = frames
+    todo = [k for k in range(first, end) if not (args.resume and _complete(frame_path(out, k)))]
+    if len(todo) < end - first:
+        print(f"resume: {end - first - len(todo)} of {end - first} frames already written; rendering {len(todo)}",
+              flush=True)
     if all(s.at(1.0) is s for s in scene.shells):
         print("note: no shell of this scene moves (none has wind): every frame is the same picture", flush=True)
     t0 = time.perf_counter()
-    for k in tqdm(range(first, end), desc="frames", unit="frame"):
+    for k in tqdm(todo, desc="frames", unit="frame"):
         image = render(scene.at(k / fps), w, h, settings, threads=args.threads)
-        path = image.save(_frame_path(out, k))
-    print(f"render: {end - first} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
-          f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {_frame_path(out, first).resolve()}"
+        path = image.save(frame_path(out, k))
+    print(f"render: {len(todo)} frames in {time.perf_counter() - t0:.1f} s (t = {first / fps:.3f} to "
+          f"{(end - 1) / fps:.3f} s at {fps:g} fps); wrote {frame_path(out, first).resolve()}"
           f" and on")
     return 0
+
+
+def _render_farm(args, checked, out, size, frames, settings, options) -> int:
+    """``vtex render`` on a Dask cluster: --workers, --scheduler, --tiles (vtex.distributed)."""
+    from .distributed import connect, render_frames
+
+    if args.workers is not None and args.scheduler is not None:
+        raise ValueError("give --workers N (a cluster on this machine) or --scheduler ADDRESS (a running one), "
+                         "not both")
+    numbers = None if frames is None else range(*frames)
+    t0 = time.perf_counter()
+    client = None if args.scheduler is None else connect(args.scheduler)
+    try:
+        where = (f"{len(client.nthreads())} worker(s) at {args.scheduler}" if client is not None
+                 else f"{args.workers or os.cpu_count() or 1} local worker process(es)")
+        print(f"{args.scene}: rendering {size[0]}x{size[1]}, {_aa_text(settings)}, on {where}"
+              f"{f', {args.tiles[0]}x{args.tiles[1]} tiles a frame' if args.tiles else ''}", flush=True)
+        paths = render_frames(checked, numbers, size, client=client, workers=args.workers, tiles=args.tiles,
+                              output=out, resume=args.resume, fps=options.get("fps", 24.0),
+                              threads=args.threads or 1, settings=settings, progress=True)
+    finally:
+        if client is not None:
+            client.close()
+    what = "1 still" if frames is None else f"{len(paths)} frames"
+    print(f"render: {what} in {time.perf_counter() - t0:.1f} s; wrote {paths[0].resolve()}"
+          f"{' and on' if len(paths) > 1 else ''}")
+    return 0
+
+
+def _complete(path: Path) -> bool:
+    """A frame file that exists and reads whole (what --resume skips)."""
+    from .distributed import _complete as complete
+
+    return complete(path)
 
 
 def _show(args) -> int:
@@ -566,6 +610,16 @@ def main(argv=None) -> int:
                      help="the reflectance model: the paper's ellipsoids, analytic SGGX, or a normal per voxel "
                           "(default: the scene file's, else ellipsoid)")
     _folds_argument(ren)
+    ren.add_argument("--resume", action="store_true",
+                     help="skip the frames (or the still) already written whole by an earlier run")
+    farm = ren.add_argument_group("render farm", "render on a Dask cluster (pip install 'vtex[distributed]'); "
+                                                 "the frames are the same, bit for bit")
+    farm.add_argument("--workers", type=_positive("--workers"), default=None, metavar="N",
+                      help="start N worker processes on this machine (a LocalCluster, one thread each)")
+    farm.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="the scheduler of a running cluster (tcp://HOST:8786)")
+    farm.add_argument("--tiles", type=_tile_grid, default=None, metavar="CxR",
+                      help="split each frame into C x R tiles, a task each (default: a task per frame)")
     ren.set_defaults(run=_render)
     show = sub.add_parser("show", help="debugging views of a scene file: its cells (min det J, folds), a "
                                        "pixel's curved ray, a cell's octree leaves, an AOV")
