@@ -11,6 +11,7 @@ Run: ``python gallery/05_fur_and_grass.py [OUT_DIR]``.
 """
 
 # %%
+import os
 import sys
 from pathlib import Path
 
@@ -20,11 +21,13 @@ from vtex.scenefile import load_scene
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
 scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
+scale = float(os.environ.get("VTEX_GALLERY_SCALE", 1))  # 1; CI's docs build sets 0.5: a quarter of the pixels
 
 # %%
 for name in ("fur_torus", "grass_terrain"):
     scene, options = load_scene(scenes / f"{name}.toml")
     cells = sum(len(s.deformations) for s in scene.shells)
-    image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
+    w, h = (round(scale * n) for n in options["size"])
+    image = vtex.render(scene, w, h, progress=True, **options.get("render", {}))
     image.save(out / f"{name}.png")
     print(f"wrote {out / (name + '.png')}: {cells} cells, one copy of each texel, {image.metadata['seconds']} s")

@@ -15,6 +15,7 @@ Run: ``python gallery/06_leaves_on_a_sphere.py [OUT_DIR]``.
 """
 
 # %%
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -73,7 +74,9 @@ shutil.copy(scenes / "leaves_sphere.toml", out / "leaves_sphere.toml")
 # %%
 scene, options = load_scene(out / "leaves_sphere.toml")
 cells = sum(len(s.deformations) for s in scene.shells)
-image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
+scale = float(os.environ.get("VTEX_GALLERY_SCALE", 1))  # 1; CI's docs build sets 0.5: a quarter of the pixels
+w, h = (round(scale * n) for n in options["size"])
+image = vtex.render(scene, w, h, progress=True, **options.get("render", {}))
 image.save(out / "leaves_sphere.png")
 print(f"wrote {out / 'leaves_sphere.png'}: {cells} tricubic cells, {len(library)} texels, "
       f"{image.metadata['seconds']} s")

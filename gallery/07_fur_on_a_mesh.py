@@ -12,6 +12,7 @@ Run: ``python gallery/07_fur_on_a_mesh.py [OUT_DIR]``.
 """
 
 # %%
+import os
 import sys
 from pathlib import Path
 
@@ -28,7 +29,9 @@ scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 scene, options = load_scene(scenes / "fur_ant.toml")
 (shell,) = scene.shells
 lowered = np.count_nonzero(shell.heights < shell.heights.max() - 1e-12)
-image = vtex.render(scene, *options["size"], progress=True, **options.get("render", {}))
+scale = float(os.environ.get("VTEX_GALLERY_SCALE", 1))  # 1; CI's docs build sets 0.5: a quarter of the pixels
+w, h = (round(scale * n) for n in options["size"])
+image = vtex.render(scene, w, h, progress=True, **options.get("render", {}))
 image.save(out / "fur_ant.png")
 print(f"wrote {out / 'fur_ant.png'}: {len(shell.deformations)} prism cells over {shell.surface}, "
       f"{lowered} vertex heights lowered by the fold clamp, {image.metadata['seconds']} s")

@@ -13,6 +13,7 @@ Run: ``python gallery/08_grass_in_the_wind.py [OUT_DIR]``.
 """
 
 # %%
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,10 +27,12 @@ scenes = vtex.examples.folder()  # the gallery's scene files, shipped with vtex
 
 # %%
 scene, options = load_scene(scenes / "grass_wind.toml")
+scale = float(os.environ.get("VTEX_GALLERY_SCALE", 1))  # 1; CI's docs build sets 0.5: a quarter of the pixels
+w, h = (round(scale * n) for n in options["size"])
 first, end = options["frames"]
 frames, t0 = [], time.perf_counter()
 for k in range(first, end):
-    image = vtex.render(scene.at(k / options["fps"]), *options["size"], **options.get("render", {}))
+    image = vtex.render(scene.at(k / options["fps"]), w, h, **options.get("render", {}))
     frames.append(image.save(out / f"wind_{k:04d}.png"))
 seconds = time.perf_counter() - t0
 

@@ -15,6 +15,7 @@ Run: ``python gallery/09_fur_closeup.py [OUT_DIR]``.
 """
 
 # %%
+import os
 import sys
 from pathlib import Path
 
@@ -27,7 +28,8 @@ from vtex.scenefile import load_scene
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
 scene, options = load_scene(vtex.examples.path("fur_closeup"))
-w, h = options["size"]
+scale = float(os.environ.get("VTEX_GALLERY_SCALE", 1))  # 1; CI's docs build sets 0.5: a quarter of the pixels
+w, h = (round(scale * n) for n in options["size"])
 
 # %%
 # Both antialiased alike (options["render"] holds vtex.antialias.DEFAULT's spp and lod, the file setting none).

@@ -1,9 +1,12 @@
 """The documentation site builds without warnings, and its gallery runs every script of
 ``gallery/`` (from a copy of the docs, into folders of the build) showing what each wrote.
 
-One Sphinx build serves every test here (``site``, once per run: it is the whole gallery at full
-size, which CI runs in its newest-release job only)."""
+One Sphinx build serves every test here (``site``, once per run: the whole gallery, which CI runs
+in its newest-release job only). The scripts that render the gallery's scene files render them
+at half their width and height here (``VTEX_GALLERY_SCALE=0.5``, which they read; 1 in
+``tools/docs.sh``): the same code and pictures in a quarter of the pixels, to fit CI's time."""
 
+import os
 import re
 import shutil
 import subprocess
@@ -26,7 +29,8 @@ SCRIPTS = {"00_demo.py": ["demo.png", "demo.exr"],
            "10_debugging_a_shell.py": ["debug_render.png", "debug_cells.png", "debug_ray.png", "debug_leaves.png",
                                        "debug_fixed.png"],
            "11_export_volumes.py": ["fur.vol", "fur.albedo.vol", "fur.sggx.vol", "fur.xml", "fur_mitsuba.png",
-                                    "fur_vtex.png"]}
+                                    "fur_vtex.png"],
+           "12_render_farm.py": ["farm_0000.exr", "farm_0003.exr", "farm_tiles.png"]}
 FRAME = re.compile(r"_\d{4}\.png$")  # frame sequences: the gallery shows their GIF instead
 
 
@@ -38,7 +42,8 @@ def site(tmp_path_factory):
                                                                                 "sg_execution_times.rst"))
     shutil.copytree(GALLERY, tmp / "gallery")
     run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          str(tmp / "docs"), str(tmp / "html")], capture_output=True, text=True, timeout=1500)
+                          str(tmp / "docs"), str(tmp / "html")], capture_output=True, text=True, timeout=1500,
+                         env={**os.environ, "VTEX_GALLERY_SCALE": "0.5"})
     assert run.returncode == 0, f"the docs site does not build without warnings:\n{run.stderr[-4000:]}"
     return tmp / "docs", tmp / "html"
 

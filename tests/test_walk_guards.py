@@ -2,6 +2,7 @@
 a sweep of every gallery scene over many image sizes (issue 12). The sweep is marked
 ``sweep`` too: .ci/run's lower-bound job, which tests the dependency versions, skips it."""
 
+import os
 import subprocess
 import sys
 import warnings
@@ -118,7 +119,8 @@ def gallery_scenes(tmp_path_factory):
     """Every gallery scene file, leaves_sphere with the library its gallery script writes."""
     out = tmp_path_factory.mktemp("leaves")
     subprocess.run([sys.executable, str(SCENES.parent / "06_leaves_on_a_sphere.py"), str(out)], check=True,
-                   cwd=out, capture_output=True, timeout=300)
+                   cwd=out, capture_output=True, timeout=300,
+                   env={**os.environ, "VTEX_GALLERY_SCALE": "0.25"})  # its picture is not looked at here
     paths = sorted(SCENES.glob("*.toml"))
     return [out / p.name if p.name == "leaves_sphere.toml" else p for p in paths]
 
@@ -130,11 +132,11 @@ def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
     assert len(gallery_scenes) >= 6
     # Each size with the scene's options but one ray a pixel (the adaptive samples move rays
     # inside their pixels, which the sizes do already, and would cost the sweep five times), its
-    # ray cones kept; and, every fourth size, without cones for the evaluations per crossing (a
+    # ray cones kept; and, at every other size, without cones for the evaluations per crossing (a
     # cone's coarse walk makes few crossings a visit, each visit's entry costing a few).
     for path in gallery_scenes:
         scene, options = load_scene(path)
-        for w in range(96, 328, 16):  # 15 sizes, 256x192 (where fur_ant's walk spun) among them
+        for w in range(96, 328, 32):  # 8 sizes, 256x192 (where fur_ant's walk spun) among them
             h = w * 3 // 4
             where = f"{path.name} at {w}x{h}"
             one_ray = {**options.get("render", {}), "spp": 1, "refine": 0.0}

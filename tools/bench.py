@@ -64,6 +64,11 @@ prep                texel preparation, side by side: the demo texel's octree bui
                     demo_texel end to end with each; the distinct looks of fur_closeup's shell
                     (library.varied) by today's densify + rebuild (library._variant_dense on the
                     numpy build, and on the core's) and by the sparse path; add_variants likewise.
+distributed         frames per second of the wind scene (gallery/scenes/grass_wind.toml, its 12 frames
+                    at its 320x192) on a Dask LocalCluster of 1 and 2 worker processes (one thread
+                    each) against one process on 1 and 2 threads, side by side; the scene built
+                    beforehand in each (the first job, which ships and builds it on the workers,
+                    is timed apart); the still as 4x4 tiles on 2 workers; the overhead per task.
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -96,7 +101,7 @@ import numpy as np
 
 CRAWL_SCENES = ("demo", "fur_torus", "grass_terrain", "fur_closeup")
 SECTIONS = ("demo", "twist", "curved_vs_straight", "vtk", "threads", "voxelize", "scale", "shading", "lod", "crawl",
-            "viz", "mitsuba", "shadows", "meshes", "prep")
+            "viz", "mitsuba", "shadows", "meshes", "prep", "distributed")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1368,6 +1373,67 @@ class Bench:
                                                 f"build: what the sparse path saves besides the build)"),
             ("add_variants(count=8, jitter=n)", ratio(w["today"], w["sparse"]) +
              "   (a quarter turn and a shift each: two rebuilds per variant)"),
+        ])
+
+    def distributed(self):
+        """The wind scene's frames on a LocalCluster of 1 and 2 workers against one process."""
+        from pathlib import Path
+
+        from distributed import Client, LocalCluster
+
+        from vtex.distributed import render_frames
+        from vtex.scenefile import load_scene
+
+        a = self.args
+        path = Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "grass_wind.toml"
+        scene, options = load_scene(path)
+        w, h = (160, 96) if a.quick else options["size"]
+        frames = range(4) if a.quick else range(*options["frames"])
+        settings = vtex.RenderSettings(**options["render"])
+        fps = options["fps"]
+
+        def one_process(threads):
+            return lambda: [vtex.render(scene.at(k / fps), w, h, settings, threads=threads) for k in frames]
+
+        t = timed_together({"p1": one_process(1), "p2": one_process(2)}, a.repeat)
+        farm, first = {}, {}
+        for n in (1, 2):
+            with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+                    Client(cluster) as client:
+                job = lambda tiles=None: render_frames(path, frames, (w, h), client=client, settings=settings,
+                                                       tiles=tiles, progress=False)
+                start = time.perf_counter()
+                job()  # ships the scene and builds it on each worker
+                first[n] = time.perf_counter() - start
+                farm[n] = timed(job, a.repeat)
+                if n == 2:
+                    still = timed(lambda: render_frames(path, [0], (w, h), client=client, settings=settings,
+                                                        tiles=(4, 4), progress=False), a.repeat)
+        whole = timed(lambda: vtex.render(scene.at(0.0), w, h, settings, threads=2), a.repeat)
+        n = len(frames)
+        rate = lambda r: n / r["best"]
+        per_task = (farm[1]["best"] - t["p1"]["best"]) / n
+        self.out["distributed"] = {"frames": n, "size": [w, h], "one_process": {k: t[k] for k in t},
+                                   "workers": {str(k): farm[k] for k in farm}, "first_job": first,
+                                   "still_4x4": still, "still_one_process": whole,
+                                   "overhead_per_task_s": per_task}
+        table(f"distributed: grass_wind, {n} frames at {w}x{h}, best of {a.repeat}   "
+              f"[{self.reproduce('distributed')}]", [
+            ("one process, 1 thread", f"{rate(t['p1']):6.2f} frames/s"),
+            ("one process, 2 threads", f"{rate(t['p2']):6.2f} frames/s"),
+            ("LocalCluster, 1 worker", f"{rate(farm[1]):6.2f} frames/s   (x{t['p1']['best'] / farm[1]['best']:.2f} "
+                                       "of one process on 1 thread)"),
+            ("LocalCluster, 2 workers", f"{rate(farm[2]):6.2f} frames/s   (x{t['p2']['best'] / farm[2]['best']:.2f} "
+                                        "of one process on 2 threads)" +
+             mark(t["p2"]["best"] / farm[2]["best"] >= 0.85)),
+            ("overhead per task", f"{per_task * 1e3:8.1f} ms   (1 worker's job less one process's on 1 thread, "
+                                  "per frame: submitting, posing and packing on the worker, sending the "
+                                  "buffers back, stitching)"),
+            ("first job (ships and builds)", f"{first[1]:.2f} s on 1 worker, {first[2]:.2f} s on 2 (the later "
+                                             f"jobs: {farm[1]['best']:.2f} s and {farm[2]['best']:.2f} s)"),
+            ("still as 4x4 tiles, 2 workers", f"{fmt_s(still['best'])}   against {fmt_s(whole['best']).strip()} in "
+                                              "one process on 2 threads (each worker packs the frame and "
+                                              "builds its shadows for its tiles)"),
         ])
 
 def _distance_to_surface(points: np.ndarray, mesh, k: int = 16, chunk: int = 100_000) -> np.ndarray:
