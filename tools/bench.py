@@ -64,11 +64,12 @@ prep                texel preparation, side by side: the demo texel's octree bui
                     demo_texel end to end with each; the distinct looks of fur_closeup's shell
                     (library.varied) by today's densify + rebuild (library._variant_dense on the
                     numpy build, and on the core's) and by the sparse path; add_variants likewise.
-distributed         frames per second of the wind scene (gallery/scenes/grass_wind.toml, its 12 frames
+distributed         frames per second of the wind scene (gallery/scenes/grass_wind.toml, 6 of its frames
                     at its 320x192) on a Dask LocalCluster of 1 and 2 worker processes (one thread
-                    each) against one process on 1 and 2 threads, side by side; the scene built
-                    beforehand in each (the first job, which ships and builds it on the workers,
-                    is timed apart); the still as 4x4 tiles on 2 workers; the overhead per task.
+                    each, started as vtex starts them) against one process on 1 and 2 threads, side
+                    by side; the scene built beforehand in each (a first job, which ships and builds
+                    it on the workers, is timed apart); a still as 4x4 tiles and as one task on 2
+                    workers; the overhead per task. One timed run of each (a job is minutes).
 
 Every timing is a warm-up call followed by ``--repeat`` timed calls; the best is reported (the
 median goes to the JSON). Times are of the core's ``render_rows`` on a packed scene (packing, the
@@ -1381,59 +1382,59 @@ class Bench:
 
         from distributed import Client, LocalCluster
 
-        from vtex.distributed import render_frames
+        from vtex.distributed import dask_config, render_frames, worker_environ
         from vtex.scenefile import load_scene
 
         a = self.args
         path = Path(__file__).resolve().parent.parent / "gallery" / "scenes" / "grass_wind.toml"
         scene, options = load_scene(path)
-        w, h = (160, 96) if a.quick else options["size"]
-        frames = range(4) if a.quick else range(*options["frames"])
+        w, h = (80, 48) if a.quick else options["size"]
+        frames = range(2) if a.quick else range(6)  # half the sequence: a job is minutes
         settings = vtex.RenderSettings(**options["render"])
         fps = options["fps"]
 
-        def one_process(threads):
+        def once(fn):  # a job is a minute: one timed run of each, taken in turn
+            start = time.perf_counter()
+            fn()
+            return time.perf_counter() - start
+
+        def one_process(threads):  # the frames as `vtex render --frames` renders them
             return lambda: [vtex.render(scene.at(k / fps), w, h, settings, threads=threads) for k in frames]
 
-        t = timed_together({"p1": one_process(1), "p2": one_process(2)}, a.repeat)
+        single = {n: once(one_process(n)) for n in (1, 2)}
         farm, first = {}, {}
         for n in (1, 2):
-            with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-                    Client(cluster) as client:
-                job = lambda tiles=None: render_frames(path, frames, (w, h), client=client, settings=settings,
-                                                       tiles=tiles, progress=False)
-                start = time.perf_counter()
-                job()  # ships the scene and builds it on each worker
-                first[n] = time.perf_counter() - start
-                farm[n] = timed(job, a.repeat)
+            with dask_config().set({"distributed.nanny.pre-spawn-environ": worker_environ()}):  # as vtex starts them
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+            with cluster, Client(cluster) as client:
+                job = lambda frames=frames, tiles=None: render_frames(path, frames, (w, h), client=client,
+                                                                      settings=settings, tiles=tiles, progress=False)
+                first[n] = once(lambda: job([10, 11][:n]))  # ships the scene and builds it on each worker
+                farm[n] = once(job)
                 if n == 2:
-                    still = timed(lambda: render_frames(path, [0], (w, h), client=client, settings=settings,
-                                                        tiles=(4, 4), progress=False), a.repeat)
-        whole = timed(lambda: vtex.render(scene.at(0.0), w, h, settings, threads=2), a.repeat)
+                    still = once(lambda: job([0], (4, 4)))
+                    whole = once(lambda: job([0]))
+        here = once(lambda: vtex.render(scene.at(0.0), w, h, settings, threads=2))
         n = len(frames)
-        rate = lambda r: n / r["best"]
-        per_task = (farm[1]["best"] - t["p1"]["best"]) / n
-        self.out["distributed"] = {"frames": n, "size": [w, h], "one_process": {k: t[k] for k in t},
-                                   "workers": {str(k): farm[k] for k in farm}, "first_job": first,
-                                   "still_4x4": still, "still_one_process": whole,
-                                   "overhead_per_task_s": per_task}
-        table(f"distributed: grass_wind, {n} frames at {w}x{h}, best of {a.repeat}   "
-              f"[{self.reproduce('distributed')}]", [
-            ("one process, 1 thread", f"{rate(t['p1']):6.2f} frames/s"),
-            ("one process, 2 threads", f"{rate(t['p2']):6.2f} frames/s"),
-            ("LocalCluster, 1 worker", f"{rate(farm[1]):6.2f} frames/s   (x{t['p1']['best'] / farm[1]['best']:.2f} "
-                                       "of one process on 1 thread)"),
-            ("LocalCluster, 2 workers", f"{rate(farm[2]):6.2f} frames/s   (x{t['p2']['best'] / farm[2]['best']:.2f} "
-                                        "of one process on 2 threads)" +
-             mark(t["p2"]["best"] / farm[2]["best"] >= 0.85)),
-            ("overhead per task", f"{per_task * 1e3:8.1f} ms   (1 worker's job less one process's on 1 thread, "
-                                  "per frame: submitting, posing and packing on the worker, sending the "
-                                  "buffers back, stitching)"),
-            ("first job (ships and builds)", f"{first[1]:.2f} s on 1 worker, {first[2]:.2f} s on 2 (the later "
-                                             f"jobs: {farm[1]['best']:.2f} s and {farm[2]['best']:.2f} s)"),
-            ("still as 4x4 tiles, 2 workers", f"{fmt_s(still['best'])}   against {fmt_s(whole['best']).strip()} in "
-                                              "one process on 2 threads (each worker packs the frame and "
-                                              "builds its shadows for its tiles)"),
+        per_task = (farm[1] - single[1]) / n
+        self.out["distributed"] = {"frames": n, "size": [w, h], "one_process_s": single, "workers_s": farm,
+                                   "first_job_s": first, "still_4x4_s": still, "still_whole_s": whole,
+                                   "still_one_process_s": here, "overhead_per_task_s": per_task}
+        fmt = lambda t: f"{n / t:6.3f} frames/s ({t:6.1f} s)"
+        table(f"distributed: grass_wind, {n} frames at {w}x{h} (spp {settings.spp}, refine {settings.refine:g}), "
+              "one timed run each, "
+              f"the scene built beforehand   [{self.reproduce('distributed')}]", [
+            ("one process, 1 thread", fmt(single[1])),
+            ("one process, 2 threads", fmt(single[2])),
+            ("LocalCluster, 1 worker", fmt(farm[1]) + f"   x{single[1] / farm[1]:.2f} of one process on 1 thread"),
+            ("LocalCluster, 2 workers", fmt(farm[2]) + f"   x{single[2] / farm[2]:.2f} of one process on 2 threads" +
+             mark(single[2] / farm[2] >= 0.85)),
+            ("overhead per task", f"{per_task * 1e3:8.1f} ms   (1 worker's job less one process's on 1 thread, per "
+                                  "frame: submitting, the buffers sent back, stitching, writing nothing)"),
+            ("first job (ships, builds)", f"{first[1]:.1f} s for a frame on 1 worker, {first[2]:.1f} s for two on 2 "
+                                          "(the scene shipped and built on each worker, then kept for the timed job)"),
+            ("a still, 2 workers", f"{still:.2f} s as 4x4 tiles, {whole:.2f} s as one task, {here:.2f} s in one "
+                                   "process on 2 threads (each worker poses and packs the frame for its tiles)"),
         ])
 
 def _distance_to_surface(points: np.ndarray, mesh, k: int = 16, chunk: int = 100_000) -> np.ndarray:

@@ -598,7 +598,8 @@ def main(argv=None) -> int:
                                    "vtex.examples.names())")
     ren.add_argument("-o", "--output", required=True, help="the image to write (.png, or .exr with AOVs)")
     ren.add_argument("--size", type=_size, default=None, help="image size WxH (default: the scene's, else 512x512)")
-    ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    ren.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores; on a cluster, "
+                                                               "each task's: default 1)")
     ren.add_argument("--frames", type=_frames, default=None, metavar="FIRST:END",
                      help="render frames FIRST..END-1 at time frame/fps to OUT_0000.png, ..., or with -o "
                           "shot_####.exr to shot_0000.exr, ... (default: the scene's [animation] frames, else "

@@ -323,9 +323,37 @@ def _client(client, workers):
             return get_client(), None
         except ValueError:  # no client in this process
             workers = os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    with dask_config().set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def dask_config():
+    """``dask.config`` (the distributed extra installs dask)."""
+    _dask()
+    import dask.config
+
+    return dask.config
+
+
+def worker_environ() -> dict:
+    """The environment Dask's nannies give worker processes, less ``MALLOC_TRIM_THRESHOLD_``.
+
+    Dask sets it (to 65536) so that pandas workers hand freed memory back to the system; it also
+    turns off glibc's adaptive mmap threshold, so every large buffer a frame's packing makes is
+    mapped and unmapped again, page by page: 12 wind frames at 160x96 on 2 workers took 56 s with
+    it and 48 s without. The LocalCluster vtex starts goes without it;
+    for workers you start, see docs/distributed.md.
+
+    Returns
+    -------
+    dict
+        The ``distributed.nanny.pre-spawn-environ`` setting to start workers with.
+    """
+    environ = dict(dask_config().get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return environ
 
 
 def _dashboard(client) -> str | None:
@@ -398,12 +426,15 @@ def render_frames(scene, frames=None, size=None, *, client=None, workers=None, t
     >>> import vtex
     >>> from distributed import Client, LocalCluster
     >>> from vtex.distributed import render_frames
-    >>> scene = vtex.examples.scene("grass_wind")
-    >>> with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0") as cluster, \\
+    >>> tex = vtex.Texel.from_implicit(vtex.implicit.sphere([0.5, 0.5, 0.5], 0.4), 16)
+    >>> scene = vtex.Scene(camera=vtex.Camera(eye=(0.5, -2, 0.5), target=(0.5, 0.5, 0.5)),
+    ...                    shells=[vtex.Shell.from_cells(vtex.deform.Twist(1.0), tex)],
+    ...                    lights=[vtex.DirectionalLight()])
+    >>> with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \\
     ...         Client(cluster) as client:
-    ...     images = render_frames(scene, range(2), (32, 24), client=client, tiles=(2, 1), progress=False)
-    >>> [im.rgba.shape for im in images]
-    [(24, 32, 4), (24, 32, 4)]
+    ...     (still,) = render_frames(scene, None, (32, 24), client=client, tiles=(2, 2), progress=False)
+    >>> bool((still.rgba == vtex.render(scene, 32, 24).rgba).all())
+    True
     """
     # Everything checked before a cluster is started or a task submitted.
     bundle, options = _bundle(scene)
