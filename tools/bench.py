@@ -1380,9 +1380,10 @@ class Bench:
         """The wind scene's frames on a LocalCluster of 1 and 2 workers against one process."""
         from pathlib import Path
 
+        import dask.config
         from distributed import Client, LocalCluster
 
-        from vtex.distributed import dask_config, render_frames, worker_environ
+        from vtex.distributed import render_frames, worker_environ
         from vtex.scenefile import load_scene
 
         a = self.args
@@ -1404,7 +1405,7 @@ class Bench:
         single = {n: once(one_process(n)) for n in (1, 2)}
         farm, first = {}, {}
         for n in (1, 2):
-            with dask_config().set({"distributed.nanny.pre-spawn-environ": worker_environ()}):  # as vtex starts them
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": worker_environ()}):  # as vtex starts them
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
             with cluster, Client(cluster) as client:
                 job = lambda frames=frames, tiles=None: render_frames(path, frames, (w, h), client=client,

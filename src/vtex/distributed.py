@@ -49,7 +49,7 @@ from .render import _assemble, _render_window, _warn_stuck
 from .scene import Scene
 from .settings import RenderSettings, check_size
 
-__all__ = ["render_frames", "connect", "tile_windows", "FarmError"]
+__all__ = ["render_frames", "connect", "tile_windows", "worker_environ", "FarmError"]
 
 
 class FarmError(RuntimeError):
@@ -323,13 +323,13 @@ def _client(client, workers):
             return get_client(), None
         except ValueError:  # no client in this process
             workers = os.cpu_count() or 1
-    with dask_config().set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
+    with _dask_config().set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def dask_config():
+def _dask_config():
     """``dask.config`` (the distributed extra installs dask)."""
     _dask()
     import dask.config
@@ -351,7 +351,7 @@ def worker_environ() -> dict:
     dict
         The ``distributed.nanny.pre-spawn-environ`` setting to start workers with.
     """
-    environ = dict(dask_config().get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ = dict(_dask_config().get("distributed.nanny.pre-spawn-environ", default={}) or {})
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     return environ
 
