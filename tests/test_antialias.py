@@ -185,7 +185,6 @@ def _figures(scene, w, h, **options):
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # heavy and version-free: the newest-release job only
 def test_the_default_removes_the_crawl_of_fur():
     """Sub-pixel strands at 1 spp without cones crawl at over 2.5 times the floor (the crawl of a
     16 spp reference: the resampling's blur, the perspective and the reference's own noise);

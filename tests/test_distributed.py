@@ -128,15 +128,14 @@ def cli_cluster():
         client = distributed.Client(address, timeout=60)
         client.wait_for_workers(2, timeout=120)
         yield client
-        client.close()
+        client.shutdown()  # the scheduler closes its workers: quicker than a signal to each nanny
     finally:
         for p in reversed(procs):
-            p.terminate()
-        for p in procs:
             try:
-                p.wait(timeout=30)
+                p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
 
 
 @pytest.fixture(params=["LocalCluster", "dask scheduler + dask worker"])

@@ -43,7 +43,6 @@ FENCE = re.compile(r"^```(\S*)[^\n]*\n(.*?)^```[ \t]*$", re.S | re.M)
 SHELL = {"bash", "sh", "console", "shell"}
 LANGUAGES = {"python", "toml", "text", *SHELL}
 SLOW_PAGES = {"README.md", "docs/debugging.md", "docs/distributed.md"}  # CLI renders, screenshots, clusters
-SWEEP_PAGES = {"README.md"}  # its renders test the core, not the versions: the newest-release job only
 VTEX = Path(sys.executable).with_name("vtex")
 
 
@@ -158,8 +157,8 @@ def test_the_command_split():
     assert not any(_skipped(shlex.split(c)) for c in ("python -c 'print(1)'", "git status", "rm -rf x"))
 
 
-@pytest.mark.parametrize("page", [pytest.param(p, id=p, marks=[pytest.mark.slow] * (p in SLOW_PAGES)
-                                               + [pytest.mark.sweep] * (p in SWEEP_PAGES)) for p in PAGES])
+@pytest.mark.parametrize("page", [pytest.param(p, marks=[pytest.mark.slow] if p in SLOW_PAGES else [], id=p)
+                                  for p in PAGES])
 def test_code_blocks_run(page, tmp_path, monkeypatch):
     blocks = FENCE.findall((ROOT / page).read_text())
     monkeypatch.chdir(tmp_path)

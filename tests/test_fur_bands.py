@@ -59,7 +59,6 @@ def plane_band_ratio(texels, **variation) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # heavy and version-free: the newest-release job only
 def test_pelt_fur_on_a_plane_from_above_shows_no_cell_walls():
     """Two pelts with per-cell variation (8 turned and shifted looks each): the wall bands are
     within 3 % of their neighbours (observed: 0.2 %; the interior lines of the same picture
@@ -125,7 +124,6 @@ def torus_band_ratio(path: Path, frac: float = 0.0, size=(384, 256)) -> tuple[fl
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # heavy and version-free: the newest-release job only
 def test_the_fur_torus_shows_no_cell_walls():
     """gallery/scenes/fur_torus.toml (pelts, per-cell variation) at 384 x 256: the wall pixels
     (about 10,000) within 3 % of the pixels beside them (observed: +1.7 %; lines through the

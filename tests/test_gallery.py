@@ -49,7 +49,6 @@ def site(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.sweep
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 def test_gallery_script_runs_and_its_page_shows_its_pictures(script, site):
     docs, html = site
@@ -66,7 +65,6 @@ def test_gallery_script_runs_and_its_page_shows_its_pictures(script, site):
 
 
 @pytest.mark.slow
-@pytest.mark.sweep
 def test_api_reference_lists_every_public_name(site):
     import inspect
     import types

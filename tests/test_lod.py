@@ -18,7 +18,6 @@ def far_fur():
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # heavy and version-free: the newest-release job only
 @pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
 def test_lod_at_one_sample_approaches_the_supersampled_reference(far_fur, interpolation):
     """The reference is 64 stratified samples per pixel at the finest level. One sample per

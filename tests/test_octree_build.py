@@ -136,7 +136,6 @@ def test_an_index_that_does_not_match_the_classes_is_refused(rng):
 
 
 @pytest.mark.slow
-@pytest.mark.sweep  # heavy and version-free: the newest-release job only
 def test_the_demo_texels_builds():
     """The two builds of vtex.demo.demo_texel(128): 2M listed voxels, threads at work."""
     import vtex.demo

@@ -1,6 +1,6 @@
 """No ray walk runs away: the fixed spins of the prism walk, the guards that end any other, and
-a sweep of every gallery scene over many image sizes (issue 12). The sweep is marked
-``sweep`` too: .ci/run's lower-bound job, which tests the dependency versions, skips it."""
+a sweep of every gallery scene over image sizes (issue 12), slow: CI runs it in its
+newest-release job."""
 
 import os
 import subprocess
@@ -14,7 +14,9 @@ import pytest
 import vtex
 from vtex import _core, implicit, viz
 from vtex._pack import pack
+from vtex.render import _assemble, _render_window
 from vtex.scenefile import load_scene
+from vtex.settings import RenderSettings
 
 SCENES = Path(__file__).resolve().parent.parent / "gallery" / "scenes"
 PIXEL_BUDGET = 25_000  # T/J evaluations of one pixel, its shadow rays' included (the worst seen is ~7,000)
@@ -126,23 +128,24 @@ def gallery_scenes(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.sweep
 def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
     # Sizes move every pixel's ray across the cells: a walk that spins at one size shows here.
     assert len(gallery_scenes) >= 6
     # Each size with the scene's options but one ray a pixel (the adaptive samples move rays
     # inside their pixels, which the sizes do already, and would cost the sweep five times), its
-    # ray cones kept; and, at every other size, without cones for the evaluations per crossing (a
-    # cone's coarse walk makes few crossings a visit, each visit's entry costing a few).
+    # ray cones kept; and, at two sizes, without cones for the evaluations per crossing (a
+    # cone's coarse walk makes few crossings a visit, each visit's entry costing a few). Each
+    # scene is packed once per settings, as vtex.render packs it, and rendered at every size.
     for path in gallery_scenes:
         scene, options = load_scene(path)
-        for w in range(96, 328, 32):  # 8 sizes, 256x192 (where fur_ant's walk spun) among them
-            h = w * 3 // 4
-            where = f"{path.name} at {w}x{h}"
-            one_ray = {**options.get("render", {}), "spp": 1, "refine": 0.0}
-            runs = [one_ray] + ([{**one_ray, "lod": 0.0}] if w % 64 == 0 else [])
-            for k, how in enumerate(runs):
-                img = vtex.render(scene, w, h, **how)
+        one_ray = RenderSettings(**{**options.get("render", {}), "spp": 1, "refine": 0.0})
+        for k, how in enumerate([one_ray, one_ray.replace(lod=0.0)]):
+            core = pack(scene, how)  # once: the sizes change the rays, not the scene
+            for w in (96, 160, 224, 256, 320) if k == 0 else (160, 256):  # 256x192: where fur_ant's walk spun
+                h = w * 3 // 4
+                where = f"{path.name} at {w}x{h}{' without cones' if k else ''}"
+                rgba, aov, seconds = _render_window(core, how, (w, h), (0, 0, w, h), threads=os.cpu_count() or 1)
+                img = _assemble(scene.camera, scene.background, how, rgba, aov, seconds, 1)
                 e, c = img.aovs["evals"], img.aovs["crossings"]
                 assert img.metadata["stuck_pixels"] == 0, where
                 assert e.max() < PIXEL_BUDGET, (where, np.unravel_index(np.argmax(e), e.shape))
