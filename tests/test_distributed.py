@@ -184,33 +184,39 @@ def test_the_scene_is_shipped_and_built_once_per_worker(local_cluster, scene_fil
     assert sum(frames) <= 2 * len(FRAMES)
 
 
-def test_a_killed_worker_does_not_lose_frames(client, scene_file, reference, tmp_path):
+def test_a_killed_worker_does_not_lose_frames(client, scene_file, tmp_path):
     """SIGKILL one worker once the first frame is written: its tasks go to the other worker (the
-    nanny restarts it), and every frame is still right."""
+    nanny restarts it), and every frame is still right. A size no other test renders, so no
+    worker holds these frames packed and the job lasts past the kill."""
     pids = client.run(os.getpid)
     victim = sorted(pids.values())[0]
     out = tmp_path / "f.exr"
-    killed = threading.Event()
+    size = (64, 48)
+    state = {}
 
     def kill_after_first_frame():
-        deadline = time.time() + 120
-        while time.time() < deadline and not list(tmp_path.glob("f_*.exr")):
-            time.sleep(0.02)
-        os.kill(victim, signal.SIGKILL)
-        killed.set()
+        try:
+            deadline = time.time() + 120
+            while time.time() < deadline and not list(tmp_path.glob("f_*.exr")):
+                time.sleep(0.01)
+            os.kill(victim, signal.SIGKILL)
+            state["killed"] = time.time()
+        except Exception as exc:  # reported by the assertion below
+            state["error"] = repr(exc)
 
     frames = range(0, 12)  # enough that the victim holds tasks when killed
     killer = threading.Thread(target=kill_after_first_frame, daemon=True)
     killer.start()
-    paths = render_frames(scene_file, frames, client=client, output=out, progress=False)
+    paths = render_frames(scene_file, frames, size, client=client, output=out, progress=False)
+    done = time.time()
     killer.join(timeout=130)
-    assert killed.is_set()
+    assert "killed" in state, f"the worker was not killed: {state.get('error', 'no frame file appeared')}"
     scene, options = load_scene(scene_file)
     for k, p in zip(frames, paths):
-        ref = reference[k] if k in reference else vtex.render(scene.at(k / options["fps"]), *SIZE, threads=2,
-                                                               **options["render"])
+        ref = vtex.render(scene.at(k / options["fps"]), *size, threads=2, **options["render"])
         assert same(vtex.Image.load(p), vtex.Image.load(ref.save(tmp_path / f"ref_{k}.exr"))), k
     client.wait_for_workers(2, timeout=120)  # the nanny's new worker, for the tests after this one
+    assert state["killed"] <= done + 5  # the kill came while the job ran (or as it ended), not long after
 
 
 def test_a_missing_texel_file_is_refused_before_any_task(client, scene_file, tmp_path):
