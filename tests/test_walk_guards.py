@@ -14,7 +14,7 @@ import pytest
 import vtex
 from vtex import _core, implicit, viz
 from vtex._pack import pack
-from vtex.render import _assemble, _render_window
+from vtex.render import assemble, render_window
 from vtex.scenefile import load_scene
 from vtex.settings import RenderSettings
 
@@ -144,8 +144,8 @@ def test_every_gallery_scene_at_a_sweep_of_sizes(gallery_scenes):
             for w in (96, 160, 224, 256, 320) if k == 0 else (160, 256):  # 256x192: where fur_ant's walk spun
                 h = w * 3 // 4
                 where = f"{path.name} at {w}x{h}{' without cones' if k else ''}"
-                rgba, aov, seconds = _render_window(core, how, (w, h), (0, 0, w, h), threads=os.cpu_count() or 1)
-                img = _assemble(scene.camera, scene.background, how, rgba, aov, seconds, 1)
+                rgba, aov, seconds = render_window(core, how, (w, h), (0, 0, w, h), threads=os.cpu_count() or 1)
+                img = assemble(scene.camera, scene.background, how, rgba, aov, seconds, 1)
                 e, c = img.aovs["evals"], img.aovs["crossings"]
                 assert img.metadata["stuck_pixels"] == 0, where
                 assert e.max() < PIXEL_BUDGET, (where, np.unravel_index(np.argmax(e), e.shape))

@@ -67,6 +67,7 @@ from ._io import check_regular_file, check_writable, frame_path
 from .antialias import DEFAULT
 from .author import load_mesh
 from .demo import RENDER, demo_scene
+from .image import frame_complete
 from .render import render
 from .scenefile import build, check
 from .settings import RenderSettings, check_size
@@ -384,7 +385,7 @@ def _render(args) -> int:
           f"{len(scene.lights)} light(s); built in {time.perf_counter() - t0:.1f} s; rendering {w}x{h}, "
           f"{_aa_text(settings)}", flush=True)
     if frames is None:
-        if args.resume and _complete(out):
+        if args.resume and frame_complete(out):
             print(f"resume: {out} is already written")
             return 0
         image = render(scene, w, h, settings, threads=args.threads, progress=True)
@@ -397,7 +398,7 @@ def _render(args) -> int:
 
     fps = options.get("fps", 24.0)
     first, end = frames
-    todo = [k for k in range(first, end) if not (args.resume and _complete(frame_path(out, k)))]
+    todo = [k for k in range(first, end) if not (args.resume and frame_complete(frame_path(out, k)))]
     if len(todo) < end - first:
         print(f"resume: {end - first - len(todo)} of {end - first} frames already written; rendering {len(todo)}",
               flush=True)
@@ -438,13 +439,6 @@ def _render_farm(args, checked, out, size, frames, settings, options) -> int:
     print(f"render: {what} in {time.perf_counter() - t0:.1f} s; wrote {paths[0].resolve()}"
           f"{' and on' if len(paths) > 1 else ''}")
     return 0
-
-
-def _complete(path: Path) -> bool:
-    """A frame file that exists and reads whole (what --resume skips)."""
-    from .distributed import _complete as complete
-
-    return complete(path)
 
 
 def _show(args) -> int:

@@ -44,8 +44,8 @@ import numpy as np
 from . import _core
 from ._checks import as_int
 from ._io import check_writable, frame_path
-from .image import Image
-from .render import _assemble, _render_window, _warn_stuck
+from .image import frame_complete
+from .render import assemble, render_window, warn_stuck
 from .scene import Scene
 from .settings import RenderSettings, check_size
 
@@ -55,8 +55,15 @@ __all__ = ["render_frames", "connect", "tile_windows", "worker_environ", "FarmEr
 class FarmError(RuntimeError):
     """Tiles of a render job failed twice (on two workers where there were two).
 
-    ``failures`` lists them as ``(frame, tile, message)``: the frame number (None for a still),
-    the tile's index and the workers' errors. The frames not named were rendered (and written).
+    The frames not named were rendered (and written).
+
+    Parameters
+    ----------
+    message : str
+        Each failed frame and tile, with the workers' errors.
+    failures : list of tuple
+        ``(frame, tile, message)`` per failed tile: the frame number (None for a still), the
+        tile's index and the workers' errors; kept as ``failures``.
     """
 
     def __init__(self, message: str, failures: list):
@@ -196,7 +203,7 @@ def _render_tile(bundle: _Bundle, frame, fps, size, settings: RenderSettings, wi
     the frame's Image of them."""
     try:
         posed, core = _worker_frame(bundle, frame, fps, size, settings, threads)
-        rgba, aov, seconds = _render_window(core, settings, size, window, threads, build_shadows=False)
+        rgba, aov, seconds = render_window(core, settings, size, window, threads, build_shadows=False)
         return {"rgba": rgba, "aov": aov, "seconds": seconds, "camera": posed.camera,
                 "background": tuple(posed.background)}
     except Exception as exc:
@@ -259,17 +266,6 @@ def _bundle(scene):
         digest.update(hashlib.sha256(files[name]).digest())
     digest.update(pickle.dumps(tables))  # overrides applied to the tables (the CLI's --folds)
     return _Bundle(key=digest.hexdigest(), checked=scene, files=files), scene.options
-
-
-def _complete(path: Path) -> bool:
-    """A frame file that exists and reads whole (what ``resume`` skips)."""
-    if not path.is_file():
-        return False
-    try:
-        Image.load(path)
-    except Exception:
-        return False
-    return True
 
 
 def _dask():
@@ -463,7 +459,7 @@ def render_frames(scene, frames=None, size=None, *, client=None, workers=None, t
         paths = [output if k is None else frame_path(output, k) for k in numbers]
         for p in paths:
             check_writable(p)
-    todo = [i for i in range(len(numbers)) if not (resume and paths and _complete(paths[i]))]
+    todo = [i for i in range(len(numbers)) if not (resume and paths and frame_complete(paths[i]))]
     results = list(paths) if paths else [None] * len(numbers)
     if progress and resume and paths and len(todo) < len(numbers):
         print(f"resume: {len(numbers) - len(todo)} of {len(numbers)} frames already written; rendering "
@@ -540,9 +536,9 @@ def _run(client, bundle, numbers, todo, fps, size, settings, windows, threads, p
                 bar.update()
             if buf[2] == 0:
                 del frames[i]
-                image = _assemble(buf[4], buf[5], settings, buf[0], buf[1], buf[3], threads)
+                image = assemble(buf[4], buf[5], settings, buf[0], buf[1], buf[3], threads)
                 image.metadata["tiles"] = len(windows)
-                _warn_stuck(image, stacklevel=4)
+                warn_stuck(image, stacklevel=4)
                 results[i] = image.save(paths[i]) if paths else image
     finally:
         if bar is not None:

@@ -17,7 +17,7 @@ from ._io import read_regular_file as _read_regular_file
 from ._meshio import decode_srgb as _linear
 from ._meshio import encode_srgb as _srgb
 
-__all__ = ["Image", "png_bytes", "FILMS", "NO_CELL"]
+__all__ = ["Image", "png_bytes", "frame_complete", "FILMS", "NO_CELL"]
 
 FILMS = ("auto", "opaque", "transparent")  # what Image.film may be (RenderSettings.film's choices)
 
@@ -497,3 +497,28 @@ class Image:
         matrices = {attr: np.asarray(header[key], np.float64) if key in header else None
                     for attr, key in (("world_to_camera", "worldToCamera"), ("world_to_ndc", "worldToNDC"))}
         return cls(rgba, aovs, metadata, film=film, **matrices)
+
+
+def frame_complete(path) -> bool:
+    """Whether `path` is an image file that exists and reads back whole.
+
+    What ``vtex render --resume`` and ``vtex.distributed.render_frames(resume=True)`` skip.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.png`` or ``.exr`` file.
+
+    Returns
+    -------
+    bool
+        True when :meth:`Image.load` reads it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return False
+    try:
+        Image.load(path)
+    except Exception:  # truncated, corrupt, or not an image: render it again
+        return False
+    return True

@@ -15,7 +15,7 @@ from .image import Image
 from .scene import Scene
 from .settings import MAX_PIXELS, RenderSettings, check_size  # noqa: F401 (MAX_PIXELS, check_size: their old home)
 
-__all__ = ["render", "StuckRayWarning"]
+__all__ = ["render", "render_window", "assemble", "warn_stuck", "StuckRayWarning"]
 
 
 class StuckRayWarning(RuntimeWarning):
@@ -75,16 +75,17 @@ def render(scene: Scene, width: int, height: int, settings: RenderSettings | Non
     width, height = check_size(width, height)
     threads = (os.cpu_count() or 1) if threads is None else as_int(threads, "threads", 1, 1024)
     core = pack(scene, settings)
-    rgba, aov, seconds = _render_window(core, settings, (width, height), (0, 0, width, height), threads, progress)
-    image = _assemble(scene.camera, scene.background, settings, rgba, aov, seconds, threads)
-    _warn_stuck(image, stacklevel=3)
+    rgba, aov, seconds = render_window(core, settings, (width, height), (0, 0, width, height), threads, progress)
+    image = assemble(scene.camera, scene.background, settings, rgba, aov, seconds, threads)
+    warn_stuck(image, stacklevel=3)
     return image
 
 
-def _render_window(core, settings: RenderSettings, size, window, threads: int, progress: bool = False,
+def render_window(core, settings: RenderSettings, size, window, threads: int, progress: bool = False,
                   build_shadows: bool = True):
-    """The core's buffers for a window ``(x0, y0, x1, y1)`` of a frame of `size` ``(w, h)``: each
-    pixel as a render of the whole frame makes it (vtex.distributed renders tiles with it).
+    """The core's buffers for a window ``(x0, y0, x1, y1)`` of a frame of `size` ``(w, h)``.
+
+    Each pixel is as a render of the whole frame makes it (vtex.distributed renders tiles so).
 
     Parameters
     ----------
@@ -128,10 +129,11 @@ def _render_window(core, settings: RenderSettings, size, window, threads: int, p
     return rgba, aov, time.perf_counter() - start
 
 
-def _assemble(camera, background, settings: RenderSettings, rgba: np.ndarray, aov: np.ndarray, seconds: float,
+def assemble(camera, background, settings: RenderSettings, rgba: np.ndarray, aov: np.ndarray, seconds: float,
              threads: int) -> Image:
-    """The :class:`~vtex.Image` of a whole frame's buffers (:func:`_render_window`'s, or tiles of
-    them put side by side).
+    """The :class:`~vtex.Image` of a whole frame's buffers.
+
+    They are :func:`render_window`'s, or its tiles put side by side.
 
     Parameters
     ----------
@@ -170,7 +172,7 @@ def _assemble(camera, background, settings: RenderSettings, rgba: np.ndarray, ao
                  world_to_camera=camera.world_to_camera(), world_to_ndc=camera.world_to_ndc((width, height)))
 
 
-def _warn_stuck(image: Image, stacklevel: int = 2) -> None:
+def warn_stuck(image: Image, stacklevel: int = 2) -> None:
     """Warn (:class:`StuckRayWarning`) when walks of `image` got stuck, naming the first pixels.
 
     Parameters
